@@ -1,0 +1,34 @@
+# The two commands of the README: `make demo` and `make test`. Both create the
+# virtual environment and install the pinned dependencies first.
+VENV      ?= .venv
+PYTHON    ?= python3
+BIN       := $(VENV)/bin
+STAMP     := $(VENV)/.installed-stamp
+SCENARIO  ?= config/scenarios/plant_free_drift.yaml
+
+# DDS must never leave loopback (nodes also default to it; this covers everything else).
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+
+.PHONY: demo test install bench clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml constraints.txt
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip==26.3
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
+	touch $@
+
+demo: $(STAMP)
+	@echo "make demo: the plant alone, open loop, on $(SCENARIO)"
+	@echo "           (the flight-software nodes join the graph as their issues land)"
+	$(BIN)/freeflyer launch $(SCENARIO)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+bench: $(STAMP)
+	$(BIN)/python bench/plant.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache

@@ -1,0 +1,11 @@
+# Plant simulator node (freeflyer-plant): time model and integration.
+plant:
+  ros__parameters:
+    plant:
+      control_rate: 200.0           # [Hz] tick of /clock, /truth/* and the control path
+      integration_rate: 1000.0      # [Hz] RK4 substeps (5 per tick)
+      mode: lockstep                # lockstep | realtime (BRIEF.md, "Time")
+      realtime_factor: 1.0          # realtime mode: simulated seconds per wall second
+      lockstep_timeout: 2.0         # [s wall] wait for the tick's commands before stepping without them
+      startup_timeout: 20.0         # [s wall] wait for the command publishers before tick 0
+      exit_at_end: true             # stop the node when the scenario's duration is reached

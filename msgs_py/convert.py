@@ -1,0 +1,153 @@
+"""numpy <-> message conversions, in one place.
+
+Conventions (ICD): quaternions are ROS order (x, y, z, w), Hamilton, active,
+body-to-world; Pinocchio stores its free-flyer quaternion in the same order,
+so ``q[3:7]`` maps to a message without reordering. Eigen's *constructor*
+takes (w, x, y, z): never build one from message fields, use
+:func:`quaternion_array` / :func:`quaternion_msg`.
+
+Times are simulation nanoseconds (int) everywhere in our code; messages carry
+``builtin_interfaces/Time``.
+
+Readers raise :class:`MessageError` (a ``ValueError``) on NaN/Inf or wrong
+sizes so a node can reject the message and count it.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import (AccelStamped, PointStamped, QuaternionStamped, Vector3Stamped,
+                               WrenchStamped)
+from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+
+class MessageError(ValueError):
+    """A received message is unusable (non-finite values, wrong sizes or names)."""
+
+
+# ----------------------------------------------------------------------- time
+def stamp(ns: int) -> Time:
+    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def stamp_ns(t: Time) -> int:
+    return int(t.sec) * 1_000_000_000 + int(t.nanosec)
+
+
+def clock_msg(ns: int) -> Clock:
+    return Clock(clock=stamp(ns))
+
+
+# --------------------------------------------------------------- small pieces
+def _finite(values: np.ndarray, what: str) -> np.ndarray:
+    if not np.all(np.isfinite(values)):
+        raise MessageError(f"{what}: non-finite value {values.tolist()}")
+    return values
+
+
+def vector3_array(v, what: str = "vector") -> np.ndarray:
+    return _finite(np.array([v.x, v.y, v.z], dtype=float), what)
+
+
+def quaternion_array(q, what: str = "quaternion") -> np.ndarray:
+    """(x, y, z, w) from a geometry_msgs/Quaternion, normalised; rejects a zero quaternion."""
+    arr = _finite(np.array([q.x, q.y, q.z, q.w], dtype=float), what)
+    norm = np.linalg.norm(arr)
+    if norm < 0.5 or norm > 2.0:
+        raise MessageError(f"{what}: not a unit quaternion (norm {norm:.3g})")
+    return arr / norm
+
+
+def _set_xyz(target, v: np.ndarray) -> None:
+    target.x, target.y, target.z = float(v[0]), float(v[1]), float(v[2])
+
+
+def _set_quaternion(target, q_xyzw: np.ndarray) -> None:
+    target.x, target.y, target.z, target.w = (float(c) for c in q_xyzw)
+
+
+def _header(msg, ns: int, frame: str):
+    msg.header.stamp = stamp(ns)
+    msg.header.frame_id = frame
+    return msg
+
+
+# ------------------------------------------------------------------- builders
+def odometry_msg(ns: int, p_w: np.ndarray, q_xyzw: np.ndarray, v_b: np.ndarray,
+                 omega_b: np.ndarray, frame: str = "world", child: str = "base") -> Odometry:
+    msg = _header(Odometry(), ns, frame)
+    msg.child_frame_id = child
+    _set_xyz(msg.pose.pose.position, p_w)
+    _set_quaternion(msg.pose.pose.orientation, q_xyzw)
+    _set_xyz(msg.twist.twist.linear, v_b)
+    _set_xyz(msg.twist.twist.angular, omega_b)
+    return msg
+
+
+def joint_state_msg(ns: int, names: Sequence[str], position=None, velocity=None,
+                    effort=None) -> JointState:
+    msg = _header(JointState(), ns, "")
+    msg.name = list(names)
+    for field_name, values in (("position", position), ("velocity", velocity),
+                               ("effort", effort)):
+        if values is not None:
+            setattr(msg, field_name, [float(x) for x in values])
+    return msg
+
+
+def point_msg(ns: int, frame: str, p: np.ndarray) -> PointStamped:
+    msg = _header(PointStamped(), ns, frame)
+    _set_xyz(msg.point, p)
+    return msg
+
+
+def vector_msg(ns: int, frame: str, v: np.ndarray) -> Vector3Stamped:
+    msg = _header(Vector3Stamped(), ns, frame)
+    _set_xyz(msg.vector, v)
+    return msg
+
+
+def quaternion_msg(ns: int, frame: str, q_xyzw: np.ndarray) -> QuaternionStamped:
+    msg = _header(QuaternionStamped(), ns, frame)
+    _set_quaternion(msg.quaternion, q_xyzw)
+    return msg
+
+
+def wrench_msg(ns: int, frame: str, force: np.ndarray,
+               torque: np.ndarray = np.zeros(3)) -> WrenchStamped:
+    msg = _header(WrenchStamped(), ns, frame)
+    _set_xyz(msg.wrench.force, force)
+    _set_xyz(msg.wrench.torque, torque)
+    return msg
+
+
+def accel_msg(ns: int, frame: str, linear: np.ndarray, angular: np.ndarray) -> AccelStamped:
+    msg = _header(AccelStamped(), ns, frame)
+    _set_xyz(msg.accel.linear, linear)
+    _set_xyz(msg.accel.angular, angular)
+    return msg
+
+
+# -------------------------------------------------------------------- readers
+def joint_state_arrays(msg: JointState, names: Sequence[str], fields: Sequence[str],
+                       topic: str) -> list[np.ndarray]:
+    """The requested fields of a JointState as arrays in ``names`` order.
+
+    The message must carry exactly ``names`` (any order) and each requested
+    field with one finite value per name.
+    """
+    if len(msg.name) != len(names) or set(msg.name) != set(names):
+        raise MessageError(f"{topic}: expected names {list(names)}, got {list(msg.name)}")
+    order = [list(msg.name).index(n) for n in names]
+    out = []
+    for field_name in fields:
+        values = np.asarray(getattr(msg, field_name), dtype=float)
+        if values.shape != (len(names),):
+            raise MessageError(f"{topic}: {field_name} has {values.size} values for "
+                               f"{len(names)} names")
+        out.append(_finite(values[order], f"{topic}.{field_name}"))
+    return out

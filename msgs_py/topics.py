@@ -1,0 +1,145 @@
+"""The topic catalog: every topic of the graph, declared once.
+
+Public topics are those of ``../shared/design/ICD.md`` (names, types, frames,
+producers exactly as written there); the others are the project's internal
+control path. No other module spells a topic name: nodes and tools take a
+:class:`Topic` from here (``topics.TRUTH_BASE_ODOM.name``, ``.type``, ``.qos``).
+
+QoS:
+* ``/clock``: best effort, keep last 1 (ICD, as rosgraph's clock publishers).
+* data (truth, sensors, estimation, observer, commands): reliable, keep last
+  10, volatile. Lockstep needs every message of a tick to arrive.
+* ``/control/mode``: reliable, transient local, depth 1 (a late subscriber
+  gets the current mode).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import (AccelStamped, PointStamped, QuaternionStamped,
+                               TwistWithCovarianceStamped, Vector3Stamped, WrenchStamped)
+from nav_msgs.msg import Odometry
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import String
+
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+TICK_RATE = 200.0   # [Hz] nominal; the plant's control_rate in config/plant.yaml sets the tick
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str
+    type: type
+    qos: QoSProfile
+    rate_hz: float | None     # None: on change
+    producer: str             # node (entry script without the 'freeflyer-' prefix)
+    content: str              # frames, units, field use
+    public: bool              # in the ICD
+
+    @property
+    def type_name(self) -> str:
+        """ROS type name, ``pkg/msg/Type``."""
+        module = self.type.__module__.split(".")[0]
+        return f"{module}/msg/{self.type.__name__}"
+
+
+def _t(name, type_, producer, rate, content, public=True, qos=DATA_QOS) -> Topic:
+    return Topic(name, type_, qos, rate, producer, content, public)
+
+
+# ------------------------------------------------------------------ ICD (public)
+CLOCK = _t("/clock", Clock, "plant", TICK_RATE, "simulation time, once per tick", qos=CLOCK_QOS)
+TRUTH_BASE_ODOM = _t(
+    "/truth/base_odom", Odometry, "plant", TICK_RATE,
+    "frame_id=world, child_frame_id=base; pose = base CoM position and R_tb in world; "
+    "twist = v_b and omega_b in base")
+TRUTH_JOINT_STATES = _t(
+    "/truth/joint_states", JointState, "plant", TICK_RATE,
+    "joint_1..joint_7: position q, velocity qdot, effort = motor torque applied")
+TRUTH_COM = _t("/truth/com", PointStamped, "plant", TICK_RATE,
+               "CoM of the whole robot in world")
+TRUTH_CONTACT = _t(
+    "/truth/contact", WrenchStamped, "plant", TICK_RATE,
+    "total unexpected contact force in world (torque 0 about the contact point); frame_id = "
+    "link in contact (base, link_i) or none with zero force")
+TRUTH_CONTACT_POINT = _t(
+    "/truth/contact_point", PointStamped, "plant", TICK_RATE,
+    "contact point in the frame of the link in contact (frame_id), or frame_id=none")
+SENSORS_IMU = _t(
+    "/sensors/imu", Imu, "sensors", TICK_RATE,
+    "gyro in angular_velocity, accelerometer in linear_acceleration, both in base; "
+    "orientation_covariance[0] = -1")
+SENSORS_STAR_TRACKER = _t("/sensors/star_tracker", QuaternionStamped, "sensors", 3.0,
+                          "measured attitude R_tb")
+SENSORS_CAMERA = _t("/sensors/camera", PointStamped, "sensors", 3.0,
+                    "measured p_bt, target position relative to the base, in base")
+SENSORS_JOINT_STATES = _t(
+    "/sensors/joint_states", JointState, "sensors", TICK_RATE,
+    "encoders (position), joint velocity (velocity), joint torque sensors (effort)")
+ESTIMATION_ATTITUDE = _t("/estimation/attitude", QuaternionStamped, "attitude-ekf", TICK_RATE,
+                         "estimated R_tb")
+ESTIMATION_BASE_TWIST = _t(
+    "/estimation/base_twist", TwistWithCovarianceStamped, "velocity-kf", TICK_RATE,
+    "estimated v_b (linear) and bias-corrected omega_b (angular) in base")
+ESTIMATION_TARGET_POSITION = _t(
+    "/estimation/target_position", PointStamped, "velocity-kf", TICK_RATE,
+    "estimated p_bt in base (the filter's position state)")
+OBSERVER_RESIDUAL_MOMENTUM = _t("/observer/residual_momentum", Vector3Stamped, "observer",
+                                TICK_RATE, "m_ext_c_hat (Eq. 20b / 72)")
+OBSERVER_RESIDUAL_JOINTS = _t("/observer/residual_joints", JointState, "observer", TICK_RATE,
+                              "effort = tau_ext_star_hat (Eq. 20c) for joint_1..joint_7")
+OBSERVER_RESIDUAL_FORCE = _t("/observer/residual_force", Vector3Stamped, "observer", TICK_RATE,
+                             "f_ext_t_hat (Eq. 20a), in world")
+OBSERVER_STATUS = _t(
+    "/observer/status", DiagnosticArray, "observer", TICK_RATE,
+    "one status 'collision_observer': OK = no contact, WARN = contact; message names the "
+    "isolated link; key/values = residual components above threshold")
+OBSERVER_CONTACT = _t("/observer/contact", WrenchStamped, "observer", TICK_RATE,
+                      "estimated contact force (Eq. 25/27) in world; frame_id = isolated link "
+                      "or none")
+OBSERVER_CONTACT_POINT = _t("/observer/contact_point", PointStamped, "observer", TICK_RATE,
+                            "isolated contact point (Eq. 29-30) in the link's frame, or none")
+CONTROL_MODE = _t("/control/mode", String, "controller", None,
+                  "NOMINAL, REACTION, HOLD or SAFE; on change", qos=LATCHED_QOS)
+
+# ------------------------------------------------------------- internal (ours)
+TRUTH_VSCMG = _t(
+    "/truth/vscmg", JointState, "plant", TICK_RATE,
+    "gimbal_i: position = gimbal angle [rad], velocity = gimbal rate [rad/s]; wheel_i: "
+    "position = wheel angle [rad], velocity = wheel speed [rad/s], both relative to the gimbal", public=False)
+TRUTH_BASE_ACCEL = _t(
+    "/truth/base_accel", AccelStamped, "plant", TICK_RATE,
+    "frame base: linear = specific force of the base CoM, angular = angular acceleration",
+    public=False)
+TRUTH_THRUSTERS = _t("/truth/thrusters", JointState, "plant", TICK_RATE,
+                     "thruster_i: effort = actual thrust [N] (after PWM, delay, rise/fall)",
+                     public=False)
+ACTUATORS_THRUSTERS = _t(
+    "/actuators/thrusters", JointState, "allocator", TICK_RATE,
+    "thruster_i: effort = commanded valve on-time [s] in the PWM period starting at the "
+    "stamp's period boundary (read by the plant at each period start)", public=False)
+ACTUATORS_VSCMG = _t(
+    "/actuators/vscmg", JointState, "allocator", TICK_RATE,
+    "vscmg_i: velocity = commanded gimbal rate [rad/s], effort = commanded wheel "
+    "acceleration [rad/s^2]", public=False)
+ACTUATORS_JOINT_TORQUES = _t("/actuators/joint_torques", JointState, "allocator", TICK_RATE,
+                             "joint_1..joint_7: effort = commanded motor torque [Nm]",
+                             public=False)
+
+#: Every topic, by name.
+CATALOG: dict[str, Topic] = {t.name: t for t in globals().values() if isinstance(t, Topic)}
+
+#: The actuator commands the plant waits for in lockstep (stamped with the tick they answer).
+COMMAND_TOPICS = (ACTUATORS_THRUSTERS, ACTUATORS_VSCMG, ACTUATORS_JOINT_TORQUES)

@@ -1,0 +1,197 @@
+"""Plant simulator node (``freeflyer-plant``): owns simulation time.
+
+Publishes ``/clock`` and every ``/truth/*`` topic once per tick and takes the
+actuator commands of the allocator. Time model (BRIEF.md, "Time"):
+
+* lockstep (default): the plant integrates the next tick only once it holds
+  the commands stamped with the current tick, or after ``lockstep_timeout``
+  wall seconds (counted and logged, never a hang). Until the first tick is
+  answered it re-sends tick 0 (downstream nodes drop duplicate stamps), so a
+  graph that starts in any order still starts.
+* realtime: paced to the wall clock times ``realtime_factor``; whatever
+  commands have arrived are applied, and a tick whose commands are late is
+  counted as a missed deadline.
+* open loop (scenario ``open_loop: true``): no command is expected.
+
+Parameters: ``plant.*`` (config/plant.yaml), ``robot.*``, ``actuators.*``
+and ``scenario.*`` (a file of config/scenarios/, mandatory).
+"""
+from __future__ import annotations
+
+import time
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from msgs_py import topics as T
+from msgs_py.convert import (MessageError, accel_msg, clock_msg, joint_state_arrays,
+                             joint_state_msg, odometry_msg, point_msg, stamp_ns, wrench_msg)
+from nodes.runtime import config_section, main as run_main
+from sim_bridge.plant import PlantSim, Truth
+from sim_bridge.schema import (JOINT_NAMES, ActuatorsConfig, PlantConfig, RobotConfig,
+                               ScenarioConfig)
+
+STARTUP_RESEND_PERIOD = 0.25   # [s wall] re-send tick 0 until the graph answers it
+
+
+class PlantNode(Node):
+    def __init__(self):
+        super().__init__("plant", automatically_declare_parameters_from_overrides=True)
+        self.cfg = PlantConfig.from_fields(config_section(self, "plant"))
+        actuators = ActuatorsConfig.from_fields(config_section(self, "actuators"))
+        self.scenario = ScenarioConfig.from_fields(config_section(self, "scenario", ""))
+        self.sim = PlantSim(RobotConfig.from_fields(config_section(self, "robot")), actuators,
+                            self.scenario, self.cfg)
+        self.thruster_names = actuators.thrusters.names
+        self.vscmg_names = actuators.vscmg.names
+        self.ended = False      # scenario end reached
+        self.finished = False   # tells the spin loop to return (ended and exit_at_end)
+
+        # Outputs
+        self.pub = {t.name: self.create_publisher(t.type, t.name, t.qos) for t in (
+            T.CLOCK, T.TRUTH_BASE_ODOM, T.TRUTH_JOINT_STATES, T.TRUTH_COM, T.TRUTH_CONTACT,
+            T.TRUTH_CONTACT_POINT, T.TRUTH_VSCMG, T.TRUTH_BASE_ACCEL, T.TRUTH_THRUSTERS)}
+        # Inputs: the allocator's commands, stamped with the tick they answer
+        self.expect_commands = not self.scenario.open_loop
+        self.received: dict[str, int] = {}   # topic -> stamp of the last command taken
+        for topic, handler in ((T.ACTUATORS_THRUSTERS, self._on_thrusters),
+                               (T.ACTUATORS_VSCMG, self._on_vscmg),
+                               (T.ACTUATORS_JOINT_TORQUES, self._on_joint_torques)):
+            self.create_subscription(topic.type, topic.name, self._command_cb(topic, handler),
+                                     topic.qos)
+
+        self.timeouts = 0          # lockstep ticks stepped without their commands
+        self.missed_deadlines = 0  # realtime ticks whose commands were late
+        self.rejected = 0          # malformed command messages
+        self._answered_first = False
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._t_start = time.monotonic()
+        self._published_at = time.monotonic()
+        self._publish_tick()
+
+        if self.cfg.mode == "realtime":
+            period = self.sim.dt / self.cfg.realtime_factor
+            self.create_timer(period, self._realtime_tick, clock=self._wall)
+        elif self.expect_commands:
+            self.create_timer(min(STARTUP_RESEND_PERIOD, self.cfg.lockstep_timeout) / 2,
+                              self._lockstep_watchdog, clock=self._wall)
+        else:
+            self.create_timer(0.0, self._advance, clock=self._wall)   # open loop: flat out
+        self.get_logger().info(
+            f"scenario '{self.scenario.name}' ({self.scenario.duration:g} s), mode "
+            f"{self.cfg.mode}{' open loop' if not self.expect_commands else ''}, "
+            f"{self.cfg.control_rate:g} Hz ticks, {self.cfg.integration_rate:g} Hz RK4")
+
+    # ------------------------------------------------------------- commands
+    def _command_cb(self, topic: T.Topic, handler):
+        def callback(msg):
+            try:
+                handler(msg, topic.name)
+            except MessageError as exc:
+                self.rejected += 1
+                self.get_logger().warning(f"rejected command: {exc}")
+                return
+            self.received[topic.name] = stamp_ns(msg.header.stamp)
+            if self.cfg.mode == "lockstep" and self._all_commands_in():
+                self._answered_first = True
+                self._advance()
+        return callback
+
+    def _on_thrusters(self, msg, topic: str) -> None:
+        (on_times,) = joint_state_arrays(msg, self.thruster_names, ("effort",), topic)
+        self.sim.commands.thruster_on_times = on_times
+
+    def _on_vscmg(self, msg, topic: str) -> None:
+        rates, accels = joint_state_arrays(msg, self.vscmg_names, ("velocity", "effort"), topic)
+        self.sim.commands.gimbal_rates = rates
+        self.sim.commands.wheel_accelerations = accels
+
+    def _on_joint_torques(self, msg, topic: str) -> None:
+        (tau,) = joint_state_arrays(msg, JOINT_NAMES, ("effort",), topic)
+        self.sim.commands.joint_torques = tau
+
+    def _all_commands_in(self) -> bool:
+        now = self.sim.stamp_ns
+        return all(self.received.get(t.name) == now for t in T.COMMAND_TOPICS)
+
+    # ------------------------------------------------------------------ time
+    def _advance(self) -> None:
+        """Integrate one tick and publish it, or finish at the scenario's end."""
+        if self.ended:
+            return
+        if self.sim.finished:
+            self._finish()
+            return
+        self.sim.step()
+        self._publish_tick()
+
+    def _lockstep_watchdog(self) -> None:
+        waited = time.monotonic() - self._published_at
+        if not self._answered_first:
+            if waited > self.cfg.startup_timeout:
+                self.get_logger().error(
+                    f"no answer to tick 0 within startup_timeout {self.cfg.startup_timeout:g} s "
+                    f"(missing {self._missing()}); is the allocator running?")
+                self._answered_first = True   # from now on the ordinary timeout applies
+            elif waited > STARTUP_RESEND_PERIOD:
+                self._publish_tick()          # graph still coming up: re-send tick 0
+            return
+        if waited > self.cfg.lockstep_timeout:
+            self.timeouts += 1
+            self.get_logger().warning(
+                f"lockstep timeout at t={self.sim.t:.3f} s: no {self._missing()} after "
+                f"{self.cfg.lockstep_timeout:g} s; stepping with the last commands "
+                f"(timeouts so far: {self.timeouts})")
+            self._advance()
+
+    def _missing(self) -> str:
+        now = self.sim.stamp_ns
+        return ", ".join(t.name for t in T.COMMAND_TOPICS if self.received.get(t.name) != now)
+
+    def _realtime_tick(self) -> None:
+        if self.expect_commands and not self._all_commands_in() and self.sim.tick > 0:
+            self.missed_deadlines += 1
+        self._advance()
+
+    def _finish(self) -> None:
+        wall = time.monotonic() - self._t_start
+        self.get_logger().info(
+            f"scenario end at t={self.sim.t:.3f} s: {self.sim.tick} ticks in {wall:.2f} s wall "
+            f"(real-time factor {self.sim.t / max(wall, 1e-9):.2f}); lockstep timeouts "
+            f"{self.timeouts}, missed deadlines {self.missed_deadlines}, rejected commands "
+            f"{self.rejected}")
+        self.ended = True
+        self.finished = self.cfg.exit_at_end
+
+    # --------------------------------------------------------------- outputs
+    def _publish_tick(self) -> None:
+        tr: Truth = self.sim.truth()
+        ns = self.sim.stamp_ns
+        pub = self.pub
+        pub[T.CLOCK.name].publish(clock_msg(ns))
+        pub[T.TRUTH_BASE_ODOM.name].publish(
+            odometry_msg(ns, tr.q[0:3], tr.q[3:7], tr.v[0:3], tr.v[3:6]))
+        pub[T.TRUTH_JOINT_STATES.name].publish(
+            joint_state_msg(ns, JOINT_NAMES, tr.q[7:14], tr.v[6:13], tr.joint_torques))
+        pub[T.TRUTH_COM.name].publish(point_msg(ns, "world", tr.com_w))
+        c = tr.contact
+        pub[T.TRUTH_CONTACT.name].publish(wrench_msg(ns, c.body, c.force_w))
+        pub[T.TRUTH_CONTACT_POINT.name].publish(point_msg(ns, c.body, c.point_body))
+        n = len(self.vscmg_names)
+        pub[T.TRUTH_VSCMG.name].publish(joint_state_msg(
+            ns, [f"gimbal_{i}" for i in range(1, n + 1)] + [f"wheel_{i}" for i in range(1, n + 1)],
+            position=list(tr.gimbal_angles) + list(tr.wheel_angles),
+            velocity=list(tr.gimbal_rates) + list(tr.wheel_speeds)))
+        pub[T.TRUTH_BASE_ACCEL.name].publish(
+            accel_msg(ns, "base", tr.specific_force_b, tr.angular_accel_b))
+        pub[T.TRUTH_THRUSTERS.name].publish(
+            joint_state_msg(ns, self.thruster_names, effort=tr.thruster_forces))
+        self._published_at = time.monotonic()
+
+
+def main(args=None) -> int:
+    return run_main(PlantNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

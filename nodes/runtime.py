@@ -1,0 +1,106 @@
+"""What every node shares: the loopback default, the spin loop, config from parameters.
+
+* :func:`ensure_localhost_discovery` sets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
+  when it is unset. Every entry point calls it (through :func:`main`) before
+  ``rclpy.init``: DDS discovery must never leave the machine.
+* :func:`main` is the one ``main()`` of every node (ros2/demos pattern):
+  init, build, spin until the node says it is finished, clean shutdown.
+* :func:`config_section` reads a config section (``robot``, ``plant`` ...) from the
+  node's parameters (``--ros-args --params-file config/robot.yaml``) and
+  validates it with the same code as the file loader; without such parameters
+  it falls back to the repository's default file and says so.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Callable, TypeVar
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+from msgs_py.convert import stamp_ns
+from sim_bridge.config import CONFIG_DIR, ConfigError, Fields, load_section, section_from_parameters
+
+DISCOVERY_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+
+T = TypeVar("T")
+
+
+def ensure_localhost_discovery(env: dict | None = None) -> None:
+    """Keep DDS discovery on loopback unless the user explicitly chose otherwise."""
+    env = os.environ if env is None else env
+    if not env.get(DISCOVERY_VAR):
+        env[DISCOVERY_VAR] = "LOCALHOST"
+
+
+def main(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Run one node until it finishes, Ctrl-C or an external shutdown; returns the exit code."""
+    ensure_localhost_discovery()
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = node_factory()
+        spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigError as exc:
+        print(f"[{getattr(node, 'get_name', lambda: 'node')()}] configuration error: {exc}",
+              flush=True)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def spin(node: Node, executor=None) -> None:
+    """The shared spin loop: runs callbacks until ``node.finished`` becomes true."""
+    executor = executor or SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok() and not getattr(node, "finished", False):
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.remove_node(node)
+
+
+def config_section(node: Node, section: str, default_file: str | Path | None = None) -> Fields:
+    """The ``section.*`` parameters of ``node`` as validated :class:`Fields`.
+
+    Without any such parameter, reads ``default_file`` (default:
+    ``config/<section>.yaml``) and logs that it did; ``default_file=""`` makes
+    the section mandatory.
+    """
+    params = {name: p.value for name, p in node.get_parameters_by_prefix(section).items()}
+    if params:
+        return section_from_parameters({f"{section}.{k}": v for k, v in params.items()},
+                                       section, f"node '{node.get_name()}' parameters")
+    if default_file == "":
+        raise ConfigError(f"node '{node.get_name()}': no '{section}.*' parameters; pass its "
+                          f"file with --ros-args --params-file")
+    path = Path(default_file) if default_file else CONFIG_DIR / f"{section}.yaml"
+    node.get_logger().info(f"no '{section}.*' parameters: using {path}")
+    return load_section(path, section)
+
+
+class StampGuard:
+    """Accepts a message only if its stamp is newer than the last accepted one (per input).
+
+    Duplicates (the plant re-sends a tick at start-up) and out-of-order
+    messages are dropped and counted.
+    """
+
+    def __init__(self):
+        self.last_ns: dict[str, int] = {}
+        self.rejected: dict[str, int] = {}
+
+    def accept(self, key: str, header_stamp) -> bool:
+        ns = stamp_ns(header_stamp)
+        if ns <= self.last_ns.get(key, -1):
+            self.rejected[key] = self.rejected.get(key, 0) + 1
+            return False
+        self.last_ns[key] = ns
+        return True

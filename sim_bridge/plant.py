@@ -1,0 +1,277 @@
+"""The plant: floating-base multibody dynamics of spacecraft, arm and VSCMGs.
+
+Equations of motion (Eq. 2 in Pinocchio's form, VSCMG joints included)::
+
+    M(q) vdot + h(q, v) = S^T u + sum_j J_j^T F_j
+
+with the external wrenches F_j of thrusters, contacts and scripted forces on
+their joints (``fext``, in each joint's local frame). The VSCMG joints are
+driven kinematically: the gimbals by a first-order rate servo
+``gamma_ddot = (gamma_dot_cmd - gamma_dot) / T_g`` and the wheels by the
+commanded acceleration; with these accelerations a_p prescribed, the free
+accelerations (base and arm) solve ``M_ff a_f = u_f - b_f`` where
+``b = rnea(q, v, [0, a_p], fext)``. The motors' reaction on the base is thus
+exact and the total momentum is conserved by construction.
+
+No gravity and no environmental disturbances (Sect. II.A). Integration: RK4
+on the configuration manifold (``pin.integrate`` keeps the quaternion unit)
+at ``integration_rate``; time advances in whole control ticks.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from sim_bridge.contact import ContactModel, normal_force
+from sim_bridge.model import ARM_Q, ARM_V, RobotModel, build_model
+from sim_bridge.schema import (ActuatorsConfig, PlantConfig, RobotConfig, ScenarioConfig,
+                               N_JOINTS)
+from sim_bridge.thrusters import ThrusterCluster
+
+FREE_V = slice(0, 6 + N_JOINTS)   # base twist and arm joints: integrated by the dynamics
+#: Broad-phase margin [m]: a body-obstacle pair is checked during a substep when their
+#: bounding spheres are closer than this at its start (a point at 10 m/s moves 1 cm per ms).
+CONTACT_MARGIN = 0.02
+
+
+@dataclass
+class Commands:
+    """Actuator commands, held until replaced (zero by default)."""
+
+    joint_torques: np.ndarray = field(default_factory=lambda: np.zeros(N_JOINTS))  # [Nm]
+    gimbal_rates: np.ndarray = field(default_factory=lambda: np.zeros(4))          # [rad/s]
+    wheel_accelerations: np.ndarray = field(default_factory=lambda: np.zeros(4))   # [rad/s^2]
+    thruster_on_times: np.ndarray = field(default_factory=lambda: np.zeros(12))    # [s] per PWM period
+
+
+@dataclass
+class ExternalWrench:
+    """The unexpected external force on the robot at one instant (what /truth/contact reports)."""
+
+    body: str                 # body in contact ("none" without contact)
+    force_w: np.ndarray       # [N] total contact + scripted force, in world
+    point_body: np.ndarray    # [m] application point, in the body's frame
+
+
+@dataclass
+class Truth:
+    """True state and signals at the current tick (the plant's outputs)."""
+
+    t: float
+    q: np.ndarray
+    v: np.ndarray
+    joint_torques: np.ndarray   # [Nm] applied by the arm motors
+    com_w: np.ndarray           # [m] CoM of the whole robot in world
+    specific_force_b: np.ndarray   # [m/s^2] base acceleration minus gravity (none), in base
+    angular_accel_b: np.ndarray    # [rad/s^2] in base
+    thruster_forces: np.ndarray    # [N] actual thrust of each thruster
+    gimbal_angles: np.ndarray
+    gimbal_rates: np.ndarray
+    wheel_angles: np.ndarray       # [rad] relative to the gimbal
+    wheel_speeds: np.ndarray       # [rad/s] relative to the gimbal
+    contact: ExternalWrench
+
+
+class PlantSim:
+    """Integrates the robot through whole control ticks; no ROS here."""
+
+    def __init__(self, robot: RobotConfig, actuators: ActuatorsConfig,
+                 scenario: ScenarioConfig, plant: PlantConfig):
+        self.rm: RobotModel = build_model(robot, actuators, with_vscmg=True)
+        self.model = self.rm.model
+        self.data = self.model.createData()
+        self.contact_model = ContactModel(robot.shapes, scenario.obstacles)
+        self._pairs: list = []
+        self.vscmg = actuators.vscmg
+        self.thrusters = ThrusterCluster(actuators.thrusters)
+        self.scenario = scenario
+        self.dt = 1.0 / plant.control_rate
+        self.tick_ns = round(1e9 / plant.control_rate)
+        self.substeps = plant.substeps
+        self.pwm_ticks = max(1, round(actuators.thrusters.pwm_period * plant.control_rate))
+        self.commands = Commands()
+        self.tick = 0
+        self._p_v = np.concatenate([self.rm.vscmg_gimbal_v, self.rm.vscmg_wheel_v])
+        self._body_joints = self.rm.body_joints
+        self._u = np.zeros(6 + N_JOINTS)          # generalized motor forces on the free joints
+        self._rate_cmd = np.zeros(4)              # saturated VSCMG commands of this tick
+        self._wheel_acc = np.zeros(4)
+        self._fext = [pin.Force.Zero() for _ in range(self.model.njoints)]
+        self.q, self.v = self._initial_state(scenario)
+
+    # ------------------------------------------------------------------ state
+    def _initial_state(self, sc: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
+        ini, rm = sc.initial, self.rm
+        q = pin.neutral(self.model)
+        v = np.zeros(self.model.nv)
+        q[0:3], q[3:7] = ini.base_position, ini.base_orientation
+        q[ARM_Q] = ini.joint_positions
+        q[rm.vscmg_gimbal_q] = ini.gimbal_angles
+        v[0:3], v[3:6] = ini.base_linear_velocity, ini.base_angular_velocity
+        v[ARM_V] = ini.joint_velocities
+        wheels = (ini.wheel_speeds if ini.wheel_speeds is not None
+                  else np.full(4, self.vscmg.nominal_wheel_speed))
+        v[rm.vscmg_wheel_v] = wheels
+        return q, v
+
+    @property
+    def t(self) -> float:
+        return self.tick * self.dt
+
+    @property
+    def stamp_ns(self) -> int:
+        return self.tick * self.tick_ns
+
+    @property
+    def finished(self) -> bool:
+        return self.t >= self.scenario.duration - 1e-9
+
+    # --------------------------------------------------------------- dynamics
+    def _external_wrenches(self, t: float, q: np.ndarray, v: np.ndarray,
+                           collect: list | None = None) -> list[pin.Force]:
+        """fext per joint (local frames): thrusters, obstacle contacts, scripted forces.
+
+        Needs ``forwardKinematics(q, v)`` done on ``self.data``.
+        """
+        data, joints = self.data, self._body_joints
+        fext = self._fext
+        for f in fext:
+            f.setZero()
+        f_b, m_b = self.thrusters.wrench(t)
+        fext[1] = pin.Force(f_b, m_b)
+        if self._pairs:
+            for c in self.contact_model.contacts(self._pairs, self._poses()):
+                j = joints[c.body]
+                oMi = data.oMi[j]
+                p_local = oMi.rotation.T @ (c.point_w - oMi.translation)
+                vel = data.v[j]
+                v_point_w = oMi.rotation @ (vel.linear + np.cross(vel.angular, p_local))
+                force_w = normal_force(c, v_point_w)
+                self._add_point_force(j, p_local, force_w)
+                if collect is not None:
+                    collect.append((c.body, p_local, force_w))
+        for sf in self.scenario.forces:
+            if sf.start <= t < sf.start + sf.duration:
+                self._add_point_force(joints[sf.body], sf.point, sf.force)
+                if collect is not None:
+                    collect.append((sf.body, sf.point, sf.force))
+        return fext
+
+    def _poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """World pose (R, p) of every body frame; needs forward kinematics on ``self.data``."""
+        return {body: (self.data.oMi[j].rotation, self.data.oMi[j].translation)
+                for body, j in self._body_joints.items()}
+
+    def _update_contact_pairs(self, q: np.ndarray) -> None:
+        """Broad phase at the start of a substep."""
+        if self.contact_model.obstacles:
+            pin.forwardKinematics(self.model, self.data, q)
+            self._pairs = self.contact_model.candidates(self._poses(), CONTACT_MARGIN)
+
+    def _add_point_force(self, joint: int, p_local: np.ndarray, force_w: np.ndarray) -> None:
+        f_local = self.data.oMi[joint].rotation.T @ force_w
+        self._fext[joint] += pin.Force(f_local, np.cross(p_local, f_local))
+
+    def _hold_commands(self) -> None:
+        """Take this tick's commands: saturate the VSCMG ones, map the joint torques."""
+        vs, c = self.vscmg, self.commands
+        self._rate_cmd = np.clip(c.gimbal_rates, -vs.max_gimbal_rate, vs.max_gimbal_rate)
+        self._wheel_acc = np.clip(c.wheel_accelerations, -vs.max_wheel_acceleration,
+                                  vs.max_wheel_acceleration)
+        self._u[6:] = c.joint_torques
+
+    def prescribed_vscmg_accelerations(self, v: np.ndarray) -> np.ndarray:
+        """Gimbal-rate servo and commanded wheel acceleration, in v order."""
+        gimbal_acc = ((self._rate_cmd - v[self.rm.vscmg_gimbal_v])
+                      / self.vscmg.gimbal_servo_time_constant)
+        return np.concatenate([gimbal_acc, self._wheel_acc])
+
+    def acceleration(self, t: float, q: np.ndarray, v: np.ndarray,
+                     collect: list | None = None) -> np.ndarray:
+        """Generalized acceleration vdot at (t, q, v) under the held commands."""
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, q, v)
+        fext = self._external_wrenches(t, q, v, collect)
+        a = np.zeros(model.nv)
+        a[self._p_v] = self.prescribed_vscmg_accelerations(v)
+        b = pin.rnea(model, data, q, v, a, fext)    # h - J^T F + M[:, p] a_p
+        M_ff = pin.crba(model, data, q)[FREE_V, FREE_V]   # upper triangle filled
+        M_ff = np.triu(M_ff) + np.triu(M_ff, 1).T
+        a[FREE_V] = np.linalg.solve(M_ff, self._u - b[FREE_V])
+        return a
+
+    # ------------------------------------------------------------ integration
+    def step(self) -> None:
+        """Advance one control tick (PWM periods start on their tick boundary)."""
+        if self.tick % self.pwm_ticks == 0:
+            self.thrusters.latch(self.t, self.commands.thruster_on_times)
+        self._hold_commands()
+        h = self.dt / self.substeps
+        t0 = self.t
+        q, v = self.q, self.v
+        for k in range(self.substeps):
+            t = t0 + k * h
+            self._update_contact_pairs(q)
+            a1 = self.acceleration(t, q, v)
+            v2 = v + 0.5 * h * a1
+            q2 = pin.integrate(self.model, q, 0.5 * h * v)
+            a2 = self.acceleration(t + 0.5 * h, q2, v2)
+            v3 = v + 0.5 * h * a2
+            q3 = pin.integrate(self.model, q, 0.5 * h * v2)
+            a3 = self.acceleration(t + 0.5 * h, q3, v3)
+            v4 = v + h * a3
+            q4 = pin.integrate(self.model, q, h * v3)
+            a4 = self.acceleration(t + h, q4, v4)
+            q = pin.integrate(self.model, q, h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4))
+            v = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        self.q, self.v = q, v
+        self.tick += 1
+
+    # ---------------------------------------------------------------- outputs
+    def truth(self) -> Truth:
+        """The true state and signals at the current tick."""
+        collected: list = []
+        t, q, v = self.t, self.q, self.v
+        self._update_contact_pairs(q)
+        a = self.acceleration(t, q, v, collected)
+        rm = self.rm
+        com = pin.centerOfMass(self.model, self.data, q)
+        return Truth(
+            t=t, q=q.copy(), v=v.copy(), joint_torques=self._u[6:].copy(),
+            com_w=com.copy(),
+            specific_force_b=a[0:3] + np.cross(v[3:6], v[0:3]),
+            angular_accel_b=a[3:6].copy(),
+            thruster_forces=self.thrusters.forces(t),
+            gimbal_angles=q[rm.vscmg_gimbal_q].copy(), gimbal_rates=v[rm.vscmg_gimbal_v].copy(),
+            wheel_angles=q[rm.vscmg_wheel_q].copy(), wheel_speeds=v[rm.vscmg_wheel_v].copy(),
+            contact=_resultant(collected))
+
+    def momentum(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Linear momentum, angular momentum about the CoM (world axes), CoM position."""
+        hg = pin.computeCentroidalMomentum(self.model, self.data, self.q, self.v)
+        return hg.linear.copy(), hg.angular.copy(), self.data.com[0].copy()
+
+    def kinetic_energy(self) -> float:
+        return float(pin.computeKineticEnergy(self.model, self.data, self.q, self.v))
+
+
+def _resultant(collected: list[tuple[str, np.ndarray, np.ndarray]]) -> ExternalWrench:
+    """Total external force; body = the one taking the largest share, point = its force centroid.
+
+    For parallel forces on one body (a link flat on a plane) the force-weighted
+    centroid is the torque-free application point of the resultant.
+    """
+    if not collected:
+        return ExternalWrench("none", np.zeros(3), np.zeros(3))
+    total = np.sum([f for _, _, f in collected], axis=0)
+    per_body: dict[str, float] = {}
+    for body, _, f in collected:
+        per_body[body] = per_body.get(body, 0.0) + float(np.linalg.norm(f))
+    body = max(per_body, key=per_body.get)
+    if per_body[body] == 0.0:
+        return ExternalWrench("none", np.zeros(3), np.zeros(3))
+    w = np.array([np.linalg.norm(f) for b, _, f in collected if b == body])
+    pts = np.array([p for b, p, _ in collected if b == body])
+    return ExternalWrench(body, total, (w[:, None] * pts).sum(axis=0) / w.sum())

@@ -1,0 +1,420 @@
+"""Typed configuration of the robot, actuators, sensors, plant and scenarios.
+
+Each ``*Config.from_fields`` reads one section of a parameter file through
+:class:`sim_bridge.config.Fields`, validates every value (names, sizes,
+ranges) and returns a frozen dataclass. ``load_*`` read the file itself.
+Frames and units are given in the YAML files' comments.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sim_bridge.config import CONFIG_DIR, ConfigError, Fields, load_section
+
+N_JOINTS = 7
+JOINT_NAMES = tuple(f"joint_{i}" for i in range(1, N_JOINTS + 1))
+LINK_NAMES = tuple(f"link_{i}" for i in range(1, N_JOINTS + 1))
+BODY_NAMES = ("base",) + LINK_NAMES
+
+
+# --------------------------------------------------------------------- shapes
+@dataclass(frozen=True)
+class Shape:
+    """Contact geometry of one body, in that body's frame.
+
+    ``capsule``: segment ``p0``-``p1`` with ``radius``; ``sphere``: ``center``,
+    ``radius``; ``box``: ``center``, ``half_extents`` (axis-aligned in the body frame).
+    """
+
+    type: str
+    radius: float = 0.0
+    p0: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    p1: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    center: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    half_extents: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    @staticmethod
+    def from_fields(f: Fields) -> "Shape":
+        kind = f.text("type", choices=("capsule", "sphere", "box"))
+        if kind == "capsule":
+            shape = Shape(kind, radius=f.number("radius", gt=0), p0=f.vector("p0", 3),
+                          p1=f.vector("p1", 3))
+        elif kind == "sphere":
+            shape = Shape(kind, radius=f.number("radius", gt=0), center=f.vector("center", 3))
+        else:
+            shape = Shape(kind, center=f.vector("center", 3),
+                          half_extents=f.vector("half_extents", 3, gt=0))
+        f.done()
+        return shape
+
+
+# ---------------------------------------------------------------------- robot
+@dataclass(frozen=True)
+class LinkConfig:
+    """One arm link (Table 1) and the joint that moves it."""
+
+    name: str
+    length: float           # [m] joint i to joint i+1, along link_i's +z
+    mass: float             # [kg]
+    inertia: np.ndarray     # [kg m^2] principal, about the CoM, link axes
+    com: np.ndarray         # [m] in link_i
+    joint_axis: np.ndarray  # unit, in link_i
+    shape: Shape
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    base_mass: float
+    base_inertia: np.ndarray     # [kg m^2] principal about the base CoM, base axes
+    base_shape: Shape
+    mount_position: np.ndarray   # [m] joint 1 in base
+    links: tuple[LinkConfig, ...]
+    ee_offset: np.ndarray        # [m] frame ee in link_7
+
+    @property
+    def shapes(self) -> dict[str, Shape]:
+        """Contact shape of every body, keyed by frame name (``base``, ``link_i``)."""
+        return {"base": self.base_shape, **{lk.name: lk.shape for lk in self.links}}
+
+    @staticmethod
+    def from_fields(f: Fields) -> "RobotConfig":
+        base = f.sub("base")
+        base_mass = base.number("mass", gt=0)
+        base_inertia = base.vector("inertia", 3, gt=0)
+        base_shape = Shape.from_fields(base.sub("shape"))
+        base.done()
+        arm = f.sub("arm")
+        mount = arm.vector("mount_position", 3)
+        entries = arm.subs("links")
+        if tuple(entries) != LINK_NAMES:
+            raise arm.error("links", f"must list exactly {', '.join(LINK_NAMES)} in order, "
+                                     f"got {', '.join(entries) or 'nothing'}")
+        links = []
+        for name, lf in entries.items():
+            length = lf.number("length", ge=0)
+            radius = lf.number("radius", gt=0)
+            links.append(LinkConfig(
+                name=name, length=length, mass=lf.number("mass", gt=0),
+                inertia=lf.vector("inertia", 3, gt=0), com=lf.vector("com", 3),
+                joint_axis=lf.vector("joint_axis", 3, unit=True),
+                shape=(Shape("capsule", radius=radius, p0=np.zeros(3),
+                             p1=np.array([0.0, 0.0, length]))
+                       if length > 0 else Shape("sphere", radius=radius, center=np.zeros(3)))))
+            lf.done()
+        ee = arm.vector("ee_offset", 3)
+        arm.done()
+        f.done()
+        return RobotConfig(base_mass, base_inertia, base_shape, mount, tuple(links), ee)
+
+
+# ------------------------------------------------------------------ actuators
+@dataclass(frozen=True)
+class ThrusterConfig:
+    f_max: float          # [N]
+    pwm_period: float     # [s]
+    valve_delay: float    # [s]
+    tau_rise: float       # [s]
+    tau_fall: float       # [s]
+    min_on_time: float    # [s] dead-zone
+    names: tuple[str, ...]
+    positions: np.ndarray   # (12, 3) [m] in base
+    directions: np.ndarray  # (12, 3) unit force directions in base
+
+    @staticmethod
+    def from_fields(f: Fields) -> "ThrusterConfig":
+        period = f.number("pwm_period", gt=0)
+        units = f.subs("units")
+        if not units:
+            raise f.error("units", "must declare at least one thruster")
+        pos, dirs = [], []
+        for uf in units.values():
+            pos.append(uf.vector("position", 3))
+            dirs.append(uf.vector("direction", 3, unit=True))
+            uf.done()
+        cfg = ThrusterConfig(
+            f_max=f.number("f_max", gt=0), pwm_period=period,
+            valve_delay=f.number("valve_delay", ge=0, lt=period),
+            tau_rise=f.number("tau_rise", gt=0), tau_fall=f.number("tau_fall", gt=0),
+            min_on_time=f.number("min_on_time", ge=0, lt=period),
+            names=tuple(units), positions=np.array(pos), directions=np.array(dirs))
+        f.done()
+        return cfg
+
+
+@dataclass(frozen=True)
+class VscmgConfig:
+    """4 VSCMGs in a pyramid (Eq. 64-71); unit i's frame {s, t, g} in base at zero gimbal angle."""
+
+    count: int
+    skew_angle: float            # [rad] angle between gimbal axis and base +z
+    mount_radius: float          # [m]
+    I_w: np.ndarray              # [kg m^2] wheel only: (I_ws, I_wt, I_wg)
+    I_c: np.ndarray              # [kg m^2] gimbal + wheel: (I_cs, I_ct, I_cg)
+    nominal_wheel_speed: float   # [rad/s]
+    gimbal_servo_time_constant: float  # [s]
+    max_gimbal_rate: float       # [rad/s]
+    max_wheel_acceleration: float  # [rad/s^2]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(f"vscmg_{i}" for i in range(1, self.count + 1))
+
+    def axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Unit vectors (U_s, U_t, U_g) as (count, 3) rows in base, at zero gimbal angle.
+
+        Unit i sits at azimuth 2 pi i / count; g_i is tilted by the skew angle
+        from +z toward that azimuth; s_i is horizontal and tangential; t = g x s
+        so that {s, t, g} is right-handed (g = s x t).
+        """
+        az = 2.0 * np.pi * np.arange(self.count) / self.count
+        b = self.skew_angle
+        U_g = np.stack([np.sin(b) * np.cos(az), np.sin(b) * np.sin(az),
+                        np.full_like(az, np.cos(b))], axis=1)
+        U_s = np.stack([-np.sin(az), np.cos(az), np.zeros_like(az)], axis=1)
+        U_t = np.cross(U_g, U_s)
+        return U_s, U_t, U_g
+
+    def positions(self) -> np.ndarray:
+        az = 2.0 * np.pi * np.arange(self.count) / self.count
+        r = self.mount_radius
+        return np.stack([r * np.cos(az), r * np.sin(az), np.zeros_like(az)], axis=1)
+
+    @staticmethod
+    def from_fields(f: Fields) -> "VscmgConfig":
+        I_w = f.vector("wheel_inertia", 3, gt=0)
+        I_c = f.vector("gimbal_wheel_inertia", 3, gt=0)
+        if np.any(I_c <= I_w):
+            raise f.error("gimbal_wheel_inertia", "each gimbal+wheel inertia must exceed the "
+                          f"wheel's own (wheel_inertia {list(I_w)}), got {list(I_c)}")
+        if abs(I_w[1] - I_w[2]) > 1e-12:
+            raise f.error("wheel_inertia", "the wheel must be axisymmetric (I_wt = I_wg) for "
+                          f"Eq. 64-66 to hold, got {list(I_w)}")
+        cfg = VscmgConfig(
+            count=f.integer("count", ge=3),
+            skew_angle=np.deg2rad(f.number("skew_angle_deg", gt=0, lt=90)),
+            mount_radius=f.number("mount_radius", ge=0), I_w=I_w, I_c=I_c,
+            nominal_wheel_speed=f.number("nominal_wheel_speed"),
+            gimbal_servo_time_constant=f.number("gimbal_servo_time_constant", gt=0),
+            max_gimbal_rate=f.number("max_gimbal_rate", gt=0),
+            max_wheel_acceleration=f.number("max_wheel_acceleration", gt=0))
+        f.done()
+        return cfg
+
+
+@dataclass(frozen=True)
+class ActuatorsConfig:
+    thrusters: ThrusterConfig
+    vscmg: VscmgConfig
+
+    @staticmethod
+    def from_fields(f: Fields) -> "ActuatorsConfig":
+        cfg = ActuatorsConfig(ThrusterConfig.from_fields(f.sub("thrusters")),
+                              VscmgConfig.from_fields(f.sub("vscmg")))
+        f.done()
+        return cfg
+
+
+# ---------------------------------------------------------------------- plant
+@dataclass(frozen=True)
+class PlantConfig:
+    control_rate: float       # [Hz]
+    integration_rate: float   # [Hz]
+    mode: str                 # lockstep | realtime
+    realtime_factor: float
+    lockstep_timeout: float   # [s wall]
+    startup_timeout: float    # [s wall]
+    exit_at_end: bool
+
+    @property
+    def substeps(self) -> int:
+        return round(self.integration_rate / self.control_rate)
+
+    @staticmethod
+    def from_fields(f: Fields) -> "PlantConfig":
+        cfg = PlantConfig(
+            control_rate=f.number("control_rate", gt=0),
+            integration_rate=f.number("integration_rate", gt=0),
+            mode=f.text("mode", choices=("lockstep", "realtime")),
+            realtime_factor=f.number("realtime_factor", gt=0),
+            lockstep_timeout=f.number("lockstep_timeout", gt=0),
+            startup_timeout=f.number("startup_timeout", gt=0),
+            exit_at_end=f.flag("exit_at_end"))
+        ratio = cfg.integration_rate / cfg.control_rate
+        if ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
+            raise f.error("integration_rate", "must be a whole multiple of control_rate "
+                          f"({cfg.control_rate:g} Hz), got {cfg.integration_rate:g}")
+        if abs(1e9 / cfg.control_rate - round(1e9 / cfg.control_rate)) > 1e-6:
+            raise f.error("control_rate", "the tick 1/control_rate must be a whole number of "
+                          f"nanoseconds, got {cfg.control_rate:g} Hz")
+        f.done()
+        return cfg
+
+
+# -------------------------------------------------------------------- sensors
+@dataclass(frozen=True)
+class SensorsConfig:
+    """Table 3 noise model (values converted to SI in ``config/sensors.yaml``)."""
+
+    seed_offset: int
+    rate: float
+    gyro: dict[str, float]
+    accelerometer: dict[str, float]
+    star_tracker: dict[str, float]
+    camera: dict[str, float]
+    encoders: dict[str, float]
+    joint_velocity: dict[str, float]
+    joint_torque: dict[str, float]
+    tachometers: dict[str, float]
+
+    @staticmethod
+    def from_fields(f: Fields) -> "SensorsConfig":
+        def group(name: str, keys: tuple[str, ...], positive: tuple[str, ...] = ()) -> dict:
+            g = f.sub(name)
+            out = {k: g.number(k, gt=0 if k in positive else None, ge=None if k in positive else 0)
+                   for k in keys}
+            g.done()
+            return out
+
+        imu = ("sigma_noise", "sigma_bias", "bias_initial")
+        vision = ("rate", "sigma", "correlation_time")
+        cfg = SensorsConfig(
+            seed_offset=f.integer("seed_offset", ge=0), rate=f.number("rate", gt=0),
+            gyro=group("gyro", imu), accelerometer=group("accelerometer", imu),
+            star_tracker=group("star_tracker", vision, positive=("rate", "correlation_time")),
+            camera=group("camera", vision, positive=("rate", "correlation_time")),
+            encoders=group("encoders", ("sigma",)),
+            joint_velocity=group("joint_velocity", ("sigma",)),
+            joint_torque=group("joint_torque", ("sigma",)),
+            tachometers=group("tachometers", ("sigma_gimbal_angle", "sigma_gimbal_rate",
+                                              "sigma_wheel_speed")))
+        f.done()
+        return cfg
+
+
+# ------------------------------------------------------------------ scenarios
+@dataclass(frozen=True)
+class Obstacle:
+    """A fixed obstacle in world: ``plane`` (solid on the side opposite ``normal``) or ``sphere``.
+
+    The contact normal force is k*delta + d*delta_dot, never pulling (Sect. VI.A).
+    """
+
+    name: str
+    type: str
+    stiffness: float   # [N/m]
+    damping: float     # [N s/m]
+    point: np.ndarray = field(default_factory=lambda: np.zeros(3))   # plane: a point on it
+    normal: np.ndarray = field(default_factory=lambda: np.zeros(3))  # plane: unit, out of the solid
+    center: np.ndarray = field(default_factory=lambda: np.zeros(3))  # sphere
+    radius: float = 0.0                                              # sphere
+
+
+@dataclass(frozen=True)
+class ScriptedForce:
+    """A force applied at a fixed point of a body during [start, start + duration)."""
+
+    name: str
+    body: str            # base or link_i
+    point: np.ndarray    # [m] in the body's frame
+    force: np.ndarray    # [N] in world
+    start: float         # [s]
+    duration: float      # [s]
+
+
+@dataclass(frozen=True)
+class InitialState:
+    base_position: np.ndarray          # [m] base CoM in world
+    base_orientation: np.ndarray       # unit quaternion R_tb, (x, y, z, w)
+    base_linear_velocity: np.ndarray   # [m/s] v_b in base
+    base_angular_velocity: np.ndarray  # [rad/s] omega_b in base
+    joint_positions: np.ndarray        # [rad]
+    joint_velocities: np.ndarray       # [rad/s]
+    gimbal_angles: np.ndarray          # [rad]
+    wheel_speeds: np.ndarray | None    # [rad/s]; None = nominal
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    name: str
+    description: str
+    duration: float        # [s] simulated
+    seed: int
+    open_loop: bool        # plant expects no actuator commands
+    initial: InitialState
+    obstacles: tuple[Obstacle, ...]
+    forces: tuple[ScriptedForce, ...]
+
+    @staticmethod
+    def from_fields(f: Fields) -> "ScenarioConfig":
+        ini = f.sub("initial_state")
+        quat = ini.vector("base_orientation", 4, default=[0.0, 0.0, 0.0, 1.0])
+        if abs(np.linalg.norm(quat) - 1.0) > 1e-6:
+            raise ini.error("base_orientation", f"must be a unit quaternion (x, y, z, w), "
+                            f"norm {np.linalg.norm(quat):.6f}")
+        initial = InitialState(
+            base_position=ini.vector("base_position", 3, default=[0.0, 0.0, 0.0]),
+            base_orientation=quat,
+            base_linear_velocity=ini.vector("base_linear_velocity", 3, default=[0.0] * 3),
+            base_angular_velocity=ini.vector("base_angular_velocity", 3, default=[0.0] * 3),
+            joint_positions=ini.vector("joint_positions", N_JOINTS),
+            joint_velocities=ini.vector("joint_velocities", N_JOINTS, default=[0.0] * N_JOINTS),
+            gimbal_angles=ini.vector("gimbal_angles", 4, default=[0.0] * 4),
+            wheel_speeds=(ini.vector("wheel_speeds", 4) if ini.has("wheel_speeds") else None))
+        ini.done()
+
+        obstacles = []
+        if f.has("obstacles"):
+            for name, of in f.subs("obstacles").items():
+                kind = of.text("type", choices=("plane", "sphere"))
+                common = dict(name=name, type=kind, stiffness=of.number("stiffness", gt=0),
+                              damping=of.number("damping", ge=0))
+                if kind == "plane":
+                    obstacles.append(Obstacle(**common, point=of.vector("point", 3),
+                                              normal=of.vector("normal", 3, unit=True)))
+                else:
+                    obstacles.append(Obstacle(**common, center=of.vector("center", 3),
+                                              radius=of.number("radius", gt=0)))
+                of.done()
+        forces = []
+        if f.has("external_forces"):
+            for name, ff in f.subs("external_forces").items():
+                forces.append(ScriptedForce(
+                    name=name, body=ff.text("link", choices=BODY_NAMES),
+                    point=ff.vector("point", 3), force=ff.vector("force", 3),
+                    start=ff.number("start", ge=0), duration=ff.number("duration", gt=0)))
+                ff.done()
+        cfg = ScenarioConfig(
+            name=f.text("name"), description=f.text("description", default=""),
+            duration=f.number("duration", gt=0), seed=f.integer("seed", ge=0),
+            open_loop=f.flag("open_loop", default=False), initial=initial,
+            obstacles=tuple(obstacles), forces=tuple(forces))
+        f.done()
+        return cfg
+
+
+# ----------------------------------------------------------------- file level
+def load_robot(path: str | Path = CONFIG_DIR / "robot.yaml") -> RobotConfig:
+    return RobotConfig.from_fields(load_section(path, "robot"))
+
+
+def load_actuators(path: str | Path = CONFIG_DIR / "actuators.yaml") -> ActuatorsConfig:
+    return ActuatorsConfig.from_fields(load_section(path, "actuators"))
+
+
+def load_sensors(path: str | Path = CONFIG_DIR / "sensors.yaml") -> SensorsConfig:
+    return SensorsConfig.from_fields(load_section(path, "sensors"))
+
+
+def load_plant(path: str | Path = CONFIG_DIR / "plant.yaml") -> PlantConfig:
+    return PlantConfig.from_fields(load_section(path, "plant"))
+
+
+def load_scenario(path: str | Path) -> ScenarioConfig:
+    return ScenarioConfig.from_fields(load_section(path, "scenario"))
+
+__all__ = ["ConfigError", "RobotConfig", "ActuatorsConfig", "SensorsConfig", "PlantConfig",
+           "ScenarioConfig", "load_robot", "load_actuators", "load_sensors", "load_plant",
+           "load_scenario", "JOINT_NAMES", "LINK_NAMES", "BODY_NAMES"]

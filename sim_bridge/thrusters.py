@@ -1,0 +1,72 @@
+"""Thruster cluster with PWM, valve delay, dead-zone and first-order rise/fall (Table 2).
+
+Each PWM period (50 ms) starts on a tick boundary and latches the commanded
+on-time t_on of every thruster. A pulse shorter than ``min_on_time`` is not
+fired (dead-zone); a longer one opens the valve at ``period start + delay``
+and closes it ``t_on`` later. The force follows the valve with first-order
+dynamics, time constant ``tau_rise`` while open and ``tau_fall`` while closed::
+
+    f(t) = f_target + (f(t0) - f_target) exp(-(t - t0) / tau)
+
+evaluated in closed form, so it is exact at any time the integrator asks for.
+Forces act on the spacecraft at the thrusters' positions, along their
+directions, in ``base``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from sim_bridge.schema import ThrusterConfig
+
+
+class ThrusterCluster:
+    """State of the 12 valves and thrust levels; time in seconds since the run start."""
+
+    def __init__(self, cfg: ThrusterConfig):
+        self.cfg = cfg
+        n = len(cfg.names)
+        self._t0 = np.zeros(n)          # start of the current exponential segment [s]
+        self._f0 = np.zeros(n)          # force at _t0 [N]
+        self._open = np.zeros(n, bool)  # valve state of the current segment
+        self._events: list[tuple[float, int, bool]] = []   # (time, thruster, opens), sorted
+        # Wrench map: force and torque about the base origin (the spacecraft CoM), in base.
+        self.force_map = cfg.directions.T                                   # (3, n)
+        self.torque_map = np.cross(cfg.positions, cfg.directions).T         # (3, n)
+
+    def latch(self, t_period: float, on_times: np.ndarray) -> None:
+        """Start a PWM period at ``t_period`` with the commanded on-times [s] (clipped to the period)."""
+        cfg = self.cfg
+        on = np.clip(np.nan_to_num(np.asarray(on_times, float)), 0.0, cfg.pwm_period)
+        on[on < cfg.min_on_time] = 0.0            # dead-zone: no pulse
+        opens = t_period + cfg.valve_delay
+        for i in np.flatnonzero(on > 0.0):
+            self._events.append((opens, int(i), True))
+            self._events.append((opens + on[i], int(i), False))
+        self._events.sort()
+
+    def _advance(self, t: float) -> None:
+        while self._events and self._events[0][0] <= t:
+            te, i, opens = self._events.pop(0)
+            self._f0[i] = self._force_at(te, i)
+            self._t0[i] = te
+            self._open[i] = opens
+        # A closed valve's thrust below 1 uN is zero: exp(-t/tau_fall) no longer matters.
+        decayed = ~self._open & (self._f0 * np.exp(-(t - self._t0) / self.cfg.tau_fall) < 1e-6)
+        self._f0[decayed] = 0.0
+
+    def _force_at(self, t: float, i: int | slice) -> np.ndarray:
+        target = np.where(self._open[i], self.cfg.f_max, 0.0)
+        tau = np.where(self._open[i], self.cfg.tau_rise, self.cfg.tau_fall)
+        return target + (self._f0[i] - target) * np.exp(-(t - self._t0[i]) / tau)
+
+    def forces(self, t: float) -> np.ndarray:
+        """Thrust of each thruster [N] at time ``t`` (non-decreasing between calls)."""
+        self._advance(t)
+        if not self._open.any() and not self._f0.any():
+            return np.zeros_like(self._f0)        # all valves shut and the thrust decayed
+        return self._force_at(t, slice(None))
+
+    def wrench(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Total force and torque about the base origin, in base, at time ``t``."""
+        f = self.forces(t)
+        return self.force_map @ f, self.torque_map @ f

@@ -1,0 +1,61 @@
+"""Every entry point keeps DDS on loopback: ROS_AUTOMATIC_DISCOVERY_RANGE is set before rclpy.init."""
+from __future__ import annotations
+
+import importlib
+import tomllib
+from pathlib import Path
+
+import pytest
+import rclpy
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPTS = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
+NODE_SCRIPTS = {name: target for name, target in SCRIPTS.items() if target.startswith("nodes.")}
+
+
+class _Stop(Exception):
+    pass
+
+
+@pytest.mark.parametrize("script", sorted(NODE_SCRIPTS))
+def test_node_entry_point_sets_localhost_before_init(script, monkeypatch):
+    module_name, func = NODE_SCRIPTS[script].split(":")
+    main = getattr(importlib.import_module(module_name), func)
+    monkeypatch.delenv("ROS_AUTOMATIC_DISCOVERY_RANGE", raising=False)
+    seen = {}
+
+    def fake_init(*args, **kwargs):
+        import os
+        seen["range"] = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
+        raise _Stop
+
+    monkeypatch.setattr(rclpy, "init", fake_init)
+    with pytest.raises(_Stop):
+        main([])
+    assert seen["range"] == "LOCALHOST"
+
+
+def test_an_explicit_choice_is_respected(monkeypatch):
+    from nodes.runtime import ensure_localhost_discovery
+    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
+    ensure_localhost_discovery(env)
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
+    env = {}
+    ensure_localhost_discovery(env)
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+
+
+def test_launcher_gives_children_localhost(monkeypatch):
+    from tools import launch
+    monkeypatch.delenv("ROS_AUTOMATIC_DISCOVERY_RANGE", raising=False)
+    captured = {}
+
+    def fake_start(spec, opts, env, out):
+        captured[spec.name] = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
+        raise _Stop
+
+    monkeypatch.setattr(launch, "start", fake_start)
+    with pytest.raises(_Stop):
+        launch.launch(launch.LaunchOptions(
+            scenario=REPO / "config" / "scenarios" / "plant_free_drift.yaml"))
+    assert set(captured.values()) == {"LOCALHOST"}

@@ -1,0 +1,28 @@
+"""The node graph: which nodes a run starts, with which parameter files.
+
+One place for the wiring (Drake's DiagramBuilder plays this role there): the
+launcher starts every entry here as its own process, with
+``--ros-args --params-file`` for each file (config-relative) plus the
+scenario's file. Topic wiring needs nothing here: names come from the
+catalog in ``msgs_py.topics``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    name: str                   # ROS node name, also the log prefix
+    script: str                 # console entry point
+    params: tuple[str, ...]     # parameter files in config/
+    sim_time: bool = True       # runs on /clock (all but the plant, which publishes it)
+
+
+GRAPH: tuple[NodeSpec, ...] = (
+    NodeSpec("plant", "freeflyer-plant", ("plant.yaml", "robot.yaml", "actuators.yaml"),
+             sim_time=False),
+)
+
+#: The node whose clean exit ends a run (it stops at the scenario's end time).
+TIMEKEEPER = "plant"

@@ -1,0 +1,165 @@
+"""``freeflyer launch SCENARIO.yaml``: start the graph, one process per node.
+
+Every node of :data:`tools.graph.GRAPH` is started as its own process with its
+parameter files and the scenario (``--ros-args --params-file``). Their output
+is printed line by line with a ``[node]`` prefix. The run ends when the plant
+reaches the scenario's end time (it exits 0), on Ctrl-C / SIGTERM, or when a
+node dies; then every node is stopped (SIGINT, then SIGTERM, then SIGKILL
+after grace periods) and a summary is printed. Exit code 0 only if the plant
+finished the scenario and every node stopped cleanly; 1 if a node died or
+failed to stop; 130 if interrupted.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from nodes.runtime import ensure_localhost_discovery
+from sim_bridge.config import CONFIG_DIR
+from sim_bridge.schema import (load_actuators, load_plant, load_robot, load_scenario,
+                               load_sensors)
+from tools.graph import GRAPH, TIMEKEEPER, NodeSpec
+
+STOP_GRACE = 5.0   # [s] per escalation step (SIGINT -> SIGTERM -> SIGKILL)
+CLEAN_STOP_CODES = (-signal.SIGINT, 130, -signal.SIGTERM)   # a node we stopped, stopping
+
+
+@dataclass
+class Running:
+    spec: NodeSpec
+    proc: subprocess.Popen
+    reader: threading.Thread
+    returncode: int | None = None
+    stopped_by_us: bool = False
+
+
+@dataclass
+class LaunchOptions:
+    scenario: Path
+    realtime: bool = False
+    rate: float = 1.0
+    config_dir: Path = CONFIG_DIR
+    extra_args: dict[str, list[str]] = field(default_factory=dict)   # node -> extra ros args
+
+
+def validate_files(opts: LaunchOptions) -> None:
+    """Fail before starting anything if a parameter file is bad (message names file and field)."""
+    load_scenario(opts.scenario)
+    cfg = opts.config_dir
+    load_robot(cfg / "robot.yaml")
+    load_actuators(cfg / "actuators.yaml")
+    load_sensors(cfg / "sensors.yaml")
+    load_plant(cfg / "plant.yaml")
+
+
+def command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
+    args = [spec.script, "--ros-args"]
+    for name in spec.params:
+        args += ["--params-file", str(opts.config_dir / name)]
+    args += ["--params-file", str(opts.scenario)]
+    if spec.sim_time:
+        args += ["-p", "use_sim_time:=true"]
+    if spec.name == TIMEKEEPER and opts.realtime:
+        args += ["-p", "plant.mode:=realtime", "-p", f"plant.realtime_factor:={opts.rate}"]
+    return args + opts.extra_args.get(spec.name, [])
+
+
+def _pump(prefix: str, stream, out) -> None:
+    for line in iter(stream.readline, ""):
+        out.write(f"[{prefix}] {line}")
+        out.flush()
+    stream.close()
+
+
+def start(spec: NodeSpec, opts: LaunchOptions, env: dict, out) -> Running:
+    bindir = Path(sys.executable).parent
+    cmd = command(spec, opts)
+    script = bindir / cmd[0]
+    cmd[0] = str(script) if script.exists() else cmd[0]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env, start_new_session=True, bufsize=1)
+    reader = threading.Thread(target=_pump, args=(spec.name, proc.stdout, out), daemon=True)
+    reader.start()
+    return Running(spec, proc, reader)
+
+
+def stop_all(running: list[Running]) -> None:
+    """SIGINT every live node, then escalate to SIGTERM and SIGKILL after grace periods."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        live = [r for r in running if r.proc.poll() is None]
+        if not live:
+            break
+        for r in live:
+            r.stopped_by_us = True
+            try:
+                os.killpg(r.proc.pid, sig)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + STOP_GRACE
+        while time.monotonic() < deadline and any(r.proc.poll() is None for r in live):
+            time.sleep(0.05)
+    for r in running:
+        r.returncode = r.proc.wait()
+        r.reader.join(timeout=2.0)
+
+
+def launch(opts: LaunchOptions, out=sys.stdout) -> int:
+    validate_files(opts)
+    env = dict(os.environ)
+    ensure_localhost_discovery(env)
+    out.write(f"[launch] scenario {opts.scenario} | nodes: "
+              f"{', '.join(s.name for s in GRAPH)} | ROS_DOMAIN_ID="
+              f"{env.get('ROS_DOMAIN_ID', '0')} | discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}\n")
+    interrupted = []
+
+    def on_signal(signum, _frame):
+        interrupted.append(signum)
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    t0 = time.monotonic()
+    running: list[Running] = []
+    died: list[Running] = []
+    try:
+        for spec in GRAPH:
+            running.append(start(spec, opts, env, out))
+        while not interrupted:
+            ended = [r for r in running if r.proc.poll() is not None]
+            keeper_done = any(r.spec.name == TIMEKEEPER and r.proc.returncode == 0 for r in ended)
+            died = [r for r in ended if not (r.spec.name == TIMEKEEPER and r.proc.returncode == 0)]
+            if keeper_done or died:
+                break
+            time.sleep(0.05)
+    finally:
+        stop_all(running)
+        for s, handler in old.items():
+            signal.signal(s, handler)
+    wall = time.monotonic() - t0
+    return _summary(running, died, interrupted, wall, out)
+
+
+def _summary(running: list[Running], died: list[Running], interrupted: list, wall: float,
+             out) -> int:
+    out.write(f"[launch] run ended after {wall:.1f} s wall"
+              f"{' (interrupted)' if interrupted else ''}\n")
+    failed = False
+    for r in running:
+        if r in died:
+            status, failed = f"DIED with exit code {r.returncode} before the scenario ended", True
+        elif r.returncode == 0:
+            status = "ok"
+        elif r.stopped_by_us and r.returncode in CLEAN_STOP_CODES:
+            status = f"stopped ({r.returncode})"
+        else:
+            status, failed = f"exit code {r.returncode} when stopped", True
+        out.write(f"[launch]   {r.spec.name:<14} {status}\n")
+    if died:
+        out.write(f"[launch] FAILED: {', '.join(r.spec.name for r in died)} died\n")
+    if failed:
+        return 1
+    return 130 if interrupted else 0
