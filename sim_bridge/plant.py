@@ -34,6 +34,8 @@ FREE_V = slice(0, 6 + N_JOINTS)   # base twist and arm joints: integrated by the
 #: Broad-phase margin [m]: a body-obstacle pair is checked during a substep when their
 #: bounding spheres are closer than this at its start (a point at 10 m/s moves 1 cm per ms).
 CONTACT_MARGIN = 0.02
+#: [s] Tick times are sums of floats: scripted windows [start, end) are compared with this slack.
+TIME_EPS = 1e-9
 
 
 @dataclass
@@ -153,7 +155,7 @@ class PlantSim:
                 if collect is not None:
                     collect.append((c.body, p_local, force_w))
         for sf in self.scenario.forces:
-            if sf.start <= t < sf.start + sf.duration:
+            if sf.start - TIME_EPS <= t < sf.start + sf.duration - TIME_EPS:
                 self._add_point_force(joints[sf.body], sf.point, sf.force)
                 if collect is not None:
                     collect.append((sf.body, sf.point, sf.force))
