@@ -1,6 +1,7 @@
 """The topic catalog is the ICD's, and the only place a topic name is spelt."""
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -11,7 +12,8 @@ from msgs_py import convert
 from msgs_py.topics import CATALOG, CLOCK_QOS, CONTROL_MODE, LATCHED_QOS
 
 REPO = Path(__file__).resolve().parents[1]
-ICD = REPO.parent / "shared" / "design" / "ICD.md"
+# The ICD lives in the shared design folder beside the repository (as in CI).
+ICD = Path(os.environ.get("FREEFLYER_ICD", REPO.parent / "shared" / "design" / "ICD.md"))
 
 
 def icd_topics() -> dict[str, str]:
@@ -21,6 +23,7 @@ def icd_topics() -> dict[str, str]:
     return dict(rows)
 
 
+@pytest.mark.skipif(not ICD.exists(), reason=f"no ICD at {ICD} (set FREEFLYER_ICD)")
 def test_public_topics_are_exactly_the_icd():
     public = {t.name: t.type_name.replace("/msg/", "/") for t in CATALOG.values() if t.public}
     assert public == icd_topics()
