@@ -1,0 +1,1 @@
+"""Flight-software algorithms: pure numpy/Pinocchio, no rclpy (nodes bind them to topics)."""
