@@ -8,11 +8,11 @@
       gyro:                         # Eq. 74
         sigma_noise: 3.16e-7        # [rad/s^(1/2)]  sigma_omega = 0.316 urad/s^(1/2)
         sigma_bias: 3.162e-10       # [rad/s^(3/2)]  sigma_b_omega = 3.162e-4 urad/s^(3/2)
-        bias_initial: 4.7222e-7     # [rad/s]        b_omega,0 = 0.0017 rad/h (per axis)
+        bias_initial: [4.7222e-7, -4.7222e-7, 4.7222e-7]   # [rad/s] b_omega,0 = 0.0017 rad/h on each axis (signs ours)
       accelerometer:                # Eq. 74 applied to the accelerometer
         sigma_noise: 9.81e-5        # [m/s^(3/2)]
         sigma_bias: 6.0e-5          # [m/s^(5/2)]
-        bias_initial: 0.003         # [m/s^2] (per axis)
+        bias_initial: [0.003, 0.003, -0.003]   # [m/s^2] b_a,0 on each axis (signs ours)
       star_tracker:                 # Eq. 77 on the Euler angles
         rate: 3.0                   # [Hz]
         sigma: 1.04e-4              # [rad]

@@ -260,8 +260,8 @@ class SensorsConfig:
 
     seed_offset: int
     rate: float
-    gyro: dict[str, float]
-    accelerometer: dict[str, float]
+    gyro: dict            # sigma_noise [rad/s^(1/2)], sigma_bias [rad/s^(3/2)], bias_initial (3,)
+    accelerometer: dict   # sigma_noise [m/s^(3/2)], sigma_bias [m/s^(5/2)], bias_initial (3,)
     star_tracker: dict[str, float]
     camera: dict[str, float]
     encoders: dict[str, float]
@@ -278,11 +278,18 @@ class SensorsConfig:
             g.done()
             return out
 
-        imu = ("sigma_noise", "sigma_bias", "bias_initial")
+        def imu(name: str) -> dict:
+            g = f.sub(name)
+            out = {"sigma_noise": g.number("sigma_noise", ge=0),
+                   "sigma_bias": g.number("sigma_bias", ge=0),
+                   "bias_initial": g.vector("bias_initial", 3)}
+            g.done()
+            return out
+
         vision = ("rate", "sigma", "correlation_time")
         cfg = SensorsConfig(
             seed_offset=f.integer("seed_offset", ge=0), rate=f.number("rate", gt=0),
-            gyro=group("gyro", imu), accelerometer=group("accelerometer", imu),
+            gyro=imu("gyro"), accelerometer=imu("accelerometer"),
             star_tracker=group("star_tracker", vision, positive=("rate", "correlation_time")),
             camera=group("camera", vision, positive=("rate", "correlation_time")),
             encoders=group("encoders", ("sigma",)),

@@ -28,7 +28,8 @@ def test_shipped_files_load_with_the_papers_values():
     assert np.allclose(act.vscmg.I_w, [0.042, 0.024, 0.024])
     assert np.allclose(act.vscmg.I_c, [0.093, 0.054, 0.054])
     sensors = load_sensors()
-    assert sensors.gyro["bias_initial"] == pytest.approx(0.0017 / 3600.0, rel=1e-4)  # Table 3
+    assert np.allclose(np.abs(sensors.gyro["bias_initial"]), 0.0017 / 3600.0, rtol=1e-4)  # Table 3
+    assert np.allclose(np.abs(sensors.accelerometer["bias_initial"]), 0.003)
     assert sensors.gyro["sigma_noise"] == pytest.approx(0.316e-6, rel=1e-2)
     assert sensors.encoders["sigma"] == 5e-5 and sensors.joint_torque["sigma"] == 0.2
     assert load_plant().substeps == 5
