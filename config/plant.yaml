@@ -1,5 +1,5 @@
 # Plant simulator node (freeflyer-plant): time model and integration.
-plant:
+/**:
   ros__parameters:
     plant:
       control_rate: 200.0           # [Hz] tick of /clock, /truth/* and the control path

@@ -27,7 +27,8 @@
         sigma: 1.0e-4               # [rad/s]
       joint_torque:
         sigma: 0.2                  # [Nm] uniform noise with this standard deviation
-      tachometers:                  # VSCMG gimbal angle, gimbal rate, wheel speed (ours)
+      tachometers:                  # VSCMG gimbal and wheel encoders and tachometers (ours)
         sigma_gimbal_angle: 1.0e-5  # [rad]
         sigma_gimbal_rate: 1.0e-4   # [rad/s]
+        sigma_wheel_angle: 1.0e-3   # [rad]
         sigma_wheel_speed: 1.0e-3   # [rad/s]

@@ -133,6 +133,15 @@ def accel_msg(ns: int, frame: str, linear: np.ndarray, angular: np.ndarray) -> A
 
 
 # -------------------------------------------------------------------- readers
+def odometry_arrays(msg: Odometry, topic: str) -> tuple[np.ndarray, ...]:
+    """(p_w, q_xyzw, v_b, omega_b) of an Odometry message (frames as in the ICD)."""
+    pose, twist = msg.pose.pose, msg.twist.twist
+    return (vector3_array(pose.position, f"{topic}.pose.position"),
+            quaternion_array(pose.orientation, f"{topic}.pose.orientation"),
+            vector3_array(twist.linear, f"{topic}.twist.linear"),
+            vector3_array(twist.angular, f"{topic}.twist.angular"))
+
+
 def joint_state_arrays(msg: JointState, names: Sequence[str], fields: Sequence[str],
                        topic: str) -> list[np.ndarray]:
     """The requested fields of a JointState as arrays in ``names`` order.

@@ -126,6 +126,10 @@ TRUTH_BASE_ACCEL = _t(
 TRUTH_THRUSTERS = _t("/truth/thrusters", JointState, "plant", TICK_RATE,
                      "thruster_i: effort = actual thrust [N] (after PWM, delay, rise/fall)",
                      public=False)
+SENSORS_VSCMG = _t(
+    "/sensors/vscmg", JointState, "sensors", TICK_RATE,
+    "VSCMG encoders and tachometers, as /truth/vscmg: gimbal_i: angle, rate; wheel_i: angle, "
+    "speed relative to the gimbal", public=False)
 ACTUATORS_THRUSTERS = _t(
     "/actuators/thrusters", JointState, "allocator", TICK_RATE,
     "thruster_i: effort = commanded valve on-time [s] in the PWM period starting at the "

@@ -44,6 +44,7 @@ class PlantNode(Node):
                             self.scenario, self.cfg)
         self.thruster_names = actuators.thrusters.names
         self.vscmg_names = actuators.vscmg.names
+        self.vscmg_encoders = actuators.vscmg.encoder_names
         self.ended = False      # scenario end reached
         self.finished = False   # tells the spin loop to return (ended and exit_at_end)
 
@@ -177,10 +178,8 @@ class PlantNode(Node):
         c = tr.contact
         pub[T.TRUTH_CONTACT.name].publish(wrench_msg(ns, c.body, c.force_w))
         pub[T.TRUTH_CONTACT_POINT.name].publish(point_msg(ns, c.body, c.point_body))
-        n = len(self.vscmg_names)
         pub[T.TRUTH_VSCMG.name].publish(joint_state_msg(
-            ns, [f"gimbal_{i}" for i in range(1, n + 1)] + [f"wheel_{i}" for i in range(1, n + 1)],
-            position=list(tr.gimbal_angles) + list(tr.wheel_angles),
+            ns, self.vscmg_encoders, position=list(tr.gimbal_angles) + list(tr.wheel_angles),
             velocity=list(tr.gimbal_rates) + list(tr.wheel_speeds)))
         pub[T.TRUTH_BASE_ACCEL.name].publish(
             accel_msg(ns, "base", tr.specific_force_b, tr.angular_accel_b))

@@ -104,3 +104,34 @@ class StampGuard:
             return False
         self.last_ns[key] = ns
         return True
+
+
+class TickSync:
+    """Gathers one tick's messages from several inputs and fires once the set is complete.
+
+    ``required(stamp_ns)`` names the inputs expected at that stamp (a 3 Hz
+    sensor is expected only on its ticks, :func:`sim_bridge.clock.due`), which
+    keeps a lockstep run deterministic whatever order DDS delivers topics in.
+    Incomplete older ticks are dropped (and counted) once a newer tick completes.
+    """
+
+    def __init__(self, required: Callable[[int], tuple[str, ...]],
+                 callback: Callable[[int, dict], None]):
+        self.required, self.callback = required, callback
+        self.pending: dict[int, dict] = {}
+        self.last_fired = -1
+        self.dropped_ticks = 0
+        self.stale = 0
+
+    def add(self, key: str, header_stamp, msg) -> None:
+        ns = stamp_ns(header_stamp)
+        if ns <= self.last_fired:
+            self.stale += 1
+            return
+        group = self.pending.setdefault(ns, {})
+        group[key] = msg
+        if all(k in group for k in self.required(ns)):
+            self.dropped_ticks += sum(1 for s in self.pending if s < ns)
+            self.pending = {s: g for s, g in self.pending.items() if s > ns}
+            self.last_fired = ns
+            self.callback(ns, group)

@@ -160,7 +160,14 @@ class VscmgConfig:
 
     @property
     def names(self) -> tuple[str, ...]:
+        """Command names (``vscmg_i``)."""
         return tuple(f"vscmg_{i}" for i in range(1, self.count + 1))
+
+    @property
+    def encoder_names(self) -> tuple[str, ...]:
+        """State names on /truth/vscmg and /sensors/vscmg: ``gimbal_i`` then ``wheel_i``."""
+        n = range(1, self.count + 1)
+        return tuple(f"gimbal_{i}" for i in n) + tuple(f"wheel_{i}" for i in n)
 
     def axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Unit vectors (U_s, U_t, U_g) as (count, 3) rows in base, at zero gimbal angle.
@@ -296,7 +303,7 @@ class SensorsConfig:
             joint_velocity=group("joint_velocity", ("sigma",)),
             joint_torque=group("joint_torque", ("sigma",)),
             tachometers=group("tachometers", ("sigma_gimbal_angle", "sigma_gimbal_rate",
-                                              "sigma_wheel_speed")))
+                                              "sigma_wheel_angle", "sigma_wheel_speed")))
         f.done()
         return cfg
 

@@ -10,13 +10,19 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
+from msgs_py import topics as T
+from msgs_py.convert import joint_state_msg, stamp_ns
+from sim_bridge.schema import JOINT_NAMES, load_actuators
 from tools.graph import GRAPH
 from tools.launch import LaunchOptions, command
+
+ACT = load_actuators()
 
 BIN = Path(sys.executable).parent
 
@@ -63,3 +69,44 @@ def finish(proc: subprocess.Popen, timeout: float = 30.0) -> tuple[int, str]:
         out, _ = proc.communicate()
         return -9, out
     return proc.returncode, out
+
+
+class FakeAllocator:
+    """Stands in for the allocator: answers each tick with commands that depend on its time only.
+
+    It answers when ``trigger`` (a catalog topic) arrives, so a test chooses how
+    much of the chain runs before it (the plant alone, or plant -> sensors ...).
+    """
+
+    def __init__(self, h: Harness, trigger=T.TRUTH_JOINT_STATES, skip_ns=frozenset()):
+        self.h, self.skip_ns = h, skip_ns
+        self.pubs = {t.name: h.node.create_publisher(t.type, t.name, t.qos)
+                     for t in T.COMMAND_TOPICS}
+        self.odom: dict[int, tuple] = {}
+        self.contact: dict[int, tuple] = {}
+        h.node.create_subscription(trigger.type, trigger.name, self.on_tick, trigger.qos)
+        h.node.create_subscription(T.TRUTH_BASE_ODOM.type, T.TRUTH_BASE_ODOM.name,
+                                   self.on_odom, T.TRUTH_BASE_ODOM.qos)
+        h.node.create_subscription(T.TRUTH_CONTACT.type, T.TRUTH_CONTACT.name,
+                                   self.on_contact, T.TRUTH_CONTACT.qos)
+
+    def on_tick(self, msg):
+        ns = stamp_ns(msg.header.stamp)
+        if ns in self.skip_ns:
+            return
+        t = ns * 1e-9
+        self.pubs[T.ACTUATORS_JOINT_TORQUES.name].publish(
+            joint_state_msg(ns, JOINT_NAMES, effort=np.sin(10 * t + np.arange(7))))
+        self.pubs[T.ACTUATORS_VSCMG.name].publish(joint_state_msg(
+            ns, ACT.vscmg.names, velocity=0.2 * np.cos(5 * t + np.arange(4)), effort=np.ones(4)))
+        self.pubs[T.ACTUATORS_THRUSTERS.name].publish(joint_state_msg(
+            ns, ACT.thrusters.names, effort=[0.02 if i in (0, 1) else 0.0 for i in range(12)]))
+
+    def on_odom(self, msg):
+        p, o = msg.pose.pose.position, msg.pose.pose.orientation
+        w = msg.twist.twist.angular
+        self.odom[stamp_ns(msg.header.stamp)] = (p.x, p.y, p.z, o.x, o.y, o.z, o.w, w.x, w.y, w.z)
+
+    def on_contact(self, msg):
+        f = msg.wrench.force
+        self.contact[stamp_ns(msg.header.stamp)] = (msg.header.frame_id, f.x, f.y, f.z)

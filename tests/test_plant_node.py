@@ -6,59 +6,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from graph_harness import Harness, finish, node_process
-from msgs_py import topics as T
-from msgs_py.convert import joint_state_msg, stamp_ns
+from graph_harness import FakeAllocator, Harness, finish, node_process
 from sim_bridge.config import CONFIG_DIR
-from sim_bridge.schema import JOINT_NAMES, load_actuators
 
 pytestmark = pytest.mark.graph
 LOCKSTEP = Path(__file__).parent / "scenarios" / "lockstep_short.yaml"
-ACT = load_actuators()
-
-
-class FakeAllocator:
-    """Answers each tick with commands that depend on the tick's time only."""
-
-    def __init__(self, h: Harness, skip_ns: set[int] = frozenset()):
-        self.h, self.skip_ns = h, skip_ns
-        self.pubs = {t.name: h.node.create_publisher(t.type, t.name, t.qos)
-                     for t in T.COMMAND_TOPICS}
-        self.odom: dict[int, tuple] = {}
-        self.contact: dict[int, tuple] = {}
-        h.node.create_subscription(T.TRUTH_JOINT_STATES.type, T.TRUTH_JOINT_STATES.name,
-                                   self.on_tick, T.TRUTH_JOINT_STATES.qos)
-        h.node.create_subscription(T.TRUTH_BASE_ODOM.type, T.TRUTH_BASE_ODOM.name,
-                                   self.on_odom, T.TRUTH_BASE_ODOM.qos)
-        h.node.create_subscription(T.TRUTH_CONTACT.type, T.TRUTH_CONTACT.name,
-                                   self.on_contact, T.TRUTH_CONTACT.qos)
-
-    def on_tick(self, msg):
-        ns = stamp_ns(msg.header.stamp)
-        if ns in self.skip_ns:
-            return
-        t = ns * 1e-9
-        self.pubs[T.ACTUATORS_JOINT_TORQUES.name].publish(
-            joint_state_msg(ns, JOINT_NAMES, effort=np.sin(10 * t + np.arange(7))))
-        self.pubs[T.ACTUATORS_VSCMG.name].publish(joint_state_msg(
-            ns, ACT.vscmg.names, velocity=0.2 * np.cos(5 * t + np.arange(4)), effort=np.ones(4)))
-        self.pubs[T.ACTUATORS_THRUSTERS.name].publish(joint_state_msg(
-            ns, ACT.thrusters.names, effort=[0.02 if i in (0, 1) else 0.0 for i in range(12)]))
-
-    def on_odom(self, msg):
-        p, o = msg.pose.pose.position, msg.pose.pose.orientation
-        w = msg.twist.twist.angular
-        self.odom[stamp_ns(msg.header.stamp)] = (p.x, p.y, p.z, o.x, o.y, o.z, o.w, w.x, w.y, w.z)
-
-    def on_contact(self, msg):
-        f = msg.wrench.force
-        self.contact[stamp_ns(msg.header.stamp)] = (msg.header.frame_id, f.x, f.y, f.z)
 
 
 def run_lockstep(*ros_args: str, skip_ns=frozenset()) -> tuple[FakeAllocator, int, str]:
     h = Harness()
     try:
-        alloc = FakeAllocator(h, skip_ns)
+        alloc = FakeAllocator(h, skip_ns=skip_ns)
         proc = node_process("plant", LOCKSTEP, *ros_args)
         h.spin_until(lambda: proc.poll() is not None, timeout=60.0)
         code, out = finish(proc, timeout=5.0)

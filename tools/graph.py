@@ -22,6 +22,7 @@ class NodeSpec:
 GRAPH: tuple[NodeSpec, ...] = (
     NodeSpec("plant", "freeflyer-plant", ("plant.yaml", "robot.yaml", "actuators.yaml"),
              sim_time=False),
+    NodeSpec("sensors", "freeflyer-sensors", ("sensors.yaml", "plant.yaml", "actuators.yaml")),
 )
 
 #: The node whose clean exit ends a run (it stops at the scenario's end time).

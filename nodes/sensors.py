@@ -1,0 +1,109 @@
+"""Sensors node (``freeflyer-sensors``): the plant's truth through the sensor models.
+
+Takes the tick's ``/truth/base_odom``, ``/truth/base_accel``,
+``/truth/joint_states`` and ``/truth/vscmg`` (gathered by stamp), samples
+``sim_bridge.sensors.SensorSuite`` and publishes ``/sensors/*`` stamped with
+the tick: IMU, encoders/joint velocity/torque sensors and VSCMG tachometers at
+200 Hz, star tracker and camera at 3 Hz. The sensors node is part of the
+simulated world: it is the only consumer of ``/truth/*`` besides the recorder.
+
+Parameters: ``sensors.*`` (config/sensors.yaml), ``plant.*`` (the tick rate),
+``actuators.*`` (the VSCMG count) and ``scenario.*`` (the seed, mandatory).
+"""
+from __future__ import annotations
+
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import Imu
+
+from msgs_py import topics as T
+from msgs_py.convert import (MessageError, joint_state_arrays, joint_state_msg,
+                             odometry_arrays, point_msg, quaternion_msg, stamp, vector3_array)
+from nodes.runtime import TickSync, config_section, main as run_main
+from sim_bridge.schema import (JOINT_NAMES, ActuatorsConfig, PlantConfig, ScenarioConfig,
+                               SensorsConfig)
+from sim_bridge.sensors import Measurements, SensorSuite, TrueSignals
+
+INPUTS = (T.TRUTH_BASE_ODOM, T.TRUTH_BASE_ACCEL, T.TRUTH_JOINT_STATES, T.TRUTH_VSCMG)
+
+
+class SensorsNode(Node):
+    def __init__(self):
+        super().__init__("sensors", automatically_declare_parameters_from_overrides=True)
+        cfg = SensorsConfig.from_fields(config_section(self, "sensors"))
+        plant = PlantConfig.from_fields(config_section(self, "plant"))
+        vscmg = ActuatorsConfig.from_fields(config_section(self, "actuators")).vscmg
+        scenario = ScenarioConfig.from_fields(config_section(self, "scenario", ""))
+        self.suite = SensorSuite(cfg, scenario.seed, plant.control_rate)
+        self.encoder_names = vscmg.encoder_names
+        self.n_vscmg = vscmg.count
+        dt = 1.0 / plant.control_rate
+        self.gyro_var = (cfg.gyro["sigma_noise"] ** 2) / dt        # per-sample variances
+        self.accel_var = (cfg.accelerometer["sigma_noise"] ** 2) / dt
+        self.rejected = 0
+
+        self.pub = {t.name: self.create_publisher(t.type, t.name, t.qos) for t in (
+            T.SENSORS_IMU, T.SENSORS_STAR_TRACKER, T.SENSORS_CAMERA, T.SENSORS_JOINT_STATES,
+            T.SENSORS_VSCMG)}
+        self.sync = TickSync(lambda ns: tuple(t.name for t in INPUTS), self._on_tick)
+        for topic in INPUTS:
+            self.create_subscription(topic.type, topic.name,
+                                     lambda msg, name=topic.name: self.sync.add(
+                                         name, msg.header.stamp, msg), topic.qos)
+
+    def _truth(self, msgs: dict) -> TrueSignals:
+        p, q, _v, w = odometry_arrays(msgs[T.TRUTH_BASE_ODOM.name], T.TRUTH_BASE_ODOM.name)
+        accel = msgs[T.TRUTH_BASE_ACCEL.name].accel
+        qj, qd, tau = joint_state_arrays(msgs[T.TRUTH_JOINT_STATES.name], JOINT_NAMES,
+                                         ("position", "velocity", "effort"),
+                                         T.TRUTH_JOINT_STATES.name)
+        ang, rate = joint_state_arrays(msgs[T.TRUTH_VSCMG.name], self.encoder_names,
+                                       ("position", "velocity"), T.TRUTH_VSCMG.name)
+        n = self.n_vscmg
+        return TrueSignals(q_tb=q, p_tb_t=p, omega_b=w,
+                           specific_force_b=vector3_array(accel.linear, T.TRUTH_BASE_ACCEL.name),
+                           q=qj, qd=qd, tau=tau, gimbal_angles=ang[:n], gimbal_rates=rate[:n],
+                           wheel_angles=ang[n:], wheel_speeds=rate[n:])
+
+    def _on_tick(self, ns: int, msgs: dict) -> None:
+        try:
+            truth = self._truth(msgs)
+        except MessageError as exc:
+            self.rejected += 1
+            self.get_logger().warning(f"rejected truth at stamp {ns}: {exc}")
+            return
+        self._publish(ns, self.suite.sample(ns, truth))
+
+    def _publish(self, ns: int, m: Measurements) -> None:
+        pub = self.pub
+        if m.star_tracker is not None:
+            pub[T.SENSORS_STAR_TRACKER.name].publish(quaternion_msg(ns, "world", m.star_tracker))
+        if m.camera is not None:
+            pub[T.SENSORS_CAMERA.name].publish(point_msg(ns, "base", m.camera))
+        pub[T.SENSORS_VSCMG.name].publish(joint_state_msg(
+            ns, self.encoder_names, np.concatenate([m.gimbal_angles_m, m.wheel_angles_m]),
+            np.concatenate([m.gimbal_rates_m, m.wheel_speeds_m])))
+        pub[T.SENSORS_JOINT_STATES.name].publish(
+            joint_state_msg(ns, JOINT_NAMES, m.q_m, m.qd_m, m.tau_m))
+        pub[T.SENSORS_IMU.name].publish(self._imu(ns, m))
+
+    def _imu(self, ns: int, m: Measurements) -> Imu:
+        msg = Imu()
+        msg.header.stamp, msg.header.frame_id = stamp(ns), "base"
+        msg.orientation_covariance[0] = -1.0                    # no orientation (ICD)
+        msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = map(
+            float, m.omega_m)
+        msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = map(
+            float, m.accel_m)
+        for i in (0, 4, 8):
+            msg.angular_velocity_covariance[i] = self.gyro_var
+            msg.linear_acceleration_covariance[i] = self.accel_var
+        return msg
+
+
+def main(args=None) -> int:
+    return run_main(SensorsNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
