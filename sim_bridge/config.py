@@ -145,7 +145,10 @@ class Fields:
                ge: float | None = None, le: float | None = None, lt: float | None = None) -> float:
         value = self._get(key, _REQUIRED if default is None else default)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.error(key, f"must be a number, got {_show(value)}")
+            hint = ""
+            if isinstance(value, str) and _looks_numeric(value):
+                hint = " (YAML reads it as text: write the exponent with a sign, e.g. 1.0e+4)"
+            raise self.error(key, f"must be a number, got {_show(value)}{hint}")
         value = float(value)
         if not math.isfinite(value):
             raise self.error(key, f"must be finite, got {value}")
@@ -217,6 +220,14 @@ def _check_range(f: Fields, key: str, value: float, gt, ge, le, lt) -> None:
         raise f.error(key, f"must be <= {le:g}, got {value:g}")
     if lt is not None and not value < lt:
         raise f.error(key, f"must be < {lt:g}, got {value:g}")
+
+
+def _looks_numeric(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _show(value: Any) -> str:
