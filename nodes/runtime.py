@@ -58,13 +58,20 @@ def main(node_factory: Callable[[], Node], args: list[str] | None = None) -> int
 
 def spin(node: Node, executor=None) -> None:
     """The shared spin loop: runs callbacks until ``node.finished`` becomes true."""
+    spin_all([node], executor)
+
+
+def spin_all(nodes: list[Node], executor=None) -> None:
+    """Spin several nodes on one executor until any of them is ``finished`` (composed mode)."""
     executor = executor or SingleThreadedExecutor()
-    executor.add_node(node)
+    for node in nodes:
+        executor.add_node(node)
     try:
-        while rclpy.ok() and not getattr(node, "finished", False):
+        while rclpy.ok() and not any(getattr(n, "finished", False) for n in nodes):
             executor.spin_once(timeout_sec=0.1)
     finally:
-        executor.remove_node(node)
+        for node in nodes:
+            executor.remove_node(node)
 
 
 def config_section(node: Node, section: str, default_file: str | Path | None = None) -> Fields:

@@ -2,7 +2,7 @@
 
 Subcommands:
 
-* ``launch SCENARIO.yaml [--realtime [--rate R]]``: run the node graph on a scenario.
+* ``launch SCENARIO.yaml [--realtime [--rate R]] [--composed]``: run the node graph.
 * ``catalog [--internal]``: the topic catalog (name, type, rate, producer, QoS).
 * ``check-config [FILE ...]``: validate the parameter files and scenarios.
 """
@@ -18,7 +18,7 @@ from sim_bridge.config import CONFIG_DIR, ConfigError
 def _launch(args) -> int:
     from tools.launch import LaunchOptions, launch
     return launch(LaunchOptions(scenario=Path(args.scenario), realtime=args.realtime,
-                                rate=args.rate))
+                                rate=args.rate, composed=args.composed))
 
 
 def _catalog(args) -> int:
@@ -58,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("scenario", help="scenario file, e.g. config/scenarios/plant_free_drift.yaml")
     p.add_argument("--realtime", action="store_true", help="pace the plant to the wall clock")
     p.add_argument("--rate", type=float, default=1.0, help="real-time factor with --realtime")
+    p.add_argument("--composed", action="store_true", help="run all nodes in one process")
     p.set_defaults(func=_launch)
     p = sub.add_parser("catalog", help="list the topics (public ICD ones by default)")
     p.add_argument("--internal", action="store_true", help="include the internal topics")

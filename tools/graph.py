@@ -15,14 +15,16 @@ from dataclasses import dataclass
 class NodeSpec:
     name: str                   # ROS node name, also the log prefix
     script: str                 # console entry point
+    node_class: str             # "module:Class", for the composed (one-process) mode
     params: tuple[str, ...]     # parameter files in config/
     sim_time: bool = True       # runs on /clock (all but the plant, which publishes it)
 
 
 GRAPH: tuple[NodeSpec, ...] = (
-    NodeSpec("plant", "freeflyer-plant", ("plant.yaml", "robot.yaml", "actuators.yaml"),
-             sim_time=False),
-    NodeSpec("sensors", "freeflyer-sensors", ("sensors.yaml", "plant.yaml", "actuators.yaml")),
+    NodeSpec("plant", "freeflyer-plant", "nodes.plant:PlantNode",
+             ("plant.yaml", "robot.yaml", "actuators.yaml"), sim_time=False),
+    NodeSpec("sensors", "freeflyer-sensors", "nodes.sensors:SensorsNode",
+             ("sensors.yaml", "plant.yaml", "actuators.yaml")),
 )
 
 #: The node whose clean exit ends a run (it stops at the scenario's end time).

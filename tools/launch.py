@@ -44,6 +44,7 @@ class LaunchOptions:
     scenario: Path
     realtime: bool = False
     rate: float = 1.0
+    composed: bool = False    # all nodes in one process (tools/composed.py)
     config_dir: Path = CONFIG_DIR
     extra_args: dict[str, list[str]] = field(default_factory=dict)   # node -> extra ros args
 
@@ -58,7 +59,14 @@ def validate_files(opts: LaunchOptions) -> None:
     load_plant(cfg / "plant.yaml")
 
 
+#: The one process of ``--composed`` (it ends, like the plant, at the scenario's end).
+COMPOSED = NodeSpec("composed", sys.executable, "", ())
+
+
 def command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
+    if spec is COMPOSED:
+        extra = ["--realtime", "--rate", str(opts.rate)] if opts.realtime else []
+        return [sys.executable, "-m", "tools.composed", str(opts.scenario)] + extra
     args = [spec.script, "--ros-args"]
     for name in spec.params:
         args += ["--params-file", str(opts.config_dir / name)]
@@ -114,7 +122,7 @@ def launch(opts: LaunchOptions, out=sys.stdout) -> int:
     env = dict(os.environ)
     ensure_localhost_discovery(env)
     out.write(f"[launch] scenario {opts.scenario} | nodes: "
-              f"{', '.join(s.name for s in GRAPH)} | ROS_DOMAIN_ID="
+              f"{', '.join(s.name for s in GRAPH)}{' (composed)' if opts.composed else ''} | ROS_DOMAIN_ID="
               f"{env.get('ROS_DOMAIN_ID', '0')} | discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}\n")
     interrupted = []
 
@@ -126,12 +134,12 @@ def launch(opts: LaunchOptions, out=sys.stdout) -> int:
     running: list[Running] = []
     died: list[Running] = []
     try:
-        for spec in GRAPH:
+        for spec in (COMPOSED,) if opts.composed else GRAPH:
             running.append(start(spec, opts, env, out))
         while not interrupted:
             ended = [r for r in running if r.proc.poll() is not None]
-            keeper_done = any(r.spec.name == TIMEKEEPER and r.proc.returncode == 0 for r in ended)
-            died = [r for r in ended if not (r.spec.name == TIMEKEEPER and r.proc.returncode == 0)]
+            keeper_done = any(_keeps_time(r) and r.proc.returncode == 0 for r in ended)
+            died = [r for r in ended if not (_keeps_time(r) and r.proc.returncode == 0)]
             if keeper_done or died:
                 break
             time.sleep(0.05)
@@ -141,6 +149,10 @@ def launch(opts: LaunchOptions, out=sys.stdout) -> int:
             signal.signal(s, handler)
     wall = time.monotonic() - t0
     return _summary(running, died, interrupted, wall, out)
+
+
+def _keeps_time(r: Running) -> bool:
+    return r.spec.name in (TIMEKEEPER, COMPOSED.name)
 
 
 def _summary(running: list[Running], died: list[Running], interrupted: list, wall: float,
