@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dposv
 
 from sim_bridge.contact import ContactModel, normal_force
 from sim_bridge.model import ARM_Q, ARM_V, RobotModel, build_model
@@ -200,8 +201,9 @@ class PlantSim:
         a[self._p_v] = self.prescribed_vscmg_accelerations(v)
         b = pin.rnea(model, data, q, v, a, fext)    # h - J^T F + M[:, p] a_p
         M_ff = pin.crba(model, data, q)[FREE_V, FREE_V]   # upper triangle filled
-        M_ff = np.triu(M_ff) + np.triu(M_ff, 1).T
-        a[FREE_V] = np.linalg.solve(M_ff, self._u - b[FREE_V])
+        _, a[FREE_V], info = dposv(M_ff, self._u - b[FREE_V], lower=0)   # Cholesky, upper part
+        if info != 0:
+            raise np.linalg.LinAlgError(f"mass matrix not positive definite (LAPACK info {info})")
         return a
 
     # ------------------------------------------------------------ integration

@@ -18,6 +18,9 @@ import numpy as np
 
 from sim_bridge.schema import ThrusterConfig
 
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
+
 
 class ThrusterCluster:
     """State of the 12 valves and thrust levels; time in seconds since the run start."""
@@ -59,14 +62,21 @@ class ThrusterCluster:
         tau = np.where(self._open[i], self.cfg.tau_rise, self.cfg.tau_fall)
         return target + (self._f0[i] - target) * np.exp(-(t - self._t0[i]) / tau)
 
+    @property
+    def idle(self) -> bool:
+        """No valve open, no pulse scheduled and every thrust decayed to zero."""
+        return not self._events and not self._open.any() and not self._f0.any()
+
     def forces(self, t: float) -> np.ndarray:
         """Thrust of each thruster [N] at time ``t`` (non-decreasing between calls)."""
+        if self.idle:
+            return np.zeros_like(self._f0)
         self._advance(t)
-        if not self._open.any() and not self._f0.any():
-            return np.zeros_like(self._f0)        # all valves shut and the thrust decayed
         return self._force_at(t, slice(None))
 
     def wrench(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Total force and torque about the base origin, in base, at time ``t``."""
+        if self.idle:
+            return _ZERO3, _ZERO3
         f = self.forces(t)
         return self.force_map @ f, self.torque_map @ f
