@@ -351,6 +351,43 @@ class InitialState:
 
 
 @dataclass(frozen=True)
+class Manoeuvre:
+    """The nominal end-effector motion: a trapezoidal velocity profile along a world axis."""
+
+    axis: np.ndarray        # unit, world
+    distance: float         # [m]
+    peak_speed: float       # [m/s]
+    acceleration: float     # [m/s^2]
+    start: float            # [s]
+
+
+@dataclass(frozen=True)
+class ControllerScenario:
+    """What the controller does in this scenario (Sect. VI.C)."""
+
+    initial_mode: str                 # NOMINAL (run the manoeuvre) or HOLD (keep the initial pose)
+    reaction_enabled: bool            # False: keep pushing (the paper's comparison run)
+    manoeuvre: Manoeuvre | None
+
+    @staticmethod
+    def from_fields(f: Fields) -> "ControllerScenario":
+        man = None
+        if f.has("manoeuvre"):
+            m = f.sub("manoeuvre")
+            man = Manoeuvre(axis=m.vector("axis", 3, unit=True), distance=m.number("distance", gt=0),
+                            peak_speed=m.number("peak_speed", gt=0),
+                            acceleration=m.number("acceleration", gt=0), start=m.number("start", ge=0))
+            m.done()
+        cfg = ControllerScenario(initial_mode=f.text("initial_mode", choices=("NOMINAL", "HOLD")),
+                                 reaction_enabled=f.flag("reaction_enabled"), manoeuvre=man)
+        f.done()
+        return cfg
+
+
+HOLD_POSE = ControllerScenario("HOLD", reaction_enabled=False, manoeuvre=None)
+
+
+@dataclass(frozen=True)
 class ScenarioConfig:
     name: str
     description: str
@@ -360,6 +397,7 @@ class ScenarioConfig:
     initial: InitialState
     obstacles: tuple[Obstacle, ...]
     forces: tuple[ScriptedForce, ...]
+    controller: ControllerScenario = HOLD_POSE
 
     @staticmethod
     def from_fields(f: Fields) -> "ScenarioConfig":
@@ -400,11 +438,13 @@ class ScenarioConfig:
                     point=ff.vector("point", 3), force=ff.vector("force", 3),
                     start=ff.number("start", ge=0), duration=ff.number("duration", gt=0)))
                 ff.done()
+        controller = (ControllerScenario.from_fields(f.sub("controller")) if f.has("controller")
+                      else HOLD_POSE)
         cfg = ScenarioConfig(
             name=f.text("name"), description=f.text("description", default=""),
             duration=f.number("duration", gt=0), seed=f.integer("seed", ge=0),
             open_loop=f.flag("open_loop", default=False), initial=initial,
-            obstacles=tuple(obstacles), forces=tuple(forces))
+            obstacles=tuple(obstacles), forces=tuple(forces), controller=controller)
         f.done()
         return cfg
 
