@@ -38,6 +38,23 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 TICK_RATE = 200.0   # [Hz] nominal; the plant's control_rate in config/plant.yaml sets the tick
 
 
+def qos_for_publishers(publisher_qos: list[QoSProfile], depth: int = 10) -> QoSProfile:
+    """A subscriber QoS compatible with every publisher found (as ``ros2 bag record`` does).
+
+    Reliable only if all publishers are reliable, transient local only if all
+    are; otherwise best effort / volatile, which matches any publisher.
+    """
+    reliable = bool(publisher_qos) and all(
+        q.reliability == ReliabilityPolicy.RELIABLE for q in publisher_qos)
+    latched = bool(publisher_qos) and all(
+        q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in publisher_qos)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable
+                      else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                      else DurabilityPolicy.VOLATILE)
+
+
 @dataclass(frozen=True)
 class Topic:
     name: str

@@ -13,8 +13,9 @@
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, TypeVar
+from typing import Callable, Iterator, TypeVar
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -33,6 +34,17 @@ def ensure_localhost_discovery(env: dict | None = None) -> None:
     env = os.environ if env is None else env
     if not env.get(DISCOVERY_VAR):
         env[DISCOVERY_VAR] = "LOCALHOST"
+
+
+@contextmanager
+def ros_session(args: list[str] | None = None) -> Iterator[None]:
+    """rclpy initialised on loopback-only discovery for a tool; shut down on exit."""
+    ensure_localhost_discovery()
+    rclpy.init(args=args)
+    try:
+        yield
+    finally:
+        rclpy.try_shutdown()
 
 
 def main(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:

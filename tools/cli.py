@@ -4,6 +4,7 @@ Subcommands:
 
 * ``launch SCENARIO.yaml [--realtime [--rate R]] [--composed]``: run the node graph.
 * ``catalog [--internal]``: the topic catalog (name, type, rate, producer, QoS).
+* ``topics``, ``echo TOPIC [--once] [--field a.b] [--csv]``, ``hz TOPIC``: the live graph.
 * ``check-config [FILE ...]``: validate the parameter files and scenarios.
 """
 from __future__ import annotations
@@ -30,6 +31,34 @@ def _catalog(args) -> int:
         qos = f"{t.qos.reliability.name.lower()}/{t.qos.durability.name.lower()}/{t.qos.depth}"
         print(f"{t.name:<32} {t.type_name:<44} {rate:>6}  {t.producer:<13} {qos:<26} "
               f"{'yes' if t.public else 'no'}")
+    return 0
+
+
+def _topics(args) -> int:
+    from tools.inspect import topic_list
+    for name, type_name in topic_list(args.wait):
+        print(f"{name} [{type_name}]" if args.show_types else name)
+    return 0
+
+
+def _echo(args) -> int:
+    from tools.inspect import ToolError, echo
+    try:
+        echo(args.topic, once=args.once, field=args.field, as_csv=args.csv, count=args.count,
+             timeout=args.timeout)
+    except (ToolError, KeyError) as exc:
+        print(f"freeflyer echo: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _hz(args) -> int:
+    from tools.inspect import ToolError, hz
+    try:
+        hz(args.topic, window=args.window, duration=args.duration, timeout=args.timeout)
+    except ToolError as exc:
+        print(f"freeflyer hz: {exc}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -63,6 +92,24 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("catalog", help="list the topics (public ICD ones by default)")
     p.add_argument("--internal", action="store_true", help="include the internal topics")
     p.set_defaults(func=_catalog)
+    p = sub.add_parser("topics", help="list the live topics (like ros2 topic list -t)")
+    p.add_argument("--no-types", dest="show_types", action="store_false")
+    p.add_argument("--wait", type=float, default=2.0, help="discovery time [s]")
+    p.set_defaults(func=_topics)
+    p = sub.add_parser("echo", help="print a live topic (YAML documents, or CSV)")
+    p.add_argument("topic")
+    p.add_argument("--once", action="store_true", help="print one message and exit")
+    p.add_argument("--count", type=int, help="exit after this many messages")
+    p.add_argument("--field", help="print only this field, e.g. pose.pose.position")
+    p.add_argument("--csv", action="store_true", help="one CSV row per message")
+    p.add_argument("--timeout", type=float, default=10.0, help="wait for a publisher [s]")
+    p.set_defaults(func=_echo)
+    p = sub.add_parser("hz", help="rate of a live topic, wall clock and simulated time")
+    p.add_argument("topic")
+    p.add_argument("--window", type=int, default=200)
+    p.add_argument("--duration", type=float, help="stop after this many wall seconds")
+    p.add_argument("--timeout", type=float, default=10.0)
+    p.set_defaults(func=_hz)
     p = sub.add_parser("check-config", help="validate parameter files and scenarios")
     p.add_argument("files", nargs="*", help="files to check (default: all of config/)")
     p.set_defaults(func=_check_config)
