@@ -59,3 +59,20 @@ def test_launcher_gives_children_localhost(monkeypatch):
         launch.launch(launch.LaunchOptions(
             scenario=REPO / "config" / "scenarios" / "plant_free_drift.yaml"))
     assert set(captured.values()) == {"LOCALHOST"}
+
+
+@pytest.mark.parametrize("argv", [["topics"], ["echo", "/clock"], ["hz", "/clock"]])
+def test_cli_tools_set_localhost_before_init(argv, monkeypatch):
+    from tools import cli
+    monkeypatch.delenv("ROS_AUTOMATIC_DISCOVERY_RANGE", raising=False)
+    seen = {}
+
+    def fake_init(*args, **kwargs):
+        import os
+        seen["range"] = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
+        raise _Stop
+
+    monkeypatch.setattr(rclpy, "init", fake_init)
+    with pytest.raises(_Stop):
+        cli.main(argv)
+    assert seen["range"] == "LOCALHOST"
