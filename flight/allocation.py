@@ -23,9 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import nnls
 
-from sim_bridge.config import Fields
+from flight.dynamics import FlightDynamics
+from sim_bridge.config import CONFIG_DIR, Fields, load_section
 from sim_bridge.rotations import skew
-from sim_bridge.schema import ThrusterConfig, VscmgConfig
+from sim_bridge.schema import ActuatorsConfig, ThrusterConfig, VscmgConfig
 
 
 @dataclass(frozen=True)
@@ -48,12 +49,21 @@ class SteeringConfig:
 
 
 class ThrusterAllocator:
-    """f_b [N, base] -> valve on-times [s] for one PWM period."""
+    """f_b [N, base] -> valve on-times [s] for one PWM period.
+
+    Pulses shorter than the valves' dead-zone (``min_on_time``) would never fire
+    and leave a dead band on the CoM error; the on-time they ask for is carried
+    over to the next periods instead (first-order error feedback, as in
+    pulse-width pulse-frequency modulators), so the mean impulse still follows
+    the request. The carry is kept per thruster and dropped when the request
+    for that thruster stops.
+    """
 
     def __init__(self, cfg: ThrusterConfig):
         self.cfg = cfg
         torque_map = np.cross(cfg.positions, cfg.directions).T     # about the base CoM
         self.A = np.vstack([cfg.directions.T, torque_map])          # (6, n) wrench per newton
+        self.carry = np.zeros(len(cfg.names))                       # [s] on-time not yet fired
 
     def forces(self, f_b: np.ndarray) -> np.ndarray:
         """Non-negative thrusts [N] giving f_b with zero torque, scaled into [0, f_max]."""
@@ -64,8 +74,18 @@ class ThrusterAllocator:
         return u
 
     def on_times(self, f_b: np.ndarray) -> np.ndarray:
-        """PWM on-times [s]: mean thrust over the period equals the allocated force."""
-        return self.forces(f_b) / self.cfg.f_max * self.cfg.pwm_period
+        """PWM on-times [s] of one period: mean thrust equals the allocated force (see class)."""
+        return self.modulate(self.forces(f_b))
+
+    def modulate(self, forces: np.ndarray) -> np.ndarray:
+        """On-times for the thrusts ``forces`` [N] with the dead-zone carry; call once per period."""
+        wanted = forces / self.cfg.f_max * self.cfg.pwm_period
+        self.carry[wanted <= 0.0] = 0.0
+        total = wanted + self.carry
+        fire = total >= self.cfg.min_on_time
+        on = np.where(fire, np.minimum(total, self.cfg.pwm_period), 0.0)
+        self.carry = np.where(fire, 0.0, total)
+        return on
 
 
 class VscmgSteering:
@@ -115,3 +135,49 @@ class VscmgSteering:
         U_s, _ = self.axes(gamma)
         return -G @ np.concatenate([gamma_dot, omega_w_dot]) - skew(omega_b) @ U_s @ (
             self.I_ws * omega_w)
+
+
+@dataclass
+class ActuatorCommands:
+    thruster_on_times: np.ndarray   # [s] for the PWM period starting at this tick
+    gimbal_rates: np.ndarray        # [rad/s]
+    wheel_accelerations: np.ndarray  # [rad/s^2]
+    joint_torques: np.ndarray       # [N m]
+    f_b: np.ndarray                 # [N] base force the thrusters are asked for (after saturation)
+    m_b: np.ndarray                 # [N m] base torque asked of the VSCMGs
+
+
+class Allocator:
+    """Decoupled control inputs -> actuator commands: Eq. 11, thruster PWM, Eq. 67."""
+
+    def __init__(self, actuators: ActuatorsConfig, steering: SteeringConfig,
+                 dyn: FlightDynamics):
+        self.thrusters = ThrusterAllocator(actuators.thrusters)
+        self.steering = VscmgSteering(actuators.vscmg, steering)
+        self.dyn = dyn
+        self._held_on_times = np.zeros(len(actuators.thrusters.names))
+
+    def allocate(self, R_tb: np.ndarray, f_t: np.ndarray, m_star: np.ndarray,
+                 omega_b: np.ndarray, gamma: np.ndarray, omega_w: np.ndarray,
+                 period_start: bool = True) -> ActuatorCommands:
+        """``dyn`` must be updated at this tick's joint angles (Eq. 11 uses p_bc, J_v_bar).
+
+        ``period_start``: this tick starts a PWM period, the only ticks whose on-times
+        the plant latches; in between the period's on-times are repeated.
+        """
+        f_b, m_b, tau = self.dyn.forces_from_decoupled(R_tb, f_t, m_star[:3], m_star[3:])
+        forces = self.thrusters.forces(f_b)
+        f_b_alloc = self.thrusters.A[:3] @ forces
+        # The thrust actually asked for may be saturated: keep Eq. 11's compensation honest
+        # by recomputing the torque and joint terms with the allocated base force.
+        if not np.allclose(f_b_alloc, f_b):
+            m_b = m_star[:3] + np.cross(self.dyn.p_bc_b, f_b_alloc)
+            tau = m_star[3:] + self.dyn.J_v_bar.T @ f_b_alloc
+        g_dot, w_dot = self.steering.commands(m_b, omega_b, gamma, omega_w)
+        on_times = self.thrusters.modulate(forces) if period_start else self._held_on_times
+        self._held_on_times = on_times
+        return ActuatorCommands(on_times, g_dot, w_dot, tau, f_b_alloc, m_b)
+
+
+def load_steering(path=CONFIG_DIR / "allocator.yaml") -> SteeringConfig:
+    return SteeringConfig.from_fields(load_section(path, "allocator").sub("steering"))
