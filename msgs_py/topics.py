@@ -159,6 +159,26 @@ ACTUATORS_JOINT_TORQUES = _t("/actuators/joint_torques", JointState, "allocator"
                              "joint_1..joint_7: effort = commanded motor torque [Nm]",
                              public=False)
 
+CONTROL_GENERALIZED_FORCES = _t(
+    "/control/generalized_forces", JointState, "controller", TICK_RATE,
+    "the decoupled control inputs (Eq. 11), effort: f_t_x/y/z [N] in world, m_c_x/y/z [N m] "
+    "in base axes, tau_star_1..7 [N m]", public=False)
+CONTROL_SETPOINT = _t(
+    "/control/setpoint", JointState, "controller", TICK_RATE,
+    "the controller's set points, position: p_tc_d_x/y/z [m] CoM in world, q_d_1..7 [rad]",
+    public=False)
+CONTROL_MODE_REQUEST = _t(
+    "/control/mode_request", String, "user", None,
+    "request a mode: NOMINAL (start or resume the manoeuvre), HOLD, SAFE", public=False)
+ESTIMATION_ANGULAR_VELOCITY = _t(
+    "/estimation/angular_velocity", Vector3Stamped, "attitude-ekf", TICK_RATE,
+    "bias-corrected omega_b in base (the velocity KF puts it into /estimation/base_twist)",
+    public=False)
+ACTUATORS_BASE_WRENCH = _t(
+    "/actuators/base_wrench", WrenchStamped, "allocator", TICK_RATE,
+    "frame base: force = base force f_b allocated to the thrusters, torque = m_b asked of the "
+    "VSCMGs, for the tick of the stamp (the observer's commanded f_b)", public=False)
+
 #: Every topic, by name.
 CATALOG: dict[str, Topic] = {t.name: t for t in globals().values() if isinstance(t, Topic)}
 

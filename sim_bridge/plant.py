@@ -87,6 +87,7 @@ class PlantSim:
         self.data = self.model.createData()
         self.contact_model = ContactModel(robot.shapes, scenario.obstacles)
         self._pairs: list = []
+        self._t_substep = 0.0        # start of the substep being integrated [s]
         self.vscmg = actuators.vscmg
         self.thrusters = ThrusterCluster(actuators.thrusters)
         self.scenario = scenario
@@ -156,7 +157,9 @@ class PlantSim:
                 if collect is not None:
                     collect.append((c.body, p_local, force_w))
         for sf in self.scenario.forces:
-            if sf.start - TIME_EPS <= t < sf.start + sf.duration - TIME_EPS:
+            # Held over whole substeps (by the substep's start time), so a force that starts
+            # on a tick boundary gives no impulse to the tick before it (RK4 samples t + h).
+            if sf.start - TIME_EPS <= self._t_substep < sf.start + sf.duration - TIME_EPS:
                 self._add_point_force(joints[sf.body], sf.point, sf.force)
                 if collect is not None:
                     collect.append((sf.body, sf.point, sf.force))
@@ -216,7 +219,7 @@ class PlantSim:
         t0 = self.t
         q, v = self.q, self.v
         for k in range(self.substeps):
-            t = t0 + k * h
+            t = self._t_substep = t0 + k * h
             self._update_contact_pairs(q)
             a1 = self.acceleration(t, q, v)
             v2 = v + 0.5 * h * a1
@@ -238,6 +241,7 @@ class PlantSim:
         """The true state and signals at the current tick."""
         collected: list = []
         t, q, v = self.t, self.q, self.v
+        self._t_substep = t
         self._update_contact_pairs(q)
         a = self.acceleration(t, q, v, collected)
         rm = self.rm

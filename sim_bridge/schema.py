@@ -7,6 +7,7 @@ Frames and units are given in the YAML files' comments.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -107,6 +108,12 @@ class RobotConfig:
         ee = arm.vector("ee_offset", 3)
         arm.done()
         f.done()
+        # A zero-length last link carries the tool: its capsule reaches the end-effector frame,
+        # so it sticks out of the previous link's end cap (else it could never be touched alone).
+        last = links[-1]
+        if last.length == 0 and np.linalg.norm(ee) > 0:
+            links[-1] = dataclasses.replace(last, shape=Shape(
+                "capsule", radius=last.shape.radius, p0=np.zeros(3), p1=ee.copy()))
         return RobotConfig(base_mass, base_inertia, base_shape, mount, tuple(links), ee)
 
 

@@ -6,6 +6,9 @@ Subcommands:
 * ``catalog [--internal]``: the topic catalog (name, type, rate, producer, QoS).
 * ``topics``, ``echo TOPIC [--once] [--field a.b] [--csv]``, ``hz TOPIC``: the live graph.
 * ``check-config [FILE ...]``: validate the parameter files and scenarios.
+* ``record [--bag PATH] [--include GLOB ...] [--exclude GLOB ...]``: run the recorder node.
+* ``info BAG``: duration, start, end, messages per topic of a bag (like ``ros2 bag info``).
+* ``bag recover BAG [-o OUT]``: rewrite a killed recorder's bag with its summary and indexes.
 """
 from __future__ import annotations
 
@@ -62,10 +65,57 @@ def _hz(args) -> int:
     return 0
 
 
+def _record(args) -> int:
+    import json
+    from nodes.recorder import main as recorder_main
+    ros_args = ["freeflyer-recorder", "--ros-args"]
+    if args.bag:
+        ros_args += ["-p", f"recorder.bag:={args.bag}"]
+    for name in ("include", "exclude"):
+        if getattr(args, name):
+            ros_args += ["-p", f"recorder.{name}:={json.dumps(getattr(args, name))}"]
+    return recorder_main(ros_args)
+
+
+def _info(args) -> int:
+    from tools.bag import BagError, format_info, read_info
+    try:
+        info = read_info(args.bag)
+    except BagError as exc:
+        print(f"freeflyer info: {exc}", file=sys.stderr)
+        return 2
+    print(format_info(info))
+    if info.problem:
+        print(f"freeflyer info: {info.problem} (shown: what is readable; "
+              f"'freeflyer bag recover {args.bag}' rewrites it)", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _bag_recover(args) -> int:
+    from tools.bag import BagError, recover
+    try:
+        r = recover(args.bag, args.output)
+    except (BagError, OSError) as exc:
+        print(f"freeflyer bag recover: {exc}", file=sys.stderr)
+        return 2
+    print(f"recovered {r.message_count} messages on {r.topic_count} topics in {r.chunk_count} "
+          f"chunks: {r.source} -> {r.output}"
+          + (f"; {r.skipped} messages without a channel dropped" if r.skipped else ""))
+    if r.problem:
+        print(f"source: {r.problem}")
+    return 0
+
+
 def _check_config(args) -> int:
+    from flight.allocation import load_steering
+    from flight.controller import load_controller
+    from flight.observer import load_observer
     from sim_bridge import schema
     loaders = {"robot.yaml": schema.load_robot, "actuators.yaml": schema.load_actuators,
-               "sensors.yaml": schema.load_sensors, "plant.yaml": schema.load_plant}
+               "sensors.yaml": schema.load_sensors, "plant.yaml": schema.load_plant,
+               "observer.yaml": load_observer, "allocator.yaml": load_steering,
+               "controller.yaml": lambda p: load_controller(schema.HOLD_POSE, p)}
     files = [Path(f) for f in args.files] or (
         [CONFIG_DIR / n for n in loaders] + sorted((CONFIG_DIR / "scenarios").glob("*.yaml")))
     failed = 0
@@ -110,6 +160,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, help="stop after this many wall seconds")
     p.add_argument("--timeout", type=float, default=10.0)
     p.set_defaults(func=_hz)
+    p = sub.add_parser("record", help="record every topic into a bag (the recorder node)")
+    p.add_argument("--bag", help="BAG.mcap (one file) or a rosbag2 directory "
+                   "(default bags/freeflyer_<date>-<time>)")
+    p.add_argument("--include", nargs="+", metavar="GLOB",
+                   help="record only topics matching one of these (fnmatch: * also matches /)")
+    p.add_argument("--exclude", nargs="+", metavar="GLOB", help="do not record these topics")
+    p.set_defaults(func=_record)
+    p = sub.add_parser("info", help="summary of a bag (like ros2 bag info)")
+    p.add_argument("bag", help="a .mcap file or a rosbag2 directory")
+    p.set_defaults(func=_info)
+    p = sub.add_parser("bag", help="bag maintenance")
+    bag_sub = p.add_subparsers(dest="bag_command", required=True)
+    q = bag_sub.add_parser("recover", help="rewrite a truncated bag with its summary and indexes")
+    q.add_argument("bag", help="a .mcap file or a rosbag2 directory")
+    q.add_argument("-o", "--output", help="write here (.mcap or directory) instead of in place")
+    q.set_defaults(func=_bag_recover)
     p = sub.add_parser("check-config", help="validate parameter files and scenarios")
     p.add_argument("files", nargs="*", help="files to check (default: all of config/)")
     p.set_defaults(func=_check_config)

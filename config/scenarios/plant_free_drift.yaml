@@ -24,7 +24,7 @@
       external_forces:
         push:
           link: link_5
-          point: [0.05, 0.0, 0.095]   # [m] surface of link 5 at mid-length, in link_5
+          point: [-0.02798, 0.04144, 0.095]   # [m] link 5 surface at mid-length where the force pushes in
           force: [-4.0, -10.0, -6.0]  # [N] world
           start: 0.5
           duration: 1.0

@@ -1,0 +1,24 @@
+# Collision observer and isolator (flight/observer.py, flight/isolation.py):
+# momentum residuals (Eq. 20a, 72, 20c), detection thresholds (Eq. 22) and the
+# isolation parameters (Eq. 26-30). "paper" = the paper's value, "ours" = not
+# given by the paper (README, "Values that are ours").
+observer:
+  ros__parameters:
+    observer:
+      gains:                        # K of Eq. 20-21, 72 [1/s]: residual time constant 1/K
+        k_f: 5.0                    # f_ext_t (Eq. 20a), ours: lower than K_m, K_tau because v_b
+                                    # comes from the 3 Hz camera through the velocity KF (Sect. IV)
+        k_m: 20.0                   # m_ext_c (Eq. 72), paper (Sect. VI.A: 20 s^-1)
+        k_tau: 20.0                 # tau_ext_star (Eq. 20c), paper (Sect. VI.A: 20 s^-1)
+      thresholds:                   # epsilon_k of Eq. 22 [N m], ours (the paper gives none): about
+                                    # 10x the residual noise from Table 3's 0.2 N m torque sensors
+                                    # filtered at K = 20 s^-1 (~0.045 N m), above the PWM force
+                                    # ripple on m_c and tau_star; the wrist joints see less
+        m_ext_c: [0.5, 0.5, 0.5]
+        tau_ext_star: [0.5, 0.5, 0.5, 0.5, 0.4, 0.4, 0.3]
+      isolation:                    # all ours (the paper's Fig. 2 scheme has no parameters)
+        min_force: 1.0              # [N] a contact force estimated below this is not isolated (its line is noise)
+        surface_margin: 0.01        # [m] shapes inflated by this for the intersection of the line of action
+        max_relative_delta: 0.1     # sanity gate: a candidate's Eq. 30 misfit must be below this times |[m_hat; tau_hat]|
+        tie_tolerance: 1.0e-4       # misfits within this times |[m_hat; tau_hat]| of the best tie (a line through
+                                    # a joint axis); then outer surface, most normal incidence

@@ -1,0 +1,187 @@
+"""The mode-switching controller (Sect. V, VI.C.2): what ``freeflyer-controller`` runs each tick.
+
+Modes (:class:`flight.reaction.ModeLogic`):
+
+* NOMINAL: the coordinated controller (:mod:`flight.nominal`) holds the CoM and
+  the attitude and moves the end effector along the scenario's manoeuvre.
+* REACTION: on a detected contact, the compliant controller of Eq. 35 with the
+  escape set points of Eq. 59-61 frozen at the detection time.
+* HOLD: Eq. 35 at the current set points (after a reaction, or on request).
+* SAFE: zero thrust, attitude rate damping, joints braked (damping only).
+
+Inputs are estimates and measurements only (:class:`ControllerInputs`);
+outputs are the decoupled control inputs (f_t in world, m* = [m_c; τ*]),
+which the allocator maps back with Γ^T (Eq. 11).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from flight.dynamics import FlightDynamics
+from flight.nominal import (NominalGains, circumcentroidal_jacobian, nominal_control,
+                           orientation_error)
+from flight.reaction import (Mode, ModeConfig, ModeLogic, ReactionGains, TrapezoidProfile,
+                             escape_setpoints, reaction_control, tau_ext_hat)
+from sim_bridge.config import CONFIG_DIR, Fields, load_section
+from sim_bridge.rotations import attitude_error, quat_to_matrix
+from sim_bridge.schema import ControllerScenario, N_JOINTS
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    reaction: ReactionGains
+    nominal: NominalGains
+    delta_p: float          # [m] Δp_tc of Eq. 59 (paper: 0.60)
+    delta_q: float          # [rad] Δq of Eq. 60 (paper: 0.26)
+    modes: ModeConfig
+    safe_d_omega: float     # [N m s/rad] SAFE attitude rate damping
+    safe_d_q: float         # [N m s/rad] SAFE joint brake (damping)
+
+    @staticmethod
+    def from_fields(f: Fields, scenario: ControllerScenario) -> "ControllerConfig":
+        modes = f.sub("modes")
+        mode_cfg = ModeConfig(reaction_enabled=scenario.reaction_enabled,
+                              clear_time=modes.number("clear_time", ge=0),
+                              settle_position=modes.number("settle_position", gt=0),
+                              settle_joints=modes.number("settle_joints", gt=0),
+                              settle_speed=modes.number("settle_speed", gt=0))
+        modes.done()
+        safe = f.sub("safe")
+        cfg = ControllerConfig(
+            reaction=ReactionGains.from_fields(f.sub("reaction")),
+            nominal=NominalGains.from_fields(f.sub("nominal")),
+            delta_p=f.number("delta_p", ge=0), delta_q=f.number("delta_q", ge=0),
+            modes=mode_cfg, safe_d_omega=safe.number("d_omega", gt=0),
+            safe_d_q=safe.number("d_q", gt=0))
+        safe.done()
+        f.done()
+        return cfg
+
+
+def load_controller(scenario: ControllerScenario,
+                    path: str | Path = CONFIG_DIR / "controller.yaml") -> ControllerConfig:
+    return ControllerConfig.from_fields(load_section(path, "controller"), scenario)
+
+
+@dataclass
+class ControllerInputs:
+    """One tick of estimates and measurements (frames in the names)."""
+
+    t: float                      # [s] simulation time of the tick
+    q_tb: np.ndarray              # attitude estimate R_tb, quaternion (x, y, z, w)
+    p_bt_b: np.ndarray            # [m] target (world origin) relative to the base, in base
+    v_b: np.ndarray               # [m/s] base velocity estimate, in base
+    omega_b: np.ndarray           # [rad/s] bias-corrected angular velocity, in base
+    q: np.ndarray                 # [rad] encoders
+    qd: np.ndarray                # [rad/s] joint velocity sensors
+    contact: bool                 # the observer reports a collision
+    f_ext_t_hat: np.ndarray       # [N] estimated contact force in world (Eq. 25/27)
+    tau_ext_star_hat: np.ndarray  # [N m] Eq. 20c residual
+    inputs_ok: bool = True        # all inputs fresh and valid (watchdog)
+
+
+@dataclass
+class ControllerOutput:
+    f_t: np.ndarray          # [N] world
+    m_star: np.ndarray       # [m_c (3, base axes); tau_star (7)]
+    mode: Mode
+    mode_changed: bool
+    p_tc_d: np.ndarray       # [m] CoM set point, world
+    q_d: np.ndarray          # [rad] joint set points (REACTION/HOLD; NaN-free copy of q else)
+
+
+class Controller:
+    """State of the mode-switching controller; :meth:`step` once per tick."""
+
+    def __init__(self, cfg: ControllerConfig, dyn: FlightDynamics, scenario: ControllerScenario):
+        self.cfg, self.dyn, self.scenario = cfg, dyn, scenario
+        self.logic = ModeLogic(cfg.modes, Mode(scenario.initial_mode))
+        man = scenario.manoeuvre
+        self.profile = (TrapezoidProfile(man.start, man.distance, man.peak_speed,
+                                         man.acceleration) if man else None)
+        self._ee = dyn.model.getFrameId("ee")
+        self._ee_data = dyn.model.createData()
+        self.initialised = False
+        self.p_tc_d = np.zeros(3)
+        self.q_d = np.zeros(N_JOINTS)
+        self.q_tb_d = np.array([0.0, 0.0, 0.0, 1.0])
+        self.p_te_0 = np.zeros(3)
+        self.R_te_0 = np.eye(3)
+        self.detection_time: float | None = None
+
+    # ------------------------------------------------------------ kinematics
+    def _state(self, u: ControllerInputs):
+        dyn = self.dyn
+        dyn.update(u.q, np.zeros(dyn.U_g.shape[1]))
+        R_tb = quat_to_matrix(u.q_tb)
+        p_tb_t = -R_tb @ u.p_bt_b                         # target at the world origin
+        p_tc_t = p_tb_t + R_tb @ dyn.p_bc_b
+        v_c_t = dyn.v_c_t(R_tb, u.v_b, u.omega_b, u.qd)
+        return R_tb, p_tb_t, p_tc_t, v_c_t
+
+    def _ee_pose_jacobian(self, u: ControllerInputs, R_tb, p_tb_t):
+        """End-effector pose in world and its Jacobian (6, 13) in world axes (Eq. 62)."""
+        model, data = self.dyn.model, self._ee_data
+        q = pin.neutral(model)
+        q[7:7 + N_JOINTS] = u.q
+        J_b = pin.computeFrameJacobian(model, data, q, self._ee, pin.LOCAL_WORLD_ALIGNED)
+        oMe = data.oMf[self._ee]
+        J_t = np.vstack([R_tb @ J_b[0:3], R_tb @ J_b[3:6]])
+        return p_tb_t + R_tb @ oMe.translation, R_tb @ oMe.rotation, J_t
+
+    # ------------------------------------------------------------------ step
+    def step(self, u: ControllerInputs) -> ControllerOutput:
+        R_tb, p_tb_t, p_tc_t, v_c_t = self._state(u)
+        if not self.initialised:                          # set points of the first tick
+            self.p_tc_d, self.q_d, self.q_tb_d = p_tc_t.copy(), u.q.copy(), u.q_tb.copy()
+            self.p_te_0, self.R_te_0, _ = self._ee_pose_jacobian(u, R_tb, p_tb_t)
+            self.initialised = True
+        x_c_err = p_tc_t - self.p_tc_d
+        settled = (np.linalg.norm(x_c_err) < self.cfg.modes.settle_position
+                   and np.abs(u.q - self.q_d).max() < self.cfg.modes.settle_joints
+                   and np.linalg.norm(v_c_t) < self.cfg.modes.settle_speed)
+        mode, changed = self.logic.step(u.t, u.contact, u.inputs_ok, settled)
+        if changed and mode is Mode.REACTION:
+            self._freeze_escape(u, R_tb, p_tc_t)
+        elif changed and mode is Mode.HOLD and self.detection_time is None:
+            self.p_tc_d, self.q_d = p_tc_t.copy(), u.q.copy()
+        q_err = attitude_error(self.q_tb_d, u.q_tb)
+
+        if mode is Mode.NOMINAL:
+            f_t, m_star = self._nominal(u, R_tb, p_tb_t, x_c_err, v_c_t, q_err)
+        elif mode is Mode.SAFE:
+            f_t = np.zeros(3)
+            m_star = np.concatenate([-self.cfg.safe_d_omega * u.omega_b,
+                                     -self.cfg.safe_d_q * u.qd])
+        else:
+            f_t, m_star = reaction_control(self.cfg.reaction, x_c_err, v_c_t, q_err, u.omega_b,
+                                           u.q - self.q_d, u.qd)
+        return ControllerOutput(f_t, m_star, mode, changed, self.p_tc_d.copy(), self.q_d.copy())
+
+    def request(self, wanted: str, inputs_ok: bool = True) -> bool:
+        """An explicit mode request (``NOMINAL``, ``HOLD``, ``SAFE``)."""
+        granted = self.logic.request(wanted, inputs_ok)
+        if granted and self.logic.mode is Mode.HOLD:
+            self.detection_time = None
+            self.initialised = False        # hold where the robot is now
+        return granted
+
+    def _freeze_escape(self, u: ControllerInputs, R_tb, p_tc_t) -> None:
+        """Eq. 59-61 at the detection time."""
+        self.detection_time = u.t
+        tau_ext = tau_ext_hat(u.tau_ext_star_hat, self.dyn.J_v_bar, R_tb, u.f_ext_t_hat)
+        self.p_tc_d, self.q_d = escape_setpoints(p_tc_t, u.q.copy(), u.f_ext_t_hat, tau_ext,
+                                                 self.cfg.delta_p, self.cfg.delta_q)
+
+    def _nominal(self, u, R_tb, p_tb_t, x_c_err, v_c_t, q_err):
+        p_te, R_te, J_e = self._ee_pose_jacobian(u, R_tb, p_tb_t)
+        s, s_dot = self.profile(u.t) if self.profile else (0.0, 0.0)
+        axis = self.scenario.manoeuvre.axis if self.profile else np.zeros(3)
+        G_wb, J_plus = circumcentroidal_jacobian(J_e, self.dyn.p_bc_b, self.dyn.J_v_bar)
+        return nominal_control(self.cfg.nominal, x_c_err, v_c_t, q_err, u.omega_b, u.qd,
+                               G_wb, J_plus, p_te - (self.p_te_0 + s * axis),
+                               orientation_error(R_te, self.R_te_0), s_dot * axis)

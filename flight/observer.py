@@ -1,0 +1,200 @@
+"""Momentum observer of the decoupled dynamics (Eq. 20-22, 72-73), discrete time.
+
+Three residuals, each the first-order filter (Eq. 21) of an external force:
+
+* f_ext_t_hat (3) [N], world, Eq. 20a: momentum h_t_t = m v_c, integrand f_t;
+* m_ext_c_hat (3) [N m], B axes, Eq. 72: momentum h_c_Omega_r (Eq. 73, VSCMG
+  included), integrand m_c - [omega_b]^ h_c_Omega_r;
+* tau_ext_star_hat (7) [N m], Eq. 20c: momentum h_j, integrand tau_star + dT/dq,
+  dT/dq of T = 1/2 omega_breve^T M* omega_breve (Appendix A.8-A.10).
+
+Only the first needs v_b and R_tb; the other two use encoders, joint
+velocities, gyro, torque sensors, tachometers and the commanded base force.
+The generalized forces come from Eq. 11 inverted: f_t = R_tb f_b, m_c = m_b -
+[p_bc]^ f_b (m_b: thruster torque about B; the VSCMG torque is internal, its
+momentum is in h_c_Omega_r), tau_star = tau - J_v_bar^T f_b.
+
+Discretisation, per sample k (t_k, dt = t_k - t_{k-1}), for the stacked
+momentum p = [h_t_t, h_c_Omega_r, h_j] and residual r (13)::
+
+    beta_k = 1/2 (beta(x_{k-1}, u_k) + beta(x_k, u_k))   trapezoid in the state x,
+                                                        inputs u = (tau, f_b, m_b) held
+    e_k    = (p_k - p_{k-1}) / dt - beta_k               external force averaged over the step
+    r_k    = a r_{k-1} + (1 - a) e_k,   a = exp(-K dt)   (K per residual)
+
+For constant dt this is the standard recursion r_k = K_d (p_k - p_0 -
+sum_j (beta_j + r_{j-1}) dt) with K_d = (1 - exp(-K dt)) / dt (19.03 s^-1 for
+K = 20 s^-1 at 200 Hz): the discrete pole is exp(-K dt), so the sampled
+response to a step force is exactly 1 - exp(-K t) of Eq. 21 with the paper's K.
+The inputs are those applied over (t_{k-1}, t_k]: the plant holds each command
+for a tick, so pass the torque-sensor reading at t_k and the base force
+commanded at t_{k-1}. The first sample initialises (r = 0).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flight.dynamics import FlightDynamics, decoupled_forces
+from flight.isolation import IsolationConfig
+from sim_bridge.config import CONFIG_DIR, Fields, load_section
+from sim_bridge.rotations import skew
+from sim_bridge.schema import N_JOINTS
+
+F_, M_, TAU = slice(0, 3), slice(3, 6), slice(6, 6 + N_JOINTS)   # blocks of the stacked residual
+
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    K_f: float                  # [1/s] Eq. 20a gain
+    K_m: float                  # [1/s] Eq. 72 gain
+    K_tau: float                # [1/s] Eq. 20c gain
+    threshold_m: np.ndarray     # (3,) [N m] Eq. 22 epsilon for m_ext_c_hat
+    threshold_tau: np.ndarray   # (7,) [N m] Eq. 22 epsilon for tau_ext_star_hat
+    isolation: IsolationConfig
+
+    @staticmethod
+    def from_fields(f: Fields) -> "ObserverConfig":
+        g, th = f.sub("gains"), f.sub("thresholds")
+        cfg = ObserverConfig(
+            K_f=g.number("k_f", gt=0), K_m=g.number("k_m", gt=0), K_tau=g.number("k_tau", gt=0),
+            threshold_m=th.vector("m_ext_c", 3, gt=0),
+            threshold_tau=th.vector("tau_ext_star", N_JOINTS, gt=0),
+            isolation=IsolationConfig.from_fields(f.sub("isolation")))
+        g.done()
+        th.done()
+        f.done()
+        return cfg
+
+
+def load_observer(path: str | Path = CONFIG_DIR / "observer.yaml") -> ObserverConfig:
+    return ObserverConfig.from_fields(load_section(path, "observer"))
+
+
+@dataclass(frozen=True)
+class ObserverInputs:
+    """Flight-software measurements and estimates at one sample (never truth)."""
+
+    q_arm: np.ndarray       # (7,) [rad] encoders
+    qd_arm: np.ndarray      # (7,) [rad/s] joint velocity sensors
+    omega_b: np.ndarray     # (3,) [rad/s] base angular velocity in B (bias-corrected gyro)
+    R_tb: np.ndarray        # (3, 3) attitude estimate, B -> world (Eq. 20a only)
+    v_b: np.ndarray         # (3,) [m/s] base velocity estimate in B (Eq. 20a only)
+    tau: np.ndarray         # (7,) [N m] joint torques held over the step (torque sensors)
+    f_b: np.ndarray         # (3,) [N] base force in B held over the step (thruster command)
+    gamma: np.ndarray       # (k,) [rad] gimbal angles
+    gamma_dot: np.ndarray   # (k,) [rad/s] gimbal rates
+    omega_w: np.ndarray     # (k,) [rad/s] wheel speeds relative to the gimbals
+    m_b: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [N m] thruster torque about B
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Eq. 22: which residual components reach their thresholds."""
+
+    m_ext_c: np.ndarray        # (3,) bool
+    tau_ext_star: np.ndarray   # (7,) bool
+
+    @property
+    def collision(self) -> bool:
+        return bool(self.m_ext_c.any() or self.tau_ext_star.any())
+
+    def components(self) -> list[str]:
+        """Names of the components above threshold, e.g. ``m_ext_c.x``, ``tau_ext_star.joint_3``."""
+        return ([f"m_ext_c.{'xyz'[i]}" for i in np.flatnonzero(self.m_ext_c)]
+                + [f"tau_ext_star.joint_{i + 1}" for i in np.flatnonzero(self.tau_ext_star)])
+
+
+@dataclass(frozen=True)
+class _Sample:
+    """What the next step needs of this one: momenta, state part of the integrand, input map."""
+
+    t: float
+    p: np.ndarray        # (13,) [h_t_t, h_c_Omega_r, h_j]
+    beta_x: np.ndarray   # (13,) [0, -[omega_b]^ h_c_Omega_r, dT/dq]
+    R_tb: np.ndarray
+    p_bc_b: np.ndarray
+    J_v_bar: np.ndarray
+
+    def beta(self, u: ObserverInputs) -> np.ndarray:
+        """Integrand of Eq. 20a/72/20c at this state under the inputs u."""
+        f_t, m_c, tau_star = decoupled_forces(self.R_tb, self.p_bc_b, self.J_v_bar,
+                                              u.f_b, u.m_b, u.tau)
+        return self.beta_x + np.concatenate([f_t, m_c, tau_star])
+
+
+class MomentumObserver:
+    """The residuals of Eq. 20a, 72, 20c at the samples given to :meth:`update`.
+
+    ``dyn`` is the flight software's :class:`FlightDynamics`; after ``update`` it
+    holds this sample's configuration (the isolator uses it).
+    """
+
+    def __init__(self, dyn: FlightDynamics, cfg: ObserverConfig):
+        self.dyn = dyn
+        self.cfg = cfg
+        self._K = np.concatenate([np.full(3, cfg.K_f), np.full(3, cfg.K_m),
+                                  np.full(N_JOINTS, cfg.K_tau)])
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the history: the next sample initialises, residuals zero."""
+        self._prev: _Sample | None = None
+        self.r = np.zeros(6 + N_JOINTS)
+
+    @property
+    def f_ext_t_hat(self) -> np.ndarray:
+        """[N] Eq. 20a, world."""
+        return self.r[F_]
+
+    @property
+    def m_ext_c_hat(self) -> np.ndarray:
+        """[N m] Eq. 72, about C, B axes."""
+        return self.r[M_]
+
+    @property
+    def tau_ext_star_hat(self) -> np.ndarray:
+        """[N m] Eq. 20c."""
+        return self.r[TAU]
+
+    @property
+    def h_t_t(self) -> np.ndarray:
+        """[N s] translational momentum m v_c of the last sample, world (Eq. 20a)."""
+        return self._prev.p[F_]
+
+    @property
+    def h_c_Omega_r(self) -> np.ndarray:
+        """[N m s] rotational momentum about C with the VSCMGs, B axes (Eq. 73)."""
+        return self._prev.p[M_]
+
+    @property
+    def h_j(self) -> np.ndarray:
+        """[N m s] joint momentum (Eq. 20c)."""
+        return self._prev.p[TAU]
+
+    def update(self, t: float, u: ObserverInputs) -> None:
+        """Advance the residuals to the sample at time t [s] (see the module docstring)."""
+        dyn = self.dyn
+        dyn.update(u.q_arm, u.gamma)
+        h_r = dyn.h_c_Omega_r(u.omega_b, u.qd_arm, u.gamma_dot, u.omega_w)
+        p = np.concatenate([dyn.m * dyn.v_c_t(u.R_tb, u.v_b, u.omega_b, u.qd_arm), h_r,
+                            dyn.h_j(u.omega_b, u.qd_arm)])
+        beta_x = np.concatenate([np.zeros(3), -skew(u.omega_b) @ h_r,
+                                 dyn.dT_dq(u.omega_b, u.qd_arm)])
+        now = _Sample(t, p, beta_x, np.array(u.R_tb), dyn.p_bc_b, dyn.J_v_bar)
+        prev, self._prev = self._prev, now
+        if prev is None:
+            return
+        dt = t - prev.t
+        if not dt > 0.0:
+            raise ValueError(f"observer samples must advance in time: t={t} after {prev.t}")
+        e = (p - prev.p) / dt - 0.5 * (prev.beta(u) + now.beta(u))
+        a = np.exp(-self._K * dt)
+        self.r = a * self.r + (1.0 - a) * e
+
+    def detect(self) -> Detection:
+        """Eq. 22 on m_ext_c_hat and tau_ext_star_hat: |r_k| >= epsilon_k."""
+        return Detection(np.abs(self.m_ext_c_hat) >= self.cfg.threshold_m,
+                         np.abs(self.tau_ext_star_hat) >= self.cfg.threshold_tau)
