@@ -15,6 +15,7 @@ reaction on/off, manoeuvre).
 from __future__ import annotations
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from std_msgs.msg import String
 
@@ -76,7 +77,7 @@ class ControllerNode(Node):
             v_b=vector3_array(twist.linear, T.ESTIMATION_BASE_TWIST.name),
             omega_b=vector3_array(twist.angular, T.ESTIMATION_BASE_TWIST.name),
             q=q, qd=qd,
-            contact=bool(status) and status[0].level != 0,
+            contact=bool(status) and status[0].level != DiagnosticStatus.OK,
             f_ext_t_hat=vector3_array(m[T.OBSERVER_CONTACT.name].wrench.force,
                                       T.OBSERVER_CONTACT.name),
             tau_ext_star_hat=tau_star)
