@@ -20,7 +20,8 @@ from flight.dynamics import FlightDynamics
 from msgs_py import topics as T
 from msgs_py.convert import (GENERALIZED_FORCE_NAMES, MessageError, joint_state_arrays,
                              joint_state_msg, quaternion_array, vector3_array, wrench_msg)
-from nodes.runtime import TickSync, config_section, main as run_main
+from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
+                           subscribe_inputs)
 from sim_bridge.clock import tick_ns
 from sim_bridge.rotations import quat_to_matrix
 from sim_bridge.schema import JOINT_NAMES, ActuatorsConfig, PlantConfig, RobotConfig
@@ -45,12 +46,10 @@ class AllocatorNode(Node):
         self.rejected = 0
         outputs = (T.ACTUATORS_THRUSTERS, T.ACTUATORS_VSCMG, T.ACTUATORS_JOINT_TORQUES,
                    T.ACTUATORS_BASE_WRENCH)
-        self.pub = {t.name: self.create_publisher(t.type, t.name, t.qos) for t in outputs}
-        self.sync = TickSync(lambda ns: tuple(t.name for t in INPUTS), self._on_tick)
-        for topic in INPUTS:
-            self.create_subscription(topic.type, topic.name,
-                                     lambda msg, name=topic.name: self.sync.add(
-                                         name, msg.header.stamp, msg), topic.qos)
+        self.out = TickOutputs(self, outputs)
+        self.sync = TickSync(lambda ns: tuple(t.name for t in INPUTS), self._on_tick,
+                             self.out.repeat)
+        subscribe_inputs(self, INPUTS, self.sync)
 
     def _on_tick(self, ns: int, m: dict) -> None:
         vs = self.actuators.vscmg
@@ -82,14 +81,12 @@ class AllocatorNode(Node):
                       cmd.joint_torques, cmd.f_b, cmd.m_b)
 
     def _publish(self, ns, on_times, gimbal_rates, wheel_acc, tau, f_b, m_b) -> None:
-        vs, th = self.actuators.vscmg, self.actuators.thrusters
-        self.pub[T.ACTUATORS_BASE_WRENCH.name].publish(wrench_msg(ns, "base", f_b, m_b))
-        self.pub[T.ACTUATORS_THRUSTERS.name].publish(
-            joint_state_msg(ns, th.names, effort=on_times))
-        self.pub[T.ACTUATORS_VSCMG.name].publish(
-            joint_state_msg(ns, vs.names, velocity=gimbal_rates, effort=wheel_acc))
-        self.pub[T.ACTUATORS_JOINT_TORQUES.name].publish(
-            joint_state_msg(ns, JOINT_NAMES, effort=tau))
+        vs, th, out = self.actuators.vscmg, self.actuators.thrusters, self.out
+        out.publish(ns, T.ACTUATORS_BASE_WRENCH, wrench_msg(ns, "base", f_b, m_b))
+        out.publish(ns, T.ACTUATORS_THRUSTERS, joint_state_msg(ns, th.names, effort=on_times))
+        out.publish(ns, T.ACTUATORS_VSCMG,
+                    joint_state_msg(ns, vs.names, velocity=gimbal_rates, effort=wheel_acc))
+        out.publish(ns, T.ACTUATORS_JOINT_TORQUES, joint_state_msg(ns, JOINT_NAMES, effort=tau))
 
 
 def main(args=None) -> int:

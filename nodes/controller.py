@@ -25,7 +25,8 @@ from msgs_py import topics as T
 from msgs_py.convert import (GENERALIZED_FORCE_NAMES, SETPOINT_NAMES, MessageError,
                              joint_state_arrays, joint_state_msg, quaternion_array,
                              vector3_array)
-from nodes.runtime import TickSync, config_section, main as run_main
+from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
+                           subscribe_inputs)
 from sim_bridge.schema import JOINT_NAMES, ActuatorsConfig, RobotConfig, ScenarioConfig
 
 INPUTS = (T.SENSORS_JOINT_STATES, T.ESTIMATION_ATTITUDE, T.ESTIMATION_BASE_TWIST,
@@ -45,18 +46,12 @@ class ControllerNode(Node):
         self.last_good: ControllerInputs | None = None
         self.rejected = 0
 
-        self.pub_forces = self.create_publisher(T.CONTROL_GENERALIZED_FORCES.type,
-                                                T.CONTROL_GENERALIZED_FORCES.name,
-                                                T.CONTROL_GENERALIZED_FORCES.qos)
-        self.pub_setpoint = self.create_publisher(T.CONTROL_SETPOINT.type, T.CONTROL_SETPOINT.name,
-                                                  T.CONTROL_SETPOINT.qos)
+        self.out = TickOutputs(self, (T.CONTROL_GENERALIZED_FORCES, T.CONTROL_SETPOINT))
         self.pub_mode = self.create_publisher(T.CONTROL_MODE.type, T.CONTROL_MODE.name,
                                               T.CONTROL_MODE.qos)
-        self.sync = TickSync(lambda ns: tuple(t.name for t in INPUTS), self._on_tick)
-        for topic in INPUTS:
-            self.create_subscription(topic.type, topic.name,
-                                     lambda msg, name=topic.name: self.sync.add(
-                                         name, msg.header.stamp, msg), topic.qos)
+        self.sync = TickSync(lambda ns: tuple(t.name for t in INPUTS), self._on_tick,
+                             self.out.repeat)
+        subscribe_inputs(self, INPUTS, self.sync)
         self.create_subscription(T.CONTROL_MODE_REQUEST.type, T.CONTROL_MODE_REQUEST.name,
                                  self._on_request, T.CONTROL_MODE_REQUEST.qos)
         self._publish_mode()
@@ -94,10 +89,10 @@ class ControllerNode(Node):
             u = ControllerInputs(**{**self.last_good.__dict__, "t": ns * 1e-9,
                                     "inputs_ok": False})
         out = self.controller.step(u)
-        self.pub_forces.publish(joint_state_msg(ns, GENERALIZED_FORCE_NAMES,
-                                                effort=np.concatenate([out.f_t, out.m_star])))
-        self.pub_setpoint.publish(joint_state_msg(ns, SETPOINT_NAMES,
-                                                  position=np.concatenate([out.p_tc_d, out.q_d])))
+        self.out.publish(ns, T.CONTROL_GENERALIZED_FORCES, joint_state_msg(
+            ns, GENERALIZED_FORCE_NAMES, effort=np.concatenate([out.f_t, out.m_star])))
+        self.out.publish(ns, T.CONTROL_SETPOINT, joint_state_msg(
+            ns, SETPOINT_NAMES, position=np.concatenate([out.p_tc_d, out.q_d])))
         if out.mode_changed:
             self.get_logger().info(f"mode {out.mode.value} at t={ns * 1e-9:.3f} s")
             self._publish_mode()

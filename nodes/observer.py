@@ -28,7 +28,8 @@ from msgs_py import topics as T
 from msgs_py.convert import (MessageError, joint_state_arrays, joint_state_msg, point_msg,
                              quaternion_array, stamp, stamp_ns, vector3_array, vector_msg,
                              wrench_msg)
-from nodes.runtime import TickSync, config_section, main as run_main
+from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
+                           subscribe_inputs)
 from sim_bridge.clock import tick_ns
 from sim_bridge.rotations import quat_to_matrix
 from sim_bridge.schema import JOINT_NAMES, ActuatorsConfig, PlantConfig, RobotConfig
@@ -52,12 +53,9 @@ class ObserverNode(Node):
         outputs = (T.OBSERVER_RESIDUAL_MOMENTUM, T.OBSERVER_RESIDUAL_JOINTS,
                    T.OBSERVER_RESIDUAL_FORCE, T.OBSERVER_STATUS, T.OBSERVER_CONTACT,
                    T.OBSERVER_CONTACT_POINT)
-        self.pub = {t.name: self.create_publisher(t.type, t.name, t.qos) for t in outputs}
-        self.sync = TickSync(self._required, self._on_tick)
-        for topic in INPUTS:
-            self.create_subscription(topic.type, topic.name,
-                                     lambda msg, name=topic.name: self.sync.add(
-                                         name, msg.header.stamp, msg), topic.qos)
+        self.out = TickOutputs(self, outputs)
+        self.sync = TickSync(self._required, self._on_tick, self.out.repeat)
+        subscribe_inputs(self, INPUTS, self.sync)
         self.create_subscription(PREVIOUS.type, PREVIOUS.name, self._on_previous, PREVIOUS.qos)
 
     def _required(self, ns: int) -> tuple[str, ...]:
@@ -103,14 +101,14 @@ class ObserverNode(Node):
                 body, point, force = iso.body, iso.point_i, iso.f_ext_t
         else:
             force = np.zeros(3)
-        pub = self.pub
-        pub[T.OBSERVER_RESIDUAL_MOMENTUM.name].publish(vector_msg(ns, "base", obs.m_ext_c_hat))
-        pub[T.OBSERVER_RESIDUAL_JOINTS.name].publish(
-            joint_state_msg(ns, JOINT_NAMES, effort=obs.tau_ext_star_hat))
-        pub[T.OBSERVER_RESIDUAL_FORCE.name].publish(vector_msg(ns, "world", obs.f_ext_t_hat))
-        pub[T.OBSERVER_STATUS.name].publish(self._status(ns, detection, body))
-        pub[T.OBSERVER_CONTACT.name].publish(wrench_msg(ns, body, force))
-        pub[T.OBSERVER_CONTACT_POINT.name].publish(point_msg(ns, body, point))
+        out = self.out
+        out.publish(ns, T.OBSERVER_RESIDUAL_MOMENTUM, vector_msg(ns, "base", obs.m_ext_c_hat))
+        out.publish(ns, T.OBSERVER_RESIDUAL_JOINTS,
+                    joint_state_msg(ns, JOINT_NAMES, effort=obs.tau_ext_star_hat))
+        out.publish(ns, T.OBSERVER_RESIDUAL_FORCE, vector_msg(ns, "world", obs.f_ext_t_hat))
+        out.publish(ns, T.OBSERVER_STATUS, self._status(ns, detection, body))
+        out.publish(ns, T.OBSERVER_CONTACT, wrench_msg(ns, body, force))
+        out.publish(ns, T.OBSERVER_CONTACT_POINT, point_msg(ns, body, point))
 
     def _status(self, ns: int, detection, body: str) -> DiagnosticArray:
         obs = self.observer

@@ -129,7 +129,7 @@ class PlantNode(Node):
     def _lockstep_watchdog(self) -> None:
         waited = time.monotonic() - self._published_at
         if not self._answered_first:
-            if waited > self.cfg.startup_timeout:
+            if time.monotonic() - self._t_start > self.cfg.startup_timeout:
                 self.get_logger().error(
                     f"no answer to tick 0 within startup_timeout {self.cfg.startup_timeout:g} s "
                     f"(missing {self._missing()}); is the allocator running?")

@@ -132,11 +132,17 @@ class TickSync:
     sensor is expected only on its ticks, :func:`sim_bridge.clock.due`), which
     keeps a lockstep run deterministic whatever order DDS delivers topics in.
     Incomplete older ticks are dropped (and counted) once a newer tick completes.
+
+    A repeat of the tick already handled (the plant re-sends tick 0 until the
+    graph answers it) calls ``on_repeat`` once per repeat of the first required
+    input, so the node can send its outputs again and the repeat travels down
+    the chain to whichever node missed it while starting.
     """
 
     def __init__(self, required: Callable[[int], tuple[str, ...]],
-                 callback: Callable[[int, dict], None]):
-        self.required, self.callback = required, callback
+                 callback: Callable[[int, dict], None],
+                 on_repeat: Callable[[int], None] | None = None):
+        self.required, self.callback, self.on_repeat = required, callback, on_repeat
         self.pending: dict[int, dict] = {}
         self.last_fired = -1
         self.dropped_ticks = 0
@@ -146,6 +152,8 @@ class TickSync:
         ns = stamp_ns(header_stamp)
         if ns <= self.last_fired:
             self.stale += 1
+            if ns == self.last_fired and self.on_repeat and key == self.required(ns)[0]:
+                self.on_repeat(ns)
             return
         group = self.pending.setdefault(ns, {})
         group[key] = msg
@@ -154,3 +162,32 @@ class TickSync:
             self.pending = {s: g for s, g in self.pending.items() if s > ns}
             self.last_fired = ns
             self.callback(ns, group)
+
+
+class TickOutputs:
+    """Publishes a node's outputs for a tick and can send the same messages again."""
+
+    def __init__(self, node: Node, topics) -> None:
+        self.pub = {t.name: node.create_publisher(t.type, t.name, t.qos) for t in topics}
+        self.sent: list[tuple[str, object]] = []
+        self.sent_ns = -1
+
+    def publish(self, ns: int, topic, msg) -> None:
+        if ns != self.sent_ns:
+            self.sent, self.sent_ns = [], ns
+        self.sent.append((topic.name, msg))
+        self.pub[topic.name].publish(msg)
+
+    def repeat(self, ns: int) -> None:
+        """Send the tick's outputs again (only if they are those of tick ``ns``)."""
+        if ns == self.sent_ns:
+            for name, msg in self.sent:
+                self.pub[name].publish(msg)
+
+
+def subscribe_inputs(node: Node, topics, sync: TickSync) -> None:
+    """Feed each catalog topic's messages into ``sync`` under the topic's name."""
+    for topic in topics:
+        node.create_subscription(topic.type, topic.name,
+                                 lambda msg, name=topic.name: sync.add(name, msg.header.stamp, msg),
+                                 topic.qos)

@@ -19,7 +19,8 @@ from sensor_msgs.msg import Imu
 from msgs_py import topics as T
 from msgs_py.convert import (MessageError, joint_state_arrays, joint_state_msg,
                              odometry_arrays, point_msg, quaternion_msg, stamp, vector3_array)
-from nodes.runtime import TickSync, config_section, main as run_main
+from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
+                           subscribe_inputs)
 from sim_bridge.schema import (JOINT_NAMES, ActuatorsConfig, PlantConfig, ScenarioConfig,
                                SensorsConfig)
 from sim_bridge.sensors import Measurements, SensorSuite, TrueSignals
@@ -42,14 +43,11 @@ class SensorsNode(Node):
         self.accel_var = (cfg.accelerometer["sigma_noise"] ** 2) / dt
         self.rejected = 0
 
-        self.pub = {t.name: self.create_publisher(t.type, t.name, t.qos) for t in (
-            T.SENSORS_IMU, T.SENSORS_STAR_TRACKER, T.SENSORS_CAMERA, T.SENSORS_JOINT_STATES,
-            T.SENSORS_VSCMG)}
-        self.sync = TickSync(lambda ns: tuple(t.name for t in INPUTS), self._on_tick)
-        for topic in INPUTS:
-            self.create_subscription(topic.type, topic.name,
-                                     lambda msg, name=topic.name: self.sync.add(
-                                         name, msg.header.stamp, msg), topic.qos)
+        self.out = TickOutputs(self, (T.SENSORS_IMU, T.SENSORS_STAR_TRACKER, T.SENSORS_CAMERA,
+                                      T.SENSORS_JOINT_STATES, T.SENSORS_VSCMG))
+        self.sync = TickSync(lambda ns: tuple(t.name for t in INPUTS), self._on_tick,
+                             self.out.repeat)
+        subscribe_inputs(self, INPUTS, self.sync)
 
     def _truth(self, msgs: dict) -> TrueSignals:
         p, q, _v, w = odometry_arrays(msgs[T.TRUTH_BASE_ODOM.name], T.TRUTH_BASE_ODOM.name)
@@ -75,17 +73,17 @@ class SensorsNode(Node):
         self._publish(ns, self.suite.sample(ns, truth))
 
     def _publish(self, ns: int, m: Measurements) -> None:
-        pub = self.pub
+        out = self.out
         if m.star_tracker is not None:
-            pub[T.SENSORS_STAR_TRACKER.name].publish(quaternion_msg(ns, "world", m.star_tracker))
+            out.publish(ns, T.SENSORS_STAR_TRACKER, quaternion_msg(ns, "world", m.star_tracker))
         if m.camera is not None:
-            pub[T.SENSORS_CAMERA.name].publish(point_msg(ns, "base", m.camera))
-        pub[T.SENSORS_VSCMG.name].publish(joint_state_msg(
+            out.publish(ns, T.SENSORS_CAMERA, point_msg(ns, "base", m.camera))
+        out.publish(ns, T.SENSORS_VSCMG, joint_state_msg(
             ns, self.encoder_names, np.concatenate([m.gimbal_angles_m, m.wheel_angles_m]),
             np.concatenate([m.gimbal_rates_m, m.wheel_speeds_m])))
-        pub[T.SENSORS_JOINT_STATES.name].publish(
-            joint_state_msg(ns, JOINT_NAMES, m.q_m, m.qd_m, m.tau_m))
-        pub[T.SENSORS_IMU.name].publish(self._imu(ns, m))
+        out.publish(ns, T.SENSORS_JOINT_STATES,
+                    joint_state_msg(ns, JOINT_NAMES, m.q_m, m.qd_m, m.tau_m))
+        out.publish(ns, T.SENSORS_IMU, self._imu(ns, m))
 
     def _imu(self, ns: int, m: Measurements) -> Imu:
         msg = Imu()

@@ -25,6 +25,16 @@ GRAPH: tuple[NodeSpec, ...] = (
              ("plant.yaml", "robot.yaml", "actuators.yaml"), sim_time=False),
     NodeSpec("sensors", "freeflyer-sensors", "nodes.sensors:SensorsNode",
              ("sensors.yaml", "plant.yaml", "actuators.yaml")),
+    NodeSpec("attitude_ekf", "freeflyer-attitude-ekf", "nodes.attitude_ekf:AttitudeEKFNode",
+             ("estimators.yaml", "sensors.yaml")),
+    NodeSpec("velocity_kf", "freeflyer-velocity-kf", "nodes.velocity_kf:VelocityKFNode",
+             ("estimators.yaml", "sensors.yaml")),
+    NodeSpec("observer", "freeflyer-observer", "nodes.observer:ObserverNode",
+             ("observer.yaml", "robot.yaml", "actuators.yaml", "plant.yaml")),
+    NodeSpec("controller", "freeflyer-controller", "nodes.controller:ControllerNode",
+             ("controller.yaml", "robot.yaml", "actuators.yaml")),
+    NodeSpec("allocator", "freeflyer-allocator", "nodes.allocator:AllocatorNode",
+             ("allocator.yaml", "robot.yaml", "actuators.yaml", "plant.yaml")),
 )
 
 #: The node whose clean exit ends a run (it stops at the scenario's end time).

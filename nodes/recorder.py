@@ -1,0 +1,367 @@
+"""Recorder node (``freeflyer-recorder``): every topic it discovers, into a rosbag2 MCAP bag.
+
+What it does, as ``ros2 bag record`` does (the bag format is ``tools.bag``'s):
+
+* Discovery: polls the graph every ``recorder.discovery_period`` wall seconds
+  and subscribes to each new topic that has a publisher, passes the topic
+  patterns and is not hidden (``/_...``) or a service-event topic.
+* QoS adapted to the publishers found: reliable only if every publisher is
+  reliable, transient local only if every one is (so a late recorder still
+  gets ``/control/mode``), keep last ``recorder.queue_depth`` (rosbag2 uses
+  10; ours is deeper so that a burst of a lockstep run flat out is queued
+  rather than dropped); the clock topic always best effort. The publishers'
+  own profiles and the type hash they report go into the channel metadata.
+* Messages are taken serialized (no Python decoding) by one lean loop over
+  all subscriptions (``take_message`` until empty, polled every 10 ms while
+  messages flow; see :class:`RawStream`), hosted as one waitable in the
+  shared spin loop of ``nodes.runtime``. No executor work per message.
+* Log time = simulation time. A message with a ``std_msgs/Header`` first
+  (every data topic of the ICD) gets its ``header.stamp``, a clock message its
+  time, both read from 8 bytes of the CDR payload: deterministic for a
+  lockstep run, independent of the recorder's lag and of dropped clock
+  messages. Any other message (``std_msgs/String``, ``/rosout``'s Log ...)
+  gets the latest simulation time seen so far on the clock or in a header (0
+  before the first), within a tick of when it was published if the recorder
+  keeps up. Publish time = the DDS source timestamp (wall clock, ns since the
+  epoch), as rosbag2 writes it.
+* Chunks are closed at ``recorder.chunk_size`` bytes or when their first
+  message is ``recorder.chunk_period`` wall seconds old, and written and
+  flushed at once: SIGKILL loses at most the open chunk (about that long);
+  Ctrl-C / SIGTERM finalize the bag (summary, indexes, ``metadata.yaml``) in
+  :meth:`RecorderNode.destroy_node`. ``freeflyer bag recover`` repairs a
+  killed bag.
+
+Parameters (``recorder.*``): ``bag`` (``.mcap`` file or rosbag2 directory;
+default ``bags/freeflyer_<date>-<time>``), ``include`` / ``exclude`` (lists of
+glob patterns on topic names, ``fnmatch`` rules: ``*`` also matches ``/``;
+default include everything, exclude nothing), ``compression`` (zstd, lz4,
+none), ``chunk_size`` [bytes], ``chunk_period`` [s wall], ``discovery_period``
+[s wall], ``queue_depth``.
+"""
+from __future__ import annotations
+
+import fnmatch
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
+from rclpy.type_support import check_is_valid_msg_type
+from rclpy.waitable import NumberOfEntities, Waitable
+
+from msgs_py import topics as T
+from nodes.runtime import main as run_main
+from sim_bridge.config import ConfigError
+from tools import bag
+
+BURST = 1.0           # [s wall] longest lean-loop run before the executor gets the hand back
+IDLE = 0.1            # [s wall] no message this long: back to the executor's blocking wait
+POLL = 0.01           # [s wall] sleep between drains while messages come
+BATCH = 64            # a drain that found this many polls again at once
+SERVICE_EVENT_SUFFIX = "/_service_event"
+
+
+@dataclass(frozen=True)
+class RecorderOptions:
+    bag: str
+    include: tuple[str, ...]
+    exclude: tuple[str, ...]
+    compression: str
+    chunk_size: int            # [bytes] uncompressed
+    chunk_period: float        # [s wall]
+    discovery_period: float    # [s wall]
+    queue_depth: int
+
+    def selects(self, topic: str) -> bool:
+        if topic_or_service_is_hidden(topic) or topic.endswith(SERVICE_EVENT_SUFFIX):
+            return False
+        if self.include and not any(fnmatch.fnmatchcase(topic, p) for p in self.include):
+            return False
+        return not any(fnmatch.fnmatchcase(topic, p) for p in self.exclude)
+
+
+def default_bag_name() -> str:
+    return str(Path("bags") / time.strftime("freeflyer_%Y_%m_%d-%H_%M_%S"))
+
+
+def read_options(node: Node) -> RecorderOptions:
+    """The ``recorder.*`` parameters, validated (ConfigError names the bad one)."""
+    where = f"node '{node.get_name()}' parameters: recorder"
+    any_type = ParameterDescriptor(dynamic_typing=True)
+    specs = {"bag": ("", str), "compression": ("zstd", str),
+             "chunk_size": (bag.DEFAULT_CHUNK_SIZE, int),
+             "chunk_period": (bag.DEFAULT_CHUNK_PERIOD, float),
+             "discovery_period": (0.1, float), "queue_depth": (1000, int)}
+    values = {}
+    for name, (default, kind) in specs.items():
+        value = node.declare_parameter(f"recorder.{name}", default, any_type).value
+        if kind is str and not isinstance(value, str) or kind is not str and (
+                isinstance(value, bool) or not isinstance(value, (int, float))
+                or kind is int and value != int(value)):
+            raise ConfigError(f"{where}.{name}: must be {kind.__name__}, got {value!r}")
+        values[name] = kind(value)
+    for name in ("include", "exclude"):
+        value = node.declare_parameter(f"recorder.{name}", None, any_type).value
+        if isinstance(value, str):
+            value = [value]
+        if value is None:
+            value = []
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(f"{where}.{name}: must be a list of glob patterns, got {value!r}")
+        values[name] = tuple(value)
+    opts = RecorderOptions(**{**values, "bag": values["bag"] or default_bag_name()})
+    if opts.compression not in ("zstd", "lz4", "none"):
+        raise ConfigError(f"{where}.compression: must be zstd, lz4 or none, got "
+                          f"{opts.compression!r}")
+    if opts.chunk_size < 1024:
+        raise ConfigError(f"{where}.chunk_size: must be >= 1024 bytes, got {opts.chunk_size}")
+    for name in ("chunk_period", "discovery_period"):
+        if not getattr(opts, name) > 0:
+            raise ConfigError(f"{where}.{name}: must be > 0, got {getattr(opts, name)}")
+    if opts.queue_depth < 1:
+        raise ConfigError(f"{where}.queue_depth: must be >= 1, got {opts.queue_depth}")
+    return opts
+
+
+def adapted_qos(topic: str, publishers, depth: int) -> tuple[QoSProfile, str]:
+    """The subscription QoS for ``publishers`` (rosbag2's ``adapt_request_to_offers``),
+    and a warning ("" if none) when the publishers disagree."""
+    reliable = sum(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
+    latched = sum(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                  for p in publishers)
+    n = len(publishers)
+    warn = []
+    if 0 < reliable < n:
+        warn.append("some but not all publishers are reliable: best effort")
+    if 0 < latched < n:
+        warn.append("some but not all publishers are transient local: volatile")
+    qos = QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable == n and topic != T.CLOCK.name
+        else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched == n
+        else DurabilityPolicy.VOLATILE)
+    return qos, "; ".join(warn)
+
+
+@dataclass
+class _Sub:
+    topic: str
+    handle: object         # rclpy _rclpy.Subscription (not a Node subscription)
+    msg_class: type
+    channel: int           # 0: taken for the simulation time only, not written
+    stamped: bool          # header.stamp or clock time leads the payload
+
+
+class RawStream(Waitable):
+    """Every recorded subscription as one waitable of the node: the lean loop.
+
+    The executor of the shared spin loop sees one entity. When any of the
+    subscriptions is ready it calls :meth:`take_data`, which runs
+    :meth:`run`: take every queued message of every subscription serialized
+    (``take_message`` until empty) and write it; while messages keep coming,
+    sleep :data:`POLL` and drain again (at once if a drain still found
+    :data:`BATCH` or more); after :data:`IDLE` without any message, or
+    :data:`BURST` in all, hand back to the executor, whose wait set then blocks
+    until the next message. ``housekeeping(now)`` (the graph poll, chunk
+    flushes) runs between drains. When the executor also spins other nodes
+    (``freeflyer launch --composed``), each call is a single drain of
+    everything queued, so the other nodes' callbacks are never held up.
+
+    Why: every wake-up of a thread costs about 100 us of CPU on this machine
+    (a 1 ms ``sleep`` as much as an rcl wait over a dozen subscriptions;
+    an executor ``spin_once`` is dearer still), a take 3-5 us, a take that
+    finds nothing 0.6 us. Woken per message, a 200 Hz tick of 9 messages
+    would cost 9 wake-ups; polled at 100 Hz a 1800 messages/s stream costs
+    100 wake-ups per second. A message waits at most ``POLL`` in DDS's queue
+    (``recorder.queue_depth`` deep), which a recorder can afford.
+    """
+
+    def __init__(self, node: Node, writer: bag.BagWriter, housekeeping=None):
+        super().__init__(node.default_callback_group)
+        self.node = node
+        self.writer = writer
+        self.housekeeping = housekeeping or (lambda now: None)
+        self.subs: list[_Sub] = []
+        self._indices: list[int] = []
+        self.sim_ns = 0                       # latest simulation time seen [ns]
+        self.taken = 0
+        self.bursts = 0
+
+    # ------------------------------------------------------------ entities
+    def add(self, topic: str, msg_class, qos: QoSProfile, channel: int) -> None:
+        check_is_valid_msg_type(msg_class)
+        with self.node.handle:
+            handle = _rclpy.Subscription(self.node.handle, msg_class, topic,
+                                         qos.get_c_qos_profile())
+        self.subs.append(_Sub(topic, handle, msg_class, channel,
+                              bag.leading_stamp(msg_class) is not None))
+
+    def close(self) -> None:
+        for s in self.subs:
+            s.handle.destroy_when_not_in_use()
+        self.subs.clear()
+
+    # ------------------------------------------------------------ Waitable
+    def get_num_entities(self) -> NumberOfEntities:
+        return NumberOfEntities(num_subs=len(self.subs))
+
+    def add_to_wait_set(self, wait_set) -> None:
+        self._indices = [wait_set.add_subscription(s.handle) for s in self.subs]
+
+    def is_ready(self, wait_set) -> bool:
+        return any(wait_set.is_ready("subscription", i) for i in self._indices)
+
+    def take_data(self):
+        # Sharing the executor with other nodes (composed mode): one drain, then hand back
+        # at once, so that the recorder never delays the control path.
+        executor = self.node.executor
+        alone = executor is None or len(executor.get_nodes()) <= 1
+        self.run() if alone else self.run(burst=0.0)
+
+    async def execute(self, taken_data) -> None:
+        pass
+
+    # ---------------------------------------------------------- lean loop
+    def run(self, burst: float = BURST, idle: float = IDLE) -> None:
+        """Take and write messages until ``idle`` s without any, or ``burst`` s in all."""
+        writer, drain, housekeeping = self.writer, self._drain, self.housekeeping
+        context = self.node.context
+        self.bursts += 1
+        now = time.monotonic()
+        end, last_data = now + burst, now
+        while True:
+            got = 0
+            for s in self.subs:               # (re-read: housekeeping may add one)
+                got += drain(s)
+            now = time.monotonic()
+            writer.flush_if_due(now)
+            housekeeping(now)
+            if got:
+                last_data = now
+            if now >= end or now - last_data >= idle or not context.ok():
+                break
+            if got < BATCH:
+                time.sleep(POLL)
+
+    def _drain(self, s: _Sub) -> int:
+        """Take every queued message of one subscription; per message: one take,
+        an 8-byte stamp read, one record append. Returns how many."""
+        take, cls, channel, stamped = s.handle.take_message, s.msg_class, s.channel, s.stamped
+        write = self.writer.write
+        sim_ns = self.sim_ns
+        n = 0
+        while True:
+            got = take(cls, True)
+            if got is None:
+                break
+            data, info = got
+            n += 1
+            if stamped:
+                t = bag.cdr_stamp_ns(data)
+                if t > sim_ns:
+                    sim_ns = t
+                elif t < 0:
+                    t = 0
+            else:
+                t = sim_ns
+            if channel:
+                write(channel, t, data, info["source_timestamp"],
+                      info["publication_sequence_number"] or 0)
+        self.sim_ns = sim_ns
+        self.taken += n
+        return n
+
+
+class RecorderNode(Node):
+    def __init__(self):
+        super().__init__("recorder")
+        self.opts = read_options(self)
+        try:
+            self.writer = bag.BagWriter(
+                self.opts.bag, compression=self.opts.compression,
+                chunk_size=self.opts.chunk_size, chunk_period=self.opts.chunk_period,
+                custom_data={"freeflyer_log_time": "simulation time: the message's leading "
+                             "stamp, else the latest simulation time seen"})
+        except (bag.BagError, OSError) as exc:
+            raise ConfigError(f"recorder.bag: {exc}") from None
+        self.stream = RawStream(self, self.writer, self._housekeeping)
+        self.add_waitable(self.stream)
+        self.known: set[str] = set()          # topics decided on (recorded or skipped)
+        self._next_discovery = 0.0
+        self.finished = False
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(self.opts.discovery_period, self._discover, clock=self._steady)
+        self.get_logger().info(
+            f"recording to {self.writer.layout.root} ({self.opts.compression} chunks of "
+            f"<= {self.opts.chunk_size} B or {self.opts.chunk_period:g} s); topics: "
+            f"{', '.join(self.opts.include) or 'all'}"
+            f"{' except ' + ', '.join(self.opts.exclude) if self.opts.exclude else ''}")
+        self._discover()
+
+    def _housekeeping(self, now: float) -> None:
+        """Between drains of the lean loop: the graph poll when it is due."""
+        if now >= self._next_discovery:
+            self._discover()
+
+    def _discover(self) -> None:
+        """Subscribe to every new topic that has a publisher (graph poll)."""
+        self._next_discovery = time.monotonic() + self.opts.discovery_period
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.known:
+                continue
+            record = self.opts.selects(topic)
+            if not record and topic != T.CLOCK.name:    # the clock is taken anyway: sim time
+                self.known.add(topic)
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue                      # subscribers only, so far
+            self.known.add(topic)
+            if len(types) != 1:
+                self.get_logger().warning(f"not recording {topic}: several types {types}")
+                continue
+            try:
+                msg_class = bag.message_class(types[0])
+                qos, warning = adapted_qos(topic, publishers, self.opts.queue_depth)
+                channel = 0
+                if record:
+                    hashes = [str(p.topic_type_hash) for p in publishers]
+                    channel = self.writer.add_topic(   # (no valid hash: the installed one)
+                        topic, types[0], [p.qos_profile for p in publishers],
+                        next((h for h in hashes if h.startswith("RIHS")), None))
+                self.stream.add(topic, msg_class, qos, channel)
+            except bag.BagError as exc:
+                self.get_logger().warning(f"not recording {topic}: {exc}")
+                continue
+            if warning:
+                self.get_logger().warning(f"{topic}: {warning}")
+            if record:
+                self.get_logger().info(
+                    f"recording {topic} [{types[0]}] {qos.reliability.name.lower()}/"
+                    f"{qos.durability.name.lower()}")
+
+    def destroy_node(self):
+        """Finalize the bag (Ctrl-C, SIGTERM or the end of the spin loop)."""
+        stream, self.stream = getattr(self, "stream", None), None
+        if stream is not None:
+            stream.close()
+            s = self.writer.close()
+            print(f"[recorder] bag closed: {s.path}: {s.message_count} messages on "
+                  f"{len(s.topic_counts)} topics, {s.chunk_count} chunks, "
+                  f"{s.bytes / 1e6:.2f} MB, sim time {s.start_ns / 1e9:.3f}-"
+                  f"{s.end_ns / 1e9:.3f} s", flush=True)
+        return super().destroy_node()
+
+
+def main(args=None) -> int:
+    return run_main(RecorderNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
