@@ -22,3 +22,5 @@ observer:
         max_relative_delta: 0.1     # sanity gate: a candidate's Eq. 30 misfit must be below this times |[m_hat; tau_hat]|
         tie_tolerance: 1.0e-4       # misfits within this times |[m_hat; tau_hat]| of the best tie (a line through
                                     # a joint axis); then outer surface, most normal incidence
+        switch_ticks: 5             # over a contact episode the per-tick points are averaged on the tracked body;
+                                    # another body replaces it after winning this many ticks in a row

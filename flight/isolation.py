@@ -64,13 +64,15 @@ class IsolationConfig:
     surface_margin: float       # [m]
     max_relative_delta: float   # [-] of |[m_ext_c_hat; tau_ext_star_hat]|
     tie_tolerance: float        # [-] of the same norm
+    switch_ticks: int           # a new body must win this many ticks in a row to replace the tracked one
 
     @staticmethod
     def from_fields(f: Fields) -> "IsolationConfig":
         cfg = IsolationConfig(min_force=f.number("min_force", gt=0),
                               surface_margin=f.number("surface_margin", ge=0),
                               max_relative_delta=f.number("max_relative_delta", gt=0),
-                              tie_tolerance=f.number("tie_tolerance", ge=0))
+                              tie_tolerance=f.number("tie_tolerance", ge=0),
+                              switch_ticks=f.integer("switch_ticks", ge=1))
         f.done()
         return cfg
 
@@ -307,3 +309,49 @@ class Isolator:
         if np.linalg.norm(f[best]) < cfg.min_force:
             return Isolation("none", np.zeros(3), np.zeros(3), deltas)
         return Isolation(BODY_NAMES[best], point_i[best].copy(), R_tb @ f[best], deltas)
+
+
+class ContactTracker:
+    """Isolation over a contact episode: the point is fixed on the body (Sect. IV.C).
+
+    The paper's isolation assumes the point of application does not change
+    during the contact; each tick's isolation (Eq. 26-30) is one noisy
+    measurement of that point, so the tracker keeps their running mean in the
+    body's frame and reconstructs the force at it (Eq. 25). A different body
+    replaces the tracked one only after winning ``switch_ticks`` ticks in a row
+    (the misfits of a link and its parent can tie within the noise). The
+    episode ends, and the mean restarts, when the detection (Eq. 22) clears.
+    """
+
+    def __init__(self, isolator: Isolator):
+        self.isolator = isolator
+        self.reset()
+
+    def reset(self) -> None:
+        self.body = "none"
+        self._sum, self._count = np.zeros(3), 0
+        self._challenger, self._wins = "none", 0
+
+    def update(self, dyn: FlightDynamics, R_tb: np.ndarray, m_ext_c_hat: np.ndarray,
+               tau_ext_star_hat: np.ndarray, detected: bool) -> Isolation:
+        if not detected:
+            self.reset()
+            return Isolation("none", np.zeros(3), np.zeros(3), {})
+        iso = self.isolator.isolate(dyn, R_tb, m_ext_c_hat, tau_ext_star_hat)
+        if iso.body == "none":
+            self._challenger, self._wins = "none", 0
+        elif iso.body == self.body or self.body == "none":
+            self.body = iso.body
+            self._sum, self._count = self._sum + iso.point_i, self._count + 1
+            self._challenger, self._wins = "none", 0
+        else:
+            self._wins = self._wins + 1 if iso.body == self._challenger else 1
+            self._challenger = iso.body
+            if self._wins >= self.isolator.cfg.switch_ticks:
+                self.body, self._sum, self._count = iso.body, iso.point_i.copy(), 1
+                self._challenger, self._wins = "none", 0
+        if self.body == "none":
+            return iso
+        point = self._sum / self._count
+        f_b, _ = reconstruct_wrench(dyn, self.body, point, m_ext_c_hat, tau_ext_star_hat)
+        return Isolation(self.body, point, R_tb @ f_b, iso.delta)

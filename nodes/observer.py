@@ -5,7 +5,8 @@ sensors, the VSCMG tachometers, the attitude and velocity estimates, and the
 base force the allocator commanded for the previous tick (the one applied over
 the step just ended), updates :class:`flight.observer.MomentumObserver`
 (Eq. 20a, 72, 20c), detects (Eq. 22) and, while a contact is detected,
-isolates it (Eq. 26-30) and reconstructs the force (Eq. 25/27). It publishes
+isolates it (Eq. 26-30, averaged over the contact episode by
+:class:`flight.isolation.ContactTracker`) and reconstructs the force (Eq. 25). It publishes
 the ICD's ``/observer/*`` topics every tick. Inputs are measurements and
 estimates only, never ``/truth/*``.
 
@@ -22,7 +23,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
 from flight.dynamics import FlightDynamics
-from flight.isolation import Isolator
+from flight.isolation import ContactTracker, Isolator
 from flight.observer import MomentumObserver, ObserverConfig, ObserverInputs
 from msgs_py import topics as T
 from msgs_py.convert import (MessageError, joint_state_arrays, joint_state_msg, point_msg,
@@ -48,7 +49,7 @@ class ObserverNode(Node):
         self.tick = tick_ns(PlantConfig.from_fields(config_section(self, "plant")).control_rate)
         self.dyn = FlightDynamics(robot, self.vscmg)
         self.observer = MomentumObserver(self.dyn, self.cfg)
-        self.isolator = Isolator(robot, self.cfg.isolation)
+        self.tracker = ContactTracker(Isolator(robot, self.cfg.isolation))
         self.rejected = 0
         outputs = (T.OBSERVER_RESIDUAL_MOMENTUM, T.OBSERVER_RESIDUAL_JOINTS,
                    T.OBSERVER_RESIDUAL_FORCE, T.OBSERVER_STATUS, T.OBSERVER_CONTACT,
@@ -94,13 +95,11 @@ class ObserverNode(Node):
         obs = self.observer
         obs.update(ns * 1e-9, u)
         detection = obs.detect()
-        body, point, force = "none", np.zeros(3), obs.f_ext_t_hat
-        if detection.collision:
-            iso = self.isolator.isolate(self.dyn, u.R_tb, obs.m_ext_c_hat, obs.tau_ext_star_hat)
-            if iso.body != "none":
-                body, point, force = iso.body, iso.point_i, iso.f_ext_t
-        else:
-            force = np.zeros(3)
+        iso = self.tracker.update(self.dyn, u.R_tb, obs.m_ext_c_hat, obs.tau_ext_star_hat,
+                                  detection.collision)
+        body, point, force = iso.body, iso.point_i, iso.f_ext_t
+        if detection.collision and body == "none":
+            force = obs.f_ext_t_hat                  # detected, not isolated: Eq. 20a
         out = self.out
         out.publish(ns, T.OBSERVER_RESIDUAL_MOMENTUM, vector_msg(ns, "base", obs.m_ext_c_hat))
         out.publish(ns, T.OBSERVER_RESIDUAL_JOINTS,

@@ -206,3 +206,33 @@ def test_isolation_from_the_plant_run_after_five_time_constants():
     print(f"plant run: {res.body}, point error {err_p * 100:.2f} cm, force error {err_f * 100:.2f} %,"
           f" delta {res.delta}")
     assert res.body == "link_5" and err_p < 0.01 and err_f < 0.03
+
+
+def test_tracker_averages_the_fixed_point_over_the_episode_and_resists_one_off_switches():
+    """Residual noise of the size seen in the graph (~0.05 N m per component, seeded):
+    the episode mean of the points beats a single tick's isolation; a body that wins
+    fewer than ``switch_ticks`` ticks does not replace the tracked one; clearing resets."""
+    from flight.isolation import ContactTracker
+    rng = np.random.default_rng(5)
+    dyn, q, R_tb = state(Q_NOMINAL)
+    point = link5_pushing_point()
+    m_hat, tau_hat = residuals(q, "link_5", point, PAPER_FORCE)
+    tracker = ContactTracker(ISO)
+    single, tracked = [], []
+    for _ in range(100):
+        noisy_m = m_hat + rng.normal(0.0, 0.05, 3)
+        noisy_tau = tau_hat + rng.normal(0.0, 0.05, 7)
+        single.append(np.linalg.norm(ISO.isolate(dyn, R_tb, noisy_m, noisy_tau).point_i - point))
+        res = tracker.update(dyn, R_tb, noisy_m, noisy_tau, detected=True)
+        tracked.append(np.linalg.norm(res.point_i - point))
+        assert res.body == "link_5"
+    print(f"single-tick error rms {np.sqrt(np.mean(np.square(single))) * 100:.2f} cm, "
+          f"tracked after 100 ticks {tracked[-1] * 100:.2f} cm")
+    assert tracked[-1] < 0.3 * np.sqrt(np.mean(np.square(single)))   # ~1/sqrt(100) ideally
+    # A different body for fewer than switch_ticks ticks leaves the track alone ...
+    base_m, base_tau = residuals(q, "base", np.array([0.6, 0.1, 0.2]), np.array([-10.0, 0, 0]))
+    for _ in range(ISO.cfg.switch_ticks - 1):
+        assert tracker.update(dyn, R_tb, base_m, base_tau, detected=True).body == "link_5"
+    # ... and replaces it once it wins switch_ticks in a row.
+    assert tracker.update(dyn, R_tb, base_m, base_tau, detected=True).body == "base"
+    assert tracker.update(dyn, R_tb, m_hat, tau_hat, detected=False).body == "none"

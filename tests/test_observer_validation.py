@@ -1,0 +1,84 @@
+"""The paper's observer validation (Sect. VI.C.1) through the real graph (all noise on).
+
+``config/scenarios/observer_validation.yaml`` run by ``freeflyer launch``: the
+robot holds its pose with Eq. 35; a constant force [-4, -10, -6] N acts at the
+midsection of link 5 from t = 1.5 s for 1 s. A test node listens to the
+observer's outputs and to the plant's truth (for the comparison only).
+"""
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from graph_harness import BIN, Harness
+from msgs_py import topics as T
+from msgs_py.convert import stamp_ns
+from sim_bridge.config import CONFIG_DIR
+
+pytestmark = pytest.mark.graph
+SCENARIO = CONFIG_DIR / "scenarios" / "observer_validation.yaml"
+ON, OFF = 1.5, 2.5                 # [s] the force's window
+K = 20.0                           # [1/s] residual gains (config/observer.yaml)
+WATCH = (T.OBSERVER_STATUS, T.OBSERVER_CONTACT, T.OBSERVER_CONTACT_POINT, T.TRUTH_CONTACT,
+         T.TRUTH_CONTACT_POINT)
+
+
+@pytest.fixture(scope="module")
+def run():
+    h = Harness()
+    got = {t.name: {} for t in WATCH}
+    try:
+        for t in WATCH:
+            h.node.create_subscription(t.type, t.name, lambda m, n=t.name: got[n].__setitem__(
+                stamp_ns(m.header.stamp) * 1e-9, m), t.qos)
+        proc = subprocess.Popen([str(BIN / "freeflyer"), "launch", str(SCENARIO)],
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        h.spin_until(lambda: proc.poll() is not None, timeout=300.0)
+        out = proc.communicate(timeout=30)[0]
+    finally:
+        h.close()
+    return proc.returncode, out, got
+
+
+def _vec(v):
+    return np.array([v.x, v.y, v.z])
+
+
+def test_graph_runs_the_scenario_in_lockstep(run):
+    code, out, got = run
+    assert code == 0, out
+    assert "scenario end at t=4.000 s: 800 ticks" in out and "lockstep timeouts 0" in out
+    assert len(got[T.OBSERVER_STATUS.name]) == 801
+
+
+def test_detected_within_a_few_ticks_and_no_false_alarm(run):
+    _, _, got = run
+    status = got[T.OBSERVER_STATUS.name]
+    detected = sorted(t for t, m in status.items() if m.status[0].level != b"\x00")
+    print(f"first detection at t = {detected[0]:.3f} s ({(detected[0] - ON) * 1e3:.0f} ms)")
+    assert ON <= detected[0] <= ON + 0.02            # within 4 ticks of the onset
+    assert all(t < OFF + 0.3 for t in detected)        # quiet again 0.3 s (6/K) after the end
+    assert all(status[t].status[0].name == "collision_observer" for t in status)
+
+
+def test_isolated_on_link_5_within_the_papers_1_4_cm(run):
+    """After the residuals' transient (5/K = 0.25 s) and until the force ends."""
+    _, _, got = run
+    truth_p = got[T.TRUTH_CONTACT_POINT.name]
+    window = [t for t in sorted(got[T.OBSERVER_CONTACT_POINT.name]) if ON + 5 / K <= t < OFF]
+    bodies = [got[T.OBSERVER_CONTACT_POINT.name][t].header.frame_id for t in window]
+    on_link5 = [t for t, b in zip(window, bodies) if b == "link_5"]
+    errors = np.array([np.linalg.norm(_vec(got[T.OBSERVER_CONTACT_POINT.name][t].point)
+                                      - _vec(truth_p[t].point)) for t in on_link5])
+    forces = np.array([np.linalg.norm(_vec(got[T.OBSERVER_CONTACT.name][t].wrench.force)
+                                      - _vec(got[T.TRUTH_CONTACT.name][t].wrench.force))
+                       for t in on_link5]) / np.linalg.norm([4.0, 10.0, 6.0])
+    print(f"isolated on link_5 in {len(on_link5)}/{len(window)} ticks; contact-point error "
+          f"max {errors.max() * 100:.2f} cm, mean {errors.mean() * 100:.2f} cm; force error "
+          f"max {forces.max() * 100:.1f} %, mean {forces.mean() * 100:.1f} %")
+    assert len(on_link5) >= 0.95 * len(window)
+    assert errors.max() <= 0.014                      # the paper's figure (Sect. VI.C.1)
+    assert forces.max() <= 0.10                        # 10 % of |f| after the transient
