@@ -1,0 +1,114 @@
+"""Benchmark: the per-call cost of the two estimators (no DDS, no graph).
+
+Drives the attitude MEKF and the base-velocity KF (config/estimators.yaml,
+config/sensors.yaml) as their nodes would, on a synthetic spin-and-drift
+trajectory sampled by the SensorSuite's own IMU, star-tracker and camera
+models: a predict per 200 Hz IMU sample, an update per 3 Hz sample. Every
+call is timed on its own; the script prints the median and mean cost [µs]
+of each kind and the CPU share at 200 Hz, and writes them to
+``bench/results/estimators.json``. The paper's 6-state KF with white camera
+noise is timed too, for the cost of the augmentation.
+
+    python bench/estimators.py [--seconds S]
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from flight.attitude_ekf import AttitudeEKF, load_attitude_ekf
+from flight.velocity_kf import VelocityKF, load_velocity_kf
+from sim_bridge.clock import due, tick_ns
+from sim_bridge.rotations import euler_xyz_to_quat, quat_multiply, quat_to_matrix, rotvec_to_quat
+from sim_bridge.schema import load_sensors
+from sim_bridge.sensors import SensorSuite
+
+OUT = Path(__file__).parent / "results" / "estimators.json"
+RATE = 200.0   # [Hz]
+
+
+def run(seconds: float, kf_cfg, label: str) -> dict:
+    sensors = load_sensors()
+    suite = SensorSuite(sensors, seed=1, control_rate=RATE)
+    ekf, kf = AttitudeEKF(load_attitude_ekf(), sensors), VelocityKF(kf_cfg, sensors)
+    tick, dt = tick_ns(RATE), 1.0 / RATE
+    omega_b = np.array([0.01, -0.02, 0.015])                 # [rad/s]
+    v_t = np.array([0.01, -0.005, 0.003])                    # [m/s] drift in world
+    q_tb = np.array([0.0, 0.0, 0.0, 1.0])
+    p_tb_t = np.array([-1.8, 0.9, -0.6])
+    dq = rotvec_to_quat(omega_b * dt)
+    cost = {k: [] for k in ("ekf_predict", "ekf_update", "kf_predict", "kf_update")}
+    clock = time.perf_counter
+    for k in range(int(seconds * RATE) + 1):
+        stamp = k * tick
+        R_tb = quat_to_matrix(q_tb)
+        omega_m = suite.gyro.measure(omega_b)
+        accel_m = suite.accel.measure(np.zeros(3))      # coasting: no specific force
+        step = 0.0 if k == 0 else dt
+        t0 = clock()
+        ekf.predict(omega_m, step)
+        t1 = clock()
+        if k:
+            cost["ekf_predict"].append(t1 - t0)
+        if due(stamp, sensors.star_tracker["rate"], tick):
+            q_m = quat_multiply(q_tb, euler_xyz_to_quat(suite.star_tracker.sample()))
+            t0 = clock()
+            ekf.update(q_m)
+            t1 = clock()
+            if k:
+                cost["ekf_update"].append(t1 - t0)
+        t0 = clock()
+        kf.predict(ekf.omega, accel_m, step)
+        t1 = clock()
+        if k:
+            cost["kf_predict"].append(t1 - t0)
+        if due(stamp, sensors.camera["rate"], tick):
+            z = R_tb.T @ (-p_tb_t) + suite.camera.sample()
+            t0 = clock()
+            kf.update(z)
+            t1 = clock()
+            if k:
+                cost["kf_update"].append(t1 - t0)
+        q_tb = quat_multiply(q_tb, dq)
+        p_tb_t = p_tb_t + v_t * dt
+    out = {"label": label, "kf_states": kf.n, "ekf_states": ekf.n,
+           "rejected": {"ekf": ekf.rejected, "kf": kf.rejected}}
+    for name, c in cost.items():
+        us = np.array(c) * 1e6
+        out[name] = {"calls": int(us.size), "median_us": float(np.median(us)),
+                     "mean_us": float(us.mean()), "p99_us": float(np.percentile(us, 99))}
+    per_s = sum(out[n]["mean_us"] * out[n]["calls"] for n in cost) / seconds   # µs per sim s
+    out["cpu_share_at_200Hz"] = per_s * 1e-6
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=30.0, help="simulated seconds per case")
+    args = parser.parse_args()
+    shipped = load_velocity_kf()
+    paper = dataclasses.replace(shipped, estimate_accel_bias=False, camera_noise="white")
+    results = {"shipped (KF 12 states, MEKF 9)": run(args.seconds, shipped, "shipped"),
+               "paper-like KF (6 states, white camera)": run(args.seconds, paper, "paper")}
+    print(f"estimators alone, {args.seconds:g} simulated s per case, "
+          f"{platform.processor() or platform.machine()}")
+    print(f"{'case':<40} {'call':<12} {'calls':>6} {'median us':>10} {'mean us':>9} {'p99 us':>8}")
+    for name, r in results.items():
+        for call in ("ekf_predict", "ekf_update", "kf_predict", "kf_update"):
+            c = r[call]
+            print(f"{name:<40} {call:<12} {c['calls']:6d} {c['median_us']:10.1f} "
+                  f"{c['mean_us']:9.1f} {c['p99_us']:8.1f}")
+        print(f"{name:<40} CPU share at 200 Hz: {100 * r['cpu_share_at_200Hz']:.1f} %")
+    OUT.parent.mkdir(exist_ok=True)
+    OUT.write_text(json.dumps(results, indent=2))
+    print(f"written {OUT}")
+
+
+if __name__ == "__main__":
+    main()
