@@ -1,0 +1,176 @@
+"""The recorder node through DDS: the plant alone, recorded; SIGINT and SIGKILL (short).
+
+One real-time run of the plant (open loop, 6 s) is recorded by two recorders:
+one stopped with SIGINT after the run (a rosbag2 directory), one killed with
+SIGKILL mid-run (a single file, 0.25 s chunks). DDS discovery of the plant
+takes 1.5 to 3 s on this machine, so the first ticks are not recorded;
+every tick after the first recorded one must be.
+"""
+from __future__ import annotations
+
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from graph_harness import BIN, finish, node_process
+from msgs_py import topics as T
+from msgs_py.convert import stamp_ns
+from sim_bridge.config import CONFIG_DIR
+from sim_bridge.schema import JOINT_NAMES
+from tools import bag
+
+pytestmark = pytest.mark.graph
+DURATION = 6.0                     # [s] simulated, in real time
+TICK = 5_000_000                   # [ns]
+PLANT_TOPICS = [t for t in T.CATALOG.values() if t.producer == "plant"]
+
+
+def start_recorder(bag_path: Path, log: Path, *ros_args: str) -> subprocess.Popen:
+    return subprocess.Popen([str(BIN / "freeflyer-recorder"), "--ros-args", "-p",
+                             f"recorder.bag:={bag_path}", *ros_args],
+                            stdout=log.open("w"), stderr=subprocess.STDOUT)
+
+
+def wait_for(condition, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.05)
+
+
+def chunks_written(path: Path) -> int:
+    try:
+        return bag.read_info(path).chunk_count
+    except bag.BagError:
+        return 0
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("recorder")
+    params = yaml.safe_load((CONFIG_DIR / "scenarios" / "plant_free_drift.yaml").read_text())
+    params["/**"]["ros__parameters"]["scenario"]["duration"] = DURATION
+    scenario = tmp / "plant_free_drift_6s.yaml"
+    scenario.write_text(yaml.safe_dump(params))
+    full, killed = tmp / "full", tmp / "killed.mcap"
+    logs = {"full": tmp / "full.log", "killed": tmp / "killed.log"}
+    rec_full = start_recorder(full, logs["full"])
+    rec_killed = start_recorder(killed, logs["killed"], "-p", "recorder.chunk_period:=0.25",
+                                "-p", "recorder.exclude:=['/rosout', '/parameter_events']")
+    plant = None
+    try:
+        wait_for(lambda: all("recording to" in p.read_text() for p in logs.values()), 20.0,
+                 "the recorders to start")
+        plant = node_process("plant", scenario, "-p", "plant.mode:=realtime")
+        wait_for(lambda: chunks_written(killed) >= 3, 20.0, "three chunks of the killed bag")
+        rec_killed.send_signal(signal.SIGKILL)
+        plant_code, plant_out = finish(plant, timeout=30.0)
+        rec_full.send_signal(signal.SIGINT)
+        rec_full.wait(timeout=20.0)
+        rec_killed.wait(timeout=5.0)
+    finally:
+        for p in (plant, rec_full, rec_killed):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait()
+    return {"full": full, "killed": killed, "plant_code": plant_code, "plant_out": plant_out,
+            "full_code": rec_full.returncode, "killed_code": rec_killed.returncode,
+            "full_log": logs["full"].read_text(), "tmp": tmp}
+
+
+def stamps_by_topic(path: Path) -> dict[str, list[tuple[int, int]]]:
+    """topic -> [(log time, own stamp)] for the plant's topics."""
+    out: dict[str, list[tuple[int, int]]] = {t.name: [] for t in PLANT_TOPICS}
+    for m in bag.iter_messages(path, out):
+        own = stamp_ns(m.msg.clock) if m.topic == T.CLOCK.name else stamp_ns(m.msg.header.stamp)
+        out[m.topic].append((m.log_time, own))
+    return out
+
+
+def assert_contiguous(ticks: list[tuple[int, int]], topic: str) -> None:
+    """Log time = the message's stamp, one message per 5 ms tick, no hole."""
+    assert all(log == own for log, own in ticks), topic
+    stamps = [own for _, own in ticks]
+    assert stamps == list(range(stamps[0], stamps[-1] + TICK, TICK)), topic
+
+
+def test_every_plant_topic_is_recorded_with_sensible_counts_and_values(run):
+    assert run["plant_code"] == 0, run["plant_out"]
+    info = bag.read_info(run["full"])
+    assert info.problem is None
+    counts = {t.name: t.count for t in info.topics}
+    assert set(counts) >= {t.name for t in PLANT_TOPICS}
+    n_ticks = round(DURATION * T.TICK_RATE) + 1
+    plant_counts = [counts[t.name] for t in PLANT_TOPICS]
+    # At least the last second of the run (discovery permitting), at most every tick;
+    # the topics were discovered together, so their counts agree.
+    assert T.TICK_RATE <= min(plant_counts) and max(plant_counts) <= n_ticks
+    assert max(plant_counts) - min(plant_counts) <= 10
+    assert info.end_ns == round(DURATION * 1e9)
+    for topic, ticks in stamps_by_topic(run["full"]).items():
+        assert_contiguous(ticks, topic)
+        assert ticks[-1][1] == round(DURATION * 1e9), topic
+    # Values decode to what the plant publishes.
+    last = {m.topic: m.msg for m in bag.iter_messages(run["full"], counts)}
+    q = last[T.TRUTH_BASE_ODOM.name].pose.pose.orientation
+    assert np.isclose(np.linalg.norm([q.x, q.y, q.z, q.w]), 1.0)
+    assert last[T.TRUTH_BASE_ODOM.name].header.frame_id == "world"
+    js = last[T.TRUTH_JOINT_STATES.name]
+    assert list(js.name) == list(JOINT_NAMES) and np.all(np.isfinite(js.position))
+    assert len(last[T.TRUTH_THRUSTERS.name].name) == 12
+    assert len(last[T.TRUTH_VSCMG.name].name) == 8
+    assert last[T.TRUTH_CONTACT.name].header.frame_id in ("none", "base") or \
+        last[T.TRUTH_CONTACT.name].header.frame_id.startswith("link_")
+
+
+def test_qos_and_type_hashes_come_from_the_publishers(run):
+    topics = {t.name: t for t in bag.read_info(run["full"]).topics}
+    assert topics[T.CLOCK.name].offered_qos[0]["reliability"] == "best_effort"
+    for t in PLANT_TOPICS:
+        rec = topics[t.name]
+        assert rec.type_name == t.type_name
+        assert rec.type_hash == bag.type_hash(t.type_name), t.name
+        if t is not T.CLOCK:
+            assert rec.offered_qos[0]["reliability"] == "reliable"
+            assert rec.offered_qos[0]["durability"] == "volatile"
+    assert "recording /clock [rosgraph_msgs/msg/Clock] best_effort/volatile" in run["full_log"]
+    assert f"recording {T.TRUTH_BASE_ODOM.name} [nav_msgs/msg/Odometry] reliable/volatile" \
+        in run["full_log"]
+
+
+def test_sigint_finalizes_the_bag(run):
+    from rosbags.rosbag2 import Reader
+    assert run["full_code"] == 0, run["full_log"]
+    assert "bag closed:" in run["full_log"]
+    with bag.McapFile(bag.layout_for_writing(run["full"]).mcap) as mf:
+        assert mf.has_summary and mf.problem is None and mf.chunk_index
+        assert "rosbag2" in mf.metadata()
+    with Reader(run["full"]) as reader:                    # metadata.yaml, rosbags' reader
+        info = bag.read_info(run["full"])
+        assert reader.message_count == info.message_count
+        assert {c.topic: c.msgcount for c in reader.connections} == \
+            {t.name: t.count for t in info.topics}
+
+
+def test_sigkill_leaves_a_bag_readable_up_to_its_last_chunk(run):
+    from rosbags.highlevel import AnyReader
+    assert run["killed_code"] == -signal.SIGKILL
+    killed = run["killed"]
+    info = bag.read_info(killed)
+    assert info.problem and "truncated" in info.problem
+    assert info.chunk_count >= 3 and info.message_count > 0
+    assert {t.name for t in info.topics} == {t.name for t in PLANT_TOPICS}   # excluded: logs
+    stamps = stamps_by_topic(killed)
+    for topic, ticks in stamps.items():
+        assert_contiguous(ticks, topic)
+    report = bag.recover(killed, run["tmp"] / "recovered.mcap")
+    assert report.message_count == info.message_count
+    assert bag.read_info(report.output).problem is None
+    with AnyReader([report.output]) as reader:
+        assert reader.message_count == info.message_count
