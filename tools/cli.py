@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 from sim_bridge.config import CONFIG_DIR, ConfigError
@@ -21,8 +22,13 @@ from sim_bridge.config import CONFIG_DIR, ConfigError
 
 def _launch(args) -> int:
     from tools.launch import LaunchOptions, launch
-    return launch(LaunchOptions(scenario=Path(args.scenario), realtime=args.realtime,
-                                rate=args.rate, composed=args.composed))
+    scenario = Path(args.scenario)
+    bag = None
+    if not args.no_record:
+        bag = Path(args.bag) if args.bag else Path("bags") / (
+            f"{scenario.stem}_{time.strftime('%Y%m%d-%H%M%S')}")
+    return launch(LaunchOptions(scenario=scenario, realtime=args.realtime, rate=args.rate,
+                                composed=args.composed, bag=bag))
 
 
 def _catalog(args) -> int:
@@ -138,6 +144,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--realtime", action="store_true", help="pace the plant to the wall clock")
     p.add_argument("--rate", type=float, default=1.0, help="real-time factor with --realtime")
     p.add_argument("--composed", action="store_true", help="run all nodes in one process")
+    p.add_argument("--bag", help="bag to record (.mcap file or rosbag2 directory); "
+                                 "default bags/SCENARIO_DATE")
+    p.add_argument("--no-record", action="store_true", help="do not start the recorder")
     p.set_defaults(func=_launch)
     p = sub.add_parser("catalog", help="list the topics (public ICD ones by default)")
     p.add_argument("--internal", action="store_true", help="include the internal topics")

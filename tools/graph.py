@@ -20,6 +20,11 @@ class NodeSpec:
     sim_time: bool = True       # runs on /clock (all but the plant, which publishes it)
 
 
+#: Records every topic (rosbag2-compatible MCAP); started first, not on sim time: it takes
+#: each message's time from its header (nodes/recorder.py).
+RECORDER = NodeSpec("recorder", "freeflyer-recorder", "nodes.recorder:RecorderNode", (),
+                    sim_time=False)
+
 GRAPH: tuple[NodeSpec, ...] = (
     NodeSpec("plant", "freeflyer-plant", "nodes.plant:PlantNode",
              ("plant.yaml", "robot.yaml", "actuators.yaml"), sim_time=False),

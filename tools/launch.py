@@ -5,7 +5,9 @@ parameter files and the scenario (``--ros-args --params-file``). Their output
 is printed line by line with a ``[node]`` prefix. The run ends when the plant
 reaches the scenario's end time (it exits 0), on Ctrl-C / SIGTERM, or when a
 node dies; then every node is stopped (SIGINT, then SIGTERM, then SIGKILL
-after grace periods) and a summary is printed. Exit code 0 only if the plant
+after grace periods) and a summary is printed. With a bag path the recorder
+(``freeflyer-recorder``) is started first and records every topic; it is
+stopped last with the others, with SIGINT, so the bag is finalized. Exit code 0 only if the plant
 finished the scenario and every node stopped cleanly; 1 if a node died or
 failed to stop; 130 if interrupted.
 """
@@ -24,7 +26,7 @@ from nodes.runtime import ensure_localhost_discovery
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import (load_actuators, load_plant, load_robot, load_scenario,
                                load_sensors)
-from tools.graph import GRAPH, TIMEKEEPER, NodeSpec
+from tools.graph import GRAPH, RECORDER, TIMEKEEPER, NodeSpec
 
 STOP_GRACE = 5.0   # [s] per escalation step (SIGINT -> SIGTERM -> SIGKILL)
 CLEAN_STOP_CODES = (-signal.SIGINT, 130, -signal.SIGTERM)   # a node we stopped, stopping
@@ -45,6 +47,7 @@ class LaunchOptions:
     realtime: bool = False
     rate: float = 1.0
     composed: bool = False    # all nodes in one process (tools/composed.py)
+    bag: Path | None = None   # record every topic there (None: no recorder)
     config_dir: Path = CONFIG_DIR
     extra_args: dict[str, list[str]] = field(default_factory=dict)   # node -> extra ros args
 
@@ -75,6 +78,8 @@ def command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
         args += ["-p", "use_sim_time:=true"]
     if spec.name == TIMEKEEPER and opts.realtime:
         args += ["-p", "plant.mode:=realtime", "-p", f"plant.realtime_factor:={opts.rate}"]
+    if spec is RECORDER:
+        args = [spec.script, "--ros-args", "-p", f"recorder.bag:={opts.bag}"]
     return args + opts.extra_args.get(spec.name, [])
 
 
@@ -134,7 +139,8 @@ def launch(opts: LaunchOptions, out=sys.stdout) -> int:
     running: list[Running] = []
     died: list[Running] = []
     try:
-        for spec in (COMPOSED,) if opts.composed else GRAPH:
+        recorder = (RECORDER,) if opts.bag is not None else ()
+        for spec in recorder + ((COMPOSED,) if opts.composed else GRAPH):
             running.append(start(spec, opts, env, out))
         while not interrupted:
             ended = [r for r in running if r.proc.poll() is not None]
@@ -144,11 +150,16 @@ def launch(opts: LaunchOptions, out=sys.stdout) -> int:
                 break
             time.sleep(0.05)
     finally:
-        stop_all(running)
+        # The graph first, the recorder last: it still takes what they sent before stopping.
+        stop_all([r for r in running if r.spec is not RECORDER])
+        stop_all([r for r in running if r.spec is RECORDER])
         for s, handler in old.items():
             signal.signal(s, handler)
     wall = time.monotonic() - t0
-    return _summary(running, died, interrupted, wall, out)
+    code = _summary(running, died, interrupted, wall, out)
+    if opts.bag is not None:
+        out.write(f"[launch] bag: {opts.bag}\n")
+    return code
 
 
 def _keeps_time(r: Running) -> bool:
