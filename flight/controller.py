@@ -5,7 +5,9 @@ Modes (:class:`flight.reaction.ModeLogic`):
 * NOMINAL: the coordinated controller (:mod:`flight.nominal`) holds the CoM and
   the attitude and moves the end effector along the scenario's manoeuvre.
 * REACTION: on a detected contact, the compliant controller of Eq. 35 with the
-  escape set points of Eq. 59-61 frozen at the detection time.
+  escape set points of Eq. 59-61: the CoM and joint positions at the detection
+  time, moved along the first isolated force estimate (until it comes, a few
+  ticks later, the robot holds the detection pose).
 * HOLD: Eq. 35 at the current set points (after a reaction, or on request).
 * SAFE: zero thrust, attitude rate damping, joints braked (damping only).
 
@@ -81,6 +83,7 @@ class ControllerInputs:
     contact: bool                 # the observer reports a collision
     f_ext_t_hat: np.ndarray       # [N] estimated contact force in world (Eq. 25/27)
     tau_ext_star_hat: np.ndarray  # [N m] Eq. 20c residual
+    contact_isolated: bool = False   # the force comes from an isolated contact (Eq. 25)
     inputs_ok: bool = True        # all inputs fresh and valid (watchdog)
 
 
@@ -112,6 +115,9 @@ class Controller:
         self.p_te_0 = np.zeros(3)
         self.R_te_0 = np.eye(3)
         self.detection_time: float | None = None
+        self._escape_pending = False      # REACTION entered, escape direction not known yet
+        self._p_tc_td = np.zeros(3)       # CoM and joints at the detection time (Eq. 59-60)
+        self._q_td = np.zeros(N_JOINTS)
 
     # ------------------------------------------------------------ kinematics
     def _state(self, u: ControllerInputs):
@@ -146,7 +152,9 @@ class Controller:
                    and np.linalg.norm(v_c_t) < self.cfg.modes.settle_speed)
         mode, changed = self.logic.step(u.t, u.contact, u.inputs_ok, settled)
         if changed and mode is Mode.REACTION:
-            self._freeze_escape(u, R_tb, p_tc_t)
+            self._detected(u, p_tc_t)
+        if mode is Mode.REACTION and self._escape_pending and u.contact_isolated:
+            self._freeze_escape(u, R_tb)
         elif changed and mode is Mode.HOLD and self.detection_time is None:
             self.p_tc_d, self.q_d = p_tc_t.copy(), u.q.copy()
         q_err = attitude_error(self.q_tb_d, u.q_tb)
@@ -167,15 +175,29 @@ class Controller:
         granted = self.logic.request(wanted, inputs_ok)
         if granted and self.logic.mode is Mode.HOLD:
             self.detection_time = None
+            self._escape_pending = False
             self.initialised = False        # hold where the robot is now
         return granted
 
-    def _freeze_escape(self, u: ControllerInputs, R_tb, p_tc_t) -> None:
-        """Eq. 59-61 at the detection time."""
+    def _detected(self, u: ControllerInputs, p_tc_t) -> None:
+        """Detection: stop where the robot is (p_tc,td, q_td of Eq. 59-60) until the escape
+        direction is known from the first isolated contact force."""
         self.detection_time = u.t
+        self._p_tc_td, self._q_td = p_tc_t.copy(), u.q.copy()
+        self.p_tc_d, self.q_d = self._p_tc_td.copy(), self._q_td.copy()
+        self._escape_pending = True
+
+    def _freeze_escape(self, u: ControllerInputs, R_tb) -> None:
+        """Eq. 59-61 with the positions at detection and the first isolated force estimate.
+
+        The first detected ticks may not be isolated yet (the residuals are still
+        rising); the translational residual f_ext_t (Eq. 20a) is too slow and noisy
+        to give the escape direction (Sect. IV), so the controller waits for Eq. 25.
+        """
         tau_ext = tau_ext_hat(u.tau_ext_star_hat, self.dyn.J_v_bar, R_tb, u.f_ext_t_hat)
-        self.p_tc_d, self.q_d = escape_setpoints(p_tc_t, u.q.copy(), u.f_ext_t_hat, tau_ext,
-                                                 self.cfg.delta_p, self.cfg.delta_q)
+        self.p_tc_d, self.q_d = escape_setpoints(self._p_tc_td, self._q_td, u.f_ext_t_hat,
+                                                 tau_ext, self.cfg.delta_p, self.cfg.delta_q)
+        self._escape_pending = False
 
     def _nominal(self, u, R_tb, p_tb_t, x_c_err, v_c_t, q_err):
         p_te, R_te, J_e = self._ee_pose_jacobian(u, R_tb, p_tb_t)

@@ -75,7 +75,8 @@ class ControllerNode(Node):
             contact=bool(status) and status[0].level != DiagnosticStatus.OK,
             f_ext_t_hat=vector3_array(m[T.OBSERVER_CONTACT.name].wrench.force,
                                       T.OBSERVER_CONTACT.name),
-            tau_ext_star_hat=tau_star)
+            tau_ext_star_hat=tau_star,
+            contact_isolated=m[T.OBSERVER_CONTACT.name].header.frame_id != "none")
 
     def _on_tick(self, ns: int, msgs: dict) -> None:
         try:

@@ -95,3 +95,31 @@ def test_nominal_manoeuvre_moves_the_end_effector_along_y():
     assert np.linalg.norm(log[-1][1] - log[0][1]) < 0.01       # CoM held
     assert max(np.linalg.norm(e[2]) for e in log) < 0.01        # attitude held [rad]
     assert all(e[5] is Mode.NOMINAL for e in log)
+
+
+def test_reaction_holds_the_detection_pose_until_the_force_is_isolated():
+    """Eq. 59-60 use the positions at the detection time and the first isolated estimate."""
+    sc = dataclasses.replace(BASE, forces=(), controller=ControllerScenario(
+        "NOMINAL", reaction_enabled=True, manoeuvre=None))
+    dyn = FlightDynamics(ROBOT, ACT.vscmg)
+    ctrl = Controller(load_controller(sc.controller), dyn, sc.controller)
+    q0 = sc.initial.joint_positions
+    base = dict(q_tb=np.array([0, 0, 0, 1.0]), p_bt_b=np.array([0.0, 0.0, 0.0]),
+                v_b=np.zeros(3), omega_b=np.zeros(3), qd=np.zeros(7),
+                tau_ext_star_hat=np.array([1.0, 0, 0.5, 0, 0, 0, 0]))
+    ctrl.step(ControllerInputs(t=0.0, q=q0, contact=False, f_ext_t_hat=np.zeros(3), **base))
+    # Detected, not yet isolated (a slow Eq. 20a guess pointing the wrong way): hold.
+    out = ctrl.step(ControllerInputs(t=1.0, q=q0, contact=True, f_ext_t_hat=np.array([0, 5.0, 0]),
+                                     **base))
+    assert out.mode is Mode.REACTION and ctrl.detection_time == 1.0
+    p_td = out.p_tc_d.copy()
+    np.testing.assert_allclose(out.q_d, q0)
+    # Isolated two ticks later while the arm has moved on: positions at detection, new force.
+    moved = q0 + 0.01
+    out = ctrl.step(ControllerInputs(t=1.01, q=moved, contact=True, contact_isolated=True,
+                                     f_ext_t_hat=np.array([0, -3.0, 4.0]), **base))
+    np.testing.assert_allclose(out.p_tc_d, p_td + 0.6 * np.array([0, -0.6, 0.8]), atol=1e-12)
+    assert np.linalg.norm(out.q_d - q0) == pytest.approx(0.26)
+    later = ctrl.step(ControllerInputs(t=1.02, q=moved, contact=True, contact_isolated=True,
+                                       f_ext_t_hat=np.array([5.0, 0, 0]), **base))
+    np.testing.assert_allclose(later.p_tc_d, out.p_tc_d)        # frozen once
