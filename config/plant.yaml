@@ -9,3 +9,5 @@
       lockstep_timeout: 2.0         # [s wall] wait for the tick's commands before stepping without them
       startup_timeout: 20.0         # [s wall] wait for the command publishers before tick 0
       exit_at_end: true             # stop the node when the scenario's duration is reached
+      wait_for_recorder: false      # true (freeflyer launch --bag): tick 0 is re-sent until a
+                                    # recorder subscribes too, so the bag has every tick

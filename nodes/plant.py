@@ -93,7 +93,7 @@ class PlantNode(Node):
                 self.get_logger().warning(f"rejected command: {exc}")
                 return
             self.received[topic.name] = stamp_ns(msg.header.stamp)
-            if self.cfg.mode == "lockstep" and self._all_commands_in():
+            if self.cfg.mode == "lockstep" and self._all_commands_in() and self._recorder_ready():
                 self._answered_first = True
                 self._advance()
         return callback
@@ -110,6 +110,11 @@ class PlantNode(Node):
     def _on_joint_torques(self, msg, topic: str) -> None:
         (tau,) = joint_state_arrays(msg, JOINT_NAMES, ("effort",), topic)
         self.sim.commands.joint_torques = tau
+
+    def _recorder_ready(self) -> bool:
+        """With ``wait_for_recorder``: a recorder (the only subscriber of /truth/contact) is in."""
+        return (self._answered_first or not self.cfg.wait_for_recorder
+                or self.pub[T.TRUTH_CONTACT.name].get_subscription_count() > 0)
 
     def _all_commands_in(self) -> bool:
         now = self.sim.stamp_ns
@@ -136,6 +141,9 @@ class PlantNode(Node):
                 self._answered_first = True   # from now on the ordinary timeout applies
             elif waited > STARTUP_RESEND_PERIOD:
                 self._publish_tick()          # graph still coming up: re-send tick 0
+                if self._all_commands_in() and self._recorder_ready():
+                    self._answered_first = True
+                    self._advance()
             return
         if waited > self.cfg.lockstep_timeout:
             self.timeouts += 1

@@ -36,7 +36,9 @@ default ``bags/freeflyer_<date>-<time>``), ``include`` / ``exclude`` (lists of
 glob patterns on topic names, ``fnmatch`` rules: ``*`` also matches ``/``;
 default include everything, exclude nothing), ``compression`` (zstd, lz4,
 none), ``chunk_size`` [bytes], ``chunk_period`` [s wall], ``discovery_period``
-[s wall], ``queue_depth``.
+[s wall], ``queue_depth``, ``catalog`` (true: subscribe to every topic of the
+catalog at start, before their publishers exist, so a graph started after
+the recorder is recorded from its first message; ``freeflyer launch`` sets it).
 """
 from __future__ import annotations
 
@@ -76,6 +78,7 @@ class RecorderOptions:
     chunk_period: float        # [s wall]
     discovery_period: float    # [s wall]
     queue_depth: int
+    catalog: bool              # subscribe to the catalog's topics at once (see RecorderNode)
 
     def selects(self, topic: str) -> bool:
         if topic_or_service_is_hidden(topic) or topic.endswith(SERVICE_EVENT_SUFFIX):
@@ -96,11 +99,15 @@ def read_options(node: Node) -> RecorderOptions:
     specs = {"bag": ("", str), "compression": ("zstd", str),
              "chunk_size": (bag.DEFAULT_CHUNK_SIZE, int),
              "chunk_period": (bag.DEFAULT_CHUNK_PERIOD, float),
-             "discovery_period": (0.1, float), "queue_depth": (1000, int)}
+             "discovery_period": (0.1, float), "queue_depth": (1000, int),
+             "catalog": (False, bool)}
     values = {}
     for name, (default, kind) in specs.items():
         value = node.declare_parameter(f"recorder.{name}", default, any_type).value
-        if kind is str and not isinstance(value, str) or kind is not str and (
+        if kind is bool:
+            if not isinstance(value, bool):
+                raise ConfigError(f"{where}.{name}: must be true or false, got {value!r}")
+        elif kind is str and not isinstance(value, str) or kind is not str and (
                 isinstance(value, bool) or not isinstance(value, (int, float))
                 or kind is int and value != int(value)):
             raise ConfigError(f"{where}.{name}: must be {kind.__name__}, got {value!r}")
@@ -297,12 +304,32 @@ class RecorderNode(Node):
         self.finished = False
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(self.opts.discovery_period, self._discover, clock=self._steady)
+        if self.opts.catalog:
+            self._subscribe_catalog()
         self.get_logger().info(
             f"recording to {self.writer.layout.root} ({self.opts.compression} chunks of "
             f"<= {self.opts.chunk_size} B or {self.opts.chunk_period:g} s); topics: "
             f"{', '.join(self.opts.include) or 'all'}"
             f"{' except ' + ', '.join(self.opts.exclude) if self.opts.exclude else ''}")
         self._discover()
+
+    def _subscribe_catalog(self) -> None:
+        """Subscribe to every selected catalog topic before its publisher appears.
+
+        A subscription that exists before the publisher matches it during DDS
+        discovery, with no graph-poll lag, so a launched graph is recorded from
+        its first tick. The catalog's QoS is the publishers' own (they take it
+        from the same catalog); it goes into the channel metadata.
+        """
+        for topic in T.CATALOG.values():
+            if not self.opts.selects(topic.name) and topic is not T.CLOCK:
+                continue
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.opts.queue_depth,
+                             reliability=topic.qos.reliability, durability=topic.qos.durability)
+            channel = (self.writer.add_topic(topic.name, topic.type_name, [topic.qos])
+                       if self.opts.selects(topic.name) else 0)
+            self.stream.add(topic.name, topic.type, qos, channel)
+            self.known.add(topic.name)
 
     def _housekeeping(self, now: float) -> None:
         """Between drains of the lean loop: the graph poll when it is due."""

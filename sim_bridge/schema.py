@@ -241,6 +241,7 @@ class PlantConfig:
     lockstep_timeout: float   # [s wall]
     startup_timeout: float    # [s wall]
     exit_at_end: bool
+    wait_for_recorder: bool   # do not start ticking before a recorder subscribes
 
     @property
     def substeps(self) -> int:
@@ -255,7 +256,8 @@ class PlantConfig:
             realtime_factor=f.number("realtime_factor", gt=0),
             lockstep_timeout=f.number("lockstep_timeout", gt=0),
             startup_timeout=f.number("startup_timeout", gt=0),
-            exit_at_end=f.flag("exit_at_end"))
+            exit_at_end=f.flag("exit_at_end"),
+            wait_for_recorder=f.flag("wait_for_recorder", default=False))
         ratio = cfg.integration_rate / cfg.control_rate
         if ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
             raise f.error("integration_rate", "must be a whole multiple of control_rate "

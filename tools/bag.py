@@ -45,7 +45,6 @@ bag raises :class:`BagError` with a one-line message.
 from __future__ import annotations
 
 import heapq
-import importlib
 import json
 import mmap
 import os
@@ -58,6 +57,8 @@ from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator, Sequence
+
+from msgs_py import introspect
 
 MAGIC = b"\x89MCAP0\r\n"
 PROFILE = "ros2"
@@ -234,16 +235,11 @@ _installed_type_hash = type_hash
 
 
 def message_class(type_name: str):
-    """The Python message class of ``pkg/msg/Type`` (imports the package)."""
-    parts = type_name.split("/")
-    if len(parts) == 2:
-        parts = [parts[0], "msg", parts[1]]
-    if len(parts) != 3:
-        raise BagError(f"message type name {type_name!r} not understood")
+    """The Python message class of ``pkg/msg/Type`` (imports the package); BagError if unknown."""
     try:
-        return getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
-    except (ImportError, AttributeError):
-        raise BagError(f"message type {type_name} is not installed") from None
+        return introspect.message_class(type_name)
+    except ValueError as exc:
+        raise BagError(str(exc)) from None
 
 
 def leading_stamp(msg_class) -> str | None:

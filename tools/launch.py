@@ -78,8 +78,11 @@ def command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
         args += ["-p", "use_sim_time:=true"]
     if spec.name == TIMEKEEPER and opts.realtime:
         args += ["-p", "plant.mode:=realtime", "-p", f"plant.realtime_factor:={opts.rate}"]
+    if spec.name == TIMEKEEPER and opts.bag is not None:
+        args += ["-p", "plant.wait_for_recorder:=true"]
     if spec is RECORDER:
-        args = [spec.script, "--ros-args", "-p", f"recorder.bag:={opts.bag}"]
+        args = [spec.script, "--ros-args", "-p", f"recorder.bag:={opts.bag}",
+                "-p", "recorder.catalog:=true"]
     return args + opts.extra_args.get(spec.name, [])
 
 
