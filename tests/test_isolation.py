@@ -236,3 +236,24 @@ def test_tracker_averages_the_fixed_point_over_the_episode_and_resists_one_off_s
     # ... and replaces it once it wins switch_ticks in a row.
     assert tracker.update(dyn, R_tb, base_m, base_tau, detected=True).body == "base"
     assert tracker.update(dyn, R_tb, m_hat, tau_hat, detected=False).body == "none"
+
+
+@pytest.mark.parametrize("body", ["base", "link_2", "link_3", "link_4", "link_6"])
+def test_isolation_from_the_plant_on_other_bodies(body):
+    """As above for a normal push (12 N) at a seeded point of the base and four other links.
+
+    Same bounds and reason as the link-5 case: point error <= 1 cm, force error <= 3 %.
+    """
+    rng = np.random.default_rng(11)
+    dyn0, _, _ = state(Q_NOMINAL)
+    point, n = surface_contact(body, rng)
+    R_bi = dyn0.body_kinematics()[0][BODY_NAMES.index(body)]
+    f_t = R_bi @ (-12.0 * n)                           # world = base axes at the start
+    run, _ = step_run(body, point, f_t, T_ON + 5.0 / CFG.K_m)
+    res = ISO.isolate(run.dyn, quat_to_matrix(run.truth.q[3:7]), run.obs.m_ext_c_hat,
+                      run.obs.tau_ext_star_hat)
+    err_p = np.linalg.norm(res.point_i - point)
+    err_f = np.linalg.norm(res.f_ext_t - f_t) / 12.0
+    print(f"plant run on {body}: isolated {res.body}, point error {err_p * 100:.2f} cm, "
+          f"force error {err_f * 100:.2f} %")
+    assert res.body == body and err_p < 0.01 and err_f < 0.03
