@@ -9,6 +9,12 @@ Subcommands:
 * ``record [--bag PATH] [--include GLOB ...] [--exclude GLOB ...]``: run the recorder node.
 * ``info BAG``: duration, start, end, messages per topic of a bag (like ``ros2 bag info``).
 * ``bag recover BAG [-o OUT]``: rewrite a killed recorder's bag with its summary and indexes.
+* ``replay BAG [--topics T ...] [--rate R|max] [--start-offset S] [--clock] [--loop]
+  [--remap FROM:=TO ...] [--wait-subscribers N] [--sync TOPIC ...]``: publish a bag again.
+* ``run NODE [--params-file F ...] [--scenario S] [--ros-args ...]``: one graph node alone.
+* ``analyze BAG [--out DIR] [--compare OTHER_BAG]``: metrics, report and the paper's figures.
+* ``calibrate-thresholds [--scenario PATH | --bag BAG] [--margin M] [--write]``: detection
+  thresholds from a contact-free run.
 """
 from __future__ import annotations
 
@@ -113,6 +119,46 @@ def _bag_recover(args) -> int:
     return 0
 
 
+def _analyze(args) -> int:
+    from tools.analyze import main as analyze_main
+    return analyze_main(args)
+
+
+def _calibrate(args) -> int:
+    from tools.calibrate import main as calibrate_main
+    return calibrate_main(args)
+
+
+def _replay(args) -> int:
+    from tools.bag import BagError
+    from tools.replay import ReplayError, ReplayOptions, parse_rate, replay
+    try:
+        opts = ReplayOptions(
+            bag=Path(args.bag), topics=tuple(args.topics or ()), rate=parse_rate(args.rate),
+            start_offset=args.start_offset, clock=args.clock, loop=args.loop,
+            remap=tuple(args.remap or ()), wait_subscribers=args.wait_subscribers,
+            wait_timeout=args.wait_timeout, delay=args.delay, sync=tuple(args.sync or ()),
+            sync_timeout=args.sync_timeout, progress=args.progress)
+        return replay(opts)
+    except (ReplayError, BagError) as exc:
+        print(f"freeflyer replay: {exc}", file=sys.stderr)
+        return 2
+
+
+def _run(args) -> int:
+    import os
+    from tools.replay import ReplayError, node_command
+    try:
+        cmd = node_command(args.node, args.params_file or (), args.scenario, args.ros_args)
+    except ReplayError as exc:
+        print(f"freeflyer run: {exc}", file=sys.stderr)
+        return 2
+    from nodes.runtime import ensure_localhost_discovery
+    ensure_localhost_discovery()
+    print("freeflyer run: " + " ".join(cmd), flush=True)
+    os.execvp(cmd[0], cmd)
+
+
 def _check_config(args) -> int:
     from flight.allocation import load_steering
     from flight.controller import load_controller
@@ -185,6 +231,68 @@ def main(argv: list[str] | None = None) -> int:
     q.add_argument("bag", help="a .mcap file or a rosbag2 directory")
     q.add_argument("-o", "--output", help="write here (.mcap or directory) instead of in place")
     q.set_defaults(func=_bag_recover)
+    p = sub.add_parser("analyze", help="metrics, report and the paper's figures of a bag")
+    p.add_argument("bag", help="a .mcap file or a rosbag2 directory")
+    p.add_argument("--out", help="output directory (default <bag>_analysis/)")
+    p.add_argument("--compare", metavar="OTHER_BAG",
+                   help="overlay this run's contact force in Fig. 6 (e.g. reaction vs none)")
+    p.add_argument("--merge-gap", type=float, default=0.0, metavar="S",
+                   help="merge contact episodes separated by at most S contact-free seconds "
+                        "(default 0: any contact-free tick separates)")
+    p.add_argument("--observer-config", default=str(CONFIG_DIR / "observer.yaml"),
+                   help="observer parameters (K_m, thresholds; default config/observer.yaml)")
+    p.set_defaults(func=_analyze)
+    p = sub.add_parser("calibrate-thresholds",
+                       help="suggest detection thresholds from a contact-free run")
+    p.add_argument("--scenario", default=str(CONFIG_DIR / "scenarios" / "calibration_nominal.yaml"),
+                   help="contact-free scenario to run (default calibration_nominal.yaml)")
+    p.add_argument("--bag", help="use this existing bag instead of running the scenario")
+    p.add_argument("--record", metavar="BAG",
+                   help="where to record the run (default bags/calibration_<date>)")
+    p.add_argument("--margin", type=float, default=2.0,
+                   help="suggested threshold = margin x max |residual| (default 2)")
+    p.add_argument("--settle", type=float, default=0.5, metavar="S",
+                   help="ignore the first S simulated seconds (default 0.5)")
+    p.add_argument("--config", default=str(CONFIG_DIR / "observer.yaml"),
+                   help="observer parameter file to compare with and --write into")
+    p.add_argument("--write", action="store_true",
+                   help="write the suggested thresholds into the observer parameter file")
+    p.set_defaults(func=_calibrate)
+    p = sub.add_parser("replay", help="publish a bag's messages again (like ros2 bag play)")
+    p.add_argument("bag", help="a .mcap file or a rosbag2 directory")
+    p.add_argument("--topics", nargs="+", metavar="T", help="topic names or globs (default: "
+                   "all but /clock, /rosout, /parameter_events)")
+    p.add_argument("--rate", default="1", help="factor on the log times, or 'max' (or 0): as "
+                   "fast as possible, in order (default 1)")
+    p.add_argument("--start-offset", type=float, default=0.0, metavar="S",
+                   help="start S seconds into the bag")
+    p.add_argument("--clock", action="store_true", help="publish /clock from the log times")
+    p.add_argument("--loop", action="store_true", help="start over at the end (Ctrl-C stops)")
+    p.add_argument("--remap", nargs="+", metavar="FROM:=TO", help="publish FROM on TO")
+    p.add_argument("--wait-subscribers", type=int, default=0, metavar="N",
+                   help="wait for N matched subscribers on every replayed topic first")
+    p.add_argument("--wait-timeout", type=float, default=30.0, metavar="S",
+                   help="give up waiting for subscribers / sync publishers after S s")
+    p.add_argument("--delay", type=float, default=0.0, metavar="S",
+                   help="wait S more wall seconds before the first message")
+    p.add_argument("--sync", nargs="+", metavar="TOPIC", help="after each tick wait for a "
+                   "message stamped at that tick on these topics (deterministic replay into a "
+                   "node under test)")
+    p.add_argument("--sync-timeout", type=float, default=2.0, metavar="S",
+                   help="per tick, with --sync (default 2)")
+    p.add_argument("--progress", type=float, default=1.0, metavar="S",
+                   help="a progress line every S simulated seconds (0: none)")
+    p.set_defaults(func=_replay)
+    p = sub.add_parser("run", help="start one node of the graph alone (its config files "
+                       "plus yours)")
+    p.add_argument("node", help="node name (observer, controller ...) or entry script")
+    p.add_argument("--params-file", action="append", metavar="F",
+                   help="extra parameter file, after the node's own (repeatable)")
+    p.add_argument("--scenario", help="scenario file (the nodes that need one)")
+    p.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=[],
+                   help="the rest: more ROS arguments, e.g. --ros-args -p "
+                        "observer.gains.k_m:=10.0 -r /observer/status:=/new/status")
+    p.set_defaults(func=_run)
     p = sub.add_parser("check-config", help="validate parameter files and scenarios")
     p.add_argument("files", nargs="*", help="files to check (default: all of config/)")
     p.set_defaults(func=_check_config)
