@@ -4,7 +4,8 @@ VENV      ?= .venv
 PYTHON    ?= python3
 BIN       := $(VENV)/bin
 STAMP     := $(VENV)/.installed-stamp
-SCENARIO  ?= config/scenarios/plant_free_drift.yaml
+SCENARIO  ?= config/scenarios/collision_reaction.yaml
+DEMO_BAG  ?= bags/demo_collision_reaction
 
 # DDS must never leave loopback (nodes also default to it; this covers everything else).
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
@@ -20,9 +21,11 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $@
 
 demo: $(STAMP)
-	@echo "make demo: the plant alone, open loop, on $(SCENARIO)"
-	@echo "           (the flight-software nodes join the graph as their issues land)"
-	$(BIN)/freeflyer launch $(SCENARIO)
+	@echo "make demo: the paper's collision-handling scenario through the whole graph"
+	rm -rf $(DEMO_BAG) $(DEMO_BAG)_analysis
+	$(BIN)/freeflyer launch $(SCENARIO) --bag $(DEMO_BAG)
+	$(BIN)/freeflyer analyze $(DEMO_BAG) --out $(DEMO_BAG)_analysis
+	@echo "report: $(DEMO_BAG)_analysis/report.md"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
