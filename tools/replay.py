@@ -64,11 +64,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, Sequence
 
+from msgs_py.topics import CLOCK
 from tools import bag
 
+CLOCK_TOPIC = CLOCK.name
 #: Not replayed unless asked for by name (rosbag2's player skips the same ones by default).
-DEFAULT_EXCLUDE = ("/clock", "/rosout", "/parameter_events")
-CLOCK_TOPIC = "/clock"
+DEFAULT_EXCLUDE = (CLOCK_TOPIC, "/rosout", "/parameter_events")
 DEFAULT_DEPTH = 10
 GLOB_CHARS = set("*?[")
 
