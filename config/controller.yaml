@@ -30,4 +30,7 @@ controller:
         settle_speed: 0.01        # [m/s] ... and the CoM nearly at rest
       safe:                       # SAFE: zero thrust, rate damping, joints braked (ours)
         d_omega: 300.0            # [N m s/rad]
-        d_q: 10.0                 # [N m s/rad]
+        # [N m s/rad] per joint: the wrist is light (joint 7: ~0.003 kg m^2) and a damping d is
+        # stable at 200 Hz only with d dt / I < 1 (a scalar 10 made SAFE diverge in 20 ms):
+        # the reaction's D* of the paper, joints 1-4 rounded down.
+        d_q: [10.0, 10.0, 10.0, 10.0, 0.7, 0.7, 0.04]

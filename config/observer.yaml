@@ -24,3 +24,7 @@ observer:
                                     # a joint axis); then outer surface, most normal incidence
         switch_ticks: 5             # over a contact episode the per-tick points are averaged on the tracked body;
                                     # another body replaces it after winning this many ticks in a row
+      sensor_faults:                # sensor-fault detection before the residuals (flight/fdir.py), all ours
+        encoder_window: 0.1         # [s] encoder increment vs the integrated joint-velocity sensor over this window
+        encoder_threshold: 2.0e-3   # [rad] their difference above this flags the joint (~30x the noise of Table 3)
+        hold_time: 0.5              # [s] a flagged fault stays flagged this long; then the residuals restart

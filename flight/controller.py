@@ -41,7 +41,7 @@ class ControllerConfig:
     delta_q: float          # [rad] Δq of Eq. 60 (paper: 0.26)
     modes: ModeConfig
     safe_d_omega: float     # [N m s/rad] SAFE attitude rate damping
-    safe_d_q: float         # [N m s/rad] SAFE joint brake (damping)
+    safe_d_q: np.ndarray    # (7,) [N m s/rad] SAFE joint brake (damping), per joint
 
     @staticmethod
     def from_fields(f: Fields, scenario: ControllerScenario) -> "ControllerConfig":
@@ -58,7 +58,7 @@ class ControllerConfig:
             nominal=NominalGains.from_fields(f.sub("nominal")),
             delta_p=f.number("delta_p", ge=0), delta_q=f.number("delta_q", ge=0),
             modes=mode_cfg, safe_d_omega=safe.number("d_omega", gt=0),
-            safe_d_q=safe.number("d_q", gt=0))
+            safe_d_q=safe.vector("d_q", N_JOINTS, gt=0))
         safe.done()
         f.done()
         return cfg

@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from flight.dynamics import FlightDynamics, decoupled_forces
+from flight.fdir import SensorFaultConfig
 from flight.isolation import IsolationConfig
 from sim_bridge.config import CONFIG_DIR, Fields, load_section
 from sim_bridge.rotations import skew
@@ -54,6 +55,7 @@ class ObserverConfig:
     threshold_m: np.ndarray     # (3,) [N m] Eq. 22 epsilon for m_ext_c_hat
     threshold_tau: np.ndarray   # (7,) [N m] Eq. 22 epsilon for tau_ext_star_hat
     isolation: IsolationConfig
+    sensor_faults: SensorFaultConfig = SensorFaultConfig()   # flight/fdir.py (ours)
 
     @staticmethod
     def from_fields(f: Fields) -> "ObserverConfig":
@@ -62,7 +64,9 @@ class ObserverConfig:
             K_f=g.number("k_f", gt=0), K_m=g.number("k_m", gt=0), K_tau=g.number("k_tau", gt=0),
             threshold_m=th.vector("m_ext_c", 3, gt=0),
             threshold_tau=th.vector("tau_ext_star", N_JOINTS, gt=0),
-            isolation=IsolationConfig.from_fields(f.sub("isolation")))
+            isolation=IsolationConfig.from_fields(f.sub("isolation")),
+            sensor_faults=(SensorFaultConfig.from_fields(f.sub("sensor_faults"))
+                           if f.has("sensor_faults") else SensorFaultConfig()))
         g.done()
         th.done()
         f.done()

@@ -11,9 +11,18 @@ Times are simulation nanoseconds (int) everywhere in our code; messages carry
 
 Readers raise :class:`MessageError` (a ``ValueError``) on NaN/Inf or wrong
 sizes so a node can reject the message and count it.
+
+Every message of a tick passes through here, so the hot paths avoid
+per-element Python loops: builders hand a whole array to the message
+(``array.array`` from the array's bytes, ``tolist()``), readers check
+finiteness with one sum (finite sum <=> every value finite, else the
+element-wise check decides) and skip the reordering when the names come in
+the expected order.
 """
 from __future__ import annotations
 
+import math
+from array import array
 from typing import Sequence
 
 import numpy as np
@@ -50,30 +59,37 @@ def clock_msg(ns: int) -> Clock:
 
 # --------------------------------------------------------------- small pieces
 def _finite(values: np.ndarray, what: str) -> np.ndarray:
-    if not np.all(np.isfinite(values)):
+    # A finite sum means every value is finite (a NaN or an infinity makes it NaN or
+    # infinite); a non-finite sum (or an overflow of finite values) is decided element-wise.
+    if not math.isfinite(sum(values.ravel().tolist())) and not np.all(np.isfinite(values)):
         raise MessageError(f"{what}: non-finite value {values.tolist()}")
     return values
 
 
 def vector3_array(v, what: str = "vector") -> np.ndarray:
-    return _finite(np.array([v.x, v.y, v.z], dtype=float), what)
+    return _finite(np.array((v.x, v.y, v.z), dtype=float), what)
 
 
 def quaternion_array(q, what: str = "quaternion") -> np.ndarray:
     """(x, y, z, w) from a geometry_msgs/Quaternion, normalised; rejects a zero quaternion."""
-    arr = _finite(np.array([q.x, q.y, q.z, q.w], dtype=float), what)
+    arr = _finite(np.array((q.x, q.y, q.z, q.w), dtype=float), what)
     norm = np.linalg.norm(arr)
     if norm < 0.5 or norm > 2.0:
         raise MessageError(f"{what}: not a unit quaternion (norm {norm:.3g})")
     return arr / norm
 
 
+def _floats(values) -> list[float]:
+    """Python floats of a 1-D array or sequence (one conversion, no per-element loop)."""
+    return np.asarray(values, dtype=float).tolist()
+
+
 def _set_xyz(target, v: np.ndarray) -> None:
-    target.x, target.y, target.z = float(v[0]), float(v[1]), float(v[2])
+    target.x, target.y, target.z = _floats(v[0:3])
 
 
 def _set_quaternion(target, q_xyzw: np.ndarray) -> None:
-    target.x, target.y, target.z, target.w = (float(c) for c in q_xyzw)
+    target.x, target.y, target.z, target.w = _floats(q_xyzw)
 
 
 def _header(msg, ns: int, frame: str):
@@ -98,11 +114,18 @@ def joint_state_msg(ns: int, names: Sequence[str], position=None, velocity=None,
                     effort=None) -> JointState:
     msg = _header(JointState(), ns, "")
     msg.name = list(names)
-    for field_name, values in (("position", position), ("velocity", velocity),
-                               ("effort", effort)):
-        if values is not None:
-            setattr(msg, field_name, [float(x) for x in values])
+    if position is not None:
+        msg.position = _double_array(position)
+    if velocity is not None:
+        msg.velocity = _double_array(velocity)
+    if effort is not None:
+        msg.effort = _double_array(effort)
     return msg
+
+
+def _double_array(values) -> array:
+    """A float64 ``array.array`` (what JointState stores) from an array or sequence."""
+    return array("d", np.asarray(values, dtype=float).ravel().tobytes())
 
 
 def point_msg(ns: int, frame: str, p: np.ndarray) -> PointStamped:
@@ -155,14 +178,19 @@ def joint_state_arrays(msg: JointState, names: Sequence[str], fields: Sequence[s
     The message must carry exactly ``names`` (any order) and each requested
     field with one finite value per name.
     """
-    if len(msg.name) != len(names) or set(msg.name) != set(names):
-        raise MessageError(f"{topic}: expected names {list(names)}, got {list(msg.name)}")
-    order = [list(msg.name).index(n) for n in names]
+    got = list(msg.name)
+    if got == list(names):
+        order = None                               # the usual case: already in order
+    elif len(got) != len(names) or set(got) != set(names):
+        raise MessageError(f"{topic}: expected names {list(names)}, got {got}")
+    else:
+        order = [got.index(n) for n in names]
     out = []
     for field_name in fields:
-        values = np.asarray(getattr(msg, field_name), dtype=float)
+        values = np.array(getattr(msg, field_name), dtype=float)
         if values.shape != (len(names),):
             raise MessageError(f"{topic}: {field_name} has {values.size} values for "
                                f"{len(names)} names")
-        out.append(_finite(values[order], f"{topic}.{field_name}"))
+        out.append(_finite(values if order is None else values[order],
+                           f"{topic}.{field_name}"))
     return out

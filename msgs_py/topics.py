@@ -11,6 +11,13 @@ QoS:
   10, volatile. Lockstep needs every message of a tick to arrive.
 * ``/control/mode``: reliable, transient local, depth 1 (a late subscriber
   gets the current mode).
+* ``/actuators/base_wrench``: reliable, transient local, depth 10. The observer
+  takes it one tick later (the command held over the step), off the tick-0
+  chain that the plant's start-up re-send protects: its first message, sent
+  the moment the allocator answers tick 0, is lost to an observer whose
+  subscription is not matched yet, and tick 1 would then wait for it until
+  the plant's lockstep time-outs (seen: two, then the controller's watchdog).
+  Kept for late joiners, it always arrives; older copies are dropped by stamp.
 """
 from __future__ import annotations
 
@@ -34,6 +41,11 @@ DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: /actuators/base_wrench: delivered to late-matched subscribers (module docstring).
+LATE_JOINER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 TICK_RATE = 200.0   # [Hz] nominal; the plant's control_rate in config/plant.yaml sets the tick
 
@@ -177,7 +189,15 @@ ESTIMATION_ANGULAR_VELOCITY = _t(
 ACTUATORS_BASE_WRENCH = _t(
     "/actuators/base_wrench", WrenchStamped, "allocator", TICK_RATE,
     "frame base: force = base force f_b allocated to the thrusters, torque = m_b asked of the "
-    "VSCMGs, for the tick of the stamp (the observer's commanded f_b)", public=False)
+    "VSCMGs, for the tick of the stamp (the observer's commanded f_b)", public=False,
+    qos=LATE_JOINER_QOS)
+DIAGNOSTICS = _t(
+    "/diagnostics", DiagnosticArray, "every node", 1.0,
+    "one status per message, named after the node (ROS convention): level OK/WARN/ERROR, "
+    "message, key/values = counters (rejected inputs by topic and reason, stale/dropped "
+    "ticks, lockstep time-outs, estimator rejections, observer sensor faults, injected "
+    "faults); once per simulated second and at once on a level change (nodes/health.py)",
+    public=False)
 
 #: Every topic, by name.
 CATALOG: dict[str, Topic] = {t.name: t for t in globals().values() if isinstance(t, Topic)}

@@ -7,8 +7,15 @@ they answer (lockstep): thruster on-times (PWM, latched by the plant at each
 50 ms period start), VSCMG gimbal-rate and wheel-acceleration commands
 (Eq. 67-71), joint torques, and the base wrench asked for (for the observer).
 
+Never leaves the plant waiting, never sends NaN: a tick with a rejected input
+(NaN/Inf, wrong size, beyond range) or a non-finite allocation is answered with
+every actuator off (zero commands), and so is every clock tick once its inputs
+are stale (watchdog, nodes/health.py: ``stale_ticks``, default 4, one more than
+the controller's, so that a controller answering a stale tick on its own in
+SAFE is always heard first and the outcome does not depend on message timing).
+
 Parameters: ``allocator.*`` (config/allocator.yaml), ``robot.*``, ``actuators.*``,
-``plant.*`` (the tick, for the PWM period boundaries).
+``plant.*`` (the tick, for the PWM period boundaries), ``stale_ticks``.
 """
 from __future__ import annotations
 
@@ -20,6 +27,7 @@ from flight.dynamics import FlightDynamics
 from msgs_py import topics as T
 from msgs_py.convert import (GENERALIZED_FORCE_NAMES, MessageError, joint_state_arrays,
                              joint_state_msg, quaternion_array, vector3_array, wrench_msg)
+from nodes.health import Health, Watchdog, bounded, finite, tick_sync_counters, watch_clock
 from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
                            subscribe_inputs)
 from sim_bridge.clock import tick_ns
@@ -31,8 +39,9 @@ INPUTS = (T.CONTROL_GENERALIZED_FORCES, T.SENSORS_JOINT_STATES, T.ESTIMATION_ATT
 
 
 class AllocatorNode(Node):
-    def __init__(self):
-        super().__init__("allocator", automatically_declare_parameters_from_overrides=True)
+    def __init__(self, **node_options):
+        super().__init__("allocator", automatically_declare_parameters_from_overrides=True,
+                         **node_options)
         section = config_section(self, "allocator")
         steering = SteeringConfig.from_fields(section.sub("steering"))
         section.done()
@@ -50,35 +59,77 @@ class AllocatorNode(Node):
         self.sync = TickSync(lambda ns: tuple(t.name for t in INPUTS), self._on_tick,
                              self.out.repeat)
         subscribe_inputs(self, INPUTS, self.sync)
+        self.answered_ns = -1       # last tick answered by the watchdog (inputs stale)
+        self.health = Health(self)
+        self.health.add_source(tick_sync_counters(self.sync))
+        self.watchdog = Watchdog(self, self.health, self.sync, self.tick, default_stale_ticks=4)
+        watch_clock(self, self._on_clock)
 
     def _on_tick(self, ns: int, m: dict) -> None:
+        health = self.health
+        health.begin(ns)
+        self.watchdog.completed(ns)
+        if ns <= self.answered_ns:            # inputs came after the watchdog answered
+            health.count("late_inputs")
+            health.tick(ns)
+            return
         vs = self.actuators.vscmg
+        GF, JS, ATT, TW, VS = (T.CONTROL_GENERALIZED_FORCES.name, T.SENSORS_JOINT_STATES.name,
+                               T.ESTIMATION_ATTITUDE.name, T.ESTIMATION_BASE_TWIST.name,
+                               T.SENSORS_VSCMG.name)
+        topic = GF
         try:
-            (u,) = joint_state_arrays(m[T.CONTROL_GENERALIZED_FORCES.name],
-                                      GENERALIZED_FORCE_NAMES, ("effort",),
-                                      T.CONTROL_GENERALIZED_FORCES.name)
-            (q,) = joint_state_arrays(m[T.SENSORS_JOINT_STATES.name], JOINT_NAMES,
-                                      ("position",), T.SENSORS_JOINT_STATES.name)
-            R_tb = quat_to_matrix(quaternion_array(m[T.ESTIMATION_ATTITUDE.name].quaternion,
-                                                   T.ESTIMATION_ATTITUDE.name))
-            omega_b = vector3_array(m[T.ESTIMATION_BASE_TWIST.name].twist.twist.angular,
-                                    T.ESTIMATION_BASE_TWIST.name)
-            angles, rates = joint_state_arrays(m[T.SENSORS_VSCMG.name], vs.encoder_names,
-                                               ("position", "velocity"), T.SENSORS_VSCMG.name)
+            (u,) = joint_state_arrays(m[GF], GENERALIZED_FORCE_NAMES, ("effort",), GF)
+            u = bounded(u, GF)
+            topic = JS
+            (q,) = joint_state_arrays(m[JS], JOINT_NAMES, ("position",), JS)
+            q = bounded(q, JS)
+            topic = ATT
+            R_tb = quat_to_matrix(quaternion_array(m[ATT].quaternion, ATT))
+            topic = TW
+            omega_b = bounded(vector3_array(m[TW].twist.twist.angular, TW), TW)
+            topic = VS
+            angles, rates = joint_state_arrays(m[VS], vs.encoder_names,
+                                               ("position", "velocity"), VS)
+            bounded(angles[:vs.count], VS)
+            bounded(rates, VS)
         except MessageError as exc:
             # Never leave the plant waiting: answer the tick with everything off.
             self.rejected += 1
-            self.get_logger().error(f"invalid input at t={ns * 1e-9:.3f} s: {exc}; "
-                                    "commanding zero")
-            self._publish(ns, np.zeros(12), np.zeros(vs.count), np.zeros(vs.count),
-                          np.zeros(len(JOINT_NAMES)), np.zeros(3), np.zeros(3))
+            health.reject(topic, exc)
+            self._publish_zero(ns)
+            health.tick(ns)
             return
         self.dyn.update(q, angles[:vs.count])
         period_start = (ns // self.tick) % self.pwm_ticks == 0
         cmd = self.allocator.allocate(R_tb, u[0:3], u[3:], omega_b, angles[:vs.count],
                                       rates[vs.count:], period_start=period_start)
-        self._publish(ns, cmd.thruster_on_times, cmd.gimbal_rates, cmd.wheel_accelerations,
-                      cmd.joint_torques, cmd.f_b, cmd.m_b)
+        if finite(cmd.thruster_on_times, cmd.gimbal_rates, cmd.wheel_accelerations,
+                  cmd.joint_torques, cmd.f_b, cmd.m_b):
+            self._publish(ns, cmd.thruster_on_times, cmd.gimbal_rates, cmd.wheel_accelerations,
+                          cmd.joint_torques, cmd.f_b, cmd.m_b)
+        else:
+            health.count("nonfinite_outputs")
+            self._publish_zero(ns)
+        health.tick(ns)
+
+    def _on_clock(self, ns: int) -> None:
+        """Watchdog: inputs stale at this clock tick: answer it with zero commands."""
+        if not self.watchdog.check(ns) or ns <= self.answered_ns or ns <= self.sync.last_fired:
+            if self.watchdog.stale:
+                self.health.tick(ns)
+            return
+        self.health.begin(ns)
+        self.answered_ns = ns
+        self.health.count("stale_answers")
+        self._publish_zero(ns)
+        self.health.tick(ns)
+
+    def _publish_zero(self, ns: int) -> None:
+        """Every actuator off for this tick."""
+        vs = self.actuators.vscmg
+        self._publish(ns, np.zeros(len(self.actuators.thrusters.names)), np.zeros(vs.count),
+                      np.zeros(vs.count), np.zeros(len(JOINT_NAMES)), np.zeros(3), np.zeros(3))
 
     def _publish(self, ns, on_times, gimbal_rates, wheel_acc, tau, f_b, m_b) -> None:
         vs, th, out = self.actuators.vscmg, self.actuators.thrusters, self.out

@@ -13,8 +13,24 @@ estimates only, never ``/truth/*``.
 When a contact is detected but not isolated, ``/observer/contact`` carries the
 translational residual f̂_ext,t (Eq. 20a) with ``frame_id=none``.
 
+Sensor faults (ours, :mod:`flight.fdir` says what can and cannot be told
+apart): before a sample is used, the observer checks that its inputs are valid
+(no NaN/Inf, sizes, within range; the base twist not marked "no estimate" by
+the velocity KF) and that each encoder agrees with its joint-velocity sensor
+(:class:`flight.fdir.EncoderCheck`). While a fault is flagged, detection is
+suppressed on the components it affects: an invalid joint sample, gyro, base
+twist or commanded force, or an inconsistent encoder, suspends every residual
+(held at zero); an invalid VSCMG sample masks m̂_ext,c only (the last valid
+VSCMG sample keeps the joint residuals exact). ``/observer/status`` is then
+WARN with the message ``sensor fault: ...; detection suppressed on ...`` and
+the key/values ``sensor_fault`` (e.g. ``encoder.joint_3``, ``gyro``) and
+``suppressed``; a contact is reported only by residual components above
+threshold in the key/values (``m_ext_c.*``, ``tau_ext_star.*``). When the
+fault clears the residuals restart from zero (a contact still there is seen
+again within ~1/K). The same is reported on ``/diagnostics``.
+
 Parameters: ``observer.*`` (config/observer.yaml), ``robot.*``, ``actuators.*``,
-``plant.*`` (the tick).
+``plant.*`` (the tick), ``stale_ticks``.
 """
 from __future__ import annotations
 
@@ -23,14 +39,17 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
 from flight.dynamics import FlightDynamics
+from flight.fdir import EncoderCheck
 from flight.isolation import ContactTracker, Isolator
-from flight.observer import MomentumObserver, ObserverConfig, ObserverInputs
+from flight.observer import Detection, MomentumObserver, ObserverConfig, ObserverInputs
 from msgs_py import topics as T
 from msgs_py.convert import (MessageError, joint_state_arrays, joint_state_msg, point_msg,
                              quaternion_array, stamp, stamp_ns, vector3_array, vector_msg,
                              wrench_msg)
+from nodes.health import (SENSOR_FAULT_KEY, WARN, Health, Watchdog, bounded, finite,
+                          poll_clock, tick_sync_counters, twist_marked_invalid)
 from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
-                           subscribe_inputs)
+                           subscribe_inputs, wake_only_when)
 from sim_bridge.clock import tick_ns
 from sim_bridge.rotations import quat_to_matrix
 from sim_bridge.schema import JOINT_NAMES, ActuatorsConfig, PlantConfig, RobotConfig
@@ -41,8 +60,9 @@ PREVIOUS = T.ACTUATORS_BASE_WRENCH   # filed one tick later: the command held ov
 
 
 class ObserverNode(Node):
-    def __init__(self):
-        super().__init__("observer", automatically_declare_parameters_from_overrides=True)
+    def __init__(self, **node_options):
+        super().__init__("observer", automatically_declare_parameters_from_overrides=True,
+                         **node_options)
         self.cfg = ObserverConfig.from_fields(config_section(self, "observer"))
         robot = RobotConfig.from_fields(config_section(self, "robot"))
         self.vscmg = ActuatorsConfig.from_fields(config_section(self, "actuators")).vscmg
@@ -51,13 +71,29 @@ class ObserverNode(Node):
         self.observer = MomentumObserver(self.dyn, self.cfg)
         self.tracker = ContactTracker(Isolator(robot, self.cfg.isolation))
         self.rejected = 0
+        self.encoders = EncoderCheck(self.cfg.sensor_faults, len(JOINT_NAMES))
+        self.suspended = False          # a sensor fault holds every residual at zero
+        self.m_masked = False           # the VSCMG sample is invalid: m_ext_c not detected
+        self._fault_keys: set[str] = set()
+        self._last_vscmg = None
+        self._last_R_tb = None
         outputs = (T.OBSERVER_RESIDUAL_MOMENTUM, T.OBSERVER_RESIDUAL_JOINTS,
                    T.OBSERVER_RESIDUAL_FORCE, T.OBSERVER_STATUS, T.OBSERVER_CONTACT,
                    T.OBSERVER_CONTACT_POINT)
         self.out = TickOutputs(self, outputs)
         self.sync = TickSync(self._required, self._on_tick, self.out.repeat)
         subscribe_inputs(self, INPUTS, self.sync)
-        self.create_subscription(PREVIOUS.type, PREVIOUS.name, self._on_previous, PREVIOUS.qos)
+        wake_only_when(self.create_subscription(PREVIOUS.type, PREVIOUS.name, self._on_previous,
+                                                PREVIOUS.qos),
+                       lambda: self.sync.wakes(PREVIOUS.name))
+        self.health = Health(self)
+        self.health.add_source(tick_sync_counters(self.sync))
+        self.watchdog = Watchdog(self, self.health, self.sync, self.tick)
+        poll_clock(self, self._on_clock)
+
+    def _on_clock(self, ns: int) -> None:
+        if self.watchdog.check(ns):
+            self.health.tick(ns)
 
     def _required(self, ns: int) -> tuple[str, ...]:
         names = tuple(t.name for t in INPUTS)
@@ -66,64 +102,175 @@ class ObserverNode(Node):
     def _on_previous(self, msg) -> None:
         self.sync.add(PREVIOUS.name, stamp(stamp_ns(msg.header.stamp) + self.tick), msg)
 
-    def _inputs(self, m: dict) -> ObserverInputs:
-        k = self.vscmg.count
-        q, qd, tau = joint_state_arrays(m[T.SENSORS_JOINT_STATES.name], JOINT_NAMES,
-                                        ("position", "velocity", "effort"),
-                                        T.SENSORS_JOINT_STATES.name)
-        angles, rates = joint_state_arrays(m[T.SENSORS_VSCMG.name], self.vscmg.encoder_names,
-                                           ("position", "velocity"), T.SENSORS_VSCMG.name)
-        twist = m[T.ESTIMATION_BASE_TWIST.name].twist.twist
-        wrench = m.get(PREVIOUS.name)
-        f_b = (vector3_array(wrench.wrench.force, PREVIOUS.name) if wrench is not None
-               else np.zeros(3))
-        return ObserverInputs(
-            q_arm=q, qd_arm=qd,
-            omega_b=vector3_array(twist.angular, T.ESTIMATION_BASE_TWIST.name),
-            R_tb=quat_to_matrix(quaternion_array(m[T.ESTIMATION_ATTITUDE.name].quaternion,
-                                                 T.ESTIMATION_ATTITUDE.name)),
-            v_b=vector3_array(twist.linear, T.ESTIMATION_BASE_TWIST.name),
-            tau=tau, f_b=f_b, gamma=angles[:k], gamma_dot=rates[:k], omega_w=rates[k:])
-
-    def _on_tick(self, ns: int, msgs: dict) -> None:
+    def _read(self, topic: str, read):
+        """``read()``, or None with the rejection counted (by input and reason)."""
         try:
-            u = self._inputs(msgs)
+            return read()
         except MessageError as exc:
             self.rejected += 1
-            self.get_logger().error(f"rejected input at t={ns * 1e-9:.3f} s: {exc}")
-            return
+            self.health.reject(topic, exc)
+            return None
+
+    def _inputs(self, ns: int, m: dict) -> tuple[ObserverInputs | None, dict[str, str], bool]:
+        """The tick's inputs; the sensor faults found (key -> text), which suspend every
+        residual; and whether m_ext_c is masked (VSCMG sample invalid: the last valid one is
+        used, which is exact for the joint residuals, Eq. 20c, and wrong for Eq. 72)."""
+        k, faults, masked = self.vscmg.count, {}, False
+        JS, VS, TW, ATT = (T.SENSORS_JOINT_STATES.name, T.SENSORS_VSCMG.name,
+                           T.ESTIMATION_BASE_TWIST.name, T.ESTIMATION_ATTITUDE.name)
+        js = self._read(JS, lambda: [bounded(a, JS) for a in joint_state_arrays(
+            m[JS], JOINT_NAMES, ("position", "velocity", "effort"), JS)])
+        if js is None:
+            faults["joint_states"] = "joint sensors invalid"
+            self.encoders.reset()
+        vs = self._read(VS, lambda: joint_state_arrays(m[VS], self.vscmg.encoder_names,
+                                                       ("position", "velocity"), VS))
+        if vs is not None:
+            vs = self._read(VS, lambda: (bounded(vs[0][:k], VS), bounded(vs[1], VS)))
+        if vs is not None:
+            self._last_vscmg = vs
+        elif self._last_vscmg is not None:
+            masked, vs = True, self._last_vscmg
+        else:
+            faults["vscmg"] = "VSCMG tachometers invalid"
+        twist_msg = m[TW]
+        twist = self._read(TW, lambda: (bounded(vector3_array(twist_msg.twist.twist.linear, TW), TW),
+                                        bounded(vector3_array(twist_msg.twist.twist.angular, TW), TW)))
+        if twist is None:
+            faults["base_twist"] = "base rate estimate invalid"
+        elif twist_marked_invalid(twist_msg)[1]:
+            faults["gyro"] = "gyro invalid (rate held by the estimators)"
+        R_tb = self._read(ATT, lambda: quat_to_matrix(quaternion_array(m[ATT].quaternion, ATT)))
+        if R_tb is not None:
+            self._last_R_tb = R_tb
+        else:
+            R_tb = self._last_R_tb          # only Eq. 20a needs it (not used for detection)
+            if R_tb is None:
+                faults["attitude"] = "attitude estimate invalid"
+        wrench = m.get(PREVIOUS.name)
+        f_b = np.zeros(3)
+        if wrench is not None:
+            f_b = self._read(PREVIOUS.name, lambda: bounded(
+                vector3_array(wrench.wrench.force, PREVIOUS.name), PREVIOUS.name))
+            if f_b is None:
+                faults["base_wrench"] = "commanded base force invalid"
+        if js is not None:
+            q, qd, tau = js
+            flagged = self.encoders.update(ns * 1e-9, q, qd)
+            if flagged.any():
+                joints = [JOINT_NAMES[i] for i in np.flatnonzero(flagged)]
+                misfit = self.encoders.peak[flagged].max()
+                faults["encoder." + ",".join(joints)] = (
+                    f"encoder {', '.join(joints)} inconsistent with its joint velocity "
+                    f"(|dq - integral of qd| up to {misfit:.2g} rad over "
+                    f"{self.cfg.sensor_faults.encoder_window:g} s)")
+        if faults:
+            return None, faults, masked
+        angles, rates = vs
+        return ObserverInputs(q_arm=q, qd_arm=qd, omega_b=twist[1], R_tb=R_tb, v_b=twist[0],
+                              tau=tau, f_b=f_b, gamma=angles[:k], gamma_dot=rates[:k],
+                              omega_w=rates[k:]), faults, masked
+
+    def _on_tick(self, ns: int, msgs: dict) -> None:
+        health = self.health
+        health.begin(ns)
+        self.watchdog.completed(ns)
+        u, faults, masked = self._inputs(ns, msgs)
         obs = self.observer
-        obs.update(ns * 1e-9, u)
-        detection = obs.detect()
-        iso = self.tracker.update(self.dyn, u.R_tb, obs.m_ext_c_hat, obs.tau_ext_star_hat,
-                                  detection.collision)
-        body, point, force = iso.body, iso.point_i, iso.f_ext_t
-        if detection.collision and body == "none":
-            force = obs.f_ext_t_hat                  # detected, not isolated: Eq. 20a
+        detection = None
+        if faults:                       # suspended: residuals held at zero
+            if not self.suspended:
+                obs.reset()
+                self.tracker.reset()
+            self.suspended = True
+            health.count("suspended_ticks")
+        else:
+            if self.m_masked and not masked:   # VSCMG back: Eq. 72's history is wrong, restart
+                obs.reset()
+                self.tracker.reset()
+            self.suspended, self.m_masked = False, masked
+            obs.update(ns * 1e-9, u)
+            detection = obs.detect()
+            if masked:
+                detection = Detection(np.zeros(3, dtype=bool), detection.tau_ext_star)
+                health.count("masked_ticks")
+        self._report_faults(ns, faults, masked)
+        body, point, force = "none", np.zeros(3), np.zeros(3)
+        if detection is not None and detection.collision:
+            if not masked:
+                iso = self.tracker.update(self.dyn, u.R_tb, obs.m_ext_c_hat,
+                                          obs.tau_ext_star_hat, True)
+                body, point, force = iso.body, iso.point_i, iso.f_ext_t
+            if body == "none":
+                force = obs.f_ext_t_hat              # detected, not isolated: Eq. 20a
+        elif detection is not None:
+            self.tracker.update(self.dyn, u.R_tb, obs.m_ext_c_hat, obs.tau_ext_star_hat, False)
+        m_hat = np.zeros(3) if masked else obs.m_ext_c_hat
+        if not finite(m_hat, obs.tau_ext_star_hat, obs.f_ext_t_hat, point, force):
+            health.count("nonfinite_outputs")        # last line of defence: restart
+            obs.reset()
+            self.tracker.reset()
+            detection, m_hat, body = None, np.zeros(3), "none"
+            point, force = np.zeros(3), np.zeros(3)
         out = self.out
-        out.publish(ns, T.OBSERVER_RESIDUAL_MOMENTUM, vector_msg(ns, "base", obs.m_ext_c_hat))
+        out.publish(ns, T.OBSERVER_RESIDUAL_MOMENTUM, vector_msg(ns, "base", m_hat))
         out.publish(ns, T.OBSERVER_RESIDUAL_JOINTS,
                     joint_state_msg(ns, JOINT_NAMES, effort=obs.tau_ext_star_hat))
         out.publish(ns, T.OBSERVER_RESIDUAL_FORCE, vector_msg(ns, "world", obs.f_ext_t_hat))
-        out.publish(ns, T.OBSERVER_STATUS, self._status(ns, detection, body))
+        out.publish(ns, T.OBSERVER_STATUS, self._status(ns, detection, body, faults, masked))
         out.publish(ns, T.OBSERVER_CONTACT, wrench_msg(ns, body, force))
         out.publish(ns, T.OBSERVER_CONTACT_POINT, point_msg(ns, body, point))
+        health.tick(ns)
 
-    def _status(self, ns: int, detection, body: str) -> DiagnosticArray:
-        obs = self.observer
-        values = {**{f"m_ext_c.{'xyz'[i]}": obs.m_ext_c_hat[i] for i in range(3)},
-                  **{f"tau_ext_star.joint_{i + 1}": obs.tau_ext_star_hat[i]
-                     for i in range(len(JOINT_NAMES))}}
-        status = DiagnosticStatus(name="collision_observer", hardware_id="freeflyer")
-        if detection.collision:
-            status.level = DiagnosticStatus.WARN
-            status.message = (f"contact on {body}" if body != "none"
-                              else "contact detected, not isolated")
-            status.values = [KeyValue(key=k, value=f"{values[k]:.4g}")
-                             for k in detection.components()]
+    def _report_faults(self, ns: int, faults: dict[str, str], masked: bool) -> None:
+        """Log and count sensor-fault onsets and ends; keep the health condition."""
+        keys = set(faults) | ({"vscmg"} if masked else set())
+        if keys == self._fault_keys:
+            return
+        t = ns * 1e-9
+        health, log = self.health, self.get_logger()
+        for key in sorted(keys - self._fault_keys):
+            health.count(f"sensor_fault.{key.split('.')[0]}")
+            log.warning(f"sensor fault at t={t:.3f} s: {faults.get(key, 'VSCMG tachometers invalid')}"
+                        f"; detection suppressed on {'m_ext_c' if key not in faults else 'all'}")
+        if not keys:
+            log.info(f"sensor faults cleared at t={t:.3f} s: the residuals restart")
+            health.clear("sensor_fault")
+            health.flags.pop(SENSOR_FAULT_KEY, None)
         else:
-            status.level = DiagnosticStatus.OK
-            status.message = "no contact"
+            health.set("sensor_fault", WARN, self._fault_text(faults, masked))
+            health.flags[SENSOR_FAULT_KEY] = ",".join(sorted(keys))
+        self._fault_keys = keys
+
+    @staticmethod
+    def _fault_text(faults: dict[str, str], masked: bool) -> str:
+        if faults:
+            return ("sensor fault: " + "; ".join(faults[k] for k in sorted(faults))
+                    + "; detection suppressed on all components")
+        return "sensor fault: VSCMG tachometers invalid; detection suppressed on m_ext_c"
+
+    def _status(self, ns: int, detection, body: str, faults: dict[str, str],
+                masked: bool) -> DiagnosticArray:
+        obs = self.observer
+        status = DiagnosticStatus(name="collision_observer", hardware_id="freeflyer")
+        parts, values = [], []
+        if detection is not None and detection.collision:
+            residual = {**{f"m_ext_c.{'xyz'[i]}": obs.m_ext_c_hat[i] for i in range(3)},
+                        **{f"tau_ext_star.joint_{i + 1}": obs.tau_ext_star_hat[i]
+                           for i in range(len(JOINT_NAMES))}}
+            parts.append(f"contact on {body}" if body != "none"
+                         else "contact detected, not isolated")
+            values = [KeyValue(key=k, value=f"{residual[k]:.4g}")
+                      for k in detection.components()]
+        if faults or masked:
+            parts.append(self._fault_text(faults, masked))
+            keys = sorted(faults) if faults else ["vscmg"]
+            values += [KeyValue(key=SENSOR_FAULT_KEY, value=",".join(keys)),
+                       KeyValue(key="suppressed", value="m_ext_c,tau_ext_star" if faults
+                                else "m_ext_c")]
+        status.level = DiagnosticStatus.WARN if parts else DiagnosticStatus.OK
+        status.message = "; ".join(parts) or "no contact"
+        status.values = values
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = stamp(ns)
         return msg

@@ -10,7 +10,9 @@ actuator commands of the allocator. Time model (BRIEF.md, "Time"):
   graph that starts in any order still starts.
 * realtime: paced to the wall clock times ``realtime_factor``; whatever
   commands have arrived are applied, and a tick whose commands are late is
-  counted as a missed deadline.
+  counted as a missed deadline. The pacing starts once the graph has answered
+  tick 0 (re-sent until then, as in lockstep), so the graph's start-up is not
+  counted and the observer gets the allocator's base wrench of each tick.
 * open loop (scenario ``open_loop: true``): no command is expected.
 
 Parameters: ``plant.*`` (config/plant.yaml), ``robot.*``, ``actuators.*``
@@ -20,12 +22,14 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from msgs_py import topics as T
 from msgs_py.convert import (MessageError, accel_msg, clock_msg, joint_state_arrays,
                              joint_state_msg, odometry_msg, point_msg, stamp_ns, wrench_msg)
+from nodes.health import WARN, Health, bounded
 from nodes.runtime import config_section, main as run_main
 from sim_bridge.plant import PlantSim, Truth
 from sim_bridge.schema import (JOINT_NAMES, ActuatorsConfig, PlantConfig, RobotConfig,
@@ -35,8 +39,9 @@ STARTUP_RESEND_PERIOD = 0.25   # [s wall] re-send tick 0 until the graph answers
 
 
 class PlantNode(Node):
-    def __init__(self):
-        super().__init__("plant", automatically_declare_parameters_from_overrides=True)
+    def __init__(self, **node_options):
+        super().__init__("plant", automatically_declare_parameters_from_overrides=True,
+                         **node_options)
         self.cfg = PlantConfig.from_fields(config_section(self, "plant"))
         actuators = ActuatorsConfig.from_fields(config_section(self, "actuators"))
         self.scenario = ScenarioConfig.from_fields(config_section(self, "scenario", ""))
@@ -64,16 +69,21 @@ class PlantNode(Node):
         self.timeouts = 0          # lockstep ticks stepped without their commands
         self.missed_deadlines = 0  # realtime ticks whose commands were late
         self.rejected = 0          # malformed command messages
+        self.health = Health(self)  # /diagnostics (nodes/health.py)
+        self.health.add_source(lambda: {"lockstep_timeouts": self.timeouts,
+                                        "missed_deadlines": self.missed_deadlines,
+                                        "ticks": self.sim.tick})
+        self._reported_timeouts = 0
         self._answered_first = False
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._t_start = time.monotonic()
+        self._t_first_step: float | None = None   # [s wall] when tick 0 was integrated
         self._published_at = time.monotonic()
         self._publish_tick()
 
-        if self.cfg.mode == "realtime":
-            period = self.sim.dt / self.cfg.realtime_factor
-            self.create_timer(period, self._realtime_tick, clock=self._wall)
-        elif self.expect_commands:
+        if self.cfg.mode == "realtime" and not self.expect_commands:
+            self._start_pacing()
+        elif self.expect_commands:     # lockstep, and realtime until tick 0 is answered
             self.create_timer(min(STARTUP_RESEND_PERIOD, self.cfg.lockstep_timeout) / 2,
                               self._lockstep_watchdog, clock=self._wall)
         else:
@@ -90,26 +100,30 @@ class PlantNode(Node):
                 handler(msg, topic.name)
             except MessageError as exc:
                 self.rejected += 1
-                self.get_logger().warning(f"rejected command: {exc}")
+                self.health.reject(topic.name, exc)
                 return
             self.received[topic.name] = stamp_ns(msg.header.stamp)
-            if self.cfg.mode == "lockstep" and self._all_commands_in() and self._recorder_ready():
+            if not (self._all_commands_in() and self._recorder_ready()):
+                return
+            if self.cfg.mode == "lockstep":
                 self._answered_first = True
                 self._advance()
+            elif not self._answered_first:
+                self._start_pacing()        # realtime: the graph is up, start the clock
         return callback
 
     def _on_thrusters(self, msg, topic: str) -> None:
         (on_times,) = joint_state_arrays(msg, self.thruster_names, ("effort",), topic)
-        self.sim.commands.thruster_on_times = on_times
+        self.sim.commands.thruster_on_times = bounded(on_times, topic)
 
     def _on_vscmg(self, msg, topic: str) -> None:
         rates, accels = joint_state_arrays(msg, self.vscmg_names, ("velocity", "effort"), topic)
-        self.sim.commands.gimbal_rates = rates
-        self.sim.commands.wheel_accelerations = accels
+        self.sim.commands.gimbal_rates = bounded(rates, topic)
+        self.sim.commands.wheel_accelerations = bounded(accels, topic)
 
     def _on_joint_torques(self, msg, topic: str) -> None:
         (tau,) = joint_state_arrays(msg, JOINT_NAMES, ("effort",), topic)
-        self.sim.commands.joint_torques = tau
+        self.sim.commands.joint_torques = bounded(tau, topic)
 
     def _recorder_ready(self) -> bool:
         """With ``wait_for_recorder``: a recorder (the only subscriber of /truth/contact) is in."""
@@ -128,6 +142,8 @@ class PlantNode(Node):
         if self.sim.finished:
             self._finish()
             return
+        if self._t_first_step is None:
+            self._t_first_step = time.monotonic()
         self.sim.step()
         self._publish_tick()
 
@@ -139,13 +155,18 @@ class PlantNode(Node):
                     f"no answer to tick 0 within startup_timeout {self.cfg.startup_timeout:g} s "
                     f"(missing {self._missing()}); is the allocator running?")
                 self._answered_first = True   # from now on the ordinary timeout applies
+                if self.cfg.mode == "realtime":
+                    self._start_pacing()
             elif waited > STARTUP_RESEND_PERIOD:
                 self._publish_tick()          # graph still coming up: re-send tick 0
                 if self._all_commands_in() and self._recorder_ready():
-                    self._answered_first = True
-                    self._advance()
+                    if self.cfg.mode == "lockstep":
+                        self._answered_first = True
+                        self._advance()
+                    else:
+                        self._start_pacing()
             return
-        if waited > self.cfg.lockstep_timeout:
+        if self.cfg.mode == "lockstep" and waited > self.cfg.lockstep_timeout:
             self.timeouts += 1
             self.get_logger().warning(
                 f"lockstep timeout at t={self.sim.t:.3f} s: no {self._missing()} after "
@@ -157,16 +178,25 @@ class PlantNode(Node):
         now = self.sim.stamp_ns
         return ", ".join(t.name for t in T.COMMAND_TOPICS if self.received.get(t.name) != now)
 
+    def _start_pacing(self) -> None:
+        """Realtime: tick at the wall clock times ``realtime_factor`` from now on."""
+        self._answered_first = True
+        self.create_timer(self.sim.dt / self.cfg.realtime_factor, self._realtime_tick,
+                          clock=self._wall)
+
     def _realtime_tick(self) -> None:
         if self.expect_commands and not self._all_commands_in() and self.sim.tick > 0:
             self.missed_deadlines += 1
         self._advance()
 
     def _finish(self) -> None:
-        wall = time.monotonic() - self._t_start
+        now = time.monotonic()
+        wall = now - self._t_start
+        stepping = now - (self._t_first_step or self._t_start)
         self.get_logger().info(
             f"scenario end at t={self.sim.t:.3f} s: {self.sim.tick} ticks in {wall:.2f} s wall "
-            f"(real-time factor {self.sim.t / max(wall, 1e-9):.2f}); lockstep timeouts "
+            f"(real-time factor {self.sim.t / max(wall, 1e-9):.2f}; {stepping:.3f} s from the "
+            f"first step: {self.sim.t / max(stepping, 1e-9):.2f}); lockstep timeouts "
             f"{self.timeouts}, missed deadlines {self.missed_deadlines}, rejected commands "
             f"{self.rejected}")
         self.ended = True
@@ -174,8 +204,9 @@ class PlantNode(Node):
 
     # --------------------------------------------------------------- outputs
     def _publish_tick(self) -> None:
-        tr: Truth = self.sim.truth()
         ns = self.sim.stamp_ns
+        self.health.begin(ns)
+        tr: Truth = self.sim.truth()
         pub = self.pub
         pub[T.CLOCK.name].publish(clock_msg(ns))
         pub[T.TRUTH_BASE_ODOM.name].publish(
@@ -187,13 +218,32 @@ class PlantNode(Node):
         pub[T.TRUTH_CONTACT.name].publish(wrench_msg(ns, c.body, c.force_w))
         pub[T.TRUTH_CONTACT_POINT.name].publish(point_msg(ns, c.body, c.point_body))
         pub[T.TRUTH_VSCMG.name].publish(joint_state_msg(
-            ns, self.vscmg_encoders, position=list(tr.gimbal_angles) + list(tr.wheel_angles),
-            velocity=list(tr.gimbal_rates) + list(tr.wheel_speeds)))
+            ns, self.vscmg_encoders, position=np.concatenate([tr.gimbal_angles, tr.wheel_angles]),
+            velocity=np.concatenate([tr.gimbal_rates, tr.wheel_speeds])))
         pub[T.TRUTH_BASE_ACCEL.name].publish(
             accel_msg(ns, "base", tr.specific_force_b, tr.angular_accel_b))
         pub[T.TRUTH_THRUSTERS.name].publish(
             joint_state_msg(ns, self.thruster_names, effort=tr.thruster_forces))
         self._published_at = time.monotonic()
+        self._report(ns)
+
+    def _report(self, ns: int) -> None:
+        """Health report: lockstep time-outs since the last report, injected faults active."""
+        health = self.health
+        if self.timeouts != self._reported_timeouts:
+            self._reported_timeouts = self.timeouts
+            health.note("lockstep", WARN, f"{self.timeouts} lockstep time-outs so far (last "
+                                          f"before t={ns * 1e-9:.3f} s)")
+        faults = self.sim.faults
+        if faults.faults:
+            active = faults.active(ns)
+            if active:
+                health.set("faults", WARN, "injected: " + ", ".join(f.describe() for f in active))
+                health.flags["injected_faults"] = ",".join(f.name for f in active)
+            elif health.active("faults"):
+                health.clear("faults")
+                health.flags.pop("injected_faults", None)
+        health.tick(ns)
 
 
 def main(args=None) -> int:

@@ -326,10 +326,15 @@ class RecorderNode(Node):
                 continue
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.opts.queue_depth,
                              reliability=topic.qos.reliability, durability=topic.qos.durability)
-            channel = (self.writer.add_topic(topic.name, topic.type_name, [topic.qos])
-                       if self.opts.selects(topic.name) else 0)
+            record = self.opts.selects(topic.name)
+            channel = self.writer.add_topic(topic.name, topic.type_name, [topic.qos]) if record \
+                else 0
             self.stream.add(topic.name, topic.type, qos, channel)
             self.known.add(topic.name)
+            if record:
+                self.get_logger().info(
+                    f"recording {topic.name} [{topic.type_name}] {qos.reliability.name.lower()}/"
+                    f"{qos.durability.name.lower()}")
 
     def _housekeeping(self, now: float) -> None:
         """Between drains of the lean loop: the graph poll when it is due."""

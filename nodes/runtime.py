@@ -5,6 +5,8 @@
   ``rclpy.init``: DDS discovery must never leave the machine.
 * :func:`main` is the one ``main()`` of every node (ros2/demos pattern):
   init, build, spin until the node says it is finished, clean shutdown.
+* :func:`spin` / :func:`spin_all` are the shared spin loop, on a
+  :class:`LeanExecutor` (one cached wait set, every ready message taken).
 * :func:`config_section` reads a config section (``robot``, ``plant`` ...) from the
   node's parameters (``--ros-args --params-file config/robot.yaml``) and
   validates it with the same code as the file loader; without such parameters
@@ -12,19 +14,32 @@
 """
 from __future__ import annotations
 
+import inspect
 import os
+import time
+import weakref
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable, Iterator, TypeVar
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.event_handler import EventHandler
+from rclpy.executors import Executor, ExternalShutdownException, TimeoutObject
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.subscription import Subscription
+from rclpy.task import Task
 
 from msgs_py.convert import stamp_ns
 from sim_bridge.config import CONFIG_DIR, ConfigError, Fields, load_section, section_from_parameters
 
 DISCOVERY_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+#: [s wall] QoS events and the sim-time clock are polled at least this often (LeanExecutor).
+POLL_PERIOD = 0.1
+
+#: Subscriptions that wake the spin loop only while a predicate holds (:func:`wake_only_when`).
+_WAKE_POLICY: "weakref.WeakKeyDictionary[Subscription, Callable[[], bool]]" = (
+    weakref.WeakKeyDictionary())
 
 T = TypeVar("T")
 
@@ -74,16 +89,309 @@ def spin(node: Node, executor=None) -> None:
 
 
 def spin_all(nodes: list[Node], executor=None) -> None:
-    """Spin several nodes on one executor until any of them is ``finished`` (composed mode)."""
-    executor = executor or SingleThreadedExecutor()
+    """Spin several nodes on one executor until any of them is ``finished`` (composed mode).
+
+    Default executor: a :class:`LeanExecutor` of the nodes' context (shut down on return).
+    """
+    own = executor is None
+    executor = executor or LeanExecutor(context=nodes[0].context if nodes else None)
     for node in nodes:
         executor.add_node(node)
     try:
-        while rclpy.ok() and not any(getattr(n, "finished", False) for n in nodes):
+        while rclpy.ok(context=executor.context) and not any(
+                getattr(n, "finished", False) for n in nodes):
             executor.spin_once(timeout_sec=0.1)
     finally:
         for node in nodes:
             executor.remove_node(node)
+        if own:
+            executor.shutdown()
+
+
+class LeanExecutor(Executor):
+    """The shared spin loop's executor: one wait set kept across waits, every ready message taken.
+
+    rclpy's ``SingleThreadedExecutor`` rebuilds its wait set (and a timeout
+    timer) at every ``spin_once`` from every entity of every node, QoS event
+    handlers included, and runs one callback per wait through a ``Task``:
+    about 97 us of CPU per received message here. This executor gathers the
+    entities once (again only when rclpy reports a change: ``wake()`` on every
+    entity created or destroyed, ``add_node``, ``remove_node``) and per wake-up
+    takes every queued message of every ready subscription and calls its
+    callback directly, in the spinning thread.
+
+    * In the wait set: subscriptions, timers, clients, guard conditions, the
+      SIGINT guard, and the nodes' waitables except QoS event handlers (the
+      recorder's ``RawStream`` is one).
+    * Polled every :data:`POLL_PERIOD`, never waking the loop: services (the
+      seven parameter services of every node, whose wait-set entries would
+      cost more than the messages in the composed graph; a request waits up to
+      that long) and QoS event handlers (incompatible-QoS warnings ...).
+    * Taken at every wake-up, before the messages that woke the loop, and at
+      every poll (only when the executor spins a single node, see below):
+      the node's sim-time ``/clock`` subscription (rclpy's ``TimeSource``;
+      ``/clock`` goes out first in each tick, so the node's clock is current
+      when its inputs are handled), and the conditional subscriptions
+      (:func:`wake_only_when`, the tick inputs of :func:`subscribe_inputs`)
+      while their predicate is false. A node then wakes once per tick, for the
+      input that completes it, instead of once per upstream node and once
+      more for the clock: every wake-up of a process costs about 100 us of CPU
+      here (scheduler, cold caches), twenty times an empty take. A sim-time
+      timer fires up to :data:`POLL_PERIOD` late when nothing else arrives.
+      Composed nodes (several in one executor) get their messages
+      synchronously, in the publishing call, and never block: there, every
+      subscription is simply in the wait set.
+
+    Single-threaded: callback groups are not consulted. Coroutine callbacks
+    and ``create_task`` work as in rclpy (run as tasks until done).
+    """
+
+    def __init__(self, *, context=None) -> None:
+        super().__init__(context=context)
+        self._stale = True          # the entity lists must be gathered again
+        self._wait_set = None
+        self._n_waitable = None     # entity counts of the waitables the wait set was sized for
+        self._next_poll = 0.0
+        self.wakeups = 0            # waits that returned (for benchmarks)
+        self.taken = 0              # messages taken
+
+    # -------------------------------------------------------- entity changes
+    def wake(self) -> None:
+        self._stale = True
+        super().wake()
+
+    def add_node(self, node: Node) -> bool:
+        self._stale = True
+        return super().add_node(node)
+
+    def remove_node(self, node: Node) -> None:
+        self._stale = True
+        super().remove_node(node)
+
+    def _gather(self) -> None:
+        """Entity lists, handle tuples and the wait set (sized for them)."""
+        self._stale = False
+        subs, lazy, conditional, events, waitables = [], [], [], [], []
+        timers, services, clients, guards = [], [], [], []
+        nodes = self.get_nodes()
+        alone = len(nodes) == 1      # polled and conditional subscriptions only then
+        for node in nodes:
+            clock_sub = getattr(getattr(node, "_time_source", None), "_clock_sub", None)
+            for sub in node.subscriptions:
+                entry = (sub.handle.take_message, sub.msg_type, sub.raw, sub.callback,
+                         sub._callback_type is Subscription.CallbackType.WithMessageInfo)
+                needed = _WAKE_POLICY.get(sub) if alone else None
+                if sub is clock_sub and alone:
+                    lazy.append((sub.handle, entry))
+                elif needed is not None:
+                    conditional.append((sub.handle, entry, needed))
+                else:
+                    subs.append((sub.handle, entry))
+            timers += node.timers
+            services += node.services
+            clients += node.clients
+            guards += node.guards
+            for w in node.waitables:
+                (events if isinstance(w, EventHandler) else waitables).append(w)
+        self._subs = {h.pointer: entry for h, entry, *_ in subs + conditional}
+        self._sub_handles = [h for h, _ in subs]
+        self._lazy = [entry for _, entry in lazy]
+        self._conditional = conditional
+        self._timers = {t.handle.pointer: t for t in timers}
+        self._services = {s.handle.pointer: s for s in services}
+        self._clients = {c.handle.pointer: c for c in clients}
+        self._guards = {g.handle.pointer: g for g in guards}
+        self._guard_handles = [g.handle for g in guards] + [self._guard.handle,
+                                                            self._sigint_gc.handle]
+        self._waitables = waitables
+        self._events = events
+        self._n_waitable = self._count(waitables)
+        n_sub, n_gc, n_tmr, n_cli, n_srv, n_ev = self._n_waitable
+        with self._context.handle:
+            self._wait_set = _rclpy.WaitSet(
+                len(subs) + len(conditional) + n_sub, len(self._guard_handles) + n_gc,
+                len(timers) + n_tmr,
+                len(clients) + n_cli, n_srv, n_ev, self._context.handle)
+            self._poll_set = (_rclpy.WaitSet(0, 0, 0, 0, len(services), len(events),
+                                             self._context.handle)
+                              if events or services else None)
+
+    @staticmethod
+    def _count(waitables) -> tuple[int, ...]:
+        """(subscriptions, guard conditions, timers, clients, services, events) of waitables."""
+        n = [0] * 6
+        for w in waitables:
+            e = w.get_num_entities()
+            for i, k in enumerate((e.num_subscriptions, e.num_guard_conditions, e.num_timers,
+                                   e.num_clients, e.num_services, e.num_events)):
+                n[i] += k
+        return tuple(n)
+
+    # ------------------------------------------------------------------ spin
+    def spin_once(self, timeout_sec: float | None = None) -> None:
+        """Wait (at most ``timeout_sec``, None: until something happens) and run
+        everything that is ready: every queued message of every ready subscription."""
+        if self._is_shutdown:
+            return
+        if not self._context.ok():
+            raise ExternalShutdownException()
+        if self._tasks:
+            self._run_tasks()
+        if self._stale or (self._waitables and self._count(self._waitables) != self._n_waitable):
+            self._gather()
+        if isinstance(timeout_sec, TimeoutObject):        # from spin_until_future_complete
+            timeout_sec = timeout_sec.timeout
+        now = time.monotonic()
+        wait = POLL_PERIOD if timeout_sec is None or timeout_sec < 0 else timeout_sec
+        wait = max(0.0, min(wait, self._next_poll - now))
+        ws = self._wait_set
+        ws.clear_entities()
+        for h in self._sub_handles:
+            ws.add_subscription(h)
+        deferred = []
+        for h, entry, needed in self._conditional:
+            if needed():
+                ws.add_subscription(h)
+            else:
+                deferred.append(entry)
+        for h in self._guard_handles:
+            ws.add_guard_condition(h)
+        for t in self._timers.values():
+            ws.add_timer(t.handle)
+        for c in self._clients.values():
+            ws.add_client(c.handle)
+        for w in self._waitables:
+            w.add_to_wait_set(ws)
+        ws.wait(int(wait * 1e9))
+        self.wakeups += 1
+        if self._is_shutdown:
+            return
+        if not self._context.ok():
+            raise ExternalShutdownException()
+        for entry in self._lazy:
+            self._take_all(entry)
+        for entry in deferred:
+            self._take_all(entry)
+            if self._stale:
+                return
+        self._dispatch(ws)
+        if time.monotonic() >= self._next_poll:
+            self._poll()
+
+    def spin_once_until_future_complete(self, future, timeout_sec: float | None = None) -> None:
+        future.add_done_callback(lambda _: self.wake())
+        self.spin_once(timeout_sec)
+
+    def _dispatch(self, ws) -> None:
+        if self._timers:
+            for p in ws.get_ready_entities("timer"):
+                tmr = self._timers.get(p)
+                if tmr is not None and tmr.handle.is_timer_ready():
+                    tmr.handle.call_timer()
+                    self._call(tmr.callback)
+                    if self._stale:
+                        return
+        subs = self._subs
+        for p in ws.get_ready_entities("subscription"):
+            entry = subs.get(p)
+            if entry is not None:
+                self._take_all(entry)
+                if self._stale:         # a callback created or destroyed an entity
+                    return
+        if self._clients:
+            for p in ws.get_ready_entities("client"):
+                client = self._clients.get(p)
+                if client is not None:
+                    header, response = client.handle.take_response(client.srv_type.Response)
+                    if header is not None:
+                        try:
+                            future = client.get_pending_request(header.request_id.sequence_number)
+                        except KeyError:
+                            continue        # the request was cancelled
+                        future._set_executor(self)
+                        future.set_result(response)
+        if self._guards:
+            for p in ws.get_ready_entities("guard_condition"):
+                gc = self._guards.get(p)
+                if gc is not None and gc.callback is not None:
+                    self._call(gc.callback)
+        for w in self._waitables:
+            if w.is_ready(ws):
+                self._run_waitable(w)
+
+    def _take_all(self, entry) -> None:
+        """Take and handle every queued message of one subscription."""
+        take, msg_type, raw, callback, with_info = entry
+        while True:
+            got = take(msg_type, raw)
+            if got is None:
+                return
+            self.taken += 1
+            result = callback(*got) if with_info else callback(got[0])
+            if inspect.iscoroutine(result):
+                self._start(Task(result, executor=self))
+
+    def _poll(self) -> None:
+        """The polled entities (lazy subscriptions, services, QoS events), without blocking."""
+        self._next_poll = time.monotonic() + POLL_PERIOD
+        for entry in self._lazy:
+            self._take_all(entry)
+        for _, entry, _ in self._conditional:
+            self._take_all(entry)
+            if self._stale:
+                return
+        ps = self._poll_set
+        if ps is None:
+            return
+        ps.clear_entities()
+        for srv in self._services.values():
+            ps.add_service(srv.handle)
+        for e in self._events:
+            e.add_to_wait_set(ps)
+        ps.wait(0)
+        for p in ps.get_ready_entities("service"):
+            srv = self._services.get(p)
+            while srv is not None:
+                request, header = srv.handle.service_take_request(srv.srv_type.Request)
+                if header is None:
+                    break
+                srv.send_response(srv.callback(request, srv.srv_type.Response()), header)
+                if self._stale:
+                    return
+        for e in self._events:
+            if e.is_ready(ps):
+                self._run_waitable(e)
+
+    # ---------------------------------------------------------- coroutines
+    def _call(self, callback) -> None:
+        result = callback()
+        if inspect.iscoroutine(result):
+            self._start(Task(result, executor=self))
+
+    def _run_waitable(self, w) -> None:
+        data = w.take_data()
+        for future in w._futures:
+            future._set_executor(self)
+        self._start(Task(w.execute, (data,), executor=self))
+
+    def _start(self, task: Task) -> None:
+        task()
+        if task.exception() is not None:
+            raise task.exception()
+        if not task.done():
+            with self._tasks_lock:
+                self._tasks.append((task, None, None))
+
+    def _run_tasks(self) -> None:
+        with self._tasks_lock:
+            tasks, self._tasks = self._tasks, []
+        for task, entity, node in tasks:
+            if not task.done() and not task.executing():
+                task()
+            if task.exception() is not None:
+                raise task.exception()
+        with self._tasks_lock:
+            self._tasks = [t for t in tasks if not t[0].done()] + self._tasks
 
 
 def config_section(node: Node, section: str, default_file: str | Path | None = None) -> Fields:
@@ -137,6 +445,13 @@ class TickSync:
     graph answers it) calls ``on_repeat`` once per repeat of the first required
     input, so the node can send its outputs again and the repeat travels down
     the chain to whichever node missed it while starting.
+
+    ``trigger`` is the input that completed the last tick, if it is one that
+    every tick so far had (two ticks at least): the last to arrive, from the
+    upstream node nearest in the chain. :meth:`wakes` tells the spin loop which inputs must wake it
+    (:func:`subscribe_inputs`): the trigger alone, or every input while a
+    pending tick holds the trigger but misses another one (which then arrived
+    late: the trigger follows whichever input completes the ticks).
     """
 
     def __init__(self, required: Callable[[int], tuple[str, ...]],
@@ -144,9 +459,13 @@ class TickSync:
                  on_repeat: Callable[[int], None] | None = None):
         self.required, self.callback, self.on_repeat = required, callback, on_repeat
         self.pending: dict[int, dict] = {}
+        self._expected: dict[int, tuple[str, ...]] = {}   # required(ns) of each pending tick
         self.last_fired = -1
         self.dropped_ticks = 0
         self.stale = 0
+        self.trigger: str | None = None
+        self._every_tick: set[str] | None = None   # inputs every fired tick had
+        self._fired = 0
 
     def add(self, key: str, header_stamp, msg) -> None:
         ns = stamp_ns(header_stamp)
@@ -155,13 +474,36 @@ class TickSync:
             if ns == self.last_fired and self.on_repeat and key == self.required(ns)[0]:
                 self.on_repeat(ns)
             return
-        group = self.pending.setdefault(ns, {})
+        group = self.pending.get(ns)
+        if group is None:
+            group = self.pending[ns] = {}
+            self._expected[ns] = self.required(ns)
         group[key] = msg
-        if all(k in group for k in self.required(ns)):
+        for k in self._expected[ns]:
+            if k not in group:
+                return
+        if len(self.pending) > 1:
             self.dropped_ticks += sum(1 for s in self.pending if s < ns)
             self.pending = {s: g for s, g in self.pending.items() if s > ns}
-            self.last_fired = ns
-            self.callback(ns, group)
+            self._expected = {s: e for s, e in self._expected.items() if s > ns}
+        else:
+            self.pending, self._expected = {}, {}
+        self.last_fired = ns
+        keys = set(group)
+        self._every_tick = keys if self._every_tick is None else self._every_tick & keys
+        self._fired += 1
+        self.trigger = key if self._fired >= 2 and key in self._every_tick else None
+        self.callback(ns, group)
+
+    def wakes(self, key: str) -> bool:
+        """Must a message of input ``key`` wake the spin loop now? (see the class docstring)"""
+        trigger = self.trigger
+        if trigger is None or key == trigger:
+            return True
+        for group in self.pending.values():
+            if trigger in group:
+                return True
+        return False
 
 
 class TickOutputs:
@@ -186,8 +528,22 @@ class TickOutputs:
 
 
 def subscribe_inputs(node: Node, topics, sync: TickSync) -> None:
-    """Feed each catalog topic's messages into ``sync`` under the topic's name."""
+    """Feed each catalog topic's messages into ``sync`` under the topic's name; only the
+    input that completes the ticks wakes the spin loop (:meth:`TickSync.wakes`)."""
     for topic in topics:
-        node.create_subscription(topic.type, topic.name,
-                                 lambda msg, name=topic.name: sync.add(name, msg.header.stamp, msg),
-                                 topic.qos)
+        sub = node.create_subscription(
+            topic.type, topic.name,
+            lambda msg, name=topic.name: sync.add(name, msg.header.stamp, msg), topic.qos)
+        wake_only_when(sub, lambda name=topic.name: sync.wakes(name))
+
+
+def wake_only_when(subscription: Subscription, needed: Callable[[], bool]) -> Subscription:
+    """Let ``subscription`` wake a :class:`LeanExecutor` only while ``needed()`` is true.
+
+    Otherwise its messages wait in DDS's queue (the subscription's depth)
+    and are taken, in order, the next time the loop wakes for anything else,
+    before the messages that woke it, and every :data:`POLL_PERIOD` at the
+    latest. Other executors ignore this.
+    """
+    _WAKE_POLICY[subscription] = needed
+    return subscription

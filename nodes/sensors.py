@@ -7,6 +7,13 @@ the tick: IMU, encoders/joint velocity/torque sensors and VSCMG tachometers at
 200 Hz, star tracker and camera at 3 Hz. The sensors node is part of the
 simulated world: it is the only consumer of ``/truth/*`` besides the recorder.
 
+The scenario's sensor faults (``sensor_dropout``, ``encoder_stuck``,
+``encoder_bias``: :mod:`sim_bridge.faults`) are applied to the samples; a
+dropped-out sensor's message still goes out, every value NaN (the invalid
+measurement marker), as do all of them when the tick's truth is unusable, so
+the lockstep never waits on this node. Active faults are reported on
+``/diagnostics`` (WARN).
+
 Parameters: ``sensors.*`` (config/sensors.yaml), ``plant.*`` (the tick rate),
 ``actuators.*`` (the VSCMG count) and ``scenario.*`` (the seed, mandatory).
 """
@@ -19,8 +26,11 @@ from sensor_msgs.msg import Imu
 from msgs_py import topics as T
 from msgs_py.convert import (MessageError, joint_state_arrays, joint_state_msg,
                              odometry_arrays, point_msg, quaternion_msg, stamp, vector3_array)
+from nodes.health import WARN, Health, tick_sync_counters, topic_of
 from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
                            subscribe_inputs)
+from sim_bridge.clock import due
+from sim_bridge.faults import SensorFaults
 from sim_bridge.schema import (JOINT_NAMES, ActuatorsConfig, PlantConfig, ScenarioConfig,
                                SensorsConfig)
 from sim_bridge.sensors import Measurements, SensorSuite, TrueSignals
@@ -29,13 +39,16 @@ INPUTS = (T.TRUTH_BASE_ODOM, T.TRUTH_BASE_ACCEL, T.TRUTH_JOINT_STATES, T.TRUTH_V
 
 
 class SensorsNode(Node):
-    def __init__(self):
-        super().__init__("sensors", automatically_declare_parameters_from_overrides=True)
+    def __init__(self, **node_options):
+        super().__init__("sensors", automatically_declare_parameters_from_overrides=True,
+                         **node_options)
         cfg = SensorsConfig.from_fields(config_section(self, "sensors"))
         plant = PlantConfig.from_fields(config_section(self, "plant"))
         vscmg = ActuatorsConfig.from_fields(config_section(self, "actuators")).vscmg
         scenario = ScenarioConfig.from_fields(config_section(self, "scenario", ""))
         self.suite = SensorSuite(cfg, scenario.seed, plant.control_rate)
+        self.faults = SensorFaults(scenario)
+        self.cfg = cfg
         self.encoder_names = vscmg.encoder_names
         self.n_vscmg = vscmg.count
         dt = 1.0 / plant.control_rate
@@ -48,6 +61,8 @@ class SensorsNode(Node):
         self.sync = TickSync(lambda ns: tuple(t.name for t in INPUTS), self._on_tick,
                              self.out.repeat)
         subscribe_inputs(self, INPUTS, self.sync)
+        self.health = Health(self)
+        self.health.add_source(tick_sync_counters(self.sync))
 
     def _truth(self, msgs: dict) -> TrueSignals:
         p, q, _v, w = odometry_arrays(msgs[T.TRUTH_BASE_ODOM.name], T.TRUTH_BASE_ODOM.name)
@@ -64,13 +79,45 @@ class SensorsNode(Node):
                            wheel_angles=ang[n:], wheel_speeds=rate[n:])
 
     def _on_tick(self, ns: int, msgs: dict) -> None:
+        self.health.begin(ns)
         try:
             truth = self._truth(msgs)
         except MessageError as exc:
+            # No truth, no measurement: every sensor reports invalid (NaN) for this tick.
             self.rejected += 1
-            self.get_logger().warning(f"rejected truth at stamp {ns}: {exc}")
+            self.health.reject(topic_of(exc, "truth"), exc)
+            self._publish(ns, self._invalid(ns))
+            self.health.tick(ns)
             return
-        self._publish(ns, self.suite.sample(ns, truth))
+        m = self.suite.sample(ns, truth)
+        active = self.faults.active(ns)
+        if active or self.health.active("faults"):
+            self._report_faults(active)
+            m = self.faults.apply(ns, m)
+        self._publish(ns, m)
+        self.health.tick(ns)
+
+    def _report_faults(self, active) -> None:
+        if active:
+            self.health.set("faults", WARN, "injected: " + ", ".join(f.describe() for f in active))
+            self.health.flags["injected_faults"] = ",".join(f.name for f in active)
+        else:
+            self.health.clear("faults")
+            self.health.flags.pop("injected_faults", None)
+
+    def _invalid(self, ns: int) -> Measurements:
+        """Every sensor's invalid-measurement marker (NaN), 3 Hz sensors on their ticks."""
+        nan = np.full(3, np.nan)
+        n, k = len(JOINT_NAMES), self.n_vscmg
+        tick = self.suite.tick
+        return Measurements(
+            omega_m=nan, accel_m=nan,
+            star_tracker=(np.full(4, np.nan) if due(ns, self.cfg.star_tracker["rate"], tick)
+                          else None),
+            camera=nan if due(ns, self.cfg.camera["rate"], tick) else None,
+            q_m=np.full(n, np.nan), qd_m=np.full(n, np.nan), tau_m=np.full(n, np.nan),
+            gimbal_angles_m=np.full(k, np.nan), gimbal_rates_m=np.full(k, np.nan),
+            wheel_angles_m=np.full(k, np.nan), wheel_speeds_m=np.full(k, np.nan))
 
     def _publish(self, ns: int, m: Measurements) -> None:
         out = self.out

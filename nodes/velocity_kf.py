@@ -7,7 +7,17 @@ updates with the camera, and publishes (once initialised from the first camera
 sample) ``/estimation/base_twist`` (v_b and ω_b in base, with covariance) and
 ``/estimation/target_position`` (p_bt in base).
 
-Parameters: ``velocity_kf.*`` (config/estimators.yaml), ``sensors.*``.
+A rejected IMU or angular-velocity sample (NaN: the sensor's invalid marker,
+wrong size, beyond the filter's limits) is skipped, the estimate held and
+still published (the next valid sample predicts over the whole gap), with the
+covariance diagonal of the part that is not a fresh estimate set to -1 (ROS:
+"no estimate"): ``twist.covariance[0, 7, 14]`` when the accelerometer sample
+was invalid, ``[21, 28, 35]`` when the gyro sample was (the angular velocity
+is then the last valid one). The observer and the controller take that marker
+as an invalid input. A rejected camera sample is skipped (the filter coasts).
+Rejections and stale inputs (``stale_ticks``) are reported on ``/diagnostics``.
+
+Parameters: ``velocity_kf.*`` (config/estimators.yaml), ``sensors.*``, ``stale_ticks``.
 """
 from __future__ import annotations
 
@@ -19,6 +29,8 @@ from flight.attitude_ekf import ESTIMATORS_FILE
 from flight.velocity_kf import VelocityKF, VelocityKFConfig
 from msgs_py import topics as T
 from msgs_py.convert import MessageError, point_msg, stamp, vector3_array
+from nodes.health import (INVALID_COVARIANCE, WARN, Health, Watchdog, bounded, finite,
+                          poll_clock, tick_sync_counters)
 from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
                            subscribe_inputs)
 from sim_bridge.clock import due
@@ -28,11 +40,13 @@ INPUTS = (T.SENSORS_IMU, T.ESTIMATION_ANGULAR_VELOCITY, T.SENSORS_CAMERA)
 
 
 class VelocityKFNode(Node):
-    def __init__(self):
-        super().__init__("velocity_kf", automatically_declare_parameters_from_overrides=True)
+    def __init__(self, **node_options):
+        super().__init__("velocity_kf", automatically_declare_parameters_from_overrides=True,
+                         **node_options)
         sensors = SensorsConfig.from_fields(config_section(self, "sensors"))
         cfg = VelocityKFConfig.from_fields(config_section(self, "velocity_kf", ESTIMATORS_FILE))
         self.kf = VelocityKF(cfg, sensors)
+        self.max_rate, self.max_accel = cfg.max_angular_rate, cfg.max_specific_force
         self.camera_rate = sensors.camera["rate"]
         self.tick = round(1e9 / sensors.rate)
         self.gyro_var = sensors.gyro["sigma_noise"] ** 2 * sensors.rate   # per-sample variance
@@ -41,35 +55,80 @@ class VelocityKFNode(Node):
         self.out = TickOutputs(self, (T.ESTIMATION_BASE_TWIST, T.ESTIMATION_TARGET_POSITION))
         self.sync = TickSync(self._required, self._on_tick, self.out.repeat)
         subscribe_inputs(self, INPUTS, self.sync)
+        self.health = Health(self)
+        self.health.add_source(tick_sync_counters(self.sync))
+        self.health.add_source(lambda: {f"kf.{k}": v for k, v in self.kf.rejected.items()}
+                               | {"kf.reinitialised": self.kf.reinitialised})
+        self.watchdog = Watchdog(self, self.health, self.sync, self.tick)
+        poll_clock(self, self._on_clock)
+        self.omega = np.zeros(3)   # last valid angular velocity (held over invalid samples)
+        self.invalid = 0           # consecutive ticks without a valid IMU + rate sample
+
+    def _on_clock(self, ns: int) -> None:
+        if self.watchdog.check(ns):
+            self.health.tick(ns)
 
     def _required(self, ns: int) -> tuple[str, ...]:
         names = (T.SENSORS_IMU.name, T.ESTIMATION_ANGULAR_VELOCITY.name)
         return names + (T.SENSORS_CAMERA.name,) if due(ns, self.camera_rate, self.tick) else names
 
-    def _on_tick(self, ns: int, msgs: dict) -> None:
-        try:
-            accel = vector3_array(msgs[T.SENSORS_IMU.name].linear_acceleration, T.SENSORS_IMU.name)
-            omega = vector3_array(msgs[T.ESTIMATION_ANGULAR_VELOCITY.name].vector,
-                                  T.ESTIMATION_ANGULAR_VELOCITY.name)
-        except MessageError as exc:
+    def _sample(self, topic: str, reads) -> list:
+        """Validated vectors (None where rejected); one rejection counted per message."""
+        out, first = [], None
+        for read, limit in reads:
+            try:
+                out.append(bounded(read(), topic, limit))
+            except MessageError as exc:
+                out.append(None)
+                first = first or exc
+        if first is not None:
             self.rejected += 1
-            self.get_logger().warning(f"rejected input at t={ns * 1e-9:.3f} s: {exc}")
-            return
-        dt = 0.0 if self.prev_ns is None else (ns - self.prev_ns) * 1e-9
-        self.prev_ns = ns
-        self.kf.predict(omega, accel, dt)
+            self.health.reject(topic, first)
+        return out
+
+    def _on_tick(self, ns: int, msgs: dict) -> None:
+        health = self.health
+        health.begin(ns)
+        self.watchdog.completed(ns)
+        imu, rate = msgs[T.SENSORS_IMU.name], msgs[T.ESTIMATION_ANGULAR_VELOCITY.name]
+        accel, gyro = self._sample(T.SENSORS_IMU.name, (
+            (lambda: vector3_array(imu.linear_acceleration, T.SENSORS_IMU.name), self.max_accel),
+            (lambda: vector3_array(imu.angular_velocity, T.SENSORS_IMU.name), self.max_rate)))
+        (omega,) = self._sample(T.ESTIMATION_ANGULAR_VELOCITY.name, (
+            (lambda: vector3_array(rate.vector, T.ESTIMATION_ANGULAR_VELOCITY.name),
+             self.max_rate),))
+        gyro_ok = gyro is not None and omega is not None
+        if accel is not None and omega is not None:
+            dt = 0.0 if self.prev_ns is None else (ns - self.prev_ns) * 1e-9
+            self.prev_ns = ns           # a skipped sample: the next one predicts over the gap
+            self.kf.predict(omega, accel, dt)
+        if omega is not None:
+            self.omega = omega
+        self._count_invalid(accel is not None and gyro_ok)
         cam = msgs.get(T.SENSORS_CAMERA.name)
         if cam is not None:
             try:
                 self.kf.update(vector3_array(cam.point, T.SENSORS_CAMERA.name))
             except MessageError as exc:
                 self.rejected += 1
-                self.get_logger().warning(f"rejected camera at t={ns * 1e-9:.3f} s: {exc}")
-        if self.kf.ready:
-            self.out.publish(ns, T.ESTIMATION_BASE_TWIST, self._twist(ns, self.kf.v_b, omega))
+                health.reject(T.SENSORS_CAMERA.name, exc)
+        if self.kf.ready and finite(self.kf.v_b, self.kf.p_bt, self.kf.P[3:6, 3:6]):
+            self.out.publish(ns, T.ESTIMATION_BASE_TWIST, self._twist(
+                ns, self.kf.v_b, self.omega, accel_ok=accel is not None, gyro_ok=gyro_ok))
             self.out.publish(ns, T.ESTIMATION_TARGET_POSITION, point_msg(ns, "base", self.kf.p_bt))
+        health.tick(ns)
 
-    def _twist(self, ns: int, v_b: np.ndarray, omega: np.ndarray) -> TwistWithCovarianceStamped:
+    def _count_invalid(self, ok: bool) -> None:
+        if not ok:
+            self.invalid += 1
+            self.health.set("imu", WARN, f"IMU or rate invalid for {self.invalid} samples: "
+                                         "estimate held, covariance marked -1")
+        elif self.invalid:
+            self.invalid = 0
+            self.health.clear("imu")
+
+    def _twist(self, ns: int, v_b: np.ndarray, omega: np.ndarray, accel_ok: bool = True,
+               gyro_ok: bool = True) -> TwistWithCovarianceStamped:
         msg = TwistWithCovarianceStamped()
         msg.header.stamp, msg.header.frame_id = stamp(ns), "base"
         t = msg.twist.twist
@@ -78,7 +137,11 @@ class VelocityKFNode(Node):
         cov = np.zeros((6, 6))
         cov[0:3, 0:3] = self.kf.P[3:6, 3:6]              # v_b block of the filter
         cov[3:6, 3:6] = np.eye(3) * self.gyro_var        # gyro white noise per sample
-        msg.twist.covariance = [float(c) for c in cov.ravel()]
+        if not accel_ok:                                 # v_b held: not a fresh estimate
+            cov[0:3, 0:3] = np.diag([INVALID_COVARIANCE] * 3)
+        if not gyro_ok:                                  # omega_b held
+            cov[3:6, 3:6] = np.diag([INVALID_COVARIANCE] * 3)
+        msg.twist.covariance = cov.ravel()
         return msg
 
 

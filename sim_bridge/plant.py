@@ -29,6 +29,7 @@ from sim_bridge.contact import ContactModel, normal_force
 from sim_bridge.model import ARM_Q, ARM_V, RobotModel, build_model
 from sim_bridge.schema import (ActuatorsConfig, PlantConfig, RobotConfig, ScenarioConfig,
                                N_JOINTS)
+from sim_bridge.faults import ActuatorFaults
 from sim_bridge.thrusters import ThrusterCluster
 
 FREE_V = slice(0, 6 + N_JOINTS)   # base twist and arm joints: integrated by the dynamics
@@ -37,6 +38,21 @@ FREE_V = slice(0, 6 + N_JOINTS)   # base twist and arm joints: integrated by the
 CONTACT_MARGIN = 0.02
 #: [s] Tick times are sums of floats: scripted windows [start, end) are compared with this slack.
 TIME_EPS = 1e-9
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for 3-vectors: the same products as ``np.cross``, at a tenth of its cost."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def _as_index(idx: np.ndarray) -> slice | np.ndarray:
+    """A slice for evenly spaced indices (a view instead of a gather), else the indices."""
+    idx = np.asarray(idx)
+    if idx.size > 1 and np.all(np.diff(idx) == idx[1] - idx[0]) and idx[1] > idx[0]:
+        return slice(int(idx[0]), int(idx[-1]) + 1, int(idx[1] - idx[0]))
+    return idx
 
 
 @dataclass
@@ -77,6 +93,9 @@ class Truth:
     contact: ExternalWrench
 
 
+_ZERO_FORCE = pin.Force.Zero()
+
+
 class PlantSim:
     """Integrates the robot through whole control ticks; no ROS here."""
 
@@ -90,6 +109,7 @@ class PlantSim:
         self._t_substep = 0.0        # start of the substep being integrated [s]
         self.vscmg = actuators.vscmg
         self.thrusters = ThrusterCluster(actuators.thrusters)
+        self.faults = ActuatorFaults(scenario, actuators)   # injected (sim_bridge/faults.py)
         self.scenario = scenario
         self.dt = 1.0 / plant.control_rate
         self.tick_ns = round(1e9 / plant.control_rate)
@@ -98,11 +118,19 @@ class PlantSim:
         self.commands = Commands()
         self.tick = 0
         self._p_v = np.concatenate([self.rm.vscmg_gimbal_v, self.rm.vscmg_wheel_v])
+        self._gimbal_v = _as_index(self.rm.vscmg_gimbal_v)
+        self._wheel_v = _as_index(self.rm.vscmg_wheel_v)
         self._body_joints = self.rm.body_joints
         self._u = np.zeros(6 + N_JOINTS)          # generalized motor forces on the free joints
         self._rate_cmd = np.zeros(4)              # saturated VSCMG commands of this tick
         self._wheel_acc = np.zeros(4)
-        self._fext = [pin.Force.Zero() for _ in range(self.model.njoints)]
+        # fext as Pinocchio's own vector (rnea takes it without converting a Python list);
+        # only the joints loaded by the last evaluation are reset (_loaded).
+        self._fext = pin.StdVec_Force()
+        for _ in range(self.model.njoints):
+            self._fext.append(pin.Force.Zero())
+        self._loaded: set[int] = set()
+        self._thrust_at: tuple[float, pin.Force] | None = None   # last thruster wrench, by time
         self.q, self.v = self._initial_state(scenario)
 
     # ------------------------------------------------------------------ state
@@ -140,20 +168,22 @@ class PlantSim:
         Needs ``forwardKinematics(q, v)`` done on ``self.data``.
         """
         data, joints = self.data, self._body_joints
-        fext = self._fext
-        for f in fext:
-            f.setZero()
-        f_b, m_b = self.thrusters.wrench(t)
-        fext[1] = pin.Force(f_b, m_b)
+        fext, loaded = self._fext, self._loaded
+        for j in loaded:
+            fext[j] = _ZERO_FORCE
+        loaded.clear()
+        fext[1] = self._thrust(t)
+        loaded.add(1)
         if self._pairs:
-            for c in self.contact_model.contacts(self._pairs, self._poses()):
+            poses = self._poses({b.name for b, _ in self._pairs})
+            for c in self.contact_model.contacts(self._pairs, poses):
                 j = joints[c.body]
-                oMi = data.oMi[j]
-                p_local = oMi.rotation.T @ (c.point_w - oMi.translation)
+                R, p = poses[c.body]
+                p_local = R.T @ (c.point_w - p)
                 vel = data.v[j]
-                v_point_w = oMi.rotation @ (vel.linear + np.cross(vel.angular, p_local))
+                v_point_w = R @ (vel.linear + _cross(vel.angular, p_local))
                 force_w = normal_force(c, v_point_w)
-                self._add_point_force(j, p_local, force_w)
+                self._add_point_force(j, p_local, force_w, R)
                 if collect is not None:
                     collect.append((c.body, p_local, force_w))
         for sf in self.scenario.forces:
@@ -165,20 +195,39 @@ class PlantSim:
                     collect.append((sf.body, sf.point, sf.force))
         return fext
 
-    def _poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        """World pose (R, p) of every body frame; needs forward kinematics on ``self.data``."""
-        return {body: (self.data.oMi[j].rotation, self.data.oMi[j].translation)
-                for body, j in self._body_joints.items()}
+    def _thrust(self, t: float) -> pin.Force:
+        """The thrusters' wrench on the base at ``t``, computed once per distinct time
+        (RK4's two midpoint stages share theirs; the cluster's state only moves forward)."""
+        cached = self._thrust_at
+        if cached is None or cached[0] != t:
+            f_b, m_b = self.thrusters.wrench(t)
+            cached = self._thrust_at = (t, pin.Force(f_b, m_b))
+        return cached[1]
 
-    def _update_contact_pairs(self, q: np.ndarray) -> None:
-        """Broad phase at the start of a substep."""
+    def _poses(self, bodies=None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """World pose (R, p) of the body frames (default: all); needs forward kinematics on
+        ``self.data``."""
+        oMi, joints = self.data.oMi, self._body_joints
+        out = {}
+        for body in (joints if bodies is None else bodies):
+            M = oMi[joints[body]]
+            out[body] = (M.rotation, M.translation)
+        return out
+
+    def _update_contact_pairs(self, q: np.ndarray, kinematics_done: bool = False) -> None:
+        """Broad phase at the start of a substep (``kinematics_done``: ``self.data`` already
+        holds the placements at ``q``)."""
         if self.contact_model.obstacles:
-            pin.forwardKinematics(self.model, self.data, q)
+            if not kinematics_done:
+                pin.forwardKinematics(self.model, self.data, q)
             self._pairs = self.contact_model.candidates(self._poses(), CONTACT_MARGIN)
 
-    def _add_point_force(self, joint: int, p_local: np.ndarray, force_w: np.ndarray) -> None:
-        f_local = self.data.oMi[joint].rotation.T @ force_w
-        self._fext[joint] += pin.Force(f_local, np.cross(p_local, f_local))
+    def _add_point_force(self, joint: int, p_local: np.ndarray, force_w: np.ndarray,
+                         R: np.ndarray | None = None) -> None:
+        """Add a world force at a point (joint frame) to the joint's fext (``R``: its rotation)."""
+        f_local = (self.data.oMi[joint].rotation if R is None else R).T @ force_w
+        self._fext[joint] = self._fext[joint] + pin.Force(f_local, _cross(p_local, f_local))
+        self._loaded.add(joint)
 
     def _hold_commands(self) -> None:
         """Take this tick's commands: saturate the VSCMG ones, map the joint torques."""
@@ -195,13 +244,18 @@ class PlantSim:
         return np.concatenate([gimbal_acc, self._wheel_acc])
 
     def acceleration(self, t: float, q: np.ndarray, v: np.ndarray,
-                     collect: list | None = None) -> np.ndarray:
-        """Generalized acceleration vdot at (t, q, v) under the held commands."""
+                     collect: list | None = None, kinematics_done: bool = False) -> np.ndarray:
+        """Generalized acceleration vdot at (t, q, v) under the held commands
+        (``kinematics_done``: ``forwardKinematics(q, v)`` is already on ``self.data``)."""
         model, data = self.model, self.data
-        pin.forwardKinematics(model, data, q, v)
+        if not kinematics_done:
+            pin.forwardKinematics(model, data, q, v)
         fext = self._external_wrenches(t, q, v, collect)
         a = np.zeros(model.nv)
-        a[self._p_v] = self.prescribed_vscmg_accelerations(v)
+        # prescribed_vscmg_accelerations, written in place
+        a[self._gimbal_v] = ((self._rate_cmd - v[self._gimbal_v])
+                             / self.vscmg.gimbal_servo_time_constant)
+        a[self._wheel_v] = self._wheel_acc
         b = pin.rnea(model, data, q, v, a, fext)    # h - J^T F + M[:, p] a_p
         M_ff = pin.crba(model, data, q)[FREE_V, FREE_V]   # upper triangle filled
         _, a[FREE_V], info = dposv(M_ff, self._u - b[FREE_V], lower=0)   # Cholesky, upper part
@@ -213,15 +267,20 @@ class PlantSim:
     def step(self) -> None:
         """Advance one control tick (PWM periods start on their tick boundary)."""
         if self.tick % self.pwm_ticks == 0:
-            self.thrusters.latch(self.t, self.commands.thruster_on_times)
+            self.thrusters.latch(self.t, self.faults.on_times(self.stamp_ns,
+                                                              self.commands.thruster_on_times))
+            self._thrust_at = None
         self._hold_commands()
+        self._rate_cmd = self.faults.gimbal_rates(self.stamp_ns, self._rate_cmd)
         h = self.dt / self.substeps
         t0 = self.t
         q, v = self.q, self.v
+        model, data = self.model, self.data
         for k in range(self.substeps):
             t = self._t_substep = t0 + k * h
-            self._update_contact_pairs(q)
-            a1 = self.acceleration(t, q, v)
+            pin.forwardKinematics(model, data, q, v)     # for the broad phase and stage 1
+            self._update_contact_pairs(q, kinematics_done=True)
+            a1 = self.acceleration(t, q, v, kinematics_done=True)
             v2 = v + 0.5 * h * a1
             q2 = pin.integrate(self.model, q, 0.5 * h * v)
             a2 = self.acceleration(t + 0.5 * h, q2, v2)
@@ -242,14 +301,15 @@ class PlantSim:
         collected: list = []
         t, q, v = self.t, self.q, self.v
         self._t_substep = t
-        self._update_contact_pairs(q)
-        a = self.acceleration(t, q, v, collected)
+        pin.forwardKinematics(self.model, self.data, q, v)
+        self._update_contact_pairs(q, kinematics_done=True)
+        a = self.acceleration(t, q, v, collected, kinematics_done=True)
         rm = self.rm
         com = pin.centerOfMass(self.model, self.data, q)
         return Truth(
             t=t, q=q.copy(), v=v.copy(), joint_torques=self._u[6:].copy(),
             com_w=com.copy(),
-            specific_force_b=a[0:3] + np.cross(v[3:6], v[0:3]),
+            specific_force_b=a[0:3] + _cross(v[3:6], v[0:3]),
             angular_accel_b=a[3:6].copy(),
             thruster_forces=self.thrusters.forces(t),
             gimbal_angles=q[rm.vscmg_gimbal_q].copy(), gimbal_rates=v[rm.vscmg_gimbal_v].copy(),

@@ -396,6 +396,113 @@ class ControllerScenario:
 HOLD_POSE = ControllerScenario("HOLD", reaction_enabled=False, manoeuvre=None)
 
 
+# --------------------------------------------------------------------- faults
+#: Fault types a scenario can inject (ours, beyond the paper; sim_bridge/faults.py applies
+#: the sensor and actuator ones, nodes/health.py the node crash).
+FAULT_TYPES = ("sensor_dropout", "encoder_stuck", "encoder_bias", "thruster_failed_off",
+               "thruster_failed_on", "gimbal_lock", "node_crash")
+#: What ``sensor_dropout`` can take out: the sensors node's messages.
+DROPOUT_SENSORS = ("imu", "star_tracker", "camera", "joint_states", "vscmg")
+#: Nodes that ``node_crash`` can kill (the graph of tools/graph.py; a test keeps them equal).
+GRAPH_NODES = ("plant", "sensors", "attitude_ekf", "velocity_kf", "observer", "controller",
+               "allocator")
+_FAULT_TARGET = {"sensor_dropout": "sensor", "encoder_stuck": "joint", "encoder_bias": "joint",
+                 "thruster_failed_off": "thruster", "thruster_failed_on": "thruster",
+                 "gimbal_lock": "vscmg", "node_crash": "node"}
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One injected fault, active over simulation time [start, start + duration).
+
+    ``duration`` None: until the end of the run (a node crash has none). The
+    target field of its type is set: ``sensor`` (sensor_dropout), ``joint``
+    (encoder_*), ``thruster`` (thruster_failed_*), ``vscmg`` (gimbal_lock, 1-based
+    as the command names ``vscmg_i``) or ``node`` (node_crash); ``bias`` [rad] for
+    encoder_bias. ``where`` names the file and field for checks made later
+    (:func:`check_fault_targets`).
+    """
+
+    name: str
+    type: str
+    start: float                  # [s] simulation time
+    duration: float | None = None  # [s]
+    sensor: str = ""
+    joint: str = ""
+    thruster: str = ""
+    vscmg: int = 0
+    node: str = ""
+    bias: float = 0.0             # [rad]
+    where: str = ""
+
+    @property
+    def target(self) -> str:
+        """The faulty unit, as written in the scenario (``imu``, ``joint_3``, ``thruster_2``,
+        ``vscmg_1``, ``controller``)."""
+        value = getattr(self, _FAULT_TARGET[self.type])
+        return f"vscmg_{value}" if self.type == "gimbal_lock" else str(value)
+
+    @property
+    def start_ns(self) -> int:
+        return round(self.start * 1e9)
+
+    @property
+    def end_ns(self) -> int | None:
+        return None if self.duration is None else round((self.start + self.duration) * 1e9)
+
+    def active(self, ns: int) -> bool:
+        """True at the tick stamped ``ns`` [ns] inside [start, start + duration)."""
+        return ns >= self.start_ns and (self.duration is None or ns < self.end_ns)
+
+    def describe(self) -> str:
+        span = (f"from t={self.start:g} s" if self.duration is None
+                else f"t={self.start:g}-{self.start + self.duration:g} s")
+        extra = f" by {self.bias:g} rad" if self.type == "encoder_bias" else ""
+        return f"{self.name}: {self.type} {self.target}{extra}, {span}"
+
+    @staticmethod
+    def from_fields(name: str, f: Fields, duration_of_run: float) -> "Fault":
+        kind = f.text("type", choices=FAULT_TYPES)
+        start = f.number("start", ge=0)
+        if start >= duration_of_run:
+            raise f.error("start", f"must be < the scenario duration ({duration_of_run:g} s), "
+                                   f"got {start:g}")
+        args: dict = {}
+        if kind == "node_crash":
+            args["node"] = f.text("node", choices=GRAPH_NODES)
+        else:
+            if f.has("duration"):
+                args["duration"] = f.number("duration", gt=0)
+            target = _FAULT_TARGET[kind]
+            if target == "sensor":
+                args["sensor"] = f.text("sensor", choices=DROPOUT_SENSORS)
+            elif target == "joint":
+                args["joint"] = f.text("joint", choices=JOINT_NAMES)
+                if kind == "encoder_bias":
+                    args["bias"] = f.number("bias")
+                    if args["bias"] == 0.0:
+                        raise f.error("bias", "must be non-zero (a zero bias is no fault)")
+            elif target == "thruster":
+                args["thruster"] = f.text("thruster")
+            else:
+                args["vscmg"] = f.integer("vscmg", ge=1)
+        fault = Fault(name=name, type=kind, start=start, where=f"{f.source}: {f.path}", **args)
+        f.done()
+        return fault
+
+
+def check_fault_targets(scenario: "ScenarioConfig", actuators: ActuatorsConfig) -> None:
+    """The thrusters and VSCMGs a scenario's faults name exist (ConfigError naming the field)."""
+    for fault in scenario.faults:
+        if fault.thruster and fault.thruster not in actuators.thrusters.names:
+            names = actuators.thrusters.names
+            raise ConfigError(f"{fault.where}.thruster: no thruster '{fault.thruster}' in the "
+                              f"actuators (names {names[0]} .. {names[-1]})")
+        if fault.vscmg and fault.vscmg > actuators.vscmg.count:
+            raise ConfigError(f"{fault.where}.vscmg: must be 1 .. {actuators.vscmg.count} "
+                              f"(the VSCMG count), got {fault.vscmg}")
+
+
 @dataclass(frozen=True)
 class ScenarioConfig:
     name: str
@@ -407,6 +514,7 @@ class ScenarioConfig:
     obstacles: tuple[Obstacle, ...]
     forces: tuple[ScriptedForce, ...]
     controller: ControllerScenario = HOLD_POSE
+    faults: tuple[Fault, ...] = ()
 
     @staticmethod
     def from_fields(f: Fields) -> "ScenarioConfig":
@@ -449,11 +557,15 @@ class ScenarioConfig:
                 ff.done()
         controller = (ControllerScenario.from_fields(f.sub("controller")) if f.has("controller")
                       else HOLD_POSE)
+        duration = f.number("duration", gt=0)
+        faults = (tuple(Fault.from_fields(name, ff, duration)
+                        for name, ff in f.subs("faults").items()) if f.has("faults") else ())
         cfg = ScenarioConfig(
             name=f.text("name"), description=f.text("description", default=""),
-            duration=f.number("duration", gt=0), seed=f.integer("seed", ge=0),
+            duration=duration, seed=f.integer("seed", ge=0),
             open_loop=f.flag("open_loop", default=False), initial=initial,
-            obstacles=tuple(obstacles), forces=tuple(forces), controller=controller)
+            obstacles=tuple(obstacles), forces=tuple(forces), controller=controller,
+            faults=faults)
         f.done()
         return cfg
 

@@ -18,6 +18,8 @@ import numpy as np
 
 from sim_bridge.schema import ThrusterConfig
 
+#: [s] valve events closer than this are simultaneous (their times are sums of floats).
+EVENT_EPS = 1e-9
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
 
@@ -43,7 +45,15 @@ class ThrusterCluster:
         on[on < cfg.min_on_time] = 0.0            # dead-zone: no pulse
         opens = t_period + cfg.valve_delay
         for i in np.flatnonzero(on > 0.0):
-            self._events.append((opens, int(i), True))
+            # A pulse that runs to the end of the previous period closes when this one opens
+            # (full duty): the valve stays open. Compared with a tolerance, since the two
+            # times are sums of different floats (the close can fall 1 ulp after the open).
+            close = next((e for e in self._events if e[1] == i and not e[2]
+                          and abs(e[0] - opens) <= EVENT_EPS), None)
+            if close is not None:
+                self._events.remove(close)
+            else:
+                self._events.append((opens, int(i), True))
             self._events.append((opens + on[i], int(i), False))
         self._events.sort()
 

@@ -76,3 +76,58 @@ def test_cli_tools_set_localhost_before_init(argv, monkeypatch):
     with pytest.raises(_Stop):
         cli.main(argv)
     assert seen["range"] == "LOCALHOST"
+
+
+def test_composed_mode_sets_localhost_before_init(monkeypatch):
+    from tools import composed
+    monkeypatch.delenv("ROS_AUTOMATIC_DISCOVERY_RANGE", raising=False)
+    seen = {}
+
+    def fake_init(*args, **kwargs):
+        import os
+        seen["range"] = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
+        raise _Stop
+
+    monkeypatch.setattr(rclpy, "init", fake_init)
+    with pytest.raises(_Stop):
+        composed.main([str(REPO / "config" / "scenarios" / "plant_free_drift.yaml")])
+    assert seen["range"] == "LOCALHOST"
+
+
+def test_replay_sets_localhost_before_init(monkeypatch, tmp_path):
+    from rclpy.serialization import serialize_message
+    from msgs_py import convert, topics as T
+    from tools import bag, cli
+    path = tmp_path / "one.mcap"
+    with bag.BagWriter(path) as w:
+        ch = w.add_topic(T.TRUTH_COM.name, T.TRUTH_COM.type_name, [T.TRUTH_COM.qos])
+        import numpy as np
+        w.write(ch, 0, serialize_message(convert.point_msg(0, "world", np.zeros(3))))
+    monkeypatch.delenv("ROS_AUTOMATIC_DISCOVERY_RANGE", raising=False)
+    seen = {}
+
+    def fake_init(*args, **kwargs):
+        import os
+        seen["range"] = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
+        raise _Stop
+
+    monkeypatch.setattr(rclpy, "init", fake_init)
+    with pytest.raises(_Stop):
+        cli.main(["replay", str(path), "--rate", "max"])
+    assert seen["range"] == "LOCALHOST"
+
+
+def test_run_gives_the_node_localhost(monkeypatch):
+    import os
+    from tools import cli
+    monkeypatch.delenv("ROS_AUTOMATIC_DISCOVERY_RANGE", raising=False)
+    seen = {}
+
+    def fake_exec(file, args):
+        seen["range"] = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
+        raise _Stop
+
+    monkeypatch.setattr(os, "execvp", fake_exec)
+    with pytest.raises(_Stop):
+        cli.main(["run", "observer"])
+    assert seen["range"] == "LOCALHOST"

@@ -18,6 +18,9 @@ SCENARIO = Path(__file__).parent / "scenarios" / "plant_idle.yaml"
 @pytest.fixture(scope="module")
 def plant():
     proc = node_process("plant", SCENARIO)
+    # The tests start once the plant publishes (its start-up takes seconds on a loaded machine).
+    ready = cli("echo", T.CLOCK.name, "--once", "--timeout", "60", timeout=90)
+    assert ready.returncode == 0, ready.stderr
     yield proc
     proc.terminate()
     proc.communicate(timeout=10)

@@ -60,9 +60,13 @@ def run(tmp_path_factory):
     scenario.write_text(yaml.safe_dump(params))
     full, killed = tmp / "full", tmp / "killed.mcap"
     logs = {"full": tmp / "full.log", "killed": tmp / "killed.log"}
-    rec_full = start_recorder(full, logs["full"])
+    # The full bag as `freeflyer launch` records: subscribed to the catalog before the plant
+    # starts. The killed one discovers topics by polling the graph.
+    rec_full = start_recorder(full, logs["full"], "-p", "recorder.catalog:=true")
+    # The killed bag holds the plant's data topics only (not its 1 Hz /diagnostics report).
     rec_killed = start_recorder(killed, logs["killed"], "-p", "recorder.chunk_period:=0.25",
-                                "-p", "recorder.exclude:=['/rosout', '/parameter_events']")
+                                "-p", "recorder.exclude:=['/rosout', '/parameter_events', "
+                                "'/diagnostics']")
     plant = None
     try:
         wait_for(lambda: all("recording to" in p.read_text() for p in logs.values()), 20.0,
@@ -108,8 +112,8 @@ def test_every_plant_topic_is_recorded_with_sensible_counts_and_values(run):
     assert set(counts) >= {t.name for t in PLANT_TOPICS}
     n_ticks = round(DURATION * T.TICK_RATE) + 1
     plant_counts = [counts[t.name] for t in PLANT_TOPICS]
-    # At least the last second of the run (discovery permitting), at most every tick;
-    # the topics were discovered together, so their counts agree.
+    # At least the last second of the run (DDS matching permitting), at most every tick;
+    # all subscriptions existed before the plant, so their counts agree.
     assert T.TICK_RATE <= min(plant_counts) and max(plant_counts) <= n_ticks
     assert max(plant_counts) - min(plant_counts) <= 10
     assert info.end_ns == round(DURATION * 1e9)

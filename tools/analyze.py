@@ -33,7 +33,8 @@ Metric definitions
 * **contact tick**: a ``/truth/contact`` sample with ``frame_id != none``
   (the plant's convention: ``none`` with a zero force when there is no contact).
 * **first contact** t_c: the first contact tick. **detection** t_d: the first
-  ``/observer/status`` sample whose level is not OK (WARN). **detection delay**
+  ``/observer/status`` sample whose level is not OK (WARN) and that names residual
+  components (a WARN naming only a ``sensor_fault`` is not a detection). **detection delay**
   = t_d - t_c (negative: a WARN before any true contact, flagged as a false
   alarm); the status key/values name the residual components above threshold
   (at detection, and all seen during the run). **false-alarm ticks**: WARN samples outside every
@@ -299,7 +300,11 @@ def load_run(bag: str | Path, progress: Callable[[str], None] = lambda s: None) 
                       msg.status[0] if msg.status else None)
             if st is not None:
                 level = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
-                status[ns] = (level != 0, st.message, [kv.key for kv in st.values])
+                keys = [kv.key for kv in st.values]
+                # A WARN that lists no residual component is a sensor fault, not a detection.
+                contact = level != 0 and (not keys or any(
+                    k.startswith(("m_ext_c.", "tau_ext_star.")) for k in keys))
+                status[ns] = (contact, st.message, keys)
     progress(f"read {n} messages")
     s = {k: col.series() for k, col in c.items()}
     clock = s[T.CLOCK.name]

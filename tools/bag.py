@@ -973,6 +973,9 @@ class McapFile:
                 break
             if op in (OP_DATA_END, OP_FOOTER):
                 complete = True
+                if not self.has_summary and self.problem is None:
+                    self.problem = ("truncated MCAP file: cut after its data section (every "
+                                    "message is there; no summary or footer)")
                 break
             out.append((op, pos + 9, body_end))
             pos = body_end
@@ -1410,7 +1413,7 @@ def recover(path: str | Path, out: str | Path | None = None,
             return writer.add_topic(
                 c.topic, s.name, _parse_qos_yaml(c.metadata.get("offered_qos_profiles", "")),
                 c.metadata.get("topic_type_hash", ""), c.message_encoding,
-                MessageDefinition(s.name, s.encoding, s.data.decode()))
+                MessageDefinition(s.name, s.encoding, s.data.decode(errors="replace")))
 
         try:
             for ref in chunks:

@@ -171,8 +171,12 @@ def _check_config(args) -> int:
     files = [Path(f) for f in args.files] or (
         [CONFIG_DIR / n for n in loaders] + sorted((CONFIG_DIR / "scenarios").glob("*.yaml")))
     failed = 0
+
+    def load_scenario(path):   # and the thrusters / VSCMGs its faults name exist
+        schema.check_fault_targets(schema.load_scenario(path), schema.load_actuators())
+
     for path in files:
-        loader = loaders.get(path.name, schema.load_scenario)
+        loader = loaders.get(path.name, load_scenario)
         try:
             loader(path)
             print(f"ok      {path}")

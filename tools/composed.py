@@ -22,7 +22,7 @@ from rclpy.parameter import Parameter
 from nodes.runtime import ensure_localhost_discovery, spin_all
 from sim_bridge.config import ConfigError
 from tools.graph import GRAPH
-from tools.launch import LaunchOptions
+from tools.launch import REALTIME_STALE_TICKS, LaunchOptions
 
 
 def ros_args(opts: LaunchOptions) -> list[str]:
@@ -34,7 +34,8 @@ def ros_args(opts: LaunchOptions) -> list[str]:
         args += ["--params-file", str(opts.config_dir / name)]
     args += ["--params-file", str(opts.scenario)]
     if opts.realtime:   # only the plant acts on plant.mode; others read plant.* for the tick
-        args += ["-p", "plant.mode:=realtime", "-p", f"plant.realtime_factor:={opts.rate}"]
+        args += ["-p", "plant.mode:=realtime", "-p", f"plant.realtime_factor:={opts.rate}",
+                 "-p", f"stale_ticks:={REALTIME_STALE_TICKS}"]
     return args
 
 

@@ -37,7 +37,7 @@ GRAPH: tuple[NodeSpec, ...] = (
     NodeSpec("observer", "freeflyer-observer", "nodes.observer:ObserverNode",
              ("observer.yaml", "robot.yaml", "actuators.yaml", "plant.yaml")),
     NodeSpec("controller", "freeflyer-controller", "nodes.controller:ControllerNode",
-             ("controller.yaml", "robot.yaml", "actuators.yaml")),
+             ("controller.yaml", "robot.yaml", "actuators.yaml", "plant.yaml")),
     NodeSpec("allocator", "freeflyer-allocator", "nodes.allocator:AllocatorNode",
              ("allocator.yaml", "robot.yaml", "actuators.yaml", "plant.yaml")),
 )

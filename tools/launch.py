@@ -24,11 +24,16 @@ from pathlib import Path
 
 from nodes.runtime import ensure_localhost_discovery
 from sim_bridge.config import CONFIG_DIR
-from sim_bridge.schema import (load_actuators, load_plant, load_robot, load_scenario,
-                               load_sensors)
+from sim_bridge.schema import (check_fault_targets, load_actuators, load_plant, load_robot,
+                               load_scenario, load_sensors)
 from tools.graph import GRAPH, RECORDER, TIMEKEEPER, NodeSpec
 
 STOP_GRACE = 5.0   # [s] per escalation step (SIGINT -> SIGTERM -> SIGKILL)
+#: Watchdog threshold of every node in realtime mode (nodes/health.py): the plant does not
+#: wait there, and a graph that lags behind the wall clock (start-up, a loaded host: seen
+#: 0.25 s) is late, not dead; 200 ticks (1 s simulated at 200 Hz) still tells a dead node
+#: within a second. Lockstep keeps the nodes' own (3, the allocator 4): deterministic there.
+REALTIME_STALE_TICKS = 200
 CLEAN_STOP_CODES = (-signal.SIGINT, 130, -signal.SIGTERM)   # a node we stopped, stopping
 
 
@@ -54,10 +59,10 @@ class LaunchOptions:
 
 def validate_files(opts: LaunchOptions) -> None:
     """Fail before starting anything if a parameter file is bad (message names file and field)."""
-    load_scenario(opts.scenario)
+    scenario = load_scenario(opts.scenario)
     cfg = opts.config_dir
     load_robot(cfg / "robot.yaml")
-    load_actuators(cfg / "actuators.yaml")
+    check_fault_targets(scenario, load_actuators(cfg / "actuators.yaml"))
     load_sensors(cfg / "sensors.yaml")
     load_plant(cfg / "plant.yaml")
 
@@ -78,6 +83,8 @@ def command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
         args += ["-p", "use_sim_time:=true"]
     if spec.name == TIMEKEEPER and opts.realtime:
         args += ["-p", "plant.mode:=realtime", "-p", f"plant.realtime_factor:={opts.rate}"]
+    if spec.sim_time and opts.realtime:
+        args += ["-p", f"stale_ticks:={REALTIME_STALE_TICKS}"]
     if spec.name == TIMEKEEPER and opts.bag is not None:
         args += ["-p", "plant.wait_for_recorder:=true"]
     if spec is RECORDER:

@@ -4,7 +4,7 @@
     scenario:
       name: plant_idle
       description: Plant alone, at rest, open loop
-      duration: 60.0
+      duration: 600.0              # the fixture stops it; long enough for a slow machine
       seed: 1
       open_loop: true
       initial_state:

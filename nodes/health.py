@@ -1,0 +1,367 @@
+"""Node health (issue 8): /diagnostics, input guards, watchdogs and the injected node crash.
+
+Every node of the graph holds one :class:`Health` and reports on
+``/diagnostics`` (diagnostic_msgs/DiagnosticArray, one DiagnosticStatus per
+message, ROS convention):
+
+* ``name`` = the node's name, ``hardware_id`` = ``freeflyer``, ``header.stamp``
+  = the simulation time of the tick the report was made at;
+* ``level``: OK, WARN (inputs rejected since the last report, a sensor fault
+  flagged, SAFE mode, an injected fault active ...) or ERROR (inputs stale:
+  the node answers on its own or not at all), the highest of its conditions;
+* ``message``: ``ok`` or the conditions' texts, worst first, ``; ``-separated;
+* ``values``: cumulative counters, ``rejected.<topic>.<reason>`` (reasons:
+  ``nonfinite``, ``size``, ``names``, ``not_unit``, ``out_of_range``,
+  ``empty``, ``invalid_marker``, ``invalid``) and the node's own (TickSync
+  ``stale_messages`` and ``dropped_ticks``, ``stale_answers``, estimator
+  rejections, lockstep time-outs ...), then the node's current flags.
+
+A report goes out at the first tick of every simulated second and at once
+when the level changes or a condition appears or clears (rejections count as
+a WARN condition until the next periodic report, so a burst of bad messages
+gives one report when it starts and one a second later).
+
+Input guards: :func:`reason` classifies a :class:`msgs_py.convert.MessageError`;
+:func:`bounded` rejects finite values beyond any physical size
+(:data:`MAX_ABS`); :func:`finite` checks outputs before they are published.
+
+:class:`Watchdog`: a flight-software node's inputs are *stale* when the
+simulation clock has moved ``stale_ticks`` ticks (ROS parameter of the node,
+default 3; the allocator waits one more) past the last tick its
+:class:`~nodes.runtime.TickSync` completed; armed from the first completed
+tick. Reported as ERROR with the inputs that are missing.
+
+Injected crash: a scenario fault ``{type: node_crash, node: NAME, start: T}``
+makes node NAME SIGKILL itself at the first tick it handles at or after T
+(:meth:`Health.begin`), after one log line.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from typing import Callable
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from msgs_py import topics as T
+from msgs_py.convert import MessageError, stamp, stamp_ns
+from sim_bridge.config import section_from_parameters
+from sim_bridge.schema import Fault, ScenarioConfig
+
+OK, WARN, ERROR = 0, 1, 2
+LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR"}
+NS_PER_S = 1_000_000_000
+#: Values whose magnitude exceeds this are not measurements of this robot in SI units
+#: (positions, speeds, torques, wheel speeds are all below 1e4): rejected as out of range
+#: before they overflow a computation downstream. Wheel angles grow without bound (150 rad/s)
+#: and are never used by the flight software, so they are not checked.
+MAX_ABS = 1e6
+#: Key of the observer's /observer/status key/value that names a flagged sensor fault.
+SENSOR_FAULT_KEY = "sensor_fault"
+#: Keys of /observer/status that name residual components above threshold (a contact).
+RESIDUAL_KEYS = ("m_ext_c.", "tau_ext_star.")
+#: Covariance diagonal entry meaning "no estimate" (ROS convention): /estimation/base_twist
+#: marks so its linear [0, 7, 14] or angular [21, 28, 35] part when that sample was invalid.
+INVALID_COVARIANCE = -1.0
+
+
+# ------------------------------------------------------------------- guards
+def reason(exc: Exception | str) -> str:
+    """Short reason of a rejected input (the kind of :class:`MessageError`)."""
+    text = str(exc)
+    for needle, why in (("non-finite", "nonfinite"), ("out of range", "out_of_range"),
+                        ("expected names", "names"), ("values for", "size"),
+                        ("unit quaternion", "not_unit"), ("empty", "empty"),
+                        ("invalid marker", "invalid_marker")):
+        if needle in text:
+            return why
+    return "invalid"
+
+
+def bounded(values, what: str, limit: float = MAX_ABS) -> np.ndarray:
+    """``values`` as an array if every entry is finite and within ±limit, else MessageError."""
+    arr = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise MessageError(f"{what}: non-finite value {arr.tolist()}")
+    if arr.size and np.abs(arr).max() > limit:
+        raise MessageError(f"{what}: out of range (|value| {np.abs(arr).max():.3g} > {limit:g})")
+    return arr
+
+
+def topic_of(exc: Exception, default: str) -> str:
+    """The topic a :class:`MessageError` names (its text starts ``/topic[.field]: ...``)."""
+    head = str(exc).split(":", 1)[0].split(".", 1)[0].strip()
+    return head if head.startswith("/") else default
+
+
+def finite(*arrays) -> bool:
+    """True if every value of every array is finite (the check before publishing)."""
+    return all(np.all(np.isfinite(np.asarray(a, dtype=float))) for a in arrays)
+
+
+def observer_contact(status: DiagnosticStatus) -> bool:
+    """The observer's status reports a contact: residual components above threshold listed."""
+    return any(kv.key.startswith(RESIDUAL_KEYS) for kv in status.values)
+
+
+def observer_sensor_fault(status: DiagnosticStatus) -> str | None:
+    """The sensor fault /observer/status reports (e.g. ``encoder.joint_3``), or None."""
+    for kv in status.values:
+        if kv.key == SENSOR_FAULT_KEY:
+            return kv.value
+    return None
+
+
+def twist_marked_invalid(msg) -> tuple[bool, bool]:
+    """(linear, angular) parts of a TwistWithCovarianceStamped marked as no estimate."""
+    cov = msg.twist.covariance
+    return bool(cov[0] < 0.0), bool(cov[21] < 0.0)
+
+
+def level_of(status: DiagnosticStatus) -> int:
+    lv = status.level
+    return lv[0] if isinstance(lv, (bytes, bytearray)) else int(lv)
+
+
+def scenario_faults(node: Node) -> tuple[Fault, ...]:
+    """The faults of the scenario in the node's ``scenario.*`` parameters (none without)."""
+    params = {f"scenario.{k}": p.value for k, p in node.get_parameters_by_prefix("scenario").items()}
+    if not params:
+        return ()
+    return ScenarioConfig.from_fields(section_from_parameters(
+        params, "scenario", f"node '{node.get_name()}' parameters")).faults
+
+
+# ------------------------------------------------------------------- health
+class Health:
+    """One node's DiagnosticStatus on /diagnostics (see the module docstring)."""
+
+    def __init__(self, node: Node, period_ns: int = NS_PER_S):
+        self.node = node
+        self.name = node.get_name()
+        self.pub = node.create_publisher(T.DIAGNOSTICS.type, T.DIAGNOSTICS.name,
+                                         T.DIAGNOSTICS.qos)
+        self.period_ns = period_ns
+        self.counts: dict[str, int] = {}                   # cumulative counters
+        self.flags: dict[str, str] = {}                    # current values (text)
+        self._conditions: dict[str, tuple[int, str]] = {}  # until cleared
+        self._period_rejects: dict[str, int] = {}          # topic -> count since the last report
+        self._notes: dict[str, tuple[int, str]] = {}       # until the next periodic report
+        self._sources: list[Callable[[], dict]] = []
+        self._next_report = 0
+        self._published: tuple | None = None   # (level, conditions, flags) last reported
+        self.reports = 0
+        crashes = [f for f in scenario_faults(node) if f.type == "node_crash"
+                   and f.node == self.name]
+        self.crash: Fault | None = min(crashes, key=lambda f: f.start) if crashes else None
+
+    # -------------------------------------------------------------- inputs
+    def add_source(self, source: Callable[[], dict]) -> None:
+        """A callable giving more counters (read at each report)."""
+        self._sources.append(source)
+
+    def count(self, key: str, n: int = 1) -> None:
+        self.counts[key] = self.counts.get(key, 0) + n
+
+    def reject(self, topic: str, exc: Exception | str, log: bool = True) -> str:
+        """Count a rejected input message (a WARN until the next periodic report)."""
+        why = reason(exc)
+        self.count(f"rejected.{topic}.{why}")
+        first = topic not in self._period_rejects
+        self._period_rejects[topic] = self._period_rejects.get(topic, 0) + 1
+        if log and first:     # one log line per input and report period
+            self.node.get_logger().warning(f"rejected {topic} ({why}): {exc}")
+        return why
+
+    def set(self, key: str, level: int, text: str) -> None:
+        """A condition that holds until :meth:`clear` (its level counts in the report's)."""
+        self._conditions[key] = (level, text)
+
+    def clear(self, key: str) -> None:
+        self._conditions.pop(key, None)
+
+    def note(self, key: str, level: int, text: str) -> None:
+        """An event: counts in the level until the next periodic report."""
+        self._notes[key] = (level, text)
+
+    def active(self, key: str) -> bool:
+        return key in self._conditions
+
+    # ------------------------------------------------------------- reports
+    @property
+    def level(self) -> int:
+        levels = [lv for lv, _ in self._conditions.values()]
+        levels += [lv for lv, _ in self._notes.values()]
+        if self._period_rejects:
+            levels.append(WARN)
+        return max(levels, default=OK)
+
+    def begin(self, ns: int) -> None:
+        """Call when a tick (stamp ns) starts being handled: the injected crash happens here."""
+        if self.crash is not None and ns >= self.crash.start_ns:
+            self._crash(ns)
+
+    def _signature(self) -> tuple:
+        return (self.level, tuple(sorted(self._conditions)), tuple(sorted(self._notes)),
+                tuple(sorted(self.flags.items())))
+
+    def tick(self, ns: int) -> None:
+        """Call once a tick (stamp ns) is handled: report when due, or at once when the
+        level changed or a condition appeared or cleared."""
+        if ns >= self._next_report:
+            self.publish(ns)
+            self._period_rejects.clear()
+            self._notes.clear()
+            self._next_report = (ns // self.period_ns + 1) * self.period_ns
+        elif self._signature() != self._published:
+            self.publish(ns)
+
+    def status(self, ns: int) -> DiagnosticStatus:
+        level = self.level
+        texts = sorted([*self._conditions.values(), *self._notes.values()], key=lambda c: -c[0])
+        parts = [text for _, text in texts]
+        if self._period_rejects:
+            parts.append("rejected inputs: " + ", ".join(
+                f"{n} on {topic}" for topic, n in sorted(self._period_rejects.items())))
+        counters = dict(self.counts)
+        for source in self._sources:
+            counters.update(source())
+        values = [KeyValue(key=k, value=_text(v)) for k, v in sorted(counters.items())]
+        values += [KeyValue(key=k, value=v) for k, v in sorted(self.flags.items())]
+        return DiagnosticStatus(level=bytes([level]), name=self.name, hardware_id="freeflyer",
+                                message="; ".join(parts) or "ok", values=values)
+
+    def publish(self, ns: int) -> None:
+        msg = DiagnosticArray(status=[self.status(ns)])
+        msg.header.stamp = stamp(ns)
+        self.pub.publish(msg)
+        self._published = self._signature()
+        self.reports += 1
+
+    def _crash(self, ns: int) -> None:
+        text = (f"node_crash fault '{self.crash.name}': killing myself (SIGKILL) at "
+                f"t={ns * 1e-9:.3f} s")
+        self.node.get_logger().error(text)
+        print(f"[{self.name}] {text}", flush=True)
+        sys.stderr.flush()
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _text(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
+
+
+# ----------------------------------------------------------------- watchdog
+class Watchdog:
+    """Stale inputs: the clock ``stale_ticks`` ticks past the last completed tick.
+
+    ``completed(ns)`` is called by the node when its TickSync fires; ``check(now)``
+    with the simulation time [ns] of the clock returns True while stale and keeps
+    the ERROR condition ``stale`` of ``health`` (naming the missing inputs).
+    """
+
+    def __init__(self, node: Node, health: Health, sync, tick_ns: int,
+                 default_stale_ticks: int = 3):
+        if not node.has_parameter("stale_ticks"):
+            node.declare_parameter("stale_ticks", default_stale_ticks)
+        n = node.get_parameter("stale_ticks").value
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            from sim_bridge.config import ConfigError
+            raise ConfigError(f"node '{node.get_name()}' parameters: stale_ticks: must be an "
+                              f"integer >= 1, got {n!r}")
+        self.node, self.health, self.sync = node, health, sync
+        self.tick_ns = tick_ns
+        self.stale_ticks = n
+        self.last_ns = -1            # last completed tick (-1: not armed yet)
+        self.stale_since: int | None = None
+        self.episodes = 0
+        health.add_source(lambda: {"stale_episodes": self.episodes,
+                                   "stale_ticks_limit": self.stale_ticks})
+
+    @property
+    def stale(self) -> bool:
+        return self.stale_since is not None
+
+    def completed(self, ns: int) -> None:
+        if ns > self.last_ns:
+            self.last_ns = ns
+        if self.stale_since is not None:
+            self.node.get_logger().info(f"inputs back at t={ns * 1e-9:.3f} s")
+            self.stale_since = None
+            self.health.clear("stale")
+
+    def check(self, now_ns: int) -> bool:
+        if self.last_ns < 0 or now_ns - self.last_ns < self.stale_ticks * self.tick_ns:
+            return self.stale
+        if self.stale_since is None:
+            self.stale_since = now_ns
+            self.episodes += 1
+            missing = ", ".join(self.missing()) or "?"
+            text = (f"inputs stale since t={now_ns * 1e-9:.3f} s: no {missing} for "
+                    f"t={(self.last_ns + self.tick_ns) * 1e-9:.3f} s")
+            self.health.set("stale", ERROR, text)
+            self.node.get_logger().error(text)
+        self._prune(now_ns)
+        return True
+
+    def missing(self) -> list[str]:
+        """The inputs of the first tick after the last completed one that have not come."""
+        ns = self.last_ns + self.tick_ns
+        try:
+            group = self.sync.pending.get(ns, {})
+            return [k for k in self.sync.required(ns) if k not in group]
+        except (AttributeError, TypeError):
+            return []
+
+    def _prune(self, now_ns: int) -> None:
+        """Drop the partial groups a stale TickSync accumulates (they will not complete)."""
+        horizon = now_ns - 2 * self.stale_ticks * self.tick_ns
+        for attr in ("pending", "_expected"):
+            groups = getattr(self.sync, attr, None)
+            if isinstance(groups, dict):
+                for s in [s for s in groups if s < horizon]:
+                    del groups[s]
+
+
+#: /clock for the nodes that answer stale ticks: best effort as the publisher, but a queue
+#: deep enough that a busy node does not skip a tick (the catalog's depth 1 would).
+WATCHDOG_CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                                reliability=ReliabilityPolicy.BEST_EFFORT,
+                                durability=DurabilityPolicy.VOLATILE)
+
+
+def watch_clock(node: Node, callback: Callable[[int], None]) -> None:
+    """Call ``callback(ns)`` on every /clock message (nodes that answer stale ticks)."""
+    node.create_subscription(T.CLOCK.type, T.CLOCK.name,
+                             lambda msg: callback(stamp_ns(msg.clock)), WATCHDOG_CLOCK_QOS)
+
+
+def poll_clock(node: Node, callback: Callable[[int], None], period: float = 0.1) -> None:
+    """Call ``callback(ns)`` with the node's simulation time every ``period`` wall seconds
+    (nodes that only report stale inputs: no wake-up per tick). Inactive off sim time."""
+    def poll():
+        clock = node.get_clock()
+        if getattr(clock, "ros_time_is_active", False):
+            callback(clock.now().nanoseconds)
+    node.create_timer(period, poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+def tick_sync_counters(sync) -> Callable[[], dict]:
+    """Source of the TickSync counters: messages with a stamp at or before the last fired tick
+    (duplicates and out-of-order stamps) and incomplete ticks dropped."""
+    return lambda: {"stale_messages": getattr(sync, "stale", 0),
+                    "dropped_ticks": getattr(sync, "dropped_ticks", 0)}
+
+
+def first_status(msg, topic: str) -> DiagnosticStatus:
+    """The first status of a DiagnosticArray, or MessageError if it has none."""
+    if not msg.status:
+        raise MessageError(f"{topic}: empty status array")
+    return msg.status[0]

@@ -1,0 +1,326 @@
+"""The shared spin loop (LeanExecutor), TickSync and TickOutputs (nodes/runtime.py).
+
+TickSync is tested on its own (no ROS). The executor tests use a private
+rclpy Context each (STYLE.md 11) and nodes in this process; they count
+callbacks and wake-ups, never time.
+"""
+from __future__ import annotations
+
+import time
+
+import pytest
+import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PointStamped
+from rcl_interfaces.srv import GetParameters
+from rclpy.clock import Clock, ClockType
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header, String
+
+from msgs_py.convert import stamp
+from nodes.runtime import (POLL_PERIOD, LeanExecutor, TickOutputs, TickSync, spin_all,
+                           subscribe_inputs, wake_only_when)
+
+QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+TICK = 5_000_000
+
+
+# ------------------------------------------------------------------ TickSync
+class Recorder:
+    def __init__(self):
+        self.fired: list[tuple[int, dict]] = []
+        self.repeats: list[int] = []
+
+    def sync(self, required=lambda ns: ("a", "b")) -> TickSync:
+        return TickSync(required, lambda ns, group: self.fired.append((ns, dict(group))),
+                        self.repeats.append)
+
+
+def test_ticksync_fires_once_the_set_is_complete_in_any_order():
+    r = Recorder()
+    sync = r.sync()
+    sync.add("b", stamp(TICK), "b1")
+    assert r.fired == []
+    sync.add("a", stamp(TICK), "a1")
+    assert r.fired == [(TICK, {"a": "a1", "b": "b1"})]
+    sync.add("a", stamp(2 * TICK), "a2")
+    sync.add("b", stamp(2 * TICK), "b2")
+    assert [ns for ns, _ in r.fired] == [TICK, 2 * TICK]
+    assert sync.pending == {} and sync.dropped_ticks == 0
+
+
+def test_ticksync_required_inputs_depend_on_the_stamp():
+    r = Recorder()
+    sync = r.sync(lambda ns: ("a", "slow") if ns % (3 * TICK) == 0 else ("a",))
+    sync.add("a", stamp(TICK), 1)                 # 'slow' not due: fires alone
+    sync.add("a", stamp(3 * TICK), 3)             # due: waits for it
+    assert [ns for ns, _ in r.fired] == [TICK]
+    sync.add("slow", stamp(3 * TICK), "s")
+    assert r.fired[-1] == (3 * TICK, {"a": 3, "slow": "s"})
+
+
+def test_ticksync_drops_older_incomplete_ticks_and_counts_stale_messages():
+    r = Recorder()
+    sync = r.sync()
+    sync.add("a", stamp(TICK), 1)                  # tick 1 never completes
+    sync.add("a", stamp(2 * TICK), 2)
+    sync.add("b", stamp(2 * TICK), 2)
+    assert [ns for ns, _ in r.fired] == [2 * TICK]
+    assert sync.dropped_ticks == 1 and sync.pending == {}
+    sync.add("b", stamp(TICK), 1)                  # older than the last fired tick
+    assert sync.stale == 1 and len(r.fired) == 1
+
+
+def test_ticksync_repeat_of_the_last_tick_calls_on_repeat_once_per_first_input():
+    r = Recorder()
+    sync = r.sync()
+    sync.add("a", stamp(0), 0)
+    sync.add("b", stamp(0), 0)
+    sync.add("b", stamp(0), 0)                     # not the first required input
+    sync.add("a", stamp(0), 0)                     # the plant re-sent tick 0
+    assert r.repeats == [0] and len(r.fired) == 1 and sync.stale == 2
+
+
+def test_ticksync_keeps_a_newer_partial_tick_when_an_older_one_completes():
+    r = Recorder()
+    sync = r.sync()
+    sync.add("a", stamp(2 * TICK), 2)
+    sync.add("a", stamp(TICK), 1)
+    sync.add("b", stamp(TICK), 1)
+    assert [ns for ns, _ in r.fired] == [TICK] and list(sync.pending) == [2 * TICK]
+    sync.add("b", stamp(2 * TICK), 2)
+    assert [ns for ns, _ in r.fired] == [TICK, 2 * TICK]
+
+
+def test_ticksync_learns_the_input_that_completes_ticks_and_says_which_inputs_wake():
+    r = Recorder()
+    sync = r.sync(lambda ns: ("a", "b", "slow") if ns == 0 else ("a", "b"))
+    assert sync.trigger is None and sync.wakes("a") and sync.wakes("b")   # nothing learnt
+    for key in ("a", "slow", "b"):                 # tick 0: one tick teaches nothing
+        sync.add(key, stamp(0), key)
+    assert sync.trigger is None and sync.wakes("a")
+    sync.add("a", stamp(TICK), 1)
+    sync.add("b", stamp(TICK), 1)                  # tick 1: 'b' completes it again
+    assert sync.trigger == "b"
+    assert sync.wakes("b") and not sync.wakes("a") and not sync.wakes("slow")
+    sync.add("a", stamp(2 * TICK), 2)              # the usual order: still only 'b' wakes
+    assert not sync.wakes("a")
+    sync.add("b", stamp(2 * TICK), 2)
+    sync.add("b", stamp(3 * TICK), 3)              # the trigger came, 'a' is late:
+    assert sync.wakes("a")                         # every input wakes until it is in
+    sync.add("a", stamp(3 * TICK), 3)
+    assert sync.trigger == "a" and sync.wakes("a") and not sync.wakes("b")
+
+
+def test_ticksync_never_learns_an_input_that_is_not_in_every_tick():
+    r = Recorder()
+    sync = r.sync(lambda ns: ("a", "slow") if ns % (3 * TICK) == 0 else ("a",))
+    sync.add("a", stamp(0), 0)
+    sync.add("slow", stamp(0), 0)                  # completes tick 0 ...
+    sync.add("a", stamp(TICK), 1)                  # ... but is absent from tick 1
+    assert sync.trigger == "a"
+    sync.add("a", stamp(3 * TICK), 3)
+    sync.add("slow", stamp(3 * TICK), 3)           # completes tick 3: not every tick's
+    assert sync.trigger is None and sync.wakes("a") and sync.wakes("slow")
+
+
+# ------------------------------------------------------------ executor tests
+@pytest.fixture
+def ctx():
+    context = Context()
+    rclpy.init(context=context)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+def stamped(ns: int) -> PointStamped:
+    return PointStamped(header=Header(stamp=Time(sec=ns // 1_000_000_000,
+                                                 nanosec=ns % 1_000_000_000)))
+
+
+def spin_until(executor, done, limit: int = 200) -> bool:
+    for _ in range(limit):
+        if done():
+            return True
+        executor.spin_once(timeout_sec=0.05)
+    return done()
+
+
+def test_every_queued_message_is_taken_in_one_wake_up(ctx):
+    pub_node = Node("pub", context=ctx)
+    sub_node = Node("sub", context=ctx)
+    got = []
+    sub_node.create_subscription(String, "/lean_a", lambda m: got.append(m.data), QOS)
+    pub = pub_node.create_publisher(String, "/lean_a", QOS)
+    ex = LeanExecutor(context=ctx)
+    ex.add_node(sub_node)
+    try:
+        assert spin_until(ex, lambda: pub.get_subscription_count() == 1)
+        ex.spin_once(timeout_sec=0.0)
+        for i in range(5):
+            pub.publish(String(data=str(i)))
+        assert spin_until(ex, lambda: len(got) >= 1)
+        assert spin_until(ex, lambda: len(got) == 5)
+        assert got == ["0", "1", "2", "3", "4"]
+        # all five came with the wake-up that took the first, unless DDS delivered late
+        assert ex.taken == 5
+    finally:
+        ex.shutdown()
+        pub_node.destroy_node()
+        sub_node.destroy_node()
+
+
+def test_timers_services_and_entities_created_while_spinning(ctx):
+    node = Node("lean_node", context=ctx, parameter_overrides=[])
+    node.declare_parameter("answer", 42)
+    client_node = Node("lean_client", context=ctx)
+    ex = LeanExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(client_node)
+    ticks, got = [], []
+    try:
+        node.create_timer(0.01, lambda: ticks.append(1),
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        assert spin_until(ex, lambda: len(ticks) >= 3)
+        # a subscription created after the executor started is waited on too
+        pub = client_node.create_publisher(String, "/lean_b", QOS)
+        node.create_subscription(String, "/lean_b", lambda m: got.append(m.data), QOS)
+        assert spin_until(ex, lambda: pub.get_subscription_count() == 1)
+        pub.publish(String(data="late"))
+        assert spin_until(ex, lambda: got == ["late"])
+        # the parameter services answer (polled every POLL_PERIOD)
+        cli = client_node.create_client(GetParameters, "/lean_node/get_parameters")
+        assert spin_until(ex, cli.service_is_ready)
+        future = cli.call_async(GetParameters.Request(names=["answer"]))
+        ex.spin_until_future_complete(future, timeout_sec=5.0)
+        assert future.done() and future.result().values[0].integer_value == 42
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        client_node.destroy_node()
+
+
+def test_coroutine_callbacks_run_to_completion(ctx):
+    node = Node("lean_async", context=ctx)
+    done = []
+
+    async def callback():
+        done.append(1)
+
+    node.create_timer(0.01, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    ex = LeanExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        assert spin_until(ex, lambda: len(done) >= 2)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+
+
+def test_conditional_subscription_waits_for_the_next_wake_up_and_comes_first(ctx):
+    """wake_only_when(False): taken when the loop wakes for another message, before it."""
+    pub_node = Node("cond_pub", context=ctx)
+    node = Node("cond_sub", context=ctx)
+    order = []
+    lazy = node.create_subscription(String, "/lean_lazy", lambda m: order.append("lazy"), QOS)
+    wake_only_when(lazy, lambda: False)
+    node.create_subscription(String, "/lean_hot", lambda m: order.append("hot"), QOS)
+    pub_lazy = pub_node.create_publisher(String, "/lean_lazy", QOS)
+    pub_hot = pub_node.create_publisher(String, "/lean_hot", QOS)
+    ex = LeanExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        assert spin_until(ex, lambda: pub_lazy.get_subscription_count() == 1
+                          and pub_hot.get_subscription_count() == 1)
+        for _ in range(3):                    # past the first poll of the run
+            ex.spin_once(timeout_sec=POLL_PERIOD)
+        pub_lazy.publish(String(data="x"))
+        time.sleep(0.05)                      # delivered, but it must not wake the loop
+        pub_hot.publish(String(data="y"))
+        assert spin_until(ex, lambda: "hot" in order)
+        assert order == ["lazy", "hot"]
+        # a lazy message alone is still taken, at the next poll
+        order.clear()
+        pub_lazy.publish(String(data="z"))
+        assert spin_until(ex, lambda: order == ["lazy"])
+    finally:
+        ex.shutdown()
+        pub_node.destroy_node()
+        node.destroy_node()
+
+
+def test_subscribe_inputs_wakes_only_for_the_trigger_once_learnt(ctx):
+    pub_node = Node("in_pub", context=ctx)
+    node = Node("in_sub", context=ctx)
+    fired = []
+    sync = TickSync(lambda ns: ("/in_a", "/in_b"), lambda ns, g: fired.append(ns))
+    topics = [type("Topic", (), {"name": n, "type": PointStamped, "qos": QOS}) for n in
+              ("/in_a", "/in_b")]
+    subscribe_inputs(node, topics, sync)
+    pubs = {t.name: pub_node.create_publisher(PointStamped, t.name, QOS) for t in topics}
+    ex = LeanExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        assert spin_until(ex, lambda: all(p.get_subscription_count() == 1
+                                          for p in pubs.values()))
+        for k in range(1, 4):
+            pubs["/in_a"].publish(stamped(k * TICK))
+            pubs["/in_b"].publish(stamped(k * TICK))
+            assert spin_until(ex, lambda: len(fired) == k)
+        assert fired == [TICK, 2 * TICK, 3 * TICK]
+        assert sync.trigger in ("/in_a", "/in_b")
+        other = "/in_b" if sync.trigger == "/in_a" else "/in_a"
+        assert sync.wakes(sync.trigger) and not sync.wakes(other)
+    finally:
+        ex.shutdown()
+        pub_node.destroy_node()
+        node.destroy_node()
+
+
+def test_spin_all_returns_when_a_node_is_finished_and_on_shutdown(ctx):
+    node = Node("finisher", context=ctx)
+    node.finished = False
+    count = []
+
+    def tick():
+        count.append(1)
+        node.finished = len(count) >= 3
+
+    node.create_timer(0.01, tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    spin_all([node])
+    assert len(count) == 3
+    ex = LeanExecutor(context=ctx)
+    ex.add_node(node)
+    rclpy.shutdown(context=ctx)
+    with pytest.raises(ExternalShutdownException):
+        ex.spin_once(timeout_sec=1.0)
+    ex.shutdown()
+    node.destroy_node()
+
+
+# ---------------------------------------------------------------- TickOutputs
+def test_tick_outputs_repeat_sends_the_same_messages_only_for_their_tick(ctx):
+    pub_node = Node("outs", context=ctx)
+    node = Node("outs_sub", context=ctx)
+    got = []
+    node.create_subscription(Header, "/lean_out", lambda m: got.append(m.frame_id), QOS)
+    topic = type("Topic", (), {"name": "/lean_out", "type": Header, "qos": QOS})
+    out = TickOutputs(pub_node, (topic,))
+    ex = LeanExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        assert spin_until(ex, lambda: out.pub["/lean_out"].get_subscription_count() == 1)
+        out.publish(TICK, topic, Header(frame_id="t1"))
+        out.repeat(TICK)
+        out.repeat(2 * TICK)                   # not the tick sent: nothing
+        assert spin_until(ex, lambda: len(got) == 2)
+        for _ in range(3):
+            ex.spin_once(timeout_sec=0.02)
+        assert got == ["t1", "t1"]
+    finally:
+        ex.shutdown()
+        pub_node.destroy_node()
+        node.destroy_node()
