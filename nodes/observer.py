@@ -21,11 +21,12 @@ the velocity KF) and that each encoder agrees with its joint-velocity sensor
 suppressed on the components it affects: an invalid joint sample, gyro, base
 twist or commanded force, or an inconsistent encoder, suspends every residual
 (held at zero); an invalid VSCMG sample masks m̂_ext,c only (the last valid
-VSCMG sample keeps the joint residuals exact). ``/observer/status`` is then
-WARN with the message ``sensor fault: ...; detection suppressed on ...`` and
-the key/values ``sensor_fault`` (e.g. ``encoder.joint_3``, ``gyro``) and
-``suppressed``; a contact is reported only by residual components above
-threshold in the key/values (``m_ext_c.*``, ``tau_ext_star.*``). When the
+VSCMG sample keeps the joint residuals exact). ``/observer/status`` stays as
+the ICD has it (WARN = contact detected, with the residual components above
+threshold, ``m_ext_c.*`` and ``tau_ext_star.*``, as key/values); a sensor
+fault adds ``sensor fault: ...; detection suppressed on ...`` to the message
+and the keys ``sensor_fault`` (e.g. ``encoder.joint_3``, ``gyro``) and
+``suppressed``, and is WARN on ``/diagnostics``. When the
 fault clears the residuals restart from zero (a contact still there is seen
 again within ~1/K). The same is reported on ``/diagnostics``.
 
@@ -268,8 +269,11 @@ class ObserverNode(Node):
             values += [KeyValue(key=SENSOR_FAULT_KEY, value=",".join(keys)),
                        KeyValue(key="suppressed", value="m_ext_c,tau_ext_star" if faults
                                 else "m_ext_c")]
-        status.level = DiagnosticStatus.WARN if parts else DiagnosticStatus.OK
-        status.message = "; ".join(parts) or "no contact"
+        # ICD: WARN = contact detected only; a sensor fault (detection suspended) is told in
+        # the message and the sensor_fault/suppressed keys, and as WARN on /diagnostics.
+        contact = detection is not None and detection.collision
+        status.level = DiagnosticStatus.WARN if contact else DiagnosticStatus.OK
+        status.message = "; ".join(parts if contact else ["no contact"] + parts)
         status.values = values
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = stamp(ns)

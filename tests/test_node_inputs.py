@@ -376,7 +376,8 @@ def test_observer_reports_a_sensor_fault_never_a_contact(make):
     _tick(o, 3, bad={T.SENSORS_JOINT_STATES.name: nan})
     (st,) = [m.status[0] for m in o.take(T.OBSERVER_STATUS.name)]
     values = {kv.key: kv.value for kv in st.values}
-    assert level_of(st) == WARN and st.message.startswith("sensor fault: joint sensors invalid")
+    # ICD: WARN means a contact; the fault is in the message and keys (WARN on /diagnostics).
+    assert level_of(st) == OK and st.message.startswith("no contact; sensor fault: joint sensors")
     assert values == {SENSOR_FAULT_KEY: "joint_states", "suppressed": "m_ext_c,tau_ext_star"}
     held = _twist(4 * TICK)
     held.twist.covariance[21] = held.twist.covariance[28] = held.twist.covariance[35] = -1.0
