@@ -32,7 +32,7 @@ from std_msgs.msg import String
 from graph_harness import BIN, Harness
 from msgs_py import topics as T
 from msgs_py.convert import stamp_ns
-from nodes.health import ERROR, SENSOR_FAULT_KEY, WARN, level_of
+from nodes.health import ERROR, OK, SENSOR_FAULT_KEY, WARN, level_of
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.rotations import attitude_error, quat_to_rotvec
 from sim_bridge.schema import load_actuators
@@ -159,10 +159,12 @@ def test_every_sensor_fault_is_flagged_and_none_is_read_as_a_contact(sensors_run
     assert first["encoder.joint_5"] == pytest.approx(3.6)   # the jump, at once
     status = r.by_stamp(T.OBSERVER_STATUS.name)
     msg = status[flagged["vscmg"][0]].status[0]
-    assert level_of(msg) == WARN and "detection suppressed on m_ext_c" in msg.message
+    # ICD: /observer/status is WARN only for a contact; the fault is told in its message.
+    assert level_of(msg) == OK and "detection suppressed on m_ext_c" in msg.message
     msg = status[flagged["encoder.joint_3"][0]].status[0]
-    assert msg.message.startswith("sensor fault: encoder joint_3 inconsistent with its joint "
-                                  "velocity") and "suppressed on all components" in msg.message
+    assert msg.message.startswith("no contact; sensor fault: encoder joint_3 inconsistent with "
+                                  "its joint velocity") and "suppressed on all components" in \
+        msg.message
 
 
 def test_the_controller_goes_safe_at_the_first_fault_and_stays_bounded(sensors_run):
