@@ -23,7 +23,7 @@ from msgs_py.topics import qos_for_publishers
 from nodes.runtime import ros_session
 
 DISCOVERY_WAIT = 2.0   # [s] graph discovery: at least this, and this long without a new topic
-DISCOVERY_LIMIT = 15.0  # [s] longest discovery of `topics`
+DISCOVERY_LIMIT = 10.0  # [s] longest discovery of `topics` (an empty graph)
 
 
 class ToolError(RuntimeError):
@@ -46,22 +46,23 @@ def _spin_for(executor, seconds: float, until=lambda: False) -> None:
 def topic_list(wait: float = DISCOVERY_WAIT) -> list[tuple[str, str]]:
     """(name, type) of every topic in the graph.
 
-    Discovery runs at least ``wait`` seconds and then until the list has not
-    grown for ``wait`` seconds (Fast DDS on loopback takes 1-3 s to announce a
-    participant), at most ``DISCOVERY_LIMIT``.
+    Discovery runs until another node's topics have been seen and the list has
+    not grown for ``wait`` seconds (Fast DDS on loopback takes 1-3 s to announce
+    a participant), at most ``DISCOVERY_LIMIT`` (an empty graph).
     """
     with ros_session():
         node, executor = _node("topics")
         start = last_change = time.monotonic()
-        seen: set = set()
+        own = {name for name, _ in node.get_topic_names_and_types()}   # /rosout ...
+        seen: set = set(own)
         while time.monotonic() - start < DISCOVERY_LIMIT:
             _spin_for(executor, 0.1)
             names = {name for name, _ in node.get_topic_names_and_types()}
             if names - seen:
                 seen |= names
                 last_change = time.monotonic()
-            elif time.monotonic() - max(start, last_change) >= wait:
-                break
+            elif seen - own and time.monotonic() - last_change >= wait:
+                break         # another node's topics seen, and nothing new for `wait` s
         found = [(name, ", ".join(types)) for name, types in node.get_topic_names_and_types()]
         node.destroy_node()
     return sorted(found)
