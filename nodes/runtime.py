@@ -14,6 +14,7 @@
 """
 from __future__ import annotations
 
+import gc
 import inspect
 import os
 import time
@@ -24,6 +25,7 @@ from typing import Callable, Iterator, TypeVar
 
 import rclpy
 from rclpy.event_handler import EventHandler
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import Executor, ExternalShutdownException, TimeoutObject
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -72,6 +74,11 @@ def main(node_factory: Callable[[], Node], args: list[str] | None = None) -> int
         spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except (_rclpy.RCLError, InvalidHandle):
+        # rclpy's signal handler shuts the context down from its own thread (Ctrl-C,
+        # SIGTERM): a callback's rcl call at that moment fails. A shutdown, not an error.
+        if rclpy.ok():
+            raise
     except ConfigError as exc:
         print(f"[{getattr(node, 'get_name', lambda: 'node')()}] configuration error: {exc}",
               flush=True)
@@ -92,7 +99,13 @@ def spin_all(nodes: list[Node], executor=None) -> None:
     """Spin several nodes on one executor until any of them is ``finished`` (composed mode).
 
     Default executor: a :class:`LeanExecutor` of the nodes' context (shut down on return).
+
+    Everything built so far (modules, models, the nodes) is frozen out of the cyclic
+    garbage collector first: a full collection would otherwise scan those ~80 000
+    objects, 30 ms and more each time, a latency spike every few seconds of a run.
     """
+    gc.collect()
+    gc.freeze()
     own = executor is None
     executor = executor or LeanExecutor(context=nodes[0].context if nodes else None)
     for node in nodes:

@@ -324,3 +324,28 @@ def test_tick_outputs_repeat_sends_the_same_messages_only_for_their_tick(ctx):
         ex.shutdown()
         pub_node.destroy_node()
         node.destroy_node()
+
+
+# ----------------------------------------------------------------------- main
+def test_main_treats_an_rcl_error_from_a_shut_down_context_as_a_clean_stop():
+    """Ctrl-C: rclpy's handler shuts the context down from its own thread; a callback's rcl
+    call can then fail (here: a graph query after the shutdown). main() still returns 0."""
+    from nodes.runtime import main
+
+    class Quitter(Node):
+        def __init__(self):
+            super().__init__("quitter")
+            self.destroyed = False
+            self.create_timer(0.01, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+        def tick(self):
+            rclpy.shutdown()
+            self.get_topic_names_and_types()       # RCLError: the context is invalid
+
+        def destroy_node(self):
+            self.destroyed = True
+            return super().destroy_node()
+
+    made = []
+    assert main(lambda: made.append(Quitter()) or made[-1], args=[]) == 0
+    assert made[0].destroyed
