@@ -66,13 +66,9 @@ class AllocatorNode(Node):
         watch_clock(self, self._on_clock)
 
     def _on_tick(self, ns: int, m: dict) -> None:
+        if not self.watchdog.open_tick(ns, self.answered_ns):
+            return                            # inputs came after the watchdog answered
         health = self.health
-        health.begin(ns)
-        self.watchdog.completed(ns)
-        if ns <= self.answered_ns:            # inputs came after the watchdog answered
-            health.count("late_inputs")
-            health.tick(ns)
-            return
         vs = self.actuators.vscmg
         GF, JS, ATT, TW, VS = (T.CONTROL_GENERALIZED_FORCES.name, T.SENSORS_JOINT_STATES.name,
                                T.ESTIMATION_ATTITUDE.name, T.ESTIMATION_BASE_TWIST.name,

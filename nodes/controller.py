@@ -148,13 +148,9 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------ ticks
     def _on_tick(self, ns: int, msgs: dict) -> None:
+        if not self.watchdog.open_tick(ns, self.answered_ns):
+            return                            # inputs came after the watchdog answered
         health = self.health
-        health.begin(ns)
-        self.watchdog.completed(ns)
-        if ns <= self.answered_ns:            # inputs came after the watchdog answered
-            health.count("late_inputs")
-            health.tick(ns)
-            return
         u, bad, fault = self._inputs(ns, msgs)
         for topic, exc in bad.items():
             self.rejected += 1

@@ -297,6 +297,17 @@ class Watchdog:
             self.stale_since = None
             self.health.clear("stale")
 
+    def open_tick(self, ns: int, answered_ns: int) -> bool:
+        """Start handling tick ``ns`` (health, :meth:`completed`); False when the node had
+        already answered it itself because its inputs were stale (counted ``late_inputs``)."""
+        self.health.begin(ns)
+        self.completed(ns)
+        if ns <= answered_ns:
+            self.health.count("late_inputs")
+            self.health.tick(ns)
+            return False
+        return True
+
     def check(self, now_ns: int) -> bool:
         if self.last_ns < 0 or now_ns - self.last_ns < self.stale_ticks * self.tick_ns:
             return self.stale

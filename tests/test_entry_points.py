@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import importlib
+import os
 import tomllib
 from pathlib import Path
 
@@ -17,19 +18,24 @@ class _Stop(Exception):
     pass
 
 
-@pytest.mark.parametrize("script", sorted(NODE_SCRIPTS))
-def test_node_entry_point_sets_localhost_before_init(script, monkeypatch):
-    module_name, func = NODE_SCRIPTS[script].split(":")
-    main = getattr(importlib.import_module(module_name), func)
+def _stop_at_init(monkeypatch) -> dict:
+    """Unset the discovery range; make rclpy.init record the one it sees, then stop."""
     monkeypatch.delenv("ROS_AUTOMATIC_DISCOVERY_RANGE", raising=False)
     seen = {}
 
     def fake_init(*args, **kwargs):
-        import os
         seen["range"] = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
         raise _Stop
 
     monkeypatch.setattr(rclpy, "init", fake_init)
+    return seen
+
+
+@pytest.mark.parametrize("script", sorted(NODE_SCRIPTS))
+def test_node_entry_point_sets_localhost_before_init(script, monkeypatch):
+    module_name, func = NODE_SCRIPTS[script].split(":")
+    main = getattr(importlib.import_module(module_name), func)
+    seen = _stop_at_init(monkeypatch)
     with pytest.raises(_Stop):
         main([])
     assert seen["range"] == "LOCALHOST"
@@ -64,15 +70,7 @@ def test_launcher_gives_children_localhost(monkeypatch):
 @pytest.mark.parametrize("argv", [["topics"], ["echo", "/clock"], ["hz", "/clock"]])
 def test_cli_tools_set_localhost_before_init(argv, monkeypatch):
     from tools import cli
-    monkeypatch.delenv("ROS_AUTOMATIC_DISCOVERY_RANGE", raising=False)
-    seen = {}
-
-    def fake_init(*args, **kwargs):
-        import os
-        seen["range"] = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
-        raise _Stop
-
-    monkeypatch.setattr(rclpy, "init", fake_init)
+    seen = _stop_at_init(monkeypatch)
     with pytest.raises(_Stop):
         cli.main(argv)
     assert seen["range"] == "LOCALHOST"
@@ -80,15 +78,7 @@ def test_cli_tools_set_localhost_before_init(argv, monkeypatch):
 
 def test_composed_mode_sets_localhost_before_init(monkeypatch):
     from tools import composed
-    monkeypatch.delenv("ROS_AUTOMATIC_DISCOVERY_RANGE", raising=False)
-    seen = {}
-
-    def fake_init(*args, **kwargs):
-        import os
-        seen["range"] = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
-        raise _Stop
-
-    monkeypatch.setattr(rclpy, "init", fake_init)
+    seen = _stop_at_init(monkeypatch)
     with pytest.raises(_Stop):
         composed.main([str(REPO / "config" / "scenarios" / "plant_free_drift.yaml")])
     assert seen["range"] == "LOCALHOST"
@@ -103,15 +93,7 @@ def test_replay_sets_localhost_before_init(monkeypatch, tmp_path):
         ch = w.add_topic(T.TRUTH_COM.name, T.TRUTH_COM.type_name, [T.TRUTH_COM.qos])
         import numpy as np
         w.write(ch, 0, serialize_message(convert.point_msg(0, "world", np.zeros(3))))
-    monkeypatch.delenv("ROS_AUTOMATIC_DISCOVERY_RANGE", raising=False)
-    seen = {}
-
-    def fake_init(*args, **kwargs):
-        import os
-        seen["range"] = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
-        raise _Stop
-
-    monkeypatch.setattr(rclpy, "init", fake_init)
+    seen = _stop_at_init(monkeypatch)
     with pytest.raises(_Stop):
         cli.main(["replay", str(path), "--rate", "max"])
     assert seen["range"] == "LOCALHOST"
