@@ -76,9 +76,13 @@ class FakeAllocator:
 
     It answers when ``trigger`` (a catalog topic) arrives, so a test chooses how
     much of the chain runs before it (the plant alone, or plant -> sensors ...).
+    Tick 0 is answered only once the test's other subscriptions (``tick0_needs``: dicts
+    keyed by stamp, plus this stand-in's own) hold it too: the plant re-sends tick 0
+    until it is answered, so a subscription that DDS matches late still gets every tick.
     """
 
-    def __init__(self, h: Harness, trigger=T.TRUTH_JOINT_STATES, skip_ns=frozenset()):
+    def __init__(self, h: Harness, trigger=T.TRUTH_JOINT_STATES, skip_ns=frozenset(),
+                 tick0_needs=()):
         self.h, self.skip_ns = h, skip_ns
         self.pubs = {t.name: h.node.create_publisher(t.type, t.name, t.qos)
                      for t in T.COMMAND_TOPICS}
@@ -89,10 +93,11 @@ class FakeAllocator:
                                    self.on_odom, T.TRUTH_BASE_ODOM.qos)
         h.node.create_subscription(T.TRUTH_CONTACT.type, T.TRUTH_CONTACT.name,
                                    self.on_contact, T.TRUTH_CONTACT.qos)
+        self.tick0_needs = (self.odom, self.contact) + tuple(tick0_needs)
 
     def on_tick(self, msg):
         ns = stamp_ns(msg.header.stamp)
-        if ns in self.skip_ns:
+        if ns in self.skip_ns or (ns == 0 and not all(0 in d for d in self.tick0_needs)):
             return
         t = ns * 1e-9
         self.pubs[T.ACTUATORS_JOINT_TORQUES.name].publish(

@@ -18,6 +18,7 @@
 from __future__ import annotations
 
 import math
+import re
 import signal
 import subprocess
 import threading
@@ -281,7 +282,8 @@ def _hole_free(stamps: list[int], end: int, skip=()) -> bool:
 
 def test_without_the_launcher_the_graph_degrades_safely_around_a_dead_node(tmp_path):
     """The EKF dies at t = 1 s: nothing more on /estimation/attitude. The plant times out
-    three times (0.25 s each here); the controller, 3 ticks past its last complete tick, goes
+    three times (1 s each here: short for the test, yet long enough that the first ticks,
+    while nine processes still start on two cores, are never taken for a time-out); the controller, 3 ticks past its last complete tick, goes
     SAFE and answers each clock tick with zero commands; the allocator, one tick later,
     commands zero; the run reaches its end. A mode request meanwhile is refused."""
     bag = tmp_path / "degraded"
@@ -299,7 +301,7 @@ def test_without_the_launcher_the_graph_degrades_safely_around_a_dead_node(tmp_p
             cmd = command(spec, opts)
             cmd[0] = str(BIN / cmd[0])
             if spec.name == "plant":
-                cmd += ["-p", "plant.lockstep_timeout:=0.25"]
+                cmd += ["-p", "plant.lockstep_timeout:=1.0"]
             logs[spec.name] = tmp_path / f"{spec.name}.log"
             procs[spec.name] = subprocess.Popen(cmd, stdout=logs[spec.name].open("w"),
                                                 stderr=subprocess.STDOUT)
@@ -322,6 +324,8 @@ def test_without_the_launcher_the_graph_degrades_safely_around_a_dead_node(tmp_p
     log = {name: path.read_text() for name, path in logs.items()}
     assert procs["attitude_ekf"].returncode == -signal.SIGKILL
     assert "scenario end at t=2.000 s: 400 ticks" in log["plant"]
+    timeouts = re.findall(r"lockstep timeout at t=([0-9.]+) s", log["plant"])
+    assert timeouts == ["1.000", "1.005", "1.010"], log["plant"][-2000:]
     assert "lockstep timeouts 3" in log["plant"], log["plant"][-2000:]
     assert "mode request 'HOLD' refused in mode SAFE (inputs not healthy)" in log["controller"]
     r = Run(bag, 0, "")

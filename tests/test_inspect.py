@@ -66,3 +66,12 @@ def test_hz_reports_the_simulated_200_hz(plant):
 def test_echo_on_a_missing_topic_fails_clearly(plant):
     res = cli("echo", "/no_such_topic", "--timeout", "1")
     assert res.returncode == 1 and "no publisher on /no_such_topic after 1 s" in res.stderr
+
+
+def test_the_simulated_rate_counts_a_lost_message_as_a_gap_not_as_a_slower_clock():
+    from tools.inspect import _rates
+    stamps = [k * 0.005 for k in range(50) if k != 20]          # tick 20 lost by the listener
+    arrivals = [k * 0.02 for k in range(len(stamps))]
+    r = _rates(arrivals, stamps)
+    assert r["sim_hz"] == pytest.approx(200.0, rel=1e-9) and r["gaps"] == 1
+    assert r["wall_hz"] == pytest.approx(50.0, rel=1e-9)

@@ -28,7 +28,7 @@ def test_sensors_answer_every_tick_and_slow_sensors_follow_their_schedule():
                 stamp_ns(m.header.stamp), m), topic.qos)
         # The allocator stand-in answers /sensors/joint_states: the plant only steps once the
         # sensors node has measured the tick, so lockstep runs through both nodes.
-        alloc = FakeAllocator(h, trigger=T.SENSORS_JOINT_STATES)
+        alloc = FakeAllocator(h, trigger=T.SENSORS_JOINT_STATES, tick0_needs=got.values())
         procs = [node_process("sensors", SCENARIO), node_process("plant", SCENARIO)]
         h.spin_until(lambda: procs[1].poll() is not None, timeout=60.0)
         h.spin_until(lambda: len(got[T.SENSORS_IMU.name]) >= 101, timeout=5.0)

@@ -165,13 +165,19 @@ def _rates(arrivals, stamps) -> dict[str, float]:
     gaps = np.diff(np.asarray(arrivals))
     res = {"wall_hz": 1.0 / gaps.mean(), "wall_min_s": gaps.min(), "wall_max_s": gaps.max(),
            "wall_std_s": gaps.std(), "window": float(len(arrivals))}
-    if len(stamps) > 1 and stamps[-1] > stamps[0]:
-        res["sim_hz"] = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+    steps = np.diff(np.asarray(stamps))
+    if steps.size and np.median(steps) > 0:
+        # The stamp period is the median step, so a message the subscriber lost (a slow
+        # listener on a keep-last queue) counts as a gap, not as a lower simulated rate.
+        period = np.median(steps)
+        res["sim_hz"] = 1.0 / period
+        res["gaps"] = float(np.count_nonzero(steps > 1.5 * period))
     return res
 
 
 def _format_rates(r: dict[str, float]) -> str:
-    sim = f" | {r['sim_hz']:.2f} Hz in simulated time" if "sim_hz" in r else ""
+    sim = (f" | {r['sim_hz']:.2f} Hz in simulated time ({int(r['gaps'])} gaps)"
+           if "sim_hz" in r else "")
     return (f"average rate: {r['wall_hz']:.2f} Hz wall{sim}\n"
             f"\tmin: {r['wall_min_s']:.4f}s max: {r['wall_max_s']:.4f}s "
             f"std dev: {r['wall_std_s']:.5f}s window: {int(r['window'])}")
