@@ -98,10 +98,20 @@ def stamps_by_topic(path: Path) -> dict[str, list[tuple[int, int]]]:
 
 
 def assert_contiguous(ticks: list[tuple[int, int]], topic: str) -> None:
-    """Log time = the message's stamp, one message per 5 ms tick, no hole."""
+    """Log time = the message's stamp, one message per 5 ms tick, no hole.
+
+    /clock is best effort (ROS's clock QoS, ICD): DDS does not re-send a lost sample, and on
+    a loaded machine a few are lost before they reach the recorder. For it: every recorded
+    message on its own tick, in order, none twice; the holes are printed.
+    """
     assert all(log == own for log, own in ticks), topic
     stamps = [own for _, own in ticks]
-    assert stamps == list(range(stamps[0], stamps[-1] + TICK, TICK)), topic
+    grid = list(range(stamps[0], stamps[-1] + TICK, TICK))
+    if topic == T.CLOCK.name:
+        assert stamps == sorted(set(stamps)) and set(stamps) <= set(grid), topic
+        print(f"{topic}: {len(grid) - len(stamps)} of {len(grid)} ticks lost (best effort)")
+    else:
+        assert stamps == grid, topic
 
 
 def test_every_plant_topic_is_recorded_with_sensible_counts_and_values(run):
@@ -111,9 +121,10 @@ def test_every_plant_topic_is_recorded_with_sensible_counts_and_values(run):
     counts = {t.name: t.count for t in info.topics}
     assert set(counts) >= {t.name for t in PLANT_TOPICS}
     n_ticks = round(DURATION * T.TICK_RATE) + 1
-    plant_counts = [counts[t.name] for t in PLANT_TOPICS]
+    plant_counts = [counts[t.name] for t in PLANT_TOPICS if t is not T.CLOCK]
     # At least the last second of the run (DDS matching permitting), at most every tick;
-    # all subscriptions existed before the plant, so their counts agree.
+    # all subscriptions existed before the plant, so their counts agree (but best-effort
+    # /clock's: assert_contiguous).
     assert T.TICK_RATE <= min(plant_counts) and max(plant_counts) <= n_ticks
     assert max(plant_counts) - min(plant_counts) <= 10
     assert info.end_ns == round(DURATION * 1e9)
