@@ -128,12 +128,15 @@ class AllocatorNode(Node):
                       np.zeros(vs.count), np.zeros(len(JOINT_NAMES)), np.zeros(3), np.zeros(3))
 
     def _publish(self, ns, on_times, gimbal_rates, wheel_acc, tau, f_b, m_b) -> None:
+        """The plant's three commands first (it steps on the last), then the base wrench that
+        the observer files for the next tick (every node publishes in that order: what the
+        next stage waits for first, so it computes while the rest goes out)."""
         vs, th, out = self.actuators.vscmg, self.actuators.thrusters, self.out
-        out.publish(ns, T.ACTUATORS_BASE_WRENCH, wrench_msg(ns, "base", f_b, m_b))
         out.publish(ns, T.ACTUATORS_THRUSTERS, joint_state_msg(ns, th.names, effort=on_times))
         out.publish(ns, T.ACTUATORS_VSCMG,
                     joint_state_msg(ns, vs.names, velocity=gimbal_rates, effort=wheel_acc))
         out.publish(ns, T.ACTUATORS_JOINT_TORQUES, joint_state_msg(ns, JOINT_NAMES, effort=tau))
+        out.publish(ns, T.ACTUATORS_BASE_WRENCH, wrench_msg(ns, "base", f_b, m_b))
 
 
 def main(args=None) -> int:

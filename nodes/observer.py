@@ -213,13 +213,13 @@ class ObserverNode(Node):
             self.tracker.reset()
             detection, m_hat, body = None, np.zeros(3), "none"
             point, force = np.zeros(3), np.zeros(3)
-        out = self.out
-        out.publish(ns, T.OBSERVER_RESIDUAL_MOMENTUM, vector_msg(ns, "base", m_hat))
-        out.publish(ns, T.OBSERVER_RESIDUAL_JOINTS,
-                    joint_state_msg(ns, JOINT_NAMES, effort=obs.tau_ext_star_hat))
-        out.publish(ns, T.OBSERVER_RESIDUAL_FORCE, vector_msg(ns, "world", obs.f_ext_t_hat))
+        out = self.out                      # the controller's three inputs first
         out.publish(ns, T.OBSERVER_STATUS, self._status(ns, detection, body, faults, masked))
         out.publish(ns, T.OBSERVER_CONTACT, wrench_msg(ns, body, force))
+        out.publish(ns, T.OBSERVER_RESIDUAL_JOINTS,
+                    joint_state_msg(ns, JOINT_NAMES, effort=obs.tau_ext_star_hat))
+        out.publish(ns, T.OBSERVER_RESIDUAL_MOMENTUM, vector_msg(ns, "base", m_hat))
+        out.publish(ns, T.OBSERVER_RESIDUAL_FORCE, vector_msg(ns, "world", obs.f_ext_t_hat))
         out.publish(ns, T.OBSERVER_CONTACT_POINT, point_msg(ns, body, point))
         health.tick(ns)
 

@@ -207,21 +207,21 @@ class PlantNode(Node):
         ns = self.sim.stamp_ns
         self.health.begin(ns)
         tr: Truth = self.sim.truth()
-        pub = self.pub
-        pub[T.CLOCK.name].publish(clock_msg(ns))
+        pub = self.pub                      # the sensors' four inputs first, then the rest
         pub[T.TRUTH_BASE_ODOM.name].publish(
             odometry_msg(ns, tr.q[0:3], tr.q[3:7], tr.v[0:3], tr.v[3:6]))
+        pub[T.TRUTH_BASE_ACCEL.name].publish(
+            accel_msg(ns, "base", tr.specific_force_b, tr.angular_accel_b))
         pub[T.TRUTH_JOINT_STATES.name].publish(
             joint_state_msg(ns, JOINT_NAMES, tr.q[7:14], tr.v[6:13], tr.joint_torques))
+        pub[T.TRUTH_VSCMG.name].publish(joint_state_msg(
+            ns, self.vscmg_encoders, position=np.concatenate([tr.gimbal_angles, tr.wheel_angles]),
+            velocity=np.concatenate([tr.gimbal_rates, tr.wheel_speeds])))
+        pub[T.CLOCK.name].publish(clock_msg(ns))
         pub[T.TRUTH_COM.name].publish(point_msg(ns, "world", tr.com_w))
         c = tr.contact
         pub[T.TRUTH_CONTACT.name].publish(wrench_msg(ns, c.body, c.force_w))
         pub[T.TRUTH_CONTACT_POINT.name].publish(point_msg(ns, c.body, c.point_body))
-        pub[T.TRUTH_VSCMG.name].publish(joint_state_msg(
-            ns, self.vscmg_encoders, position=np.concatenate([tr.gimbal_angles, tr.wheel_angles]),
-            velocity=np.concatenate([tr.gimbal_rates, tr.wheel_speeds])))
-        pub[T.TRUTH_BASE_ACCEL.name].publish(
-            accel_msg(ns, "base", tr.specific_force_b, tr.angular_accel_b))
         pub[T.TRUTH_THRUSTERS.name].publish(
             joint_state_msg(ns, self.thruster_names, effort=tr.thruster_forces))
         self._published_at = time.monotonic()

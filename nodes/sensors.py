@@ -120,17 +120,17 @@ class SensorsNode(Node):
             wheel_angles_m=np.full(k, np.nan), wheel_speeds_m=np.full(k, np.nan))
 
     def _publish(self, ns: int, m: Measurements) -> None:
-        out = self.out
+        out = self.out                      # the attitude EKF's inputs first, then the KF's
         if m.star_tracker is not None:
             out.publish(ns, T.SENSORS_STAR_TRACKER, quaternion_msg(ns, "world", m.star_tracker))
+        out.publish(ns, T.SENSORS_IMU, self._imu(ns, m))
         if m.camera is not None:
             out.publish(ns, T.SENSORS_CAMERA, point_msg(ns, "base", m.camera))
+        out.publish(ns, T.SENSORS_JOINT_STATES,
+                    joint_state_msg(ns, JOINT_NAMES, m.q_m, m.qd_m, m.tau_m))
         out.publish(ns, T.SENSORS_VSCMG, joint_state_msg(
             ns, self.encoder_names, np.concatenate([m.gimbal_angles_m, m.wheel_angles_m]),
             np.concatenate([m.gimbal_rates_m, m.wheel_speeds_m])))
-        out.publish(ns, T.SENSORS_JOINT_STATES,
-                    joint_state_msg(ns, JOINT_NAMES, m.q_m, m.qd_m, m.tau_m))
-        out.publish(ns, T.SENSORS_IMU, self._imu(ns, m))
 
     def _imu(self, ns: int, m: Measurements) -> Imu:
         msg = Imu()
