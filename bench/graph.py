@@ -14,9 +14,9 @@ In one run, on the paper's collision-handling scenario (``collision_reaction``,
 * from the multi-process run's bag: **per-hop latency**, median and p99. A
   stage's time at a stamp is the latest publish time (DDS source timestamp,
   wall clock) of its outputs with that header stamp; a hop is the difference
-  to the stage it waits for last (plant -> sensors -> attitude EKF ->
-  velocity KF -> observer -> controller -> allocator -> plant at the next
-  stamp). The graph latency is plant -> allocator at one stamp, the tick
+  to the stages it waits for, the latest of them (plant -> sensors ->
+  attitude EKF and velocity KF side by side -> observer -> controller ->
+  allocator -> plant at the next stamp). The graph latency is plant -> allocator at one stamp, the tick
   period plant -> plant;
 * **CPU share and peak memory per node process** over the same span (from
   ``/proc/<pid>/stat`` utime + stime, all threads, and ``VmHWM``), with the
@@ -68,7 +68,8 @@ OUT = REPO / "bench" / "results" / "graph.json"
 DEFAULT_SCENARIO = CONFIG_DIR / "scenarios" / "collision_reaction.yaml"
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
-#: Each stage of the tick chain and its stamped outputs, in causal order.
+#: Each stage of the tick chain and its stamped outputs, in causal order (the two
+#: estimators side by side: both wait for the sensors only, the observer for both).
 STAGES = (
     ("plant", (T.TRUTH_BASE_ODOM, T.TRUTH_JOINT_STATES, T.TRUTH_COM, T.TRUTH_CONTACT,
                T.TRUTH_CONTACT_POINT, T.TRUTH_VSCMG, T.TRUTH_BASE_ACCEL, T.TRUTH_THRUSTERS)),
@@ -83,6 +84,10 @@ STAGES = (
     ("allocator", (T.ACTUATORS_BASE_WRENCH, T.ACTUATORS_THRUSTERS, T.ACTUATORS_VSCMG,
                    T.ACTUATORS_JOINT_TORQUES)),
 )
+#: The stages each stage waits for within a tick (the plant: the allocator, one tick before).
+WAITS_FOR = {"sensors": ("plant",), "attitude_ekf": ("sensors",), "velocity_kf": ("sensors",),
+             "observer": ("attitude_ekf", "velocity_kf"), "controller": ("observer",),
+             "allocator": ("controller",)}
 
 END_LINE = re.compile(
     r"\[plant\]: scenario end at t=(?P<t>[\d.]+) s: (?P<ticks>\d+) ticks in (?P<wall>[\d.]+) s "
@@ -105,7 +110,7 @@ def compute_floor(scenario_path: Path, duration: float | None = None) -> dict:
     from flight.dynamics import FlightDynamics
     from flight.isolation import ContactTracker, Isolator
     from flight.observer import MomentumObserver, ObserverInputs, load_observer
-    from flight.velocity_kf import VelocityKF, load_velocity_kf
+    from flight.velocity_kf import RateCorrector, VelocityKF, load_velocity_kf
     from sim_bridge.plant import PlantSim
     from sim_bridge.rotations import quat_to_matrix
     from sim_bridge.schema import (load_actuators, load_plant, load_robot, load_scenario,
@@ -120,6 +125,7 @@ def compute_floor(scenario_path: Path, duration: float | None = None) -> dict:
     suite = SensorSuite(sensors, sc.seed, plant.control_rate)
     ekf = AttitudeEKF(load_attitude_ekf(), sensors)
     kf = VelocityKF(load_velocity_kf(), sensors)
+    rates = RateCorrector()
     ocfg = load_observer()
     dyn_obs = FlightDynamics(robot, act.vscmg)
     observer = MomentumObserver(dyn_obs, ocfg)
@@ -149,11 +155,12 @@ def compute_floor(scenario_path: Path, duration: float | None = None) -> dict:
         ekf.predict(m.omega_m, dt)
         if m.star_tracker is not None:
             ekf.update(m.star_tracker)
-        omega = ekf.omega if ekf.ready else m.omega_m
         t2 = clock()
+        omega = rates.correct(m.omega_m)          # the EKF's bias as of the previous tick
         kf.predict(omega, m.accel_m, dt)
         if m.camera is not None:
             kf.update(m.camera)
+        rates.file_ekf_rate(ekf.omega if ekf.ready else m.omega_m)   # for the next tick
         t3 = clock()
         R_tb = quat_to_matrix(ekf.q)
         observer.update(ns * 1e-9, ObserverInputs(
@@ -406,8 +413,9 @@ def latencies(times: dict[str, dict[int, int]], tick_ns: int) -> dict:
     stamps = sorted(s for s in times["plant"] if s > 0
                     and all(s in times[n] for n in names) and s + tick_ns in times["plant"])
     hops = {}
-    for a, b in zip(names, names[1:]):
-        hops[f"{a} -> {b}"] = _stats_ms([times[b][s] - times[a][s] for s in stamps])
+    for b, before in WAITS_FOR.items():
+        hops[f"{' | '.join(before)} -> {b}"] = _stats_ms(
+            [times[b][s] - max(times[a][s] for a in before) for s in stamps])
     hops["allocator -> plant (next tick)"] = _stats_ms(
         [times["plant"][s + tick_ns] - times["allocator"][s] for s in stamps])
     return {"hops": hops,

@@ -14,8 +14,10 @@ Model (Eq. 75 with the accelerometer of Eq. 74, a_m = a_b + b_a + η_a)::
     v̇_b  = -[ω_b]^ v_b + a_m - b_a - η_a
     ḃ_a  = η_ba
 
-ω_b is the attitude EKF's bias-corrected rate (the filter takes it as
-known), a_m the specific force measured in base. Both are averaged over the
+ω_b is the bias-corrected rate (the filter takes it as known): the gyro
+sample minus the attitude EKF's gyro-bias estimate of the previous tick
+(:class:`RateCorrector`), so the two estimators run side by side, as in the
+design's graph; a_m the specific force measured in base. Both are averaged over the
 step from sample k-1 to k (trapezoid: ω̄, ā), held over dt; then Eq. 75 is
 linear with constant coefficients and its exact discretisation is, with
 R = exp(-[ω̄]^ dt), Γ1 = ∫_0^dt exp(-[ω̄]^ s) ds, Γ2 = ∫_0^dt s exp(-[ω̄]^ s) ds
@@ -377,3 +379,32 @@ class VelocityKF:
         self._since_sample = 0.0
         self.consecutive_rejections = 0
         self.ready = True
+
+
+class RateCorrector:
+    """ω_b at tick k without waiting for the attitude EKF's tick k (frames: base).
+
+    The EKF's published rate is ω̂(k) = ω_m(k) - b̂_ω(k), so its bias estimate
+    as of tick k-1 is b̂_ω(k-1) = ω_m(k-1) - ω̂(k-1), and ω_b(k) = ω_m(k) - b̂_ω(k-1).
+    b̂_ω moves only at the star tracker's 3 Hz updates, by steps bounded by its
+    prior (Table 3: b_ω,0 = 0.0017 rad/h = 4.7e-7 rad/s) against a gyro noise of
+    σ_ω/√dt = 4.5e-6 rad/s per sample: a tick's lag on those ticks costs nothing
+    measurable, and the two estimators no longer wait for each other (one serial
+    hop less per tick through the graph).
+    Before the first pair of samples, and across an invalid sample, the last
+    bias estimate is kept (zero at first: the EKF's own initial estimate).
+    """
+
+    def __init__(self) -> None:
+        self.bias = np.zeros(3)                   # b̂_ω [rad/s] as of the previous tick
+        self._previous_gyro: np.ndarray | None = None
+
+    def file_ekf_rate(self, omega_hat_previous: np.ndarray | None) -> None:
+        """The EKF's ω̂ of the previous tick (None: missing or invalid)."""
+        if omega_hat_previous is not None and self._previous_gyro is not None:
+            self.bias = self._previous_gyro - omega_hat_previous
+
+    def correct(self, omega_m: np.ndarray | None) -> np.ndarray | None:
+        """ω_b = ω_m - b̂_ω for this tick's gyro sample (None: invalid sample)."""
+        self._previous_gyro = omega_m
+        return None if omega_m is None else omega_m - self.bias

@@ -1,19 +1,21 @@
 """Velocity KF node (``freeflyer-velocity-kf``): p_bt and v_b from IMU and camera (Eq. 75-76).
 
-Each tick it gathers (by stamp) the accelerometer (``/sensors/imu``), the
-attitude EKF's bias-corrected angular velocity and, on the camera's 3 Hz
-ticks, ``/sensors/camera``; predicts over the time since the previous sample,
-updates with the camera, and publishes (once initialised from the first camera
-sample) ``/estimation/base_twist`` (v_b and ω_b in base, with covariance) and
+Each tick it gathers (by stamp) the IMU (``/sensors/imu``), the attitude
+EKF's angular velocity of the *previous* tick (its gyro-bias estimate,
+:class:`flight.velocity_kf.RateCorrector`: the two estimators run side by
+side) and, on the camera's 3 Hz ticks, ``/sensors/camera``; predicts over the
+time since the previous sample, updates with the camera, and publishes (once
+initialised from the first camera sample) ``/estimation/base_twist`` (v_b and
+the bias-corrected ω_b in base, with covariance) and
 ``/estimation/target_position`` (p_bt in base).
 
-A rejected IMU or angular-velocity sample (NaN: the sensor's invalid marker,
-wrong size, beyond the filter's limits) is skipped, the estimate held and
-still published (the next valid sample predicts over the whole gap), with the
-covariance diagonal of the part that is not a fresh estimate set to -1 (ROS:
-"no estimate"): ``twist.covariance[0, 7, 14]`` when the accelerometer sample
-was invalid, ``[21, 28, 35]`` when the gyro sample was (the angular velocity
-is then the last valid one). The observer and the controller take that marker
+A rejected IMU sample (NaN: the sensor's invalid marker, wrong size, beyond
+the filter's limits) is skipped, the estimate held and still published (the
+next valid sample predicts over the whole gap), with the covariance diagonal
+of the part that is not a fresh estimate set to -1 (ROS: "no estimate"):
+``twist.covariance[0, 7, 14]`` when the accelerometer sample was invalid,
+``[21, 28, 35]`` when the gyro sample was (the angular velocity is then the
+last valid one). A rejected EKF rate keeps the last bias estimate. The observer and the controller take that marker
 as an invalid input. A rejected camera sample is skipped (the filter coasts).
 Rejections and stale inputs (``stale_ticks``) are reported on ``/diagnostics``.
 
@@ -26,17 +28,18 @@ from geometry_msgs.msg import TwistWithCovarianceStamped
 from rclpy.node import Node
 
 from flight.attitude_ekf import ESTIMATORS_FILE
-from flight.velocity_kf import VelocityKF, VelocityKFConfig
+from flight.velocity_kf import RateCorrector, VelocityKF, VelocityKFConfig
 from msgs_py import topics as T
-from msgs_py.convert import MessageError, point_msg, stamp, vector3_array
+from msgs_py.convert import MessageError, point_msg, stamp, stamp_ns, vector3_array
 from nodes.health import (INVALID_COVARIANCE, WARN, Health, Watchdog, bounded, finite,
                           poll_clock, tick_sync_counters)
 from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
-                           subscribe_inputs)
+                           subscribe_inputs, wake_only_when)
 from sim_bridge.clock import due
 from sim_bridge.schema import SensorsConfig
 
-INPUTS = (T.SENSORS_IMU, T.ESTIMATION_ANGULAR_VELOCITY, T.SENSORS_CAMERA)
+INPUTS = (T.SENSORS_IMU, T.SENSORS_CAMERA)
+PREVIOUS = T.ESTIMATION_ANGULAR_VELOCITY   # filed one tick later: the EKF's bias as of k-1
 
 
 class VelocityKFNode(Node):
@@ -55,6 +58,10 @@ class VelocityKFNode(Node):
         self.out = TickOutputs(self, (T.ESTIMATION_BASE_TWIST, T.ESTIMATION_TARGET_POSITION))
         self.sync = TickSync(self._required, self._on_tick, self.out.repeat)
         subscribe_inputs(self, INPUTS, self.sync)
+        wake_only_when(self.create_subscription(PREVIOUS.type, PREVIOUS.name, self._on_previous,
+                                                PREVIOUS.qos),
+                       lambda: self.sync.wakes(PREVIOUS.name))
+        self.rates = RateCorrector()
         self.health = Health(self)
         self.health.add_source(tick_sync_counters(self.sync))
         self.health.add_source(lambda: {f"kf.{k}": v for k, v in self.kf.rejected.items()}
@@ -69,8 +76,11 @@ class VelocityKFNode(Node):
             self.health.tick(ns)
 
     def _required(self, ns: int) -> tuple[str, ...]:
-        names = (T.SENSORS_IMU.name, T.ESTIMATION_ANGULAR_VELOCITY.name)
+        names = (T.SENSORS_IMU.name,) + ((PREVIOUS.name,) if ns > 0 else ())
         return names + (T.SENSORS_CAMERA.name,) if due(ns, self.camera_rate, self.tick) else names
+
+    def _on_previous(self, msg) -> None:
+        self.sync.add(PREVIOUS.name, stamp(stamp_ns(msg.header.stamp) + self.tick), msg)
 
     def _sample(self, topic: str, reads) -> list:
         """Validated vectors (None where rejected); one rejection counted per message."""
@@ -90,14 +100,16 @@ class VelocityKFNode(Node):
         health = self.health
         health.begin(ns)
         self.watchdog.completed(ns)
-        imu, rate = msgs[T.SENSORS_IMU.name], msgs[T.ESTIMATION_ANGULAR_VELOCITY.name]
+        imu, rate = msgs[T.SENSORS_IMU.name], msgs.get(PREVIOUS.name)
         accel, gyro = self._sample(T.SENSORS_IMU.name, (
             (lambda: vector3_array(imu.linear_acceleration, T.SENSORS_IMU.name), self.max_accel),
             (lambda: vector3_array(imu.angular_velocity, T.SENSORS_IMU.name), self.max_rate)))
-        (omega,) = self._sample(T.ESTIMATION_ANGULAR_VELOCITY.name, (
-            (lambda: vector3_array(rate.vector, T.ESTIMATION_ANGULAR_VELOCITY.name),
-             self.max_rate),))
-        gyro_ok = gyro is not None and omega is not None
+        if rate is not None:
+            (omega_hat,) = self._sample(PREVIOUS.name, (
+                (lambda: vector3_array(rate.vector, PREVIOUS.name), self.max_rate),))
+            self.rates.file_ekf_rate(omega_hat)
+        omega = self.rates.correct(gyro)
+        gyro_ok = omega is not None
         if accel is not None and omega is not None:
             dt = 0.0 if self.prev_ns is None else (ns - self.prev_ns) * 1e-9
             self.prev_ns = ns           # a skipped sample: the next one predicts over the gap

@@ -18,7 +18,7 @@ from scipy.stats import chi2
 
 from estimation_data import SENSORS, draw_biases, measure, monte_carlo, plant_trajectory, run_filters
 from flight.attitude_ekf import AttitudeEKF, load_attitude_ekf, markov_factor
-from flight.velocity_kf import VelocityKF, VelocityKFConfig, load_velocity_kf
+from flight.velocity_kf import RateCorrector, VelocityKF, VelocityKFConfig, load_velocity_kf
 from sim_bridge.config import CONFIG_DIR, ConfigError, Fields
 from sim_bridge.rotations import skew
 
@@ -327,3 +327,23 @@ def test_without_the_bias_state_the_papers_filter_is_inconsistent():
     assert out[False][0] > 20 * nees_bounds(1, 6, 0.95)[1]
     assert out[True][0] < nees_bounds(1, 6, 0.95)[1]
     assert out[False][1] > 2.5 * out[True][1]
+
+
+def test_rate_corrector_subtracts_the_ekf_bias_of_the_previous_tick():
+    """ω_b(k) = ω_m(k) - b̂(k-1) with b̂(k-1) recovered from the EKF's ω̂(k-1) (exact to
+    rounding: 1e-18 rad/s); an invalid gyro sample or EKF rate keeps the last estimate."""
+    rng = np.random.default_rng(7)
+    gyro = rng.normal(0.0, 1e-3, (6, 3))
+    bias = np.cumsum(rng.normal(0.0, 1e-7, (6, 3)), axis=0)     # the EKF's b̂ at each tick
+    ekf_rate = gyro - bias
+    rc = RateCorrector()
+    assert np.array_equal(rc.correct(gyro[0]), gyro[0])          # no bias estimate yet: zero
+    for k in range(1, 6):
+        rc.file_ekf_rate(ekf_rate[k - 1])
+        if k == 3:
+            assert rc.correct(None) is None                      # invalid gyro sample
+            continue
+        expected = gyro[k] - (bias[k - 1] if k != 4 else bias[2])  # k = 4: b̂(2) kept
+        assert np.allclose(rc.correct(gyro[k]), expected, rtol=0, atol=1e-18)
+    rc.file_ekf_rate(None)                                       # a rejected EKF rate
+    assert np.allclose(rc.bias, bias[4], rtol=0, atol=1e-18)
