@@ -73,32 +73,30 @@ class ContactModel:
     def __init__(self, shapes: dict[str, Shape], obstacles: tuple[Obstacle, ...]):
         self.bodies = [_compile(name, shape) for name, shape in shapes.items()]
         self.obstacles = obstacles
-        # The broad phase runs every integration substep: its data stacked once, so one
-        # check of every body against every obstacle is a few array operations.
+        # The broad phase runs every integration substep: the bodies' bounding spheres are
+        # stacked once, so each obstacle is checked against every body in a few array steps.
         self._centers = np.array([b.bound_center for b in self.bodies]).reshape(-1, 3)
         self._radii = np.array([b.bound_radius for b in self.bodies])
-        self._planes = [k for k, ob in enumerate(obstacles) if ob.type == "plane"]
-        self._spheres = [k for k, ob in enumerate(obstacles) if ob.type != "plane"]
-        planes = [obstacles[k] for k in self._planes]
-        spheres = [obstacles[k] for k in self._spheres]
-        self._plane_normals = np.array([ob.normal for ob in planes]).reshape(-1, 3)
-        self._plane_offsets = np.array([float(np.dot(ob.point, ob.normal)) for ob in planes])
-        self._sphere_centers = np.array([ob.center for ob in spheres]).reshape(-1, 3)
-        self._sphere_radii = np.array([ob.radius for ob in spheres])
 
     def candidates(self, poses: dict[str, tuple[np.ndarray, np.ndarray]], margin: float
                    ) -> list[tuple[_Body, Obstacle]]:
         """Body-obstacle pairs whose bounding spheres are within ``margin`` [m] (broad phase),
         body by body in shape order, each body's obstacles in scenario order."""
+        if not self.obstacles:
+            return []
         R = np.array([poses[b.name][0] for b in self.bodies])
         p = np.array([poses[b.name][1] for b in self.bodies])
-        c = np.einsum("bij,bj->bi", R, self._centers) + p          # bounding centres, world
-        gap = np.empty((len(self.bodies), len(self.obstacles)))
-        gap[:, self._planes] = c @ self._plane_normals.T - self._plane_offsets
-        gap[:, self._spheres] = np.linalg.norm(
-            c[:, None, :] - self._sphere_centers[None, :, :], axis=2) - self._sphere_radii
-        gap -= self._radii[:, None]
-        return [(self.bodies[i], self.obstacles[k]) for i, k in np.argwhere(gap < margin)]
+        c = (R @ self._centers[:, :, None])[:, :, 0] + p          # bounding centres, world
+        hits = []
+        for k, ob in enumerate(self.obstacles):
+            if ob.type == "plane":
+                gap = (c - ob.point) @ ob.normal - self._radii
+            else:
+                d = c - ob.center
+                gap = np.sqrt(np.einsum("ij,ij->i", d, d)) - ob.radius - self._radii
+            hits.extend((int(i), k) for i in np.flatnonzero(gap < margin))
+        hits.sort()
+        return [(self.bodies[i], self.obstacles[k]) for i, k in hits]
 
     @staticmethod
     def contacts(pairs: list[tuple[_Body, Obstacle]],
