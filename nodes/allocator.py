@@ -111,13 +111,9 @@ class AllocatorNode(Node):
 
     def _on_clock(self, ns: int) -> None:
         """Watchdog: inputs stale at this clock tick: answer it with zero commands."""
-        if not self.watchdog.check(ns) or ns <= self.answered_ns or ns <= self.sync.last_fired:
-            if self.watchdog.stale:
-                self.health.tick(ns)
+        if not self.watchdog.stale_tick(ns, self.answered_ns):
             return
-        self.health.begin(ns)
         self.answered_ns = ns
-        self.health.count("stale_answers")
         self._publish_zero(ns)
         self.health.tick(ns)
 

@@ -167,14 +167,10 @@ class ControllerNode(Node):
     def _on_clock(self, ns: int) -> None:
         """Watchdog: inputs stale at this clock tick: SAFE, and answer the tick (zero
         commands: no fresh rate to damp with) so that the lockstep goes on."""
-        if not self.watchdog.check(ns) or ns <= self.answered_ns or ns <= self.sync.last_fired:
-            if self.watchdog.stale:
-                self.health.tick(ns)
+        if not self.watchdog.stale_tick(ns, self.answered_ns):
             return
-        self.health.begin(ns)
         self.answered_ns = ns
         self.healthy = False
-        self.health.count("stale_answers")
         self._answer_without_state(ns, "inputs stale")
         self.health.tick(ns)
 

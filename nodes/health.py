@@ -308,6 +308,17 @@ class Watchdog:
             return False
         return True
 
+    def stale_tick(self, ns: int, answered_ns: int) -> bool:
+        """At clock tick ``ns``: True when the node must answer it itself (inputs stale,
+        the tick neither answered nor fired; health begun, ``stale_answers`` counted)."""
+        if not self.check(ns) or ns <= answered_ns or ns <= self.sync.last_fired:
+            if self.stale:
+                self.health.tick(ns)
+            return False
+        self.health.begin(ns)
+        self.health.count("stale_answers")
+        return True
+
     def check(self, now_ns: int) -> bool:
         if self.last_ns < 0 or now_ns - self.last_ns < self.stale_ticks * self.tick_ns:
             return self.stale

@@ -30,6 +30,10 @@ What it does, as ``ros2 bag record`` does (the bag format is ``tools.bag``'s):
   Ctrl-C / SIGTERM finalize the bag (summary, indexes, ``metadata.yaml``) in
   :meth:`RecorderNode.destroy_node`. ``freeflyer bag recover`` repairs a
   killed bag.
+* Health on ``/diagnostics`` (``nodes.health``, as every node): at the first
+  message of each simulated second, messages taken and written (in closed
+  chunks), bytes, chunks, topics recorded; WARN while a discovered topic could not be recorded (the
+  reason in the message).
 
 Parameters (``recorder.*``): ``bag`` (``.mcap`` file or rosbag2 directory;
 default ``bags/freeflyer_<date>-<time>``), ``include`` / ``exclude`` (lists of
@@ -57,6 +61,7 @@ from rclpy.type_support import check_is_valid_msg_type
 from rclpy.waitable import NumberOfEntities, Waitable
 
 from msgs_py import topics as T
+from nodes.health import WARN, Health
 from nodes.runtime import main as run_main
 from sim_bridge.config import ConfigError
 from tools import bag
@@ -299,6 +304,13 @@ class RecorderNode(Node):
             raise ConfigError(f"recorder.bag: {exc}") from None
         self.stream = RawStream(self, self.writer, self._housekeeping)
         self.add_waitable(self.stream)
+        self.health = Health(self)
+        self.health.add_source(lambda: {"messages_taken": self.stream.taken,
+                                        "messages_written": self.writer.message_count,
+                                        "topics": len(self.writer.topics),
+                                        "chunks": self.writer.chunk_count,
+                                        "bytes": self.writer.bytes_written})
+        self._skipped: dict[str, str] = {}    # topic -> why it is not recorded
         self.known: set[str] = set()          # topics decided on (recorded or skipped)
         self._next_discovery = 0.0
         self.finished = False
@@ -337,9 +349,18 @@ class RecorderNode(Node):
                     f"{qos.durability.name.lower()}")
 
     def _housekeeping(self, now: float) -> None:
-        """Between drains of the lean loop: the graph poll when it is due."""
+        """Between drains of the lean loop: the graph poll when it is due, the health report
+        at the simulation time reached."""
         if now >= self._next_discovery:
             self._discover()
+        if self.stream.sim_ns:
+            self.health.tick(self.stream.sim_ns)
+
+    def _skip(self, topic: str, why: str) -> None:
+        self.get_logger().warning(f"not recording {topic}: {why}")
+        self._skipped[topic] = why
+        self.health.set("skipped", WARN, "not recorded: " + "; ".join(
+            f"{t} ({w})" for t, w in sorted(self._skipped.items())))
 
     def _discover(self) -> None:
         """Subscribe to every new topic that has a publisher (graph poll)."""
@@ -356,7 +377,7 @@ class RecorderNode(Node):
                 continue                      # subscribers only, so far
             self.known.add(topic)
             if len(types) != 1:
-                self.get_logger().warning(f"not recording {topic}: several types {types}")
+                self._skip(topic, f"several types {types}")
                 continue
             try:
                 msg_class = bag.message_class(types[0])
@@ -369,7 +390,7 @@ class RecorderNode(Node):
                         next((h for h in hashes if h.startswith("RIHS")), None))
                 self.stream.add(topic, msg_class, qos, channel)
             except bag.BagError as exc:
-                self.get_logger().warning(f"not recording {topic}: {exc}")
+                self._skip(topic, str(exc))
                 continue
             if warning:
                 self.get_logger().warning(f"{topic}: {warning}")

@@ -144,6 +144,23 @@ def test_every_plant_topic_is_recorded_with_sensible_counts_and_values(run):
         last[T.TRUTH_CONTACT.name].header.frame_id.startswith("link_")
 
 
+def test_the_recorder_reports_its_health_on_diagnostics_and_records_it(run):
+    """One report per simulated second at least (the run lasts 6 s), counters that grow."""
+    reports = [m.msg.status[0] for m in bag.iter_messages(run["full"], [T.DIAGNOSTICS.name])
+               if m.msg.status and m.msg.status[0].name == "recorder"]
+    assert len(reports) >= 5
+    # (reports at one simulation time share a log time: their order in the bag is arbitrary)
+    values = sorted(({kv.key: kv.value for kv in st.values} for st in reports),
+                    key=lambda v: int(v["messages_taken"]))
+    taken = [int(v["messages_taken"]) for v in values]
+    written = [int(v["messages_written"]) for v in values]          # in closed chunks
+    assert taken[-1] > taken[0] > 0
+    assert written == sorted(written) and written[-1] > 0
+    assert all(w <= t for w, t in zip(written, taken))
+    assert all(st.level == b"\x00" and st.message == "ok" for st in reports)
+    assert all(int(v["topics"]) >= len(PLANT_TOPICS) for v in values)
+
+
 def test_qos_and_type_hashes_come_from_the_publishers(run):
     topics = {t.name: t for t in bag.read_info(run["full"]).topics}
     assert topics[T.CLOCK.name].offered_qos[0]["reliability"] == "best_effort"

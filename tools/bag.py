@@ -683,6 +683,15 @@ class BagWriter:
             "ros_distro": ROS_DISTRO,
         }
 
+    @property
+    def chunk_count(self) -> int:
+        """Chunks written so far (the open one not counted)."""
+        return len(self._chunk_indexes)
+
+    @property
+    def bytes_written(self) -> int:
+        return self._pos
+
     def close(self) -> WriteSummary:
         """Finalize: last chunk, rosbag2 metadata, summary with indexes, footer."""
         if self.closed:
