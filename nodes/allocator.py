@@ -52,7 +52,6 @@ class AllocatorNode(Node):
         self.allocator = Allocator(self.actuators, steering, self.dyn)
         self.tick = tick_ns(plant.control_rate)
         self.pwm_ticks = max(1, round(self.actuators.thrusters.pwm_period * plant.control_rate))
-        self.rejected = 0
         outputs = (T.ACTUATORS_THRUSTERS, T.ACTUATORS_VSCMG, T.ACTUATORS_JOINT_TORQUES,
                    T.ACTUATORS_BASE_WRENCH)
         self.out = TickOutputs(self, outputs)
@@ -91,7 +90,6 @@ class AllocatorNode(Node):
             bounded(rates, VS)
         except MessageError as exc:
             # Never leave the plant waiting: answer the tick with everything off.
-            self.rejected += 1
             health.reject(topic, exc)
             self._publish_zero(ns)
             health.tick(ns)

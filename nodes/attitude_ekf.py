@@ -25,7 +25,7 @@ from rclpy.node import Node
 
 from flight.attitude_ekf import ESTIMATORS_FILE, AttitudeEKF, AttitudeEKFConfig
 from msgs_py import topics as T
-from msgs_py.convert import (MessageError, quaternion_array, quaternion_msg, vector3_array,
+from msgs_py.convert import (quaternion_array, quaternion_msg, vector3_array,
                              vector_msg)
 from nodes.health import WARN, Health, Watchdog, bounded, finite, poll_clock, tick_sync_counters
 from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
@@ -46,7 +46,6 @@ class AttitudeEKFNode(Node):
         self.st_rate = sensors.star_tracker["rate"]
         self.tick = round(1e9 / sensors.rate)
         self.prev_ns: int | None = None
-        self.rejected = 0
         self.out = TickOutputs(self, (T.ESTIMATION_ATTITUDE, T.ESTIMATION_ANGULAR_VELOCITY))
         self.sync = TickSync(self._required, self._on_tick, self.out.repeat)
         subscribe_inputs(self, (T.SENSORS_IMU, T.SENSORS_STAR_TRACKER), self.sync)
@@ -71,14 +70,9 @@ class AttitudeEKFNode(Node):
         health = self.health
         health.begin(ns)
         self.watchdog.completed(ns)
-        omega_m = None
-        try:
-            omega_m = bounded(vector3_array(msgs[T.SENSORS_IMU.name].angular_velocity,
-                                            T.SENSORS_IMU.name), T.SENSORS_IMU.name,
-                              self.max_rate)
-        except MessageError as exc:
-            self.rejected += 1
-            health.reject(T.SENSORS_IMU.name, exc)
+        omega_m = health.read(T.SENSORS_IMU.name, lambda: bounded(
+            vector3_array(msgs[T.SENSORS_IMU.name].angular_velocity, T.SENSORS_IMU.name),
+            T.SENSORS_IMU.name, self.max_rate))
         if omega_m is not None:
             dt = 0.0 if self.prev_ns is None else (ns - self.prev_ns) * 1e-9
             self.prev_ns = ns           # a skipped sample: the next one propagates over the gap
@@ -86,12 +80,11 @@ class AttitudeEKFNode(Node):
             self._last_omega_m = omega_m
         self._count_invalid_imu(ns, omega_m is None)
         st = msgs.get(T.SENSORS_STAR_TRACKER.name)
-        if st is not None:
-            try:
-                self.ekf.update(quaternion_array(st.quaternion, T.SENSORS_STAR_TRACKER.name))
-            except MessageError as exc:
-                self.rejected += 1
-                health.reject(T.SENSORS_STAR_TRACKER.name, exc)
+        q_meas = None if st is None else health.read(
+            T.SENSORS_STAR_TRACKER.name,
+            lambda: quaternion_array(st.quaternion, T.SENSORS_STAR_TRACKER.name))
+        if q_meas is not None:
+            self.ekf.update(q_meas)
         ready = self.ekf.ready
         omega = self.ekf.omega if ready else getattr(self, "_last_omega_m", None)
         if omega is None or not finite(omega):

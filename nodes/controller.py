@@ -65,7 +65,6 @@ class ControllerNode(Node):
         self.controller = Controller(cfg, dyn, scenario.controller)
         self.tick = tick_ns(PlantConfig.from_fields(config_section(self, "plant")).control_rate)
         self.last_good: ControllerInputs | None = None
-        self.rejected = 0
         self.healthy = False        # the last tick's inputs: all valid, fresh, no sensor fault
         self.answered_ns = -1       # last tick the watchdog answered (inputs stale)
         self.safe_reason = ""
@@ -153,7 +152,6 @@ class ControllerNode(Node):
         health = self.health
         u, bad, fault = self._inputs(ns, msgs)
         for topic, exc in bad.items():
-            self.rejected += 1
             health.reject(topic, exc)
         self.healthy = not bad and fault is None
         why = (f"invalid input {', '.join(sorted(bad))}" if bad

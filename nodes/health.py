@@ -40,7 +40,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
-from typing import Callable
+from typing import Callable, TypeVar
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -53,6 +53,7 @@ from msgs_py.convert import MessageError, stamp, stamp_ns
 from sim_bridge.config import section_from_parameters
 from sim_bridge.schema import Fault, ScenarioConfig
 
+T_ = TypeVar("T_")
 OK, WARN, ERROR = 0, 1, 2
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR"}
 NS_PER_S = 1_000_000_000
@@ -177,6 +178,15 @@ class Health:
         if log and first:     # one log line per input and report period
             self.node.get_logger().warning(f"rejected {topic} ({why}): {exc}")
         return why
+
+    def read(self, topic: str, read: Callable[[], T_]) -> T_ | None:
+        """``read()``, or None with the :class:`MessageError` it raised counted as a rejection
+        of ``topic`` (:meth:`reject`)."""
+        try:
+            return read()
+        except MessageError as exc:
+            self.reject(topic, exc)
+            return None
 
     def set(self, key: str, level: int, text: str) -> None:
         """A condition that holds until :meth:`clear` (its level counts in the report's)."""

@@ -44,7 +44,7 @@ from flight.fdir import EncoderCheck
 from flight.isolation import ContactTracker, Isolator
 from flight.observer import Detection, MomentumObserver, ObserverConfig, ObserverInputs
 from msgs_py import topics as T
-from msgs_py.convert import (MessageError, joint_state_arrays, joint_state_msg, point_msg,
+from msgs_py.convert import (joint_state_arrays, joint_state_msg, point_msg,
                              quaternion_array, stamp, stamp_ns, vector3_array, vector_msg,
                              wrench_msg)
 from nodes.health import (SENSOR_FAULT_KEY, WARN, Health, Watchdog, bounded, finite,
@@ -71,7 +71,6 @@ class ObserverNode(Node):
         self.dyn = FlightDynamics(robot, self.vscmg)
         self.observer = MomentumObserver(self.dyn, self.cfg)
         self.tracker = ContactTracker(Isolator(robot, self.cfg.isolation))
-        self.rejected = 0
         self.encoders = EncoderCheck(self.cfg.sensor_faults, len(JOINT_NAMES))
         self.suspended = False          # a sensor fault holds every residual at zero
         self.m_masked = False           # the VSCMG sample is invalid: m_ext_c not detected
@@ -103,15 +102,6 @@ class ObserverNode(Node):
     def _on_previous(self, msg) -> None:
         self.sync.add(PREVIOUS.name, stamp(stamp_ns(msg.header.stamp) + self.tick), msg)
 
-    def _read(self, topic: str, read):
-        """``read()``, or None with the rejection counted (by input and reason)."""
-        try:
-            return read()
-        except MessageError as exc:
-            self.rejected += 1
-            self.health.reject(topic, exc)
-            return None
-
     def _inputs(self, ns: int, m: dict) -> tuple[ObserverInputs | None, dict[str, str], bool]:
         """The tick's inputs; the sensor faults found (key -> text), which suspend every
         residual; and whether m_ext_c is masked (VSCMG sample invalid: the last valid one is
@@ -119,15 +109,15 @@ class ObserverNode(Node):
         k, faults, masked = self.vscmg.count, {}, False
         JS, VS, TW, ATT = (T.SENSORS_JOINT_STATES.name, T.SENSORS_VSCMG.name,
                            T.ESTIMATION_BASE_TWIST.name, T.ESTIMATION_ATTITUDE.name)
-        js = self._read(JS, lambda: [bounded(a, JS) for a in joint_state_arrays(
+        js = self.health.read(JS, lambda: [bounded(a, JS) for a in joint_state_arrays(
             m[JS], JOINT_NAMES, ("position", "velocity", "effort"), JS)])
         if js is None:
             faults["joint_states"] = "joint sensors invalid"
             self.encoders.reset()
-        vs = self._read(VS, lambda: joint_state_arrays(m[VS], self.vscmg.encoder_names,
+        vs = self.health.read(VS, lambda: joint_state_arrays(m[VS], self.vscmg.encoder_names,
                                                        ("position", "velocity"), VS))
         if vs is not None:
-            vs = self._read(VS, lambda: (bounded(vs[0][:k], VS), bounded(vs[1], VS)))
+            vs = self.health.read(VS, lambda: (bounded(vs[0][:k], VS), bounded(vs[1], VS)))
         if vs is not None:
             self._last_vscmg = vs
         elif self._last_vscmg is not None:
@@ -135,13 +125,13 @@ class ObserverNode(Node):
         else:
             faults["vscmg"] = "VSCMG tachometers invalid"
         twist_msg = m[TW]
-        twist = self._read(TW, lambda: (bounded(vector3_array(twist_msg.twist.twist.linear, TW), TW),
+        twist = self.health.read(TW, lambda: (bounded(vector3_array(twist_msg.twist.twist.linear, TW), TW),
                                         bounded(vector3_array(twist_msg.twist.twist.angular, TW), TW)))
         if twist is None:
             faults["base_twist"] = "base rate estimate invalid"
         elif twist_marked_invalid(twist_msg)[1]:
             faults["gyro"] = "gyro invalid (rate held by the estimators)"
-        R_tb = self._read(ATT, lambda: quat_to_matrix(quaternion_array(m[ATT].quaternion, ATT)))
+        R_tb = self.health.read(ATT, lambda: quat_to_matrix(quaternion_array(m[ATT].quaternion, ATT)))
         if R_tb is not None:
             self._last_R_tb = R_tb
         else:
@@ -151,7 +141,7 @@ class ObserverNode(Node):
         wrench = m.get(PREVIOUS.name)
         f_b = np.zeros(3)
         if wrench is not None:
-            f_b = self._read(PREVIOUS.name, lambda: bounded(
+            f_b = self.health.read(PREVIOUS.name, lambda: bounded(
                 vector3_array(wrench.wrench.force, PREVIOUS.name), PREVIOUS.name))
             if f_b is None:
                 faults["base_wrench"] = "commanded base force invalid"

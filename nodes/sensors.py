@@ -54,7 +54,6 @@ class SensorsNode(Node):
         dt = 1.0 / plant.control_rate
         self.gyro_var = (cfg.gyro["sigma_noise"] ** 2) / dt        # per-sample variances
         self.accel_var = (cfg.accelerometer["sigma_noise"] ** 2) / dt
-        self.rejected = 0
 
         self.out = TickOutputs(self, (T.SENSORS_IMU, T.SENSORS_STAR_TRACKER, T.SENSORS_CAMERA,
                                       T.SENSORS_JOINT_STATES, T.SENSORS_VSCMG))
@@ -84,7 +83,6 @@ class SensorsNode(Node):
             truth = self._truth(msgs)
         except MessageError as exc:
             # No truth, no measurement: every sensor reports invalid (NaN) for this tick.
-            self.rejected += 1
             self.health.reject(topic_of(exc, "truth"), exc)
             self._publish(ns, self._invalid(ns))
             self.health.tick(ns)

@@ -54,7 +54,6 @@ class VelocityKFNode(Node):
         self.tick = round(1e9 / sensors.rate)
         self.gyro_var = sensors.gyro["sigma_noise"] ** 2 * sensors.rate   # per-sample variance
         self.prev_ns: int | None = None
-        self.rejected = 0
         self.out = TickOutputs(self, (T.ESTIMATION_BASE_TWIST, T.ESTIMATION_TARGET_POSITION))
         self.sync = TickSync(self._required, self._on_tick, self.out.repeat)
         subscribe_inputs(self, INPUTS, self.sync)
@@ -92,7 +91,6 @@ class VelocityKFNode(Node):
                 out.append(None)
                 first = first or exc
         if first is not None:
-            self.rejected += 1
             self.health.reject(topic, first)
         return out
 
@@ -118,12 +116,10 @@ class VelocityKFNode(Node):
             self.omega = omega
         self._count_invalid(accel is not None and gyro_ok)
         cam = msgs.get(T.SENSORS_CAMERA.name)
-        if cam is not None:
-            try:
-                self.kf.update(vector3_array(cam.point, T.SENSORS_CAMERA.name))
-            except MessageError as exc:
-                self.rejected += 1
-                health.reject(T.SENSORS_CAMERA.name, exc)
+        p_meas = None if cam is None else health.read(
+            T.SENSORS_CAMERA.name, lambda: vector3_array(cam.point, T.SENSORS_CAMERA.name))
+        if p_meas is not None:
+            self.kf.update(p_meas)
         if self.kf.ready and finite(self.kf.v_b, self.kf.p_bt, self.kf.P[3:6, 3:6]):
             self.out.publish(ns, T.ESTIMATION_BASE_TWIST, self._twist(
                 ns, self.kf.v_b, self.omega, accel_ok=accel is not None, gyro_ok=gyro_ok))

@@ -19,7 +19,7 @@ from flight.reaction import Mode
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.plant import PlantSim
 from sim_bridge.rotations import quat_to_matrix, quat_to_rotvec, attitude_error
-from sim_bridge.schema import (ControllerScenario, Manoeuvre, ScriptedForce, load_actuators,
+from sim_bridge.schema import (ControllerScenario, Manoeuvre, load_actuators,
                                load_plant, load_robot, load_scenario)
 
 ROBOT, ACT, PLANT = load_robot(), load_actuators(), load_plant()

@@ -225,7 +225,7 @@ def test_actuator_faults_are_in_the_bag_and_the_pose_is_held(actuators_run):
     assert max(abs(gcmd[ns].velocity[1]) for ns in gcmd if ns >= 1.85e9) > 0.05
     plant = [(ns * 1e-9, s.message) for ns, s in r.diagnostics("plant") if level_of(s) == WARN]
     for name, t in (("thruster_3_off", 0.5), ("thruster_1_on", 1.0), ("gimbal_2_locked", 1.8)):
-        assert any(abs(ns - t) < 1e-9 and f"injected: " in m and name in m for ns, m in plant), name
+        assert any(abs(ns - t) < 1e-9 and "injected: " in m and name in m for ns, m in plant), name
     w, qd, com, att = _bounded(r)
     print(f"max |omega_b| {w:.2e} rad/s, max |qd| {qd:.3f} rad/s, CoM drift {com:.4f} m, "
           f"attitude error {att:.4f} rad")

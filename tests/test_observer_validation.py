@@ -8,7 +8,6 @@ observer's outputs and to the plant's truth (for the comparison only).
 from __future__ import annotations
 
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
