@@ -14,9 +14,11 @@
 """
 from __future__ import annotations
 
+import faulthandler
 import gc
 import inspect
 import os
+import signal
 import time
 import weakref
 from contextlib import contextmanager
@@ -36,6 +38,8 @@ from msgs_py.convert import stamp_ns
 from sim_bridge.config import CONFIG_DIR, ConfigError, Fields, load_section, section_from_parameters
 
 DISCOVERY_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+#: Makes a node print the stacks of all its threads (:func:`main`; the launcher's last resort).
+STACK_DUMP_SIGNAL = signal.SIGUSR1
 #: [s wall] QoS events and the sim-time clock are polled at least this often (LeanExecutor).
 POLL_PERIOD = 0.1
 
@@ -68,6 +72,9 @@ def main(node_factory: Callable[[], Node], args: list[str] | None = None) -> int
     """Run one node until it finishes, Ctrl-C or an external shutdown; returns the exit code."""
     ensure_localhost_discovery()
     rclpy.init(args=args)
+    # SIGUSR1 prints every thread's stack (from C, without the GIL): the launcher sends it
+    # to a node that ignored SIGINT and SIGTERM (stuck in rcl or DDS) before killing it.
+    faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True)
     node = None
     try:
         node = node_factory()

@@ -7,9 +7,12 @@ reaches the scenario's end time (it exits 0), on Ctrl-C / SIGTERM, or when a
 node dies; then every node is stopped (SIGINT, then SIGTERM, then SIGKILL
 after grace periods) and a summary is printed. With a bag path the recorder
 (``freeflyer-recorder``) is started first and records every topic; it is
-stopped last with the others, with SIGINT, so the bag is finalized. Exit code 0 only if the plant
-finished the scenario and every node stopped cleanly; 1 if a node died or
-failed to stop; 130 if interrupted.
+stopped last with the others, with SIGINT, so the bag is finalized. Exit code 0 if the plant
+finished the scenario, no node died before it and the recorder closed its bag; 1 if a node
+died, or the recorder (or, after an interrupt, any node) did not stop cleanly; 130 if
+interrupted. A flight-software node that had to be killed after a completed scenario
+(it ignored SIGINT and SIGTERM: a hang in its shutdown; it prints its threads' stacks on
+``nodes.runtime.STACK_DUMP_SIGNAL`` first) is reported as a WARNING: its outputs are all in the bag, like ``ros2 launch``.
 """
 from __future__ import annotations
 
@@ -22,13 +25,14 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from nodes.runtime import ensure_localhost_discovery
+from nodes.runtime import STACK_DUMP_SIGNAL, ensure_localhost_discovery
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import (check_fault_targets, load_actuators, load_plant, load_robot,
                                load_scenario, load_sensors)
 from tools.graph import GRAPH, RECORDER, TIMEKEEPER, NodeSpec
 
 STOP_GRACE = 5.0   # [s] per escalation step (SIGINT -> SIGTERM -> SIGKILL)
+STACK_DUMP_WAIT = 0.5   # [s] for a hung node's stacks to reach its log before the SIGKILL
 #: Watchdog threshold of every node in realtime mode (nodes/health.py): the plant does not
 #: wait there, and a graph that lags behind the wall clock (start-up, a loaded host: seen
 #: 0.25 s) is late, not dead; 200 ticks (1 s simulated at 200 Hz) still tells a dead node
@@ -113,23 +117,32 @@ def start(spec: NodeSpec, opts: LaunchOptions, env: dict, out) -> Running:
 
 
 def stop_all(running: list[Running]) -> None:
-    """SIGINT every live node, then escalate to SIGTERM and SIGKILL after grace periods."""
+    """SIGINT every live node, then escalate to SIGTERM and SIGKILL after grace periods
+    (before SIGKILL, a node still alive is asked to print its stacks)."""
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
         live = [r for r in running if r.proc.poll() is None]
         if not live:
             break
+        if sig == signal.SIGKILL:
+            for r in live:
+                _signal(r, STACK_DUMP_SIGNAL)
+            time.sleep(STACK_DUMP_WAIT)
         for r in live:
             r.stopped_by_us = True
-            try:
-                os.killpg(r.proc.pid, sig)
-            except ProcessLookupError:
-                pass
+            _signal(r, sig)
         deadline = time.monotonic() + STOP_GRACE
         while time.monotonic() < deadline and any(r.proc.poll() is None for r in live):
             time.sleep(0.05)
     for r in running:
         r.returncode = r.proc.wait()
         r.reader.join(timeout=2.0)
+
+
+def _signal(r: Running, sig: int) -> None:
+    try:
+        os.killpg(r.proc.pid, sig)
+    except ProcessLookupError:
+        pass
 
 
 def launch(opts: LaunchOptions, out=sys.stdout) -> int:
@@ -181,6 +194,9 @@ def _summary(running: list[Running], died: list[Running], interrupted: list, wal
     out.write(f"[launch] run ended after {wall:.1f} s wall"
               f"{' (interrupted)' if interrupted else ''}\n")
     failed = False
+    completed = not died and not interrupted and any(
+        _keeps_time(r) and r.returncode == 0 for r in running)
+    stragglers = []
     for r in running:
         if r in died:
             status, failed = f"DIED with exit code {r.returncode} before the scenario ended", True
@@ -188,9 +204,15 @@ def _summary(running: list[Running], died: list[Running], interrupted: list, wal
             status = "ok"
         elif r.stopped_by_us and r.returncode in CLEAN_STOP_CODES:
             status = f"stopped ({r.returncode})"
+        elif completed and r.spec is not RECORDER and r.returncode == -signal.SIGKILL:
+            status = "killed: did not stop on SIGINT and SIGTERM (WARNING)"
+            stragglers.append(r.spec.name)
         else:
             status, failed = f"exit code {r.returncode} when stopped", True
         out.write(f"[launch]   {r.spec.name:<14} {status}\n")
+    if stragglers:
+        out.write(f"[launch] WARNING: {', '.join(stragglers)} hung while stopping after the "
+                  "scenario's end (their stacks above, printed before the kill); the run is complete\n")
     if died:
         out.write(f"[launch] FAILED: {', '.join(r.spec.name for r in died)} died\n")
     if failed:

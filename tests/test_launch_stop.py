@@ -1,0 +1,107 @@
+"""The launcher's stop escalation against a real process that ignores SIGINT and SIGTERM.
+
+A hung node (stuck in its shutdown) is asked for its stacks, then killed; after a completed
+scenario that is a WARNING for a flight-software node and a failure for the recorder (its bag
+would not be finalized). Grace periods shortened for the test (0.3 s per step).
+"""
+from __future__ import annotations
+
+import io
+import subprocess
+import sys
+import threading
+
+import pytest
+
+from nodes.runtime import STACK_DUMP_SIGNAL
+from tools import launch
+from tools.graph import GRAPH, RECORDER
+
+HUNG = f"""
+import faulthandler, signal, sys, time
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+signal.signal(signal.SIGTERM, signal.SIG_IGN)
+faulthandler.register({int(STACK_DUMP_SIGNAL)}, all_threads=True)
+print("ready", flush=True)
+def stuck_in_shutdown():
+    time.sleep(60)
+stuck_in_shutdown()
+"""
+
+
+def _running(spec, code: str, out, ready: bool = True) -> launch.Running:
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True,
+                            bufsize=1)
+    if ready:                                     # its signal handlers are in place
+        assert proc.stdout.readline() == "ready\n"
+    reader = threading.Thread(target=launch._pump, args=(spec.name, proc.stdout, out),
+                              daemon=True)
+    reader.start()
+    return launch.Running(spec, proc, reader)
+
+
+@pytest.fixture
+def quick(monkeypatch):
+    monkeypatch.setattr(launch, "STOP_GRACE", 0.3)
+    monkeypatch.setattr(launch, "STACK_DUMP_WAIT", 0.3)
+
+
+def _plant_done(out) -> launch.Running:
+    r = _running(GRAPH[0], "pass", out, ready=False)   # the timekeeper, exited 0 at the end
+    r.proc.wait()
+    return r
+
+
+@pytest.mark.parametrize("spec, expected_code", [(GRAPH[2], 0), (RECORDER, 1)])
+def test_a_node_hung_at_stop_prints_its_stacks_and_is_killed(quick, spec, expected_code):
+    out = io.StringIO()
+    plant, hung = _plant_done(out), _running(spec, HUNG, out)
+    launch.stop_all([plant, hung])
+    assert hung.returncode == -9
+    log = out.getvalue()
+    assert f"[{spec.name}] " in log and "in stuck_in_shutdown" in log     # its stack dump
+    summary = io.StringIO()
+    assert launch._summary([plant, hung], [], [], 1.0, summary) == expected_code
+    text = summary.getvalue()
+    if expected_code == 0:
+        assert "killed: did not stop on SIGINT and SIGTERM (WARNING)" in text
+        assert f"WARNING: {spec.name} hung while stopping" in text
+    else:
+        assert "exit code -9 when stopped" in text
+
+
+def test_a_hung_node_fails_the_run_when_the_scenario_did_not_complete(quick):
+    out = io.StringIO()
+    plant, hung = _plant_done(out), _running(GRAPH[2], HUNG, out)
+    launch.stop_all([plant, hung])
+    assert launch._summary([plant, hung], [], [2], 1.0, io.StringIO()) == 1   # interrupted
+
+
+def _catches(pid: int, sig: int) -> bool:
+    """Has process ``pid`` a handler for ``sig`` (SigCgt of /proc/<pid>/status)?"""
+    for line in open(f"/proc/{pid}/status"):
+        if line.startswith("SigCgt:"):
+            return bool(int(line.split()[1], 16) >> (sig - 1) & 1)
+    return False
+
+
+@pytest.mark.graph
+def test_every_node_prints_its_stacks_on_the_stack_dump_signal():
+    import signal
+    import time
+    from pathlib import Path
+
+    from graph_harness import finish, node_process
+    proc = node_process("sensors", Path(__file__).parent / "scenarios" / "lockstep_short.yaml")
+    deadline = time.monotonic() + 60.0
+    while not _catches(proc.pid, STACK_DUMP_SIGNAL) and time.monotonic() < deadline:
+        assert proc.poll() is None
+        time.sleep(0.05)
+    proc.send_signal(STACK_DUMP_SIGNAL)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    code, out = finish(proc, timeout=30.0)
+    # the dump (from wherever the node is: building itself or spinning), and it lives on
+    assert code == 0 and "most recent call first" in out and "nodes/runtime.py" in out, \
+        out[-2000:]
