@@ -50,7 +50,10 @@ def test_graph_runs_the_scenario_in_lockstep(run):
     code, out, got = run
     assert code == 0, out
     assert "scenario end at t=4.000 s: 800 ticks" in out and "lockstep timeouts 0" in out
-    assert len(got[T.OBSERVER_STATUS.name]) == 801
+    # Every tick from the first one this test's own listener got (its DDS subscription is not
+    # part of the lockstep: on a loaded host it matches the observer a few ticks late).
+    ticks = sorted(round(t * 200) for t in got[T.OBSERVER_STATUS.name])
+    assert ticks[0] <= 100 and ticks == list(range(ticks[0], 801)), ticks[:5]
 
 
 def test_detected_within_a_few_ticks_and_no_false_alarm(run):

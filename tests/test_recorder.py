@@ -64,7 +64,8 @@ def run(tmp_path_factory):
     # starts. The killed one discovers topics by polling the graph.
     rec_full = start_recorder(full, logs["full"], "-p", "recorder.catalog:=true")
     # The killed bag holds the plant's data topics only (not its 1 Hz /diagnostics report).
-    rec_killed = start_recorder(killed, logs["killed"], "-p", "recorder.chunk_period:=0.25",
+    rec_killed = start_recorder(killed, logs["killed"], "-r", "__node:=recorder_killed",
+                                "-p", "recorder.chunk_period:=0.25",
                                 "-p", "recorder.exclude:=['/rosout', '/parameter_events', "
                                 "'/diagnostics']")
     plant = None
@@ -145,9 +146,12 @@ def test_every_plant_topic_is_recorded_with_sensible_counts_and_values(run):
 
 
 def test_the_recorder_reports_its_health_on_diagnostics_and_records_it(run):
-    """One report per simulated second at least (the run lasts 6 s), counters that grow."""
-    reports = [m.msg.status[0] for m in bag.iter_messages(run["full"], [T.DIAGNOSTICS.name])
-               if m.msg.status and m.msg.status[0].name == "recorder"]
+    """One report per simulated second at least (the run lasts 6 s), counters that grow (the
+    killed recorder reports as ``recorder_killed``: its node is renamed)."""
+    statuses = [m.msg.status[0] for m in bag.iter_messages(run["full"], [T.DIAGNOSTICS.name])
+                if m.msg.status]
+    reports = [st for st in statuses if st.name == "recorder"]
+    assert any(st.name == "recorder_killed" for st in statuses)
     assert len(reports) >= 5
     # (reports at one simulation time share a log time: their order in the bag is arbitrary)
     values = sorted(({kv.key: kv.value for kv in st.values} for st in reports),
