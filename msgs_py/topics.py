@@ -11,12 +11,15 @@ QoS:
   10, volatile. Lockstep needs every message of a tick to arrive.
 * ``/control/mode``: reliable, transient local, depth 1 (a late subscriber
   gets the current mode).
-* ``/actuators/base_wrench``: reliable, transient local, depth 10. The observer
-  takes it one tick later (the command held over the step), off the tick-0
+* ``/actuators/base_wrench`` and ``/estimation/angular_velocity``: reliable,
+  transient local, depth 10. The observer takes the first one tick later (the
+  command held over the step), the velocity KF the second (the attitude EKF's
+  gyro bias as of the previous tick). Both are off the tick-0
   chain that the plant's start-up re-send protects: its first message, sent
   the moment the allocator answers tick 0, is lost to an observer whose
   subscription is not matched yet, and tick 1 would then wait for it until
-  the plant's lockstep time-outs (seen: two, then the controller's watchdog).
+  the plant's lockstep time-outs (seen: two or three, then the controller's
+  watchdog).
   Kept for late joiners, it always arrives; older copies are dropped by stamp.
 """
 from __future__ import annotations
@@ -184,8 +187,8 @@ CONTROL_MODE_REQUEST = _t(
     "request a mode: NOMINAL (start or resume the manoeuvre), HOLD, SAFE", public=False)
 ESTIMATION_ANGULAR_VELOCITY = _t(
     "/estimation/angular_velocity", Vector3Stamped, "attitude-ekf", TICK_RATE,
-    "bias-corrected omega_b in base (the velocity KF puts it into /estimation/base_twist)",
-    public=False)
+    "bias-corrected omega_b in base (the velocity KF takes the bias of the previous tick "
+    "from it)", public=False, qos=LATE_JOINER_QOS)
 ACTUATORS_BASE_WRENCH = _t(
     "/actuators/base_wrench", WrenchStamped, "allocator", TICK_RATE,
     "frame base: force = base force f_b allocated to the thrusters, torque = m_b asked of the "
