@@ -146,13 +146,19 @@ def test_every_plant_topic_is_recorded_with_sensible_counts_and_values(run):
 
 
 def test_the_recorder_reports_its_health_on_diagnostics_and_records_it(run):
-    """One report per simulated second at least (the run lasts 6 s), counters that grow (the
-    killed recorder reports as ``recorder_killed``: its node is renamed)."""
-    statuses = [m.msg.status[0] for m in bag.iter_messages(run["full"], [T.DIAGNOSTICS.name])
-                if m.msg.status]
+    """A report at the first simulation time the recorder sees and in every simulated second
+    after it (within 0.25 s: it reports between its 10 ms drains, and this VM stalls a thread
+    for up to 0.1 s, bench/wakeup.py), counters that grow
+    (the killed recorder reports as ``recorder_killed``: its node is renamed)."""
+    msgs = [m.msg for m in bag.iter_messages(run["full"], [T.DIAGNOSTICS.name]) if m.msg.status]
+    statuses = [msg.status[0] for msg in msgs]
     reports = [st for st in statuses if st.name == "recorder"]
     assert any(st.name == "recorder_killed" for st in statuses)
-    assert len(reports) >= 5
+    at = sorted(stamp_ns(msg.header.stamp) for msg in msgs if msg.status[0].name == "recorder")
+    ticks = [own for _, own in stamps_by_topic(run["full"])[T.TRUTH_BASE_ODOM.name]]
+    seconds = range(ticks[0] // 10**9 + 1, ticks[-1] // 10**9)   # whole seconds inside the run
+    assert at[0] <= ticks[0] + 250_000_000 and len(seconds) >= 2
+    assert all(any(s * 10**9 <= t < s * 10**9 + 250_000_000 for t in at) for s in seconds), at
     # (reports at one simulation time share a log time: their order in the bag is arbitrary)
     values = sorted(({kv.key: kv.value for kv in st.values} for st in reports),
                     key=lambda v: int(v["messages_taken"]))
