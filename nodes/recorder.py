@@ -62,7 +62,7 @@ from rclpy.waitable import NumberOfEntities, Waitable
 
 from msgs_py import topics as T
 from nodes.health import WARN, Health
-from nodes.runtime import main as run_main
+from nodes.runtime import main as run_main, stop_requested
 from sim_bridge.config import ConfigError
 from tools import bag
 
@@ -256,7 +256,7 @@ class RawStream(Waitable):
             housekeeping(now)
             if got:
                 last_data = now
-            if now >= end or now - last_data >= idle or not context.ok():
+            if now >= end or now - last_data >= idle or not context.ok() or stop_requested():
                 break
             if got < BATCH:
                 time.sleep(POLL)

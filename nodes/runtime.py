@@ -19,6 +19,7 @@ import gc
 import inspect
 import os
 import signal
+import threading
 import time
 import weakref
 from contextlib import contextmanager
@@ -31,6 +32,7 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.executors import Executor, ExternalShutdownException, TimeoutObject
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.task import Task
 
@@ -48,6 +50,7 @@ _WAKE_POLICY: "weakref.WeakKeyDictionary[Subscription, Callable[[], bool]]" = (
     weakref.WeakKeyDictionary())
 
 T = TypeVar("T")
+_STOP = threading.Event()      # SIGINT / SIGTERM received (init_process)
 
 
 def ensure_localhost_discovery(env: dict | None = None) -> None:
@@ -68,13 +71,32 @@ def ros_session(args: list[str] | None = None) -> Iterator[None]:
         rclpy.try_shutdown()
 
 
-def main(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
-    """Run one node until it finishes, Ctrl-C or an external shutdown; returns the exit code."""
+def init_process(args: list[str] | None = None) -> None:
+    """rclpy for a node process: loopback discovery, and SIGINT / SIGTERM handled here.
+
+    rclpy's own handlers shut the context down from their thread while the spin loop may be
+    inside an rcl call on that context's handles (seen: a recorder segfault on Ctrl-C). Ours
+    only set :func:`stop_requested`; the spin loops (:func:`spin_all`, the recorder's lean
+    loop) see it within ``POLL_PERIOD`` and return, and the node shuts down from the main
+    thread. SIGUSR1 prints every thread's stack (from C, without the GIL): the launcher
+    sends it to a node that ignored SIGINT and SIGTERM before killing it.
+    """
     ensure_localhost_discovery()
-    rclpy.init(args=args)
-    # SIGUSR1 prints every thread's stack (from C, without the GIL): the launcher sends it
-    # to a node that ignored SIGINT and SIGTERM (stuck in rcl or DDS) before killing it.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: _STOP.set())
     faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True)
+
+
+def stop_requested() -> bool:
+    """SIGINT or SIGTERM received (:func:`init_process`)."""
+    return _STOP.is_set()
+
+
+def main(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Run one node until it finishes, Ctrl-C, SIGTERM or an external shutdown; returns the
+    exit code."""
+    init_process(args)
     node = None
     try:
         node = node_factory()
@@ -82,8 +104,7 @@ def main(node_factory: Callable[[], Node], args: list[str] | None = None) -> int
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (_rclpy.RCLError, InvalidHandle):
-        # rclpy's signal handler shuts the context down from its own thread (Ctrl-C,
-        # SIGTERM): a callback's rcl call at that moment fails. A shutdown, not an error.
+        # The context shut down by another party (a composed host, a test): not an error.
         if rclpy.ok():
             raise
     except ConfigError as exc:
@@ -118,7 +139,7 @@ def spin_all(nodes: list[Node], executor=None) -> None:
     for node in nodes:
         executor.add_node(node)
     try:
-        while rclpy.ok(context=executor.context) and not any(
+        while rclpy.ok(context=executor.context) and not _STOP.is_set() and not any(
                 getattr(n, "finished", False) for n in nodes):
             executor.spin_once(timeout_sec=0.1)
     finally:

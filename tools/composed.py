@@ -19,7 +19,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 
-from nodes.runtime import ensure_localhost_discovery, spin_all
+from nodes.runtime import init_process, spin_all
 from sim_bridge.config import ConfigError
 from tools.graph import GRAPH
 from tools.launch import REALTIME_STALE_TICKS, LaunchOptions
@@ -46,8 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rate", type=float, default=1.0)
     a = parser.parse_args(argv)
     opts = LaunchOptions(scenario=Path(a.scenario), realtime=a.realtime, rate=a.rate)
-    ensure_localhost_discovery()
-    rclpy.init(args=["composed"] + ros_args(opts))
+    init_process(["composed"] + ros_args(opts))
     nodes = []
     try:
         for spec in GRAPH:
