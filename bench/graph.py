@@ -16,8 +16,8 @@ In one run, on the paper's collision-handling scenario (``collision_reaction``,
   wall clock) of its outputs with that header stamp; a hop is the difference
   to the stages it waits for, the latest of them (plant -> sensors ->
   attitude EKF and velocity KF side by side -> observer -> controller ->
-  allocator -> plant at the next stamp). The graph latency is plant -> allocator at one stamp, the tick
-  period plant -> plant;
+  allocator -> plant at the next stamp). The graph latency is plant ->
+  allocator at one stamp, the tick period plant -> plant;
 * **CPU share and peak memory per node process** over the same span (from
   ``/proc/<pid>/stat`` utime + stime, all threads, and ``VmHWM``), with the
   machine's load (``/proc/stat``, ``/proc/loadavg``): the other engineers'

@@ -17,8 +17,8 @@ Model (Eq. 75 with the accelerometer of Eq. 74, a_m = a_b + b_a + η_a)::
 ω_b is the bias-corrected rate (the filter takes it as known): the gyro
 sample minus the attitude EKF's gyro-bias estimate of the previous tick
 (:class:`RateCorrector`), so the two estimators run side by side, as in the
-design's graph; a_m the specific force measured in base. Both are averaged over the
-step from sample k-1 to k (trapezoid: ω̄, ā), held over dt; then Eq. 75 is
+design's graph; a_m the specific force measured in base. Both are averaged
+over the step from sample k-1 to k (trapezoid: ω̄, ā), held over dt; then Eq. 75 is
 linear with constant coefficients and its exact discretisation is, with
 R = exp(-[ω̄]^ dt), Γ1 = ∫_0^dt exp(-[ω̄]^ s) ds, Γ2 = ∫_0^dt s exp(-[ω̄]^ s) ds
 (closed forms in :func:`flight.attitude_ekf.rotation_integrals`)::

@@ -45,12 +45,12 @@ from flight.isolation import ContactTracker, Isolator
 from flight.observer import Detection, MomentumObserver, ObserverConfig, ObserverInputs
 from msgs_py import topics as T
 from msgs_py.convert import (joint_state_arrays, joint_state_msg, point_msg,
-                             quaternion_array, stamp, stamp_ns, vector3_array, vector_msg,
+                             quaternion_array, stamp, vector3_array, vector_msg,
                              wrench_msg)
 from nodes.health import (SENSOR_FAULT_KEY, WARN, Health, Watchdog, bounded, finite,
                           poll_clock, tick_sync_counters, twist_marked_invalid)
 from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
-                           subscribe_inputs, wake_only_when)
+                           subscribe_inputs)
 from sim_bridge.clock import tick_ns
 from sim_bridge.rotations import quat_to_matrix
 from sim_bridge.schema import JOINT_NAMES, ActuatorsConfig, PlantConfig, RobotConfig
@@ -83,9 +83,7 @@ class ObserverNode(Node):
         self.out = TickOutputs(self, outputs)
         self.sync = TickSync(self._required, self._on_tick, self.out.repeat)
         subscribe_inputs(self, INPUTS, self.sync)
-        wake_only_when(self.create_subscription(PREVIOUS.type, PREVIOUS.name, self._on_previous,
-                                                PREVIOUS.qos),
-                       lambda: self.sync.wakes(PREVIOUS.name))
+        subscribe_inputs(self, (PREVIOUS,), self.sync, delay_ns=self.tick)
         self.health = Health(self)
         self.health.add_source(tick_sync_counters(self.sync))
         self.watchdog = Watchdog(self, self.health, self.sync, self.tick)
@@ -99,9 +97,6 @@ class ObserverNode(Node):
         names = tuple(t.name for t in INPUTS)
         return names + (PREVIOUS.name,) if ns > 0 else names
 
-    def _on_previous(self, msg) -> None:
-        self.sync.add(PREVIOUS.name, stamp(stamp_ns(msg.header.stamp) + self.tick), msg)
-
     def _inputs(self, ns: int, m: dict) -> tuple[ObserverInputs | None, dict[str, str], bool]:
         """The tick's inputs; the sensor faults found (key -> text), which suspend every
         residual; and whether m_ext_c is masked (VSCMG sample invalid: the last valid one is
@@ -114,8 +109,8 @@ class ObserverNode(Node):
         if js is None:
             faults["joint_states"] = "joint sensors invalid"
             self.encoders.reset()
-        vs = self.health.read(VS, lambda: joint_state_arrays(m[VS], self.vscmg.encoder_names,
-                                                       ("position", "velocity"), VS))
+        vs = self.health.read(VS, lambda: joint_state_arrays(
+            m[VS], self.vscmg.encoder_names, ("position", "velocity"), VS))
         if vs is not None:
             vs = self.health.read(VS, lambda: (bounded(vs[0][:k], VS), bounded(vs[1], VS)))
         if vs is not None:
@@ -125,13 +120,15 @@ class ObserverNode(Node):
         else:
             faults["vscmg"] = "VSCMG tachometers invalid"
         twist_msg = m[TW]
-        twist = self.health.read(TW, lambda: (bounded(vector3_array(twist_msg.twist.twist.linear, TW), TW),
-                                        bounded(vector3_array(twist_msg.twist.twist.angular, TW), TW)))
+        velocity = twist_msg.twist.twist
+        twist = self.health.read(TW, lambda: (bounded(vector3_array(velocity.linear, TW), TW),
+                                              bounded(vector3_array(velocity.angular, TW), TW)))
         if twist is None:
             faults["base_twist"] = "base rate estimate invalid"
         elif twist_marked_invalid(twist_msg)[1]:
             faults["gyro"] = "gyro invalid (rate held by the estimators)"
-        R_tb = self.health.read(ATT, lambda: quat_to_matrix(quaternion_array(m[ATT].quaternion, ATT)))
+        R_tb = self.health.read(
+            ATT, lambda: quat_to_matrix(quaternion_array(m[ATT].quaternion, ATT)))
         if R_tb is not None:
             self._last_R_tb = R_tb
         else:

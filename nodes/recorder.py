@@ -32,8 +32,8 @@ What it does, as ``ros2 bag record`` does (the bag format is ``tools.bag``'s):
   killed bag.
 * Health on ``/diagnostics`` (``nodes.health``, as every node): at the first
   message of each simulated second, messages taken and written (in closed
-  chunks), bytes, chunks, topics recorded; WARN while a discovered topic could not be recorded (the
-  reason in the message).
+  chunks), bytes, chunks, topics recorded; WARN while a discovered topic could
+  not be recorded (the reason in the message).
 
 Parameters (``recorder.*``): ``bag`` (``.mcap`` file or rosbag2 directory;
 default ``bags/freeflyer_<date>-<time>``), ``include`` / ``exclude`` (lists of

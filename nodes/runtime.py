@@ -36,7 +36,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.task import Task
 
-from msgs_py.convert import stamp_ns
+from msgs_py.convert import stamp, stamp_ns
 from sim_bridge.config import CONFIG_DIR, ConfigError, Fields, load_section, section_from_parameters
 
 DISCOVERY_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
@@ -139,7 +139,7 @@ def spin_all(nodes: list[Node], executor=None) -> None:
     for node in nodes:
         executor.add_node(node)
     try:
-        while rclpy.ok(context=executor.context) and not _STOP.is_set() and not any(
+        while rclpy.ok(context=executor.context) and not stop_requested() and not any(
                 getattr(n, "finished", False) for n in nodes):
             executor.spin_once(timeout_sec=0.1)
     finally:
@@ -568,13 +568,19 @@ class TickOutputs:
                 self.pub[name].publish(msg)
 
 
-def subscribe_inputs(node: Node, topics, sync: TickSync) -> None:
+def subscribe_inputs(node: Node, topics, sync: TickSync, delay_ns: int = 0) -> None:
     """Feed each catalog topic's messages into ``sync`` under the topic's name; only the
-    input that completes the ticks wakes the spin loop (:meth:`TickSync.wakes`)."""
+    input that completes the ticks wakes the spin loop (:meth:`TickSync.wakes`).
+
+    ``delay_ns``: each message is filed under its stamp plus this (an input a node takes one
+    tick later, e.g. the command held over the step)."""
+    def add(msg, name: str) -> None:
+        key = msg.header.stamp if not delay_ns else stamp(stamp_ns(msg.header.stamp) + delay_ns)
+        sync.add(name, key, msg)
+
     for topic in topics:
-        sub = node.create_subscription(
-            topic.type, topic.name,
-            lambda msg, name=topic.name: sync.add(name, msg.header.stamp, msg), topic.qos)
+        sub = node.create_subscription(topic.type, topic.name,
+                                       lambda msg, name=topic.name: add(msg, name), topic.qos)
         wake_only_when(sub, lambda name=topic.name: sync.wakes(name))
 
 

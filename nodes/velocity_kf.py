@@ -15,8 +15,9 @@ next valid sample predicts over the whole gap), with the covariance diagonal
 of the part that is not a fresh estimate set to -1 (ROS: "no estimate"):
 ``twist.covariance[0, 7, 14]`` when the accelerometer sample was invalid,
 ``[21, 28, 35]`` when the gyro sample was (the angular velocity is then the
-last valid one). A rejected EKF rate keeps the last bias estimate. The observer and the controller take that marker
-as an invalid input. A rejected camera sample is skipped (the filter coasts).
+last valid one). A rejected EKF rate keeps the last bias estimate. The
+observer and the controller take that marker as an invalid input. A rejected
+camera sample is skipped (the filter coasts).
 Rejections and stale inputs (``stale_ticks``) are reported on ``/diagnostics``.
 
 Parameters: ``velocity_kf.*`` (config/estimators.yaml), ``sensors.*``, ``stale_ticks``.
@@ -30,11 +31,11 @@ from rclpy.node import Node
 from flight.attitude_ekf import ESTIMATORS_FILE
 from flight.velocity_kf import RateCorrector, VelocityKF, VelocityKFConfig
 from msgs_py import topics as T
-from msgs_py.convert import MessageError, point_msg, stamp, stamp_ns, vector3_array
+from msgs_py.convert import MessageError, point_msg, stamp, vector3_array
 from nodes.health import (INVALID_COVARIANCE, WARN, Health, Watchdog, bounded, finite,
                           poll_clock, tick_sync_counters)
 from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
-                           subscribe_inputs, wake_only_when)
+                           subscribe_inputs)
 from sim_bridge.clock import due
 from sim_bridge.schema import SensorsConfig
 
@@ -57,9 +58,7 @@ class VelocityKFNode(Node):
         self.out = TickOutputs(self, (T.ESTIMATION_BASE_TWIST, T.ESTIMATION_TARGET_POSITION))
         self.sync = TickSync(self._required, self._on_tick, self.out.repeat)
         subscribe_inputs(self, INPUTS, self.sync)
-        wake_only_when(self.create_subscription(PREVIOUS.type, PREVIOUS.name, self._on_previous,
-                                                PREVIOUS.qos),
-                       lambda: self.sync.wakes(PREVIOUS.name))
+        subscribe_inputs(self, (PREVIOUS,), self.sync, delay_ns=self.tick)
         self.rates = RateCorrector()
         self.health = Health(self)
         self.health.add_source(tick_sync_counters(self.sync))
@@ -77,9 +76,6 @@ class VelocityKFNode(Node):
     def _required(self, ns: int) -> tuple[str, ...]:
         names = (T.SENSORS_IMU.name,) + ((PREVIOUS.name,) if ns > 0 else ())
         return names + (T.SENSORS_CAMERA.name,) if due(ns, self.camera_rate, self.tick) else names
-
-    def _on_previous(self, msg) -> None:
-        self.sync.add(PREVIOUS.name, stamp(stamp_ns(msg.header.stamp) + self.tick), msg)
 
     def _sample(self, topic: str, reads) -> list:
         """Validated vectors (None where rejected); one rejection counted per message."""

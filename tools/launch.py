@@ -7,12 +7,15 @@ reaches the scenario's end time (it exits 0), on Ctrl-C / SIGTERM, or when a
 node dies; then every node is stopped (SIGINT, then SIGTERM, then SIGKILL
 after grace periods) and a summary is printed. With a bag path the recorder
 (``freeflyer-recorder``) is started first and records every topic; it is
-stopped last with the others, with SIGINT, so the bag is finalized. Exit code 0 if the plant
-finished the scenario, no node died before it and the recorder closed its bag; 1 if a node
-died, or the recorder (or, after an interrupt, any node) did not stop cleanly; 130 if
-interrupted. A flight-software node that had to be killed after a completed scenario
-(it ignored SIGINT and SIGTERM: a hang in its shutdown; it prints its threads' stacks on
-``nodes.runtime.STACK_DUMP_SIGNAL`` first) is reported as a WARNING: its outputs are all in the bag, like ``ros2 launch``.
+stopped last with the others, with SIGINT, so the bag is finalized.
+
+Exit code 0 if the plant finished the scenario, no node died before it and the
+recorder closed its bag; 1 if a node died, or the recorder (or, after an
+interrupt, any node) did not stop cleanly; 130 if interrupted. A
+flight-software node that had to be killed after a completed scenario (it
+ignored SIGINT and SIGTERM: a hang in its shutdown; it prints its threads'
+stacks on ``nodes.runtime.STACK_DUMP_SIGNAL`` first) is reported as a WARNING:
+its outputs are all in the bag, as ``ros2 launch`` treats it.
 """
 from __future__ import annotations
 
@@ -212,7 +215,8 @@ def _summary(running: list[Running], died: list[Running], interrupted: list, wal
         out.write(f"[launch]   {r.spec.name:<14} {status}\n")
     if stragglers:
         out.write(f"[launch] WARNING: {', '.join(stragglers)} hung while stopping after the "
-                  "scenario's end (their stacks above, printed before the kill); the run is complete\n")
+                  "scenario's end (their stacks above, printed before the kill); the run is "
+                  "complete\n")
     if died:
         out.write(f"[launch] FAILED: {', '.join(r.spec.name for r in died)} died\n")
     if failed:
