@@ -27,10 +27,11 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from msgs_py import topics as T
+from msgs_py.cdr import encode
 from msgs_py.convert import (MessageError, accel_msg, clock_msg, joint_state_arrays,
                              joint_state_msg, odometry_msg, point_msg, stamp_ns, wrench_msg)
 from nodes.health import WARN, Health, bounded
-from nodes.runtime import config_section, main as run_main
+from nodes.runtime import config_section, main as run_main, subscribe
 from sim_bridge.plant import PlantSim, Truth
 from sim_bridge.schema import (JOINT_NAMES, ActuatorsConfig, PlantConfig, RobotConfig,
                                ScenarioConfig)
@@ -63,8 +64,7 @@ class PlantNode(Node):
         for topic, handler in ((T.ACTUATORS_THRUSTERS, self._on_thrusters),
                                (T.ACTUATORS_VSCMG, self._on_vscmg),
                                (T.ACTUATORS_JOINT_TORQUES, self._on_joint_torques)):
-            self.create_subscription(topic.type, topic.name, self._command_cb(topic, handler),
-                                     topic.qos)
+            subscribe(self, topic, self._command_cb(topic, handler))
 
         self.timeouts = 0          # lockstep ticks stepped without their commands
         self.missed_deadlines = 0  # realtime ticks whose commands were late
@@ -207,23 +207,25 @@ class PlantNode(Node):
         ns = self.sim.stamp_ns
         self.health.begin(ns)
         tr: Truth = self.sim.truth()
-        pub = self.pub                      # the sensors' four inputs first, then the rest
-        pub[T.TRUTH_BASE_ODOM.name].publish(
-            odometry_msg(ns, tr.q[0:3], tr.q[3:7], tr.v[0:3], tr.v[3:6]))
-        pub[T.TRUTH_BASE_ACCEL.name].publish(
-            accel_msg(ns, "base", tr.specific_force_b, tr.angular_accel_b))
-        pub[T.TRUTH_JOINT_STATES.name].publish(
-            joint_state_msg(ns, JOINT_NAMES, tr.q[7:14], tr.v[6:13], tr.joint_torques))
-        pub[T.TRUTH_VSCMG.name].publish(joint_state_msg(
+        pub = self.pub
+
+        def send(topic: T.Topic, msg) -> None:
+            pub[topic.name].publish(encode(msg))       # msgs_py.cdr: cheaper than publish(msg)
+
+        # the sensors' four inputs first, then the rest
+        send(T.TRUTH_BASE_ODOM, odometry_msg(ns, tr.q[0:3], tr.q[3:7], tr.v[0:3], tr.v[3:6]))
+        send(T.TRUTH_BASE_ACCEL, accel_msg(ns, "base", tr.specific_force_b, tr.angular_accel_b))
+        send(T.TRUTH_JOINT_STATES,
+             joint_state_msg(ns, JOINT_NAMES, tr.q[7:14], tr.v[6:13], tr.joint_torques))
+        send(T.TRUTH_VSCMG, joint_state_msg(
             ns, self.vscmg_encoders, position=np.concatenate([tr.gimbal_angles, tr.wheel_angles]),
             velocity=np.concatenate([tr.gimbal_rates, tr.wheel_speeds])))
-        pub[T.CLOCK.name].publish(clock_msg(ns))
-        pub[T.TRUTH_COM.name].publish(point_msg(ns, "world", tr.com_w))
+        send(T.CLOCK, clock_msg(ns))
+        send(T.TRUTH_COM, point_msg(ns, "world", tr.com_w))
         c = tr.contact
-        pub[T.TRUTH_CONTACT.name].publish(wrench_msg(ns, c.body, c.force_w))
-        pub[T.TRUTH_CONTACT_POINT.name].publish(point_msg(ns, c.body, c.point_body))
-        pub[T.TRUTH_THRUSTERS.name].publish(
-            joint_state_msg(ns, self.thruster_names, effort=tr.thruster_forces))
+        send(T.TRUTH_CONTACT, wrench_msg(ns, c.body, c.force_w))
+        send(T.TRUTH_CONTACT_POINT, point_msg(ns, c.body, c.point_body))
+        send(T.TRUTH_THRUSTERS, joint_state_msg(ns, self.thruster_names, effort=tr.thruster_forces))
         self._published_at = time.monotonic()
         self._report(ns)
 

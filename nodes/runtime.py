@@ -7,6 +7,9 @@
   init, build, spin until the node says it is finished, clean shutdown.
 * :func:`spin` / :func:`spin_all` are the shared spin loop, on a
   :class:`LeanExecutor` (one cached wait set, every ready message taken).
+* :func:`subscribe` and :class:`TickOutputs` carry messages as bytes through
+  :mod:`msgs_py.cdr` (raw subscriptions, ``publish(bytes)``): the nodes see
+  ordinary message objects, at a fraction of rclpy's conversion cost.
 * :func:`config_section` reads a config section (``robot``, ``plant`` ...) from the
   node's parameters (``--ros-args --params-file config/robot.yaml``) and
   validates it with the same code as the file loader; without such parameters
@@ -36,6 +39,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.task import Task
 
+from msgs_py.cdr import DecodeError, decode, encode
 from msgs_py.convert import stamp, stamp_ns
 from sim_bridge.config import CONFIG_DIR, ConfigError, Fields, load_section, section_from_parameters
 
@@ -548,24 +552,44 @@ class TickSync:
 
 
 class TickOutputs:
-    """Publishes a node's outputs for a tick and can send the same messages again."""
+    """Publishes a node's outputs for a tick (serialized by :mod:`msgs_py.cdr`) and can send
+    the same messages again."""
 
     def __init__(self, node: Node, topics) -> None:
         self.pub = {t.name: node.create_publisher(t.type, t.name, t.qos) for t in topics}
-        self.sent: list[tuple[str, object]] = []
+        self.sent: list[tuple[str, bytes]] = []
         self.sent_ns = -1
 
     def publish(self, ns: int, topic, msg) -> None:
         if ns != self.sent_ns:
             self.sent, self.sent_ns = [], ns
-        self.sent.append((topic.name, msg))
-        self.pub[topic.name].publish(msg)
+        data = encode(msg)
+        self.sent.append((topic.name, data))
+        self.pub[topic.name].publish(data)
 
     def repeat(self, ns: int) -> None:
         """Send the tick's outputs again (only if they are those of tick ``ns``)."""
         if ns == self.sent_ns:
-            for name, msg in self.sent:
-                self.pub[name].publish(msg)
+            for name, data in self.sent:
+                self.pub[name].publish(data)
+
+
+def subscribe(node: Node, topic, callback: Callable) -> Subscription:
+    """Subscribe ``callback(msg)`` to a catalog topic, the message decoded by :mod:`msgs_py.cdr`
+    from the raw bytes (rclpy's own conversion costs several times more per message).
+
+    A message that does not decode is logged (naming the topic) and dropped."""
+    cls, logger = topic.type, node.get_logger()
+
+    def receive(data: bytes) -> None:
+        try:
+            msg = decode(data, cls)
+        except DecodeError as exc:
+            logger.error(f"{topic.name}: message dropped: {exc}", throttle_duration_sec=1.0)
+            return
+        callback(msg)
+
+    return node.create_subscription(cls, topic.name, receive, topic.qos, raw=True)
 
 
 def subscribe_inputs(node: Node, topics, sync: TickSync, delay_ns: int = 0) -> None:
@@ -579,8 +603,7 @@ def subscribe_inputs(node: Node, topics, sync: TickSync, delay_ns: int = 0) -> N
         sync.add(name, key, msg)
 
     for topic in topics:
-        sub = node.create_subscription(topic.type, topic.name,
-                                       lambda msg, name=topic.name: add(msg, name), topic.qos)
+        sub = subscribe(node, topic, lambda msg, name=topic.name: add(msg, name))
         wake_only_when(sub, lambda name=topic.name: sync.wakes(name))
 
 

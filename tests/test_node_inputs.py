@@ -26,6 +26,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped, QuaternionStamped, TwistWithCovarianceStamped
 from rclpy.context import Context
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
@@ -64,17 +65,19 @@ class InProcess:
         self.node = node_class(context=self.context, cli_args=args)
         self.sent: list[tuple[str, object]] = []
         for pub in self.node.publishers:
-            pub.publish = self._capture(pub.topic_name, pub.publish)
+            pub.publish = self._capture(pub, pub.publish)
         self.subs = {s.topic_name: s for s in self.node.subscriptions}
 
-    def _capture(self, topic, publish):
-        def wrapped(msg):
-            self.sent.append((topic, msg))
+    def _capture(self, pub, publish):
+        def wrapped(msg):      # the tick path publishes bytes (msgs_py.cdr): read with rclpy's
+            self.sent.append((pub.topic_name, deserialize_message(msg, pub.msg_type)
+                              if isinstance(msg, bytes) else msg))
             publish(msg)
         return wrapped
 
     def feed(self, topic: str, msg) -> None:
-        self.subs[topic].callback(msg)
+        sub = self.subs[topic]       # a raw subscription gets what DDS would hand it: bytes
+        sub.callback(serialize_message(msg) if sub.raw else msg)
 
     def take(self, topic: str | None = None) -> list:
         out = [(t, m) for t, m in self.sent if topic is None or t == topic]

@@ -1,0 +1,192 @@
+"""CDR (de)serialisation of our message types in Python, for the tick path.
+
+rclpy turns a message into C structures and back on every publish and take
+(``Publisher.publish(msg)``, a non-raw subscription); for the small messages
+of a 200 Hz tick that conversion costs more than DDS itself (bench/codec.py).
+Here each message class gets a pair of functions generated from its rosidl
+field list, once, that write and read the wire format directly:
+
+* :func:`encode` ``msg -> bytes`` for ``Publisher.publish(bytes)``;
+* :func:`decode` ``(bytes, type) -> msg`` for a subscription with ``raw=True``:
+  an instance of the real rosidl class, its fields set directly (no
+  ``__init__``, field checks off as rclpy's own conversion leaves them).
+
+Wire format: the 4-byte encapsulation header (CDR little endian, as
+``rclpy.serialization.serialize_message`` writes), then plain CDR (XCDR1):
+each primitive aligned to its size relative to the payload start, strings
+as uint32 length including the NUL, the bytes and the NUL, sequences as a
+uint32 count and their elements. Byte-for-byte equality with rclpy's
+serialiser, and decoding to equal messages, is tested for every catalog type
+(tests/test_cdr.py). Supported field types: the numeric primitives, octet,
+string, fixed arrays and sequences of numbers, sequences of strings, nested
+messages and sequences of them, which covers every type of the catalog; any
+other type raises :class:`TypeError` when its codec is first built.
+"""
+from __future__ import annotations
+
+import importlib
+import re
+import struct
+from array import array
+from struct import Struct
+from typing import Callable
+
+import numpy as np
+
+ENCAPSULATION = b"\x00\x01\x00\x00"     # CDR_LE, options 0
+_PAD = tuple(b"\x00" * k for k in range(8))
+
+#: primitive -> (struct code, size); rosidl stores each as a Python int/float.
+_PRIMITIVES = {
+    "double": ("d", 8), "float": ("f", 4),
+    "int64": ("q", 8), "uint64": ("Q", 8), "int32": ("i", 4), "uint32": ("I", 4),
+    "int16": ("h", 2), "uint16": ("H", 2), "int8": ("b", 1), "uint8": ("B", 1),
+    "char": ("B", 1), "boolean": ("?", 1),
+}
+#: array.array type codes of sequences of numbers (rosidl stores them as array.array).
+_ARRAY_CODES = {"double": "d", "float": "f", "int64": "q", "uint64": "Q", "int32": "i",
+                "uint32": "I", "int16": "h", "uint16": "H", "int8": "b", "uint8": "B"}
+_NUMPY = {"d": "<f8", "f": "<f4", "q": "<i8", "Q": "<u8", "i": "<i4", "I": "<u4",
+          "h": "<i2", "H": "<u2", "b": "i1", "B": "u1"}
+_FIXED = re.compile(r"^(\w+)\[(\d+)\]$")
+_SEQUENCE = re.compile(r"^sequence<([\w/]+)>$")
+_U32 = Struct("<I")
+
+class DecodeError(ValueError):
+    """The bytes are not a well-formed message of the type asked for."""
+
+
+_encoders: dict[type, Callable] = {}
+_decoders: dict[type, Callable] = {}
+
+
+def encode(msg) -> bytes:
+    """The serialized message (what ``serialize_message`` gives), for ``publish(bytes)``."""
+    cls = type(msg)
+    enc = _encoders.get(cls) or _codec(cls)[0]
+    out = bytearray(ENCAPSULATION)
+    enc(msg, out)
+    return bytes(out)
+
+
+def decode(data: bytes, cls: type):
+    """The message of type ``cls`` in ``data`` (what ``deserialize_message`` gives)."""
+    dec = _decoders.get(cls) or _codec(cls)[1]
+    if data[:2] != ENCAPSULATION[:2]:
+        raise DecodeError(f"{cls.__name__}: not little-endian CDR (header {bytes(data[:4])!r})")
+    try:
+        msg, end = dec(data, 4)
+    except (struct.error, ValueError, IndexError) as exc:     # UnicodeDecodeError included
+        raise DecodeError(f"{cls.__name__}: malformed CDR ({len(data)} bytes): {exc}") from None
+    if end > len(data):
+        raise DecodeError(f"{cls.__name__}: truncated CDR ({len(data)} bytes, {end} needed)")
+    return msg
+
+
+# --------------------------------------------------------------- code generation
+def _class_of(name: str) -> type:
+    pkg, _, msg = name.partition("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), msg)
+
+
+def _codec(cls: type) -> tuple[Callable, Callable]:
+    """The encoder and decoder of ``cls``, generated and compiled on first use (with its parts').
+
+    ``enc(msg, buffer)`` appends the message to a bytearray that starts with the
+    encapsulation header; ``dec(data, offset) -> (msg, offset after it)``.
+    """
+    if cls in _encoders:
+        return _encoders[cls], _decoders[cls]
+    fields = cls.get_fields_and_field_types()
+    env = {"Struct": Struct, "array": array, "np": np, "_PAD": _PAD, "_U32": _U32,
+           "cls": cls, "new": object.__new__}
+    enc = [f"def enc(m, b):"]
+    dec = [f"def dec(d, o):", "    m = new(cls)", "    m._check_fields = False"]
+    run: list[tuple[str, str]] = []        # consecutive primitives of one size: one Struct
+
+    def flush() -> None:
+        if not run:
+            return
+        code, size = _PRIMITIVES[run[0][1]]
+        fmt = "<" + "".join(_PRIMITIVES[t][0] for _, t in run)
+        s = f"_s{len(env)}"
+        env[s] = Struct(fmt)
+        names = ", ".join(f"m._{n}" for n, _ in run)
+        if size > 1:
+            enc.append(f"    b += _PAD[-(len(b) - 4) % {size}]")
+            dec.append(f"    o += -(o - 4) % {size}")
+        enc.append(f"    b += {s}.pack({names})")
+        dec.append(f"    {names}{',' if len(run) == 1 else ''} = {s}.unpack_from(d, o)")
+        dec.append(f"    o += {env[s].size}")
+        run.clear()
+
+    for name, typ in fields.items():
+        if typ in _PRIMITIVES:
+            if run and _PRIMITIVES[run[0][1]][1] != _PRIMITIVES[typ][1]:
+                flush()
+            run.append((name, typ))
+            continue
+        flush()
+        fixed, seq = _FIXED.match(typ), _SEQUENCE.match(typ)
+        if typ == "string":
+            enc += [f"    s = m._{name}.encode()",
+                    "    b += _PAD[-(len(b) - 4) % 4]",
+                    "    b += _U32.pack(len(s) + 1)", "    b += s", "    b += b'\\x00'"]
+            dec += ["    o += -(o - 4) % 4", "    (n,) = _U32.unpack_from(d, o)",
+                    f"    m._{name} = bytes(d[o + 4:o + 3 + n]).decode()", "    o += 4 + n"]
+        elif typ == "octet":
+            enc.append(f"    b += m._{name}")
+            dec += [f"    m._{name} = bytes(d[o:o + 1])", "    o += 1"]
+        elif fixed and fixed.group(1) in _ARRAY_CODES:        # numpy array in rosidl
+            code = _ARRAY_CODES[fixed.group(1)]
+            size, n = _PRIMITIVES[fixed.group(1)][1], int(fixed.group(2))
+            enc += [f"    b += _PAD[-(len(b) - 4) % {size}]",
+                    f"    b += np.ascontiguousarray(m._{name}, dtype='{_NUMPY[code]}').tobytes()"]
+            dec += [f"    o += -(o - 4) % {size}",
+                    f"    m._{name} = np.frombuffer(d, '{_NUMPY[code]}', {n}, o).copy()",
+                    f"    o += {size * n}"]
+        elif seq and seq.group(1) in _ARRAY_CODES:          # array.array in rosidl
+            code = _ARRAY_CODES[seq.group(1)]
+            size = _PRIMITIVES[seq.group(1)][1]
+            enc += [f"    v = m._{name}", "    b += _PAD[-(len(b) - 4) % 4]",
+                    "    b += _U32.pack(len(v))"]
+            if size > 4:
+                enc.append(f"    if v: b += _PAD[-(len(b) - 4) % {size}]")
+            enc.append(f"    b += v.tobytes() if isinstance(v, array) "
+                       f"else np.asarray(v, dtype='{_NUMPY[code]}').tobytes()")
+            dec += ["    o += -(o - 4) % 4", "    (n,) = _U32.unpack_from(d, o)", "    o += 4"]
+            if size > 4:
+                dec.append(f"    if n: o += -(o - 4) % {size}")
+            dec += [f"    m._{name} = array('{code}', d[o:o + {size} * n])",
+                    f"    o += {size} * n"]
+        elif seq and seq.group(1) == "string":
+            enc += [f"    v = m._{name}", "    b += _PAD[-(len(b) - 4) % 4]",
+                    "    b += _U32.pack(len(v))",
+                    "    for x in v:", "        s = x.encode()",
+                    "        b += _PAD[-(len(b) - 4) % 4]",
+                    "        b += _U32.pack(len(s) + 1)", "        b += s", "        b += b'\\x00'"]
+            dec += ["    o += -(o - 4) % 4", "    (n,) = _U32.unpack_from(d, o)", "    o += 4",
+                    "    v = []", "    for _ in range(n):", "        o += -(o - 4) % 4",
+                    "        (k,) = _U32.unpack_from(d, o)",
+                    "        v.append(bytes(d[o + 4:o + 3 + k]).decode())", "        o += 4 + k",
+                    f"    m._{name} = v"]
+        elif seq and "/" in seq.group(1):
+            env[f"enc_{name}"], env[f"dec_{name}"] = _codec(_class_of(seq.group(1)))
+            enc += [f"    v = m._{name}", "    b += _PAD[-(len(b) - 4) % 4]",
+                    "    b += _U32.pack(len(v))", f"    for x in v: enc_{name}(x, b)"]
+            dec += ["    o += -(o - 4) % 4", "    (n,) = _U32.unpack_from(d, o)", "    o += 4",
+                    "    v = []", "    for _ in range(n):",
+                    f"        x, o = dec_{name}(d, o)", "        v.append(x)", f"    m._{name} = v"]
+        elif "/" in typ and not fixed and not seq:
+            env[f"enc_{name}"], env[f"dec_{name}"] = _codec(_class_of(typ))
+            enc.append(f"    enc_{name}(m._{name}, b)")
+            dec.append(f"    m._{name}, o = dec_{name}(d, o)")
+        else:
+            raise TypeError(f"{cls.__module__}.{cls.__name__}.{name}: field type {typ!r} "
+                            "is not supported by msgs_py.cdr")
+    flush()
+    enc.append("    return b")
+    dec.append("    return m, o")
+    exec(compile("\n".join(enc) + "\n" + "\n".join(dec), f"<cdr {cls.__name__}>", "exec"), env)
+    _encoders[cls], _decoders[cls] = env["enc"], env["dec"]
+    return env["enc"], env["dec"]
