@@ -10,7 +10,7 @@ the robot's material point at the contact. Each penetrating feature (capsule
 end, box vertex, closest point to a sphere) is one contact point, so a link
 lying flat on a plane gets a force at both ends.
 
-A broad phase (bounding spheres with a margin, once per integration substep)
+A broad phase (bounding spheres with a margin, once per control tick)
 keeps the narrow phase to the body-obstacle pairs that can touch.
 """
 from __future__ import annotations
@@ -73,7 +73,7 @@ class ContactModel:
     def __init__(self, shapes: dict[str, Shape], obstacles: tuple[Obstacle, ...]):
         self.bodies = [_compile(name, shape) for name, shape in shapes.items()]
         self.obstacles = obstacles
-        # The broad phase runs every integration substep: the bodies' bounding spheres are
+        # The broad phase runs every control tick: the bodies' bounding spheres are
         # stacked once, so each obstacle is checked against every body in a few array steps.
         self._centers = np.array([b.bound_center for b in self.bodies]).reshape(-1, 3)
         self._radii = np.array([b.bound_radius for b in self.bodies])

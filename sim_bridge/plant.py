@@ -33,9 +33,10 @@ from sim_bridge.faults import ActuatorFaults
 from sim_bridge.thrusters import ThrusterCluster
 
 FREE_V = slice(0, 6 + N_JOINTS)   # base twist and arm joints: integrated by the dynamics
-#: Broad-phase margin [m]: a body-obstacle pair is checked during a substep when their
-#: bounding spheres are closer than this at its start (a point at 10 m/s moves 1 cm per ms).
-CONTACT_MARGIN = 0.02
+#: Broad phase: a body-obstacle pair is checked during a control tick when their bounding
+#: spheres are closer at its start than a point moving at this speed [m/s] travels in the tick
+#: (2 cm at 200 Hz; the robot's points move at a few cm/s, a tumbling link at 1 m/s).
+CONTACT_MAX_SPEED = 4.0
 #: [s] Tick times are sums of floats: scripted windows [start, end) are compared with this slack.
 TIME_EPS = 1e-9
 
@@ -105,13 +106,15 @@ class PlantSim:
         self.model = self.rm.model
         self.data = self.model.createData()
         self.contact_model = ContactModel(robot.shapes, scenario.obstacles)
-        self._pairs: list = []
+        self._pairs: list = []        # broad phase of tick _pairs_tick (body-obstacle pairs)
+        self._pairs_tick = -1
         self._t_substep = 0.0        # start of the substep being integrated [s]
         self.vscmg = actuators.vscmg
         self.thrusters = ThrusterCluster(actuators.thrusters)
         self.faults = ActuatorFaults(scenario, actuators)   # injected (sim_bridge/faults.py)
         self.scenario = scenario
         self.dt = 1.0 / plant.control_rate
+        self._contact_margin = CONTACT_MAX_SPEED * self.dt
         self.tick_ns = round(1e9 / plant.control_rate)
         self.substeps = plant.substeps
         self.pwm_ticks = max(1, round(actuators.thrusters.pwm_period * plant.control_rate))
@@ -214,13 +217,12 @@ class PlantSim:
             out[body] = (M.rotation, M.translation)
         return out
 
-    def _update_contact_pairs(self, q: np.ndarray, kinematics_done: bool = False) -> None:
-        """Broad phase at the start of a substep (``kinematics_done``: ``self.data`` already
-        holds the placements at ``q``)."""
-        if self.contact_model.obstacles:
-            if not kinematics_done:
-                pin.forwardKinematics(self.model, self.data, q)
-            self._pairs = self.contact_model.candidates(self._poses(), CONTACT_MARGIN)
+    def _update_contact_pairs(self) -> None:
+        """Broad phase at the start of the tick, once (``truth`` and ``step`` share it); needs
+        the placements at the tick's ``q`` on ``self.data``."""
+        if self.contact_model.obstacles and self._pairs_tick != self.tick:
+            self._pairs = self.contact_model.candidates(self._poses(), self._contact_margin)
+            self._pairs_tick = self.tick
 
     def _add_point_force(self, joint: int, p_local: np.ndarray, force_w: np.ndarray,
                          R: np.ndarray | None = None) -> None:
@@ -279,7 +281,8 @@ class PlantSim:
         for k in range(self.substeps):
             t = self._t_substep = t0 + k * h
             pin.forwardKinematics(model, data, q, v)     # for the broad phase and stage 1
-            self._update_contact_pairs(q, kinematics_done=True)
+            if k == 0:
+                self._update_contact_pairs()
             a1 = self.acceleration(t, q, v, kinematics_done=True)
             v2 = v + 0.5 * h * a1
             q2 = pin.integrate(self.model, q, 0.5 * h * v)
@@ -302,7 +305,7 @@ class PlantSim:
         t, q, v = self.t, self.q, self.v
         self._t_substep = t
         pin.forwardKinematics(self.model, self.data, q, v)
-        self._update_contact_pairs(q, kinematics_done=True)
+        self._update_contact_pairs()
         a = self.acceleration(t, q, v, collected, kinematics_done=True)
         rm = self.rm
         com = pin.centerOfMass(self.model, self.data, q)
