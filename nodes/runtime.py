@@ -373,7 +373,7 @@ class LeanExecutor(Executor):
                 return
             self.taken += 1
             result = callback(*got) if with_info else callback(got[0])
-            if inspect.iscoroutine(result):
+            if result is not None and inspect.iscoroutine(result):   # the usual None: no test
                 self._start(Task(result, executor=self))
 
     def _poll(self) -> None:
