@@ -2,8 +2,8 @@
 
 ``config/scenarios/observer_validation.yaml`` run by ``freeflyer launch``: the
 robot holds its pose with Eq. 35; a constant force [-4, -10, -6] N acts at the
-midsection of link 5 from t = 1.5 s for 1 s. A test node listens to the
-observer's outputs and to the plant's truth (for the comparison only).
+midsection of link 5 from t = 1.5 s for 1 s. The assertions read the bag of the
+run: the observer's outputs and the plant's truth (for the comparison only).
 """
 from __future__ import annotations
 
@@ -12,10 +12,11 @@ import subprocess
 import numpy as np
 import pytest
 
-from graph_harness import BIN, Harness
+from graph_harness import BIN
 from msgs_py import topics as T
 from msgs_py.convert import stamp_ns
 from sim_bridge.config import CONFIG_DIR
+from tools.bag import read_topics
 
 pytestmark = pytest.mark.graph
 SCENARIO = CONFIG_DIR / "scenarios" / "observer_validation.yaml"
@@ -26,20 +27,21 @@ WATCH = (T.OBSERVER_STATUS, T.OBSERVER_CONTACT, T.OBSERVER_CONTACT_POINT, T.TRUT
 
 
 @pytest.fixture(scope="module")
-def run():
-    h = Harness()
+def run(tmp_path_factory):
+    """The launch's exit code and log, and the watched topics from its bag by stamp [s].
+
+    The bag, not a listener of this test's own: the recorder keeps up with the graph
+    (tests/test_recorder.py), a Python listener outside the lockstep does not on a loaded
+    host (reliable, depth 10: a writer drops what a slow reader has not taken).
+    """
+    bag = tmp_path_factory.mktemp("observer_validation") / "run"
+    proc = subprocess.run([str(BIN / "freeflyer"), "launch", str(SCENARIO), "--bag", str(bag)],
+                          capture_output=True, text=True, timeout=300)
     got = {t.name: {} for t in WATCH}
-    try:
-        for t in WATCH:
-            h.node.create_subscription(t.type, t.name, lambda m, n=t.name: got[n].__setitem__(
-                stamp_ns(m.header.stamp) * 1e-9, m), t.qos)
-        proc = subprocess.Popen([str(BIN / "freeflyer"), "launch", str(SCENARIO)],
-                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        h.spin_until(lambda: proc.poll() is not None, timeout=300.0)
-        out = proc.communicate(timeout=30)[0]
-    finally:
-        h.close()
-    return proc.returncode, out, got
+    for name, msgs in read_topics(bag, got).items():
+        for m in msgs:
+            got[name][stamp_ns(m.msg.header.stamp) * 1e-9] = m.msg
+    return proc.returncode, proc.stdout + proc.stderr, got
 
 
 def _vec(v):
@@ -50,10 +52,10 @@ def test_graph_runs_the_scenario_in_lockstep(run):
     code, out, got = run
     assert code == 0, out
     assert "scenario end at t=4.000 s: 800 ticks" in out and "lockstep timeouts 0" in out
-    # Every tick from the first one this test's own listener got (its DDS subscription is not
-    # part of the lockstep: on a loaded host it matches the observer a few ticks late).
+    # Every tick in the bag from MATCHED on (0.2 s: a volatile DDS match can complete on the
+    # writer's side just after the recorder's first sample, see tests/test_recorder.py).
     ticks = sorted(round(t * 200) for t in got[T.OBSERVER_STATUS.name])
-    assert ticks[0] <= 100 and ticks == list(range(ticks[0], 801)), ticks[:5]
+    assert ticks[-1] == 800 and set(range(40, 801)) <= set(ticks), ticks[:5]
 
 
 def test_detected_within_a_few_ticks_and_no_false_alarm(run):
