@@ -15,9 +15,10 @@ Wire format: the 4-byte encapsulation header (CDR little endian, as
 ``rclpy.serialization.serialize_message`` writes), then plain CDR (XCDR1):
 each primitive aligned to its size relative to the payload start, strings
 as uint32 length including the NUL, the bytes and the NUL, sequences as a
-uint32 count and their elements. Byte-for-byte equality with rclpy's
-serialiser, and decoding to equal messages, is tested for every catalog type
-(tests/test_cdr.py). Supported field types: the numeric primitives, octet,
+uint32 count and their elements. For every catalog type (tests/test_cdr.py)
+the bytes equal rosbags' serialiser's, and rclpy reads them back, and we read
+rclpy's, to equal messages (rclpy's own bytes differ only in padding, which
+it leaves uninitialised). Supported field types: the numeric primitives, octet,
 string, fixed arrays and sequences of numbers, sequences of strings, nested
 messages and sequences of them, which covers every type of the catalog; any
 other type raises :class:`TypeError` when its codec is first built.
@@ -51,6 +52,7 @@ _NUMPY = {"d": "<f8", "f": "<f4", "q": "<i8", "Q": "<u8", "i": "<i4", "I": "<u4"
 _FIXED = re.compile(r"^(\w+)\[(\d+)\]$")
 _SEQUENCE = re.compile(r"^sequence<([\w/]+)>$")
 _U32 = Struct("<I")
+
 
 class DecodeError(ValueError):
     """The bytes are not a well-formed message of the type asked for."""
@@ -89,6 +91,32 @@ def _class_of(name: str) -> type:
     return getattr(importlib.import_module(f"{pkg}.msg"), msg)
 
 
+# Generated-code pieces shared by several field kinds: ``b`` is the output buffer, ``d`` the
+# input and ``o`` the offset in it; alignment is relative to the payload (after 4 bytes).
+def _align_enc(size: int, ind: str = "    ") -> str:
+    return f"{ind}b += _PAD[-(len(b) - 4) % {size}]"
+
+
+def _align_dec(size: int, ind: str = "    ") -> str:
+    return f"{ind}o += -(o - 4) % {size}"
+
+
+def _string_enc(expr: str, ind: str = "    ") -> list[str]:
+    """uint32 length with the NUL, the UTF-8 bytes, the NUL."""
+    return [f"{ind}s = {expr}.encode()", _align_enc(4, ind), f"{ind}b += _U32.pack(len(s) + 1)",
+            f"{ind}b += s", f"{ind}b += b'\\x00'"]
+
+
+def _string_dec(target: str, ind: str = "    ") -> list[str]:
+    return [_align_dec(4, ind), f"{ind}(k,) = _U32.unpack_from(d, o)",
+            f"{ind}{target} = bytes(d[o + 4:o + 3 + k]).decode()", f"{ind}o += 4 + k"]
+
+
+#: A sequence's element count ``len(v)`` / ``n``.
+_COUNT_ENC = [_align_enc(4), "    b += _U32.pack(len(v))"]
+_COUNT_DEC = [_align_dec(4), "    (n,) = _U32.unpack_from(d, o)", "    o += 4"]
+
+
 def _codec(cls: type) -> tuple[Callable, Callable]:
     """The encoder and decoder of ``cls``, generated and compiled on first use (with its parts').
 
@@ -100,21 +128,20 @@ def _codec(cls: type) -> tuple[Callable, Callable]:
     fields = cls.get_fields_and_field_types()
     env = {"Struct": Struct, "array": array, "np": np, "_PAD": _PAD, "_U32": _U32,
            "cls": cls, "new": object.__new__}
-    enc = [f"def enc(m, b):"]
-    dec = [f"def dec(d, o):", "    m = new(cls)", "    m._check_fields = False"]
+    enc = ["def enc(m, b):"]
+    dec = ["def dec(d, o):", "    m = new(cls)", "    m._check_fields = False"]
     run: list[tuple[str, str]] = []        # consecutive primitives of one size: one Struct
 
     def flush() -> None:
         if not run:
             return
-        code, size = _PRIMITIVES[run[0][1]]
-        fmt = "<" + "".join(_PRIMITIVES[t][0] for _, t in run)
+        size = _PRIMITIVES[run[0][1]][1]
         s = f"_s{len(env)}"
-        env[s] = Struct(fmt)
+        env[s] = Struct("<" + "".join(_PRIMITIVES[t][0] for _, t in run))
         names = ", ".join(f"m._{n}" for n, _ in run)
         if size > 1:
-            enc.append(f"    b += _PAD[-(len(b) - 4) % {size}]")
-            dec.append(f"    o += -(o - 4) % {size}")
+            enc.append(_align_enc(size))
+            dec.append(_align_dec(size))
         enc.append(f"    b += {s}.pack({names})")
         dec.append(f"    {names}{',' if len(run) == 1 else ''} = {s}.unpack_from(d, o)")
         dec.append(f"    o += {env[s].size}")
@@ -129,54 +156,42 @@ def _codec(cls: type) -> tuple[Callable, Callable]:
         flush()
         fixed, seq = _FIXED.match(typ), _SEQUENCE.match(typ)
         if typ == "string":
-            enc += [f"    s = m._{name}.encode()",
-                    "    b += _PAD[-(len(b) - 4) % 4]",
-                    "    b += _U32.pack(len(s) + 1)", "    b += s", "    b += b'\\x00'"]
-            dec += ["    o += -(o - 4) % 4", "    (n,) = _U32.unpack_from(d, o)",
-                    f"    m._{name} = bytes(d[o + 4:o + 3 + n]).decode()", "    o += 4 + n"]
+            enc += _string_enc(f"m._{name}")
+            dec += _string_dec(f"m._{name}")
         elif typ == "octet":
             enc.append(f"    b += m._{name}")
             dec += [f"    m._{name} = bytes(d[o:o + 1])", "    o += 1"]
         elif fixed and fixed.group(1) in _ARRAY_CODES:        # numpy array in rosidl
             code = _ARRAY_CODES[fixed.group(1)]
             size, n = _PRIMITIVES[fixed.group(1)][1], int(fixed.group(2))
-            enc += [f"    b += _PAD[-(len(b) - 4) % {size}]",
+            enc += [_align_enc(size),
                     f"    b += np.ascontiguousarray(m._{name}, dtype='{_NUMPY[code]}').tobytes()"]
-            dec += [f"    o += -(o - 4) % {size}",
+            dec += [_align_dec(size),
                     f"    m._{name} = np.frombuffer(d, '{_NUMPY[code]}', {n}, o).copy()",
                     f"    o += {size * n}"]
         elif seq and seq.group(1) in _ARRAY_CODES:          # array.array in rosidl
             code = _ARRAY_CODES[seq.group(1)]
             size = _PRIMITIVES[seq.group(1)][1]
-            enc += [f"    v = m._{name}", "    b += _PAD[-(len(b) - 4) % 4]",
-                    "    b += _U32.pack(len(v))"]
-            if size > 4:
-                enc.append(f"    if v: b += _PAD[-(len(b) - 4) % {size}]")
+            enc += [f"    v = m._{name}"] + _COUNT_ENC
+            dec += list(_COUNT_DEC)
+            if size > 4:                 # the elements' alignment, only when there are some
+                enc.append(f"    if v: {_align_enc(size, '')}")
+                dec.append(f"    if n: {_align_dec(size, '')}")
             enc.append(f"    b += v.tobytes() if isinstance(v, array) "
                        f"else np.asarray(v, dtype='{_NUMPY[code]}').tobytes()")
-            dec += ["    o += -(o - 4) % 4", "    (n,) = _U32.unpack_from(d, o)", "    o += 4"]
-            if size > 4:
-                dec.append(f"    if n: o += -(o - 4) % {size}")
             dec += [f"    m._{name} = array('{code}', d[o:o + {size} * n])",
                     f"    o += {size} * n"]
         elif seq and seq.group(1) == "string":
-            enc += [f"    v = m._{name}", "    b += _PAD[-(len(b) - 4) % 4]",
-                    "    b += _U32.pack(len(v))",
-                    "    for x in v:", "        s = x.encode()",
-                    "        b += _PAD[-(len(b) - 4) % 4]",
-                    "        b += _U32.pack(len(s) + 1)", "        b += s", "        b += b'\\x00'"]
-            dec += ["    o += -(o - 4) % 4", "    (n,) = _U32.unpack_from(d, o)", "    o += 4",
-                    "    v = []", "    for _ in range(n):", "        o += -(o - 4) % 4",
-                    "        (k,) = _U32.unpack_from(d, o)",
-                    "        v.append(bytes(d[o + 4:o + 3 + k]).decode())", "        o += 4 + k",
-                    f"    m._{name} = v"]
+            enc += [f"    v = m._{name}"] + _COUNT_ENC + ["    for x in v:"] + _string_enc(
+                "x", "        ")
+            dec += _COUNT_DEC + ["    v = []", "    for _ in range(n):"] + _string_dec(
+                "x", "        ") + ["        v.append(x)", f"    m._{name} = v"]
         elif seq and "/" in seq.group(1):
             env[f"enc_{name}"], env[f"dec_{name}"] = _codec(_class_of(seq.group(1)))
-            enc += [f"    v = m._{name}", "    b += _PAD[-(len(b) - 4) % 4]",
-                    "    b += _U32.pack(len(v))", f"    for x in v: enc_{name}(x, b)"]
-            dec += ["    o += -(o - 4) % 4", "    (n,) = _U32.unpack_from(d, o)", "    o += 4",
-                    "    v = []", "    for _ in range(n):",
-                    f"        x, o = dec_{name}(d, o)", "        v.append(x)", f"    m._{name} = v"]
+            enc += [f"    v = m._{name}"] + _COUNT_ENC + [f"    for x in v: enc_{name}(x, b)"]
+            dec += _COUNT_DEC + ["    v = []", "    for _ in range(n):",
+                                 f"        x, o = dec_{name}(d, o)", "        v.append(x)",
+                                 f"    m._{name} = v"]
         elif "/" in typ and not fixed and not seq:
             env[f"enc_{name}"], env[f"dec_{name}"] = _codec(_class_of(typ))
             enc.append(f"    enc_{name}(m._{name}, b)")
