@@ -27,11 +27,10 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from msgs_py import topics as T
-from msgs_py.cdr import encode
 from msgs_py.convert import (MessageError, accel_msg, clock_msg, joint_state_arrays,
                              joint_state_msg, odometry_msg, point_msg, stamp_ns, wrench_msg)
 from nodes.health import WARN, Health, bounded
-from nodes.runtime import config_section, main as run_main, subscribe
+from nodes.runtime import TickOutputs, config_section, main as run_main, subscribe
 from sim_bridge.plant import PlantSim, Truth
 from sim_bridge.schema import (JOINT_NAMES, ActuatorsConfig, PlantConfig, RobotConfig,
                                ScenarioConfig)
@@ -55,9 +54,9 @@ class PlantNode(Node):
         self.finished = False   # tells the spin loop to return (ended and exit_at_end)
 
         # Outputs
-        self.pub = {t.name: self.create_publisher(t.type, t.name, t.qos) for t in (
+        self.out = TickOutputs(self, (
             T.CLOCK, T.TRUTH_BASE_ODOM, T.TRUTH_JOINT_STATES, T.TRUTH_COM, T.TRUTH_CONTACT,
-            T.TRUTH_CONTACT_POINT, T.TRUTH_VSCMG, T.TRUTH_BASE_ACCEL, T.TRUTH_THRUSTERS)}
+            T.TRUTH_CONTACT_POINT, T.TRUTH_VSCMG, T.TRUTH_BASE_ACCEL, T.TRUTH_THRUSTERS))
         # Inputs: the allocator's commands, stamped with the tick they answer
         self.expect_commands = not self.scenario.open_loop
         self.received: dict[str, int] = {}   # topic -> stamp of the last command taken
@@ -128,7 +127,7 @@ class PlantNode(Node):
     def _recorder_ready(self) -> bool:
         """With ``wait_for_recorder``: a recorder (the only subscriber of /truth/contact) is in."""
         return (self._answered_first or not self.cfg.wait_for_recorder
-                or self.pub[T.TRUTH_CONTACT.name].get_subscription_count() > 0)
+                or self.out.pub[T.TRUTH_CONTACT.name].get_subscription_count() > 0)
 
     def _all_commands_in(self) -> bool:
         now = self.sim.stamp_ns
@@ -207,25 +206,23 @@ class PlantNode(Node):
         ns = self.sim.stamp_ns
         self.health.begin(ns)
         tr: Truth = self.sim.truth()
-        pub = self.pub
-
-        def send(topic: T.Topic, msg) -> None:
-            pub[topic.name].publish(encode(msg))       # msgs_py.cdr: cheaper than publish(msg)
-
-        # the sensors' four inputs first, then the rest
-        send(T.TRUTH_BASE_ODOM, odometry_msg(ns, tr.q[0:3], tr.q[3:7], tr.v[0:3], tr.v[3:6]))
-        send(T.TRUTH_BASE_ACCEL, accel_msg(ns, "base", tr.specific_force_b, tr.angular_accel_b))
-        send(T.TRUTH_JOINT_STATES,
-             joint_state_msg(ns, JOINT_NAMES, tr.q[7:14], tr.v[6:13], tr.joint_torques))
-        send(T.TRUTH_VSCMG, joint_state_msg(
+        out = self.out                      # the sensors' four inputs first, then the rest
+        out.publish(ns, T.TRUTH_BASE_ODOM,
+                    odometry_msg(ns, tr.q[0:3], tr.q[3:7], tr.v[0:3], tr.v[3:6]))
+        out.publish(ns, T.TRUTH_BASE_ACCEL,
+                    accel_msg(ns, "base", tr.specific_force_b, tr.angular_accel_b))
+        out.publish(ns, T.TRUTH_JOINT_STATES,
+                    joint_state_msg(ns, JOINT_NAMES, tr.q[7:14], tr.v[6:13], tr.joint_torques))
+        out.publish(ns, T.TRUTH_VSCMG, joint_state_msg(
             ns, self.vscmg_encoders, position=np.concatenate([tr.gimbal_angles, tr.wheel_angles]),
             velocity=np.concatenate([tr.gimbal_rates, tr.wheel_speeds])))
-        send(T.CLOCK, clock_msg(ns))
-        send(T.TRUTH_COM, point_msg(ns, "world", tr.com_w))
+        out.publish(ns, T.CLOCK, clock_msg(ns))
+        out.publish(ns, T.TRUTH_COM, point_msg(ns, "world", tr.com_w))
         c = tr.contact
-        send(T.TRUTH_CONTACT, wrench_msg(ns, c.body, c.force_w))
-        send(T.TRUTH_CONTACT_POINT, point_msg(ns, c.body, c.point_body))
-        send(T.TRUTH_THRUSTERS, joint_state_msg(ns, self.thruster_names, effort=tr.thruster_forces))
+        out.publish(ns, T.TRUTH_CONTACT, wrench_msg(ns, c.body, c.force_w))
+        out.publish(ns, T.TRUTH_CONTACT_POINT, point_msg(ns, c.body, c.point_body))
+        out.publish(ns, T.TRUTH_THRUSTERS,
+                    joint_state_msg(ns, self.thruster_names, effort=tr.thruster_forces))
         self._published_at = time.monotonic()
         self._report(ns)
 

@@ -281,8 +281,7 @@ class PlantSim:
         for k in range(self.substeps):
             t = self._t_substep = t0 + k * h
             pin.forwardKinematics(model, data, q, v)     # for the broad phase and stage 1
-            if k == 0:
-                self._update_contact_pairs()
+            self._update_contact_pairs()                 # done at k = 0 (or by truth())
             a1 = self.acceleration(t, q, v, kinematics_done=True)
             v2 = v + 0.5 * h * a1
             q2 = pin.integrate(self.model, q, 0.5 * h * v)
