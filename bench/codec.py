@@ -14,7 +14,6 @@ the CPU time per call of
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import sys
 import time
@@ -25,19 +24,11 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from common import per_call_us, write_results  # noqa: E402
 from msgs_py import cdr  # noqa: E402
 from msgs_py.convert import (clock_msg, joint_state_msg, odometry_msg, point_msg,  # noqa: E402
                              quaternion_msg, vector_msg, wrench_msg)
 from sim_bridge.schema import JOINT_NAMES  # noqa: E402
-
-OUT = Path(__file__).parent / "results" / "codec.json"
-
-
-def per_call_us(fn, calls: int) -> float:
-    start = time.process_time()
-    for _ in range(calls):
-        fn()
-    return (time.process_time() - start) / calls * 1e6
 
 
 def main() -> None:
@@ -56,22 +47,23 @@ def main() -> None:
         "PointStamped": point_msg(ns, "link_5", v),
         "WrenchStamped": wrench_msg(ns, "link_5", v),
     }
+
+    def cpu_us(fn) -> float:
+        return per_call_us(fn, args.calls, clock=time.process_time)
+
     results = {}
     print(f"message conversion, us per call (CPU), {platform.processor() or platform.machine()}")
     print(f"{'type':<34}{'encode':>8}{'rclpy ser':>11}{'decode':>8}{'rclpy deser':>13}")
     for name, msg in samples.items():
         cls, data = type(msg), serialize_message(msg)
-        r = {"encode_us": per_call_us(lambda: cdr.encode(msg), args.calls),
-             "rclpy_serialize_us": per_call_us(lambda: serialize_message(msg), args.calls),
-             "decode_us": per_call_us(lambda: cdr.decode(data, cls), args.calls),
-             "rclpy_deserialize_us": per_call_us(lambda: deserialize_message(data, cls),
-                                                 args.calls)}
+        r = {"encode_us": cpu_us(lambda: cdr.encode(msg)),
+             "rclpy_serialize_us": cpu_us(lambda: serialize_message(msg)),
+             "decode_us": cpu_us(lambda: cdr.decode(data, cls)),
+             "rclpy_deserialize_us": cpu_us(lambda: deserialize_message(data, cls))}
         results[name] = r
         print(f"{name:<34}{r['encode_us']:8.1f}{r['rclpy_serialize_us']:11.1f}"
               f"{r['decode_us']:8.1f}{r['rclpy_deserialize_us']:13.1f}")
-    OUT.parent.mkdir(exist_ok=True)
-    OUT.write_text(json.dumps(results, indent=2))
-    print(f"written {OUT}")
+    write_results("codec", results)
 
 
 if __name__ == "__main__":

@@ -14,13 +14,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import platform
 import time
-from pathlib import Path
 
 import numpy as np
 
+from common import write_results
 from flight.allocation import Allocator, load_steering
 from flight.controller import Controller, ControllerInputs, load_controller
 from flight.dynamics import FlightDynamics
@@ -29,7 +28,6 @@ from sim_bridge.plant import PlantSim
 from sim_bridge.rotations import quat_to_matrix
 from sim_bridge.schema import load_actuators, load_plant, load_robot, load_scenario
 
-OUT = Path(__file__).parent / "results" / "controller.json"
 TICKS = 400            # 2 s of the closed loop at 200 Hz
 
 
@@ -105,9 +103,7 @@ def main() -> None:
           f"repeats, {platform.machine()}")
     for name, us in results.items():
         print(f"{name:<40} {us:8.1f} us/call")
-    OUT.parent.mkdir(exist_ok=True)
-    OUT.write_text(json.dumps({k: {"us_per_call": v} for k, v in results.items()}, indent=2))
-    print(f"written {OUT}")
+    write_results("controller", {k: {"us_per_call": v} for k, v in results.items()})
 
 
 if __name__ == "__main__":

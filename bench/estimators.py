@@ -15,13 +15,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import platform
 import time
-from pathlib import Path
 
 import numpy as np
 
+from common import write_results
 from flight.attitude_ekf import AttitudeEKF, load_attitude_ekf
 from flight.velocity_kf import VelocityKF, load_velocity_kf
 from sim_bridge.clock import due, tick_ns
@@ -29,7 +28,6 @@ from sim_bridge.rotations import euler_xyz_to_quat, quat_multiply, quat_to_matri
 from sim_bridge.schema import load_sensors
 from sim_bridge.sensors import SensorSuite
 
-OUT = Path(__file__).parent / "results" / "estimators.json"
 RATE = 200.0   # [Hz]
 
 
@@ -105,9 +103,7 @@ def main() -> None:
             print(f"{name:<40} {call:<12} {c['calls']:6d} {c['median_us']:10.1f} "
                   f"{c['mean_us']:9.1f} {c['p99_us']:8.1f}")
         print(f"{name:<40} CPU share at 200 Hz: {100 * r['cpu_share_at_200Hz']:.1f} %")
-    OUT.parent.mkdir(exist_ok=True)
-    OUT.write_text(json.dumps(results, indent=2))
-    print(f"written {OUT}")
+    write_results("estimators", results)
 
 
 if __name__ == "__main__":

@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import platform
 import re
@@ -61,10 +60,10 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 os.chdir(REPO)
 
+from common import write_results  # noqa: E402
 from msgs_py import topics as T  # noqa: E402
 from sim_bridge.config import CONFIG_DIR  # noqa: E402
 
-OUT = REPO / "bench" / "results" / "graph.json"
 DEFAULT_SCENARIO = CONFIG_DIR / "scenarios" / "collision_reaction.yaml"
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
@@ -570,9 +569,7 @@ def main() -> None:
         shutil.rmtree(tmp, ignore_errors=True)
     results["machine"]["loadavg_at_end"] = Path("/proc/loadavg").read_text().split()[:3]
     report(results)
-    OUT.parent.mkdir(exist_ok=True)
-    OUT.write_text(json.dumps(results, indent=2))
-    print(f"written {OUT}")
+    write_results("graph", results)
 
 
 def report(r: dict) -> None:

@@ -12,13 +12,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import platform
 import time
-from pathlib import Path
 
 import numpy as np
 
+from common import per_call_us, write_results
 from flight.dynamics import FlightDynamics
 from flight.isolation import Isolator, wrench_map
 from flight.observer import MomentumObserver, ObserverInputs, load_observer
@@ -27,7 +26,6 @@ from sim_bridge.plant import PlantSim
 from sim_bridge.rotations import quat_to_matrix
 from sim_bridge.schema import BODY_NAMES, load_actuators, load_plant, load_robot, load_scenario
 
-OUT = Path(__file__).parent / "results" / "observer.json"
 TICKS = 200            # 1 s of plant at 200 Hz
 
 
@@ -49,13 +47,6 @@ def recorded_inputs(robot, actuators) -> list[tuple[float, ObserverInputs]]:
             v_b=tr.v[0:3], tau=tr.joint_torques, f_b=np.zeros(3), gamma=tr.gimbal_angles,
             gamma_dot=tr.gimbal_rates, omega_w=tr.wheel_speeds)))
     return samples
-
-
-def per_call_us(fn, calls: int) -> float:
-    start = time.perf_counter()
-    for _ in range(calls):
-        fn()
-    return (time.perf_counter() - start) / calls * 1e6
 
 
 def main() -> None:
@@ -97,9 +88,7 @@ def main() -> None:
     print(f"{'  of which FlightDynamics.update':<40} {dyn_us:8.1f} us")
     print(f"{'  of which dT_dq (RNEA derivatives)':<40} {dT_us:8.1f} us")
     print(f"{'isolation, 8 bodies (Eq. 26-30)':<40} {iso_us:8.1f} us/call  -> {result.body}")
-    OUT.parent.mkdir(exist_ok=True)
-    OUT.write_text(json.dumps(results, indent=2))
-    print(f"written {OUT}")
+    write_results("observer", results)
 
 
 if __name__ == "__main__":

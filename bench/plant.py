@@ -11,16 +11,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import platform
 import time
-from pathlib import Path
 
+from common import write_results
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.plant import PlantSim
 from sim_bridge.schema import load_actuators, load_plant, load_robot, load_scenario
-
-OUT = Path(__file__).parent / "results" / "plant.json"
 
 
 def run(scenario, seconds: float) -> dict:
@@ -51,9 +48,7 @@ def main() -> None:
     for name, r in results.items():
         print(f"{name:<40} {r['real_time_factor']:6.2f} {r['us_per_tick']:9.0f} "
               f"{r['us_per_dynamics_eval']:9.1f}")
-    OUT.parent.mkdir(exist_ok=True)
-    OUT.write_text(json.dumps(results, indent=2))
-    print(f"written {OUT}")
+    write_results("plant", results)
 
 
 if __name__ == "__main__":

@@ -38,7 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-OUT = Path(__file__).parent / "results" / "recorder.json"
+from common import write_results
+
 BIN = Path(sys.executable).parent
 
 # The baseline: the same writer fed by rclpy's executor, one raw callback per message.
@@ -267,9 +268,7 @@ def main() -> None:
         print(f"{who:<12} {name:<26} {r['messages_per_s']:8.0f} {r['cpu_us_per_message']:11.1f} "
               f"{r['main_thread_us_per_message']:15.1f} {r['recorder_cpu_load']:9.0%} "
               f"{r['lost']:6d}")
-    OUT.parent.mkdir(exist_ok=True)
-    OUT.write_text(json.dumps(results, indent=2))
-    print(f"written {OUT}")
+    write_results("recorder", results)
 
 
 if __name__ == "__main__":

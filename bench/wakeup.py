@@ -16,7 +16,6 @@ Figures go to ``bench/results/wakeup.json``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -24,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-OUT = Path(__file__).parent / "results" / "wakeup.json"
+from common import write_results
 
 
 def percentiles_us(samples: list[float]) -> dict:
@@ -77,9 +76,7 @@ def main() -> None:
         r = results[name]
         print(f"{name:28} {r['median_us']:9.0f} {r['p99_us']:9.0f} {r['p99.9_us']:9.0f} "
               f"{r['max_us']:9.0f}")
-    OUT.parent.mkdir(exist_ok=True)
-    OUT.write_text(json.dumps(results, indent=2))
-    print(f"written {OUT}")
+    write_results("wakeup", results)
 
 
 if __name__ == "__main__":
