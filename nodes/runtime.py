@@ -9,7 +9,9 @@
   :class:`LeanExecutor` (one cached wait set, every ready message taken).
 * :func:`subscribe` and :class:`TickOutputs` carry messages as bytes through
   :mod:`msgs_py.cdr` (raw subscriptions, ``publish(bytes)``): the nodes see
-  ordinary message objects, at a fraction of rclpy's conversion cost.
+  ordinary message objects, at a fraction of rclpy's conversion cost. In a
+  composed process (:func:`use_local_bus`) they pass between its nodes on a
+  :class:`LocalBus` instead of DDS.
 * :func:`config_section` reads a config section (``robot``, ``plant`` ...) from the
   node's parameters (``--ros-args --params-file config/robot.yaml``) and
   validates it with the same code as the file loader; without such parameters
@@ -25,6 +27,7 @@ import signal
 import threading
 import time
 import weakref
+from collections import deque
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable, Iterator, TypeVar
@@ -35,6 +38,7 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.executors import Executor, ExternalShutdownException, TimeoutObject
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.task import Task
@@ -48,6 +52,9 @@ DISCOVERY_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 STACK_DUMP_SIGNAL = signal.SIGUSR1
 #: [s wall] QoS events and the sim-time clock are polled at least this often (LeanExecutor).
 POLL_PERIOD = 0.1
+#: Messages a LeanExecutor hands over from the LocalBus between two waits (some ten ticks of
+#: the composed graph, whose tick makes about fifty deliveries).
+BUS_BATCH = 500
 
 #: Subscriptions that wake the spin loop only while a predicate holds (:func:`wake_only_when`).
 _WAKE_POLICY: "weakref.WeakKeyDictionary[Subscription, Callable[[], bool]]" = (
@@ -55,6 +62,7 @@ _WAKE_POLICY: "weakref.WeakKeyDictionary[Subscription, Callable[[], bool]]" = (
 
 T = TypeVar("T")
 _STOP = threading.Event()      # SIGINT / SIGTERM received (init_process)
+_BUS: "LocalBus | None" = None  # this process's in-process delivery (use_local_bus), if any
 
 
 def ensure_localhost_discovery(env: dict | None = None) -> None:
@@ -183,9 +191,11 @@ class LeanExecutor(Executor):
       more for the clock: every wake-up of a process costs about 100 us of CPU
       here (scheduler, cold caches), twenty times an empty take. A sim-time
       timer fires up to :data:`POLL_PERIOD` late when nothing else arrives.
-      Composed nodes (several in one executor) get their messages
-      synchronously, in the publishing call, and never block: there, every
-      subscription is simply in the wait set.
+      Composed nodes (several in one executor) never block on one another:
+      there, every subscription is simply in the wait set.
+    * After each wait, the messages on the process's :class:`LocalBus`
+      (composed mode), :data:`BUS_BATCH` at most. The wait does not block
+      while the bus holds messages.
 
     Single-threaded: callback groups are not consulted. Coroutine callbacks
     and ``create_task`` work as in rclpy (run as tasks until done).
@@ -289,6 +299,9 @@ class LeanExecutor(Executor):
         now = time.monotonic()
         wait = POLL_PERIOD if timeout_sec is None or timeout_sec < 0 else timeout_sec
         wait = max(0.0, min(wait, self._next_poll - now))
+        bus = _BUS
+        if bus is not None and bus.queue:
+            wait = 0.0
         ws = self._wait_set
         ws.clear_entities()
         for h in self._sub_handles:
@@ -320,6 +333,8 @@ class LeanExecutor(Executor):
             if self._stale:
                 return
         self._dispatch(ws)
+        if bus is not None and not self._stale:
+            bus.deliver(BUS_BATCH)
         if time.monotonic() >= self._next_poll:
             self._poll()
 
@@ -551,12 +566,68 @@ class TickSync:
         return False
 
 
+class LocalBus:
+    """In-process delivery of catalog topics between composed nodes (rclcpp's intra-process
+    communication, which rclpy lacks; :func:`use_local_bus`).
+
+    :class:`TickOutputs` puts each message's CDR bytes on the bus for every
+    :func:`subscribe` callback of its topic in the process, in publication
+    order; DDS still carries it when a subscriber outside the bus is matched
+    (the recorder, ``freeflyer echo``, rclpy's own ``/clock`` subscriptions)
+    and, for late joiners, always on a transient-local topic. Each subscriber
+    decodes its own copy, as from DDS.
+
+    The executor calls :meth:`deliver` after each wait (:class:`LeanExecutor`):
+    it hands over the queued messages, and those their callbacks publish, in
+    order, until the queue is empty or :data:`BUS_BATCH` messages went (a
+    lockstep graph would otherwise run to its end in one call); the executor
+    then waits again (without blocking while messages are queued) and serves
+    DDS and timers. A ``wait`` costs here some 70 us of CPU, twenty deliveries:
+    one per hop would make the bus slower than the DDS delivery it replaces.
+    A node's sim-time clock (``/clock`` over DDS) thus lags the stamps of the
+    messages it handles by up to a batch; the tick path uses the stamps only.
+    """
+
+    def __init__(self) -> None:
+        self.subscribers: dict[str, list[Callable[[bytes], None]]] = {}
+        self.queue: deque[tuple[Callable[[bytes], None], bytes]] = deque()
+        self.delivered = 0          # messages handed to subscribers (for benchmarks)
+
+    def subscribe(self, name: str, receive: Callable[[bytes], None]) -> None:
+        self.subscribers.setdefault(name, []).append(receive)
+
+    def publish(self, name: str, data: bytes) -> None:
+        for receive in self.subscribers.get(name, ()):
+            self.queue.append((receive, data))
+
+    def deliver(self, limit: int) -> int:
+        """Hand over queued messages (those published meanwhile included) until the queue is
+        empty or ``limit`` went; returns how many."""
+        queue, n = self.queue, 0
+        while queue and n < limit:
+            receive, data = queue.popleft()
+            n += 1
+            receive(data)
+        self.delivered += n
+        return n
+
+
+def use_local_bus() -> LocalBus:
+    """Carry catalog topics between this process's nodes on a :class:`LocalBus` (composed
+    mode); call it before the nodes are built."""
+    global _BUS
+    _BUS = LocalBus()
+    return _BUS
+
+
 class TickOutputs:
     """Publishes a node's outputs for a tick (serialized by :mod:`msgs_py.cdr`) and can send
-    the same messages again."""
+    the same messages again; on the process's :class:`LocalBus` too, if it has one."""
 
     def __init__(self, node: Node, topics) -> None:
         self.pub = {t.name: node.create_publisher(t.type, t.name, t.qos) for t in topics}
+        self._latched = {t.name for t in topics
+                         if t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL}
         self.sent: list[tuple[str, bytes]] = []
         self.sent_ns = -1
 
@@ -565,20 +636,30 @@ class TickOutputs:
             self.sent, self.sent_ns = [], ns
         data = encode(msg)
         self.sent.append((topic.name, data))
-        self.pub[topic.name].publish(data)
+        self._send(topic.name, data)
 
     def repeat(self, ns: int) -> None:
         """Send the tick's outputs again (only if they are those of tick ``ns``)."""
         if ns == self.sent_ns:
             for name, data in self.sent:
-                self.pub[name].publish(data)
+                self._send(name, data)
+
+    def _send(self, name: str, data: bytes) -> None:
+        pub, bus = self.pub[name], _BUS
+        if bus is None:
+            pub.publish(data)
+            return
+        bus.publish(name, data)
+        if name in self._latched or pub.get_subscription_count():
+            pub.publish(data)
 
 
-def subscribe(node: Node, topic, callback: Callable) -> Subscription:
+def subscribe(node: Node, topic, callback: Callable) -> Subscription | None:
     """Subscribe ``callback(msg)`` to a catalog topic, the message decoded by :mod:`msgs_py.cdr`
     from the raw bytes (rclpy's own conversion costs several times more per message).
 
-    A message that does not decode is logged (naming the topic) and dropped."""
+    A message that does not decode is logged (naming the topic) and dropped. On the process's
+    :class:`LocalBus`, if it has one (then no DDS subscription is made: None is returned)."""
     cls, logger = topic.type, node.get_logger()
 
     def receive(data: bytes) -> None:
@@ -589,6 +670,9 @@ def subscribe(node: Node, topic, callback: Callable) -> Subscription:
             return
         callback(msg)
 
+    if _BUS is not None:
+        _BUS.subscribe(topic.name, receive)
+        return None
     return node.create_subscription(cls, topic.name, receive, topic.qos, raw=True)
 
 
@@ -604,7 +688,8 @@ def subscribe_inputs(node: Node, topics, sync: TickSync, delay_ns: int = 0) -> N
 
     for topic in topics:
         sub = subscribe(node, topic, lambda msg, name=topic.name: add(msg, name))
-        wake_only_when(sub, lambda name=topic.name: sync.wakes(name))
+        if sub is not None:
+            wake_only_when(sub, lambda name=topic.name: sync.wakes(name))
 
 
 def wake_only_when(subscription: Subscription, needed: Callable[[], bool]) -> Subscription:

@@ -3,7 +3,9 @@
 ``config/scenarios/observer_validation.yaml`` run by ``freeflyer launch``: the
 robot holds its pose with Eq. 35; a constant force [-4, -10, -6] N acts at the
 midsection of link 5 from t = 1.5 s for 1 s. The assertions read the bag of the
-run: the observer's outputs and the plant's truth (for the comparison only).
+run: the observer's outputs and the plant's truth (for the comparison only). The
+same run with ``--composed`` (one process, the nodes' LocalBus) must give the
+same bytes on every tick topic.
 """
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ from graph_harness import BIN
 from msgs_py import topics as T
 from msgs_py.convert import stamp_ns
 from sim_bridge.config import CONFIG_DIR
-from tools.bag import read_topics
+from tools.bag import iter_raw, read_topics
 
 pytestmark = pytest.mark.graph
 SCENARIO = CONFIG_DIR / "scenarios" / "observer_validation.yaml"
@@ -35,13 +37,28 @@ def run(tmp_path_factory):
     host (reliable, depth 10: a writer drops what a slow reader has not taken).
     """
     bag = tmp_path_factory.mktemp("observer_validation") / "run"
-    proc = subprocess.run([str(BIN / "freeflyer"), "launch", str(SCENARIO), "--bag", str(bag)],
-                          capture_output=True, text=True, timeout=300)
+    code, out = _launch(bag)
     got = {t.name: {} for t in WATCH}
     for name, msgs in read_topics(bag, got).items():
         for m in msgs:
             got[name][stamp_ns(m.msg.header.stamp) * 1e-9] = m.msg
-    return proc.returncode, proc.stdout + proc.stderr, got
+    return code, out, got, bag
+
+
+def _launch(bag, *options: str) -> tuple[int, str]:
+    proc = subprocess.run([str(BIN / "freeflyer"), "launch", str(SCENARIO), "--bag", str(bag),
+                           *options], capture_output=True, text=True, timeout=300)
+    return proc.returncode, proc.stdout + proc.stderr
+
+
+def _tick_topics(bag) -> dict[str, dict[int, bytes]]:
+    """Serialized messages of the catalog's topics by topic and log time (the stamp), but
+    /diagnostics (counts wall-clock events)."""
+    wanted = [name for name in T.CATALOG if name != T.DIAGNOSTICS.name]
+    out: dict[str, dict[int, bytes]] = {}
+    for m in iter_raw(bag, wanted):
+        out.setdefault(m.topic, {})[m.log_time] = bytes(m.data)
+    return out
 
 
 def _vec(v):
@@ -49,7 +66,7 @@ def _vec(v):
 
 
 def test_graph_runs_the_scenario_in_lockstep(run):
-    code, out, got = run
+    code, out, got, _ = run
     assert code == 0, out
     assert "scenario end at t=4.000 s: 800 ticks" in out and "lockstep timeouts 0" in out
     # Every tick in the bag from MATCHED on (0.2 s: a volatile DDS match can complete on the
@@ -59,7 +76,7 @@ def test_graph_runs_the_scenario_in_lockstep(run):
 
 
 def test_detected_within_a_few_ticks_and_no_false_alarm(run):
-    _, _, got = run
+    _, _, got, _ = run
     status = got[T.OBSERVER_STATUS.name]
     detected = sorted(t for t, m in status.items() if m.status[0].level != b"\x00")
     print(f"first detection at t = {detected[0]:.3f} s ({(detected[0] - ON) * 1e3:.0f} ms)")
@@ -70,7 +87,7 @@ def test_detected_within_a_few_ticks_and_no_false_alarm(run):
 
 def test_isolated_on_link_5_within_the_papers_1_4_cm(run):
     """After the residuals' transient (5/K = 0.25 s) and until the force ends."""
-    _, _, got = run
+    _, _, got, _ = run
     truth_p = got[T.TRUTH_CONTACT_POINT.name]
     window = [t for t in sorted(got[T.OBSERVER_CONTACT_POINT.name]) if ON + 5 / K <= t < OFF]
     bodies = [got[T.OBSERVER_CONTACT_POINT.name][t].header.frame_id for t in window]
@@ -86,3 +103,17 @@ def test_isolated_on_link_5_within_the_papers_1_4_cm(run):
     assert len(on_link5) >= 0.95 * len(window)
     assert errors.max() <= 0.014                      # the paper's figure (Sect. VI.C.1)
     assert forces.max() <= 0.10                        # 10 % of |f| after the transient
+
+
+def test_composed_graph_gives_the_same_bytes_on_every_tick_topic(run, tmp_path):
+    """Lockstep is deterministic (seeded noise, stamps decide): the LocalBus of --composed must
+    deliver what DDS delivers, in an order that changes nothing."""
+    code, out = _launch(tmp_path / "composed", "--composed")
+    assert code == 0, out
+    multi, composed = _tick_topics(run[3]), _tick_topics(tmp_path / "composed")
+    assert len(multi) >= 30 and set(composed) == set(multi)
+    for topic, msgs in multi.items():
+        both = sorted(set(msgs) & set(composed[topic]))
+        assert len(both) >= 0.95 * len(msgs), topic      # the late-match window at most
+        differ = [s for s in both if msgs[s] != composed[topic][s]]
+        assert not differ, f"{topic}: first difference at stamp {differ[0] * 1e-9:.3f} s"

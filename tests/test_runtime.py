@@ -17,14 +17,17 @@ from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header, String
 
 from msgs_py.convert import stamp
-from nodes.runtime import (POLL_PERIOD, LeanExecutor, TickOutputs, TickSync, spin_all,
-                           subscribe_inputs, wake_only_when)
+from nodes import runtime
+from nodes.runtime import (POLL_PERIOD, LeanExecutor, LocalBus, TickOutputs, TickSync, spin_all,
+                           subscribe, subscribe_inputs, wake_only_when)
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 TICK = 5_000_000
 
 
@@ -324,6 +327,64 @@ def test_tick_outputs_repeat_sends_the_same_messages_only_for_their_tick(ctx):
         ex.shutdown()
         pub_node.destroy_node()
         node.destroy_node()
+
+
+# ------------------------------------------------------------------ LocalBus
+def test_local_bus_delivers_in_order_what_callbacks_publish_too_up_to_the_limit():
+    bus, got = LocalBus(), []
+
+    def relay(data):              # a node that answers each message on another topic
+        got.append(("relay", data))
+        bus.publish("/b", data + b"'")
+
+    bus.subscribe("/a", relay)
+    bus.subscribe("/a", lambda data: got.append(("second", data)))
+    bus.subscribe("/b", lambda data: got.append(("b", data)))
+    bus.publish("/a", b"1")
+    bus.publish("/a", b"2")
+    bus.publish("/nobody", b"x")              # no subscriber: nothing queued
+    assert len(bus.queue) == 4
+    assert bus.deliver(limit=5) == 5          # the four, and the first answer
+    assert got == [("relay", b"1"), ("second", b"1"), ("relay", b"2"), ("second", b"2"),
+                   ("b", b"1'")]
+    assert bus.deliver(limit=5) == 1 and got[-1] == ("b", b"2'") and not bus.queue
+
+
+def test_tick_outputs_go_on_the_bus_and_on_dds_only_for_outside_subscribers_or_latched(
+        ctx, monkeypatch):
+    monkeypatch.setattr(runtime, "_BUS", LocalBus())
+    data = type("Topic", (), {"name": "/bus_data", "type": Header, "qos": QOS})
+    latched = type("Topic", (), {"name": "/bus_latched", "type": Header, "qos": LATCHED})
+    pub_node, local, outside = (Node(n, context=ctx) for n in ("bus_pub", "bus_local",
+                                                               "bus_outside"))
+    local_got, outside_got, late_got = [], [], []
+    assert subscribe(local, data, lambda m: local_got.append(m.frame_id)) is None
+    assert list(local.subscriptions) == []            # no DDS subscription for the bus
+    out = TickOutputs(pub_node, (data, latched))
+    ex = LeanExecutor(context=ctx)
+    for n in (local, outside):
+        ex.add_node(n)
+    try:
+        out.publish(TICK, data, Header(frame_id="t1"))
+        out.publish(TICK, latched, Header(frame_id="kept"))
+        assert out.pub["/bus_data"].get_subscription_count() == 0
+        ex.spin_once(timeout_sec=0.0)
+        assert local_got == ["t1"]
+        # An outside listener: the next messages go on DDS too.
+        outside.create_subscription(Header, "/bus_data", lambda m: outside_got.append(m.frame_id),
+                                    QOS)
+        assert spin_until(ex, lambda: out.pub["/bus_data"].get_subscription_count() == 1)
+        out.publish(2 * TICK, data, Header(frame_id="t2"))
+        assert spin_until(ex, lambda: outside_got == ["t2"])
+        assert local_got == ["t1", "t2"]
+        # The latched topic went on DDS with no subscriber at all: a late joiner gets it.
+        outside.create_subscription(Header, "/bus_latched", lambda m: late_got.append(m.frame_id),
+                                    LATCHED)
+        assert spin_until(ex, lambda: late_got == ["kept"])
+    finally:
+        ex.shutdown()
+        for n in (pub_node, local, outside):
+            n.destroy_node()
 
 
 # ----------------------------------------------------------------------- main

@@ -1,7 +1,9 @@
 """All nodes of the graph in one process (``freeflyer launch --composed``).
 
 The nodes are the same classes the entry scripts run; they share one rclpy
-context and the shared spin loop (``nodes.runtime.spin_all``). Every
+context and the shared spin loop (``nodes.runtime.spin_all``), and their tick
+topics pass between them on the process's ``nodes.runtime.LocalBus`` (DDS
+carries them only to subscribers outside the process: recorder, echo). Every
 parameter file of the graph is passed once as a global ``--params-file``:
 files keyed ``/**`` reach every node, node-keyed files (``observer:`` ...)
 only their node, exactly as in the multi-process graph.
@@ -19,7 +21,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 
-from nodes.runtime import init_process, spin_all
+from nodes.runtime import init_process, spin_all, use_local_bus
 from sim_bridge.config import ConfigError
 from tools.graph import GRAPH
 from tools.launch import REALTIME_STALE_TICKS, LaunchOptions
@@ -47,6 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     a = parser.parse_args(argv)
     opts = LaunchOptions(scenario=Path(a.scenario), realtime=a.realtime, rate=a.rate)
     init_process(["composed"] + ros_args(opts))
+    use_local_bus()
     nodes = []
     try:
         for spec in GRAPH:
