@@ -9,8 +9,9 @@ actuator commands of the allocator. Time model (BRIEF.md, "Time"):
   answered it re-sends tick 0 (downstream nodes drop duplicate stamps), so a
   graph that starts in any order still starts.
 * realtime: paced to the wall clock times ``realtime_factor``; whatever
-  commands have arrived are applied, and a tick whose commands are late is
-  counted as a missed deadline. The pacing starts once the graph has answered
+  commands have arrived are applied. Missed deadlines (``sim_bridge.clock.Deadlines``):
+  ticks whose commands came after the step was due, and periods the pacing
+  timer skipped because a step came a period late. The pacing starts once the graph has answered
   tick 0 (re-sent until then, as in lockstep), so the graph's start-up is not
   counted and the observer gets the allocator's base wrench of each tick.
 * open loop (scenario ``open_loop: true``): no command is expected.
@@ -31,6 +32,7 @@ from msgs_py.convert import (MessageError, accel_msg, clock_msg, joint_state_arr
                              joint_state_msg, odometry_msg, point_msg, stamp_ns, wrench_msg)
 from nodes.health import WARN, Health, bounded
 from nodes.runtime import TickOutputs, config_section, main as run_main, subscribe
+from sim_bridge.clock import Deadlines
 from sim_bridge.plant import PlantSim, Truth
 from sim_bridge.schema import (JOINT_NAMES, ActuatorsConfig, PlantConfig, RobotConfig,
                                ScenarioConfig)
@@ -66,11 +68,13 @@ class PlantNode(Node):
             subscribe(self, topic, self._command_cb(topic, handler))
 
         self.timeouts = 0          # lockstep ticks stepped without their commands
-        self.missed_deadlines = 0  # realtime ticks whose commands were late
+        self.deadlines: Deadlines | None = None   # realtime, from the start of the pacing
+        self._answered_at: float | None = None    # [s wall] the current tick's commands all in
         self.rejected = 0          # malformed command messages
         self.health = Health(self)  # /diagnostics (nodes/health.py)
         self.health.add_source(lambda: {"lockstep_timeouts": self.timeouts,
                                         "missed_deadlines": self.missed_deadlines,
+                                        "skipped_frames": self.skipped_frames,
                                         "ticks": self.sim.tick})
         self._reported_timeouts = 0
         self._answered_first = False
@@ -102,7 +106,11 @@ class PlantNode(Node):
                 self.health.reject(topic.name, exc)
                 return
             self.received[topic.name] = stamp_ns(msg.header.stamp)
-            if not (self._all_commands_in() and self._recorder_ready()):
+            if not self._all_commands_in():
+                return
+            if self._answered_at is None:
+                self._answered_at = time.monotonic()
+            if not self._recorder_ready():
                 return
             if self.cfg.mode == "lockstep":
                 self._answered_first = True
@@ -144,6 +152,7 @@ class PlantNode(Node):
         if self._t_first_step is None:
             self._t_first_step = time.monotonic()
         self.sim.step()
+        self._answered_at = None
         self._publish_tick()
 
     def _lockstep_watchdog(self) -> None:
@@ -180,13 +189,22 @@ class PlantNode(Node):
     def _start_pacing(self) -> None:
         """Realtime: tick at the wall clock times ``realtime_factor`` from now on."""
         self._answered_first = True
-        self.create_timer(self.sim.dt / self.cfg.realtime_factor, self._realtime_tick,
-                          clock=self._wall)
+        period = self.sim.dt / self.cfg.realtime_factor
+        self.deadlines = Deadlines(period, time.monotonic())
+        self.create_timer(period, self._realtime_tick, clock=self._wall)
 
     def _realtime_tick(self) -> None:
-        if self.expect_commands and not self._all_commands_in() and self.sim.tick > 0:
-            self.missed_deadlines += 1
+        if self.expect_commands:
+            self.deadlines.step(time.monotonic(), self._answered_at)
         self._advance()
+
+    @property
+    def missed_deadlines(self) -> int:
+        return self.deadlines.missed if self.deadlines else 0
+
+    @property
+    def skipped_frames(self) -> int:
+        return self.deadlines.skipped_frames if self.deadlines else 0
 
     def _finish(self) -> None:
         now = time.monotonic()
@@ -196,7 +214,8 @@ class PlantNode(Node):
             f"scenario end at t={self.sim.t:.3f} s: {self.sim.tick} ticks in {wall:.2f} s wall "
             f"(real-time factor {self.sim.t / max(wall, 1e-9):.2f}; {stepping:.3f} s from the "
             f"first step: {self.sim.t / max(stepping, 1e-9):.2f}); lockstep timeouts "
-            f"{self.timeouts}, missed deadlines {self.missed_deadlines}, rejected commands "
+            f"{self.timeouts}, missed deadlines {self.missed_deadlines} (skipped frames "
+            f"{self.skipped_frames}), rejected commands "
             f"{self.rejected}")
         self.ended = True
         self.finished = self.cfg.exit_at_end
