@@ -22,13 +22,16 @@ In one run, on the paper's collision-handling scenario (``collision_reaction``,
   ``/proc/<pid>/stat`` utime + stime, all threads, and ``VmHWM``), with the
   machine's load (``/proc/stat``, ``/proc/loadavg``): the other engineers'
   processes share these cores;
-* **real time** (``--realtime``, recorder on): missed deadlines (the plant's
-  count; its pacing starts once the graph has answered tick 0) and lockstep
-  time-outs at 1x for ``--realtime-seconds`` simulated seconds, with, from
-  the bag, the ticks whose commands were published after the plant's next
-  tick; then a short search (runs of ``--search-seconds``) for the highest
-  rate factor that still keeps 0 missed deadlines, and that rate for the full
-  duration.
+* **real time** (``--realtime``, recorder on), multi-process and composed:
+  missed deadlines (the plant's count, ``sim_bridge.clock.Deadlines``: late
+  answers and skipped frames; its pacing starts once the graph has answered
+  tick 0) and lockstep time-outs at 1x for ``--realtime-seconds`` simulated
+  seconds, with, from the bag, the ticks whose commands were published after
+  the plant's next tick (never when composed: the plant steps in the thread
+  that runs the chain, its lateness is in the plant's count); then a short
+  search (runs of ``--search-seconds``) for the highest rate factor that
+  still keeps 0 missed deadlines, and that rate for the full duration (if it
+  is 1/4x or faster).
 
 Wall-clock figures depend on what else runs on the machine: each lockstep
 figure is the median of ``--repeat`` runs, and the load is printed with it.
@@ -91,7 +94,8 @@ WAITS_FOR = {"sensors": ("plant",), "attitude_ekf": ("sensors",), "velocity_kf":
 END_LINE = re.compile(
     r"\[plant\]: scenario end at t=(?P<t>[\d.]+) s: (?P<ticks>\d+) ticks in (?P<wall>[\d.]+) s "
     r"wall \(real-time factor [\d.]+; (?P<stepping>[\d.]+) s from the first step: [\d.]+\); "
-    r"lockstep timeouts (?P<timeouts>\d+), missed deadlines (?P<missed>\d+)")
+    r"lockstep timeouts (?P<timeouts>\d+), missed deadlines (?P<missed>\d+) \(skipped frames "
+    r"(?P<skipped>\d+)\)")
 LOG_STAMP = re.compile(r"\[INFO\] \[(?P<epoch>\d+\.\d+)\] \[plant\]: scenario end")
 
 
@@ -373,6 +377,7 @@ def run_graph(scenario: Path, *, composed: bool = False, bag: Path | None = None
               "stepping_wall_s": stepping, "real_time_factor": float(end["t"]) / stepping,
               "lockstep_timeouts": int(end["timeouts"]),
               "missed_deadlines_plant": int(end["missed"]),
+              "skipped_frames_plant": int(end["skipped"]),
               "nodes": sampler.per_node(t_first, t_end, int(end["ticks"])),
               "machine_busy_percent": sampler.machine_busy_percent(t_first, t_end),
               "loadavg_before": load_before,
@@ -457,27 +462,31 @@ def _median(runs: list[dict], key: str) -> float:
     return float(statistics.median(r[key] for r in runs))
 
 
-def realtime_run(scenario: Path, rate: float, tmp: Path, tick_ns: int, tag: str) -> dict:
+def realtime_run(scenario: Path, rate: float, tmp: Path, tick_ns: int, tag: str,
+                 composed: bool = False) -> dict:
     bag_path = tmp / f"rt_{tag}"
-    r = run_graph(scenario, bag=bag_path, realtime=True, rate=rate)
+    r = run_graph(scenario, bag=bag_path, realtime=True, rate=rate, composed=composed)
     r["rate"] = rate
     r["late_ticks_bag"] = late_ticks(stage_times(bag_path), tick_ns)
     shutil.rmtree(bag_path, ignore_errors=True)
-    print(f"  realtime x{rate:g}: missed deadlines {r['missed_deadlines_plant']} of {r['ticks']}"
+    print(f"  realtime x{rate:g}{' composed' if composed else ''}: missed deadlines "
+          f"{r['missed_deadlines_plant']} (skipped frames {r['skipped_frames_plant']}) of "
+          f"{r['ticks'] + r['skipped_frames_plant']} periods"
           f" (bag: {r['late_ticks_bag']['late']} of {r['late_ticks_bag']['checked']} late), "
           f"achieved factor {r['real_time_factor']:.2f}, load {' '.join(r['loadavg_before'])}",
           flush=True)
     return r
 
 
-def rate_search(scenario: Path, tmp: Path, tick_ns: int, min_rate: float = 1 / 16,
-                max_rate: float = 16.0) -> tuple[float | None, list[dict]]:
+def rate_search(scenario: Path, tmp: Path, tick_ns: int, composed: bool = False,
+                min_rate: float = 1 / 16, max_rate: float = 16.0
+                ) -> tuple[float | None, list[dict]]:
     """Highest rate factor with 0 missed deadlines (the plant's count): from 1x, doubling
     while it holds or halving until it does, then one bisection step."""
     tried: list[dict] = []
 
     def ok(rate: float) -> bool:
-        r = realtime_run(scenario, rate, tmp, tick_ns, f"search_{rate:g}")
+        r = realtime_run(scenario, rate, tmp, tick_ns, f"search_{rate:g}", composed)
         tried.append(r)
         return r["missed_deadlines_plant"] == 0
 
@@ -555,16 +564,19 @@ def main() -> None:
         if want("realtime") and not args.no_realtime:
             long = _scenario_with_duration(args.scenario, args.realtime_seconds, tmp)
             short = _scenario_with_duration(args.scenario, args.search_seconds, tmp)
-            print(f"realtime x1, {args.realtime_seconds:g} s ...", flush=True)
-            rt1 = realtime_run(long, 1.0, tmp, tick_ns, "x1")
-            print("rate search ...", flush=True)
-            best, tried = rate_search(short, tmp, tick_ns)
-            rt_best = None
-            if best is not None and best != 1.0:
-                print(f"realtime x{best:g}, {args.realtime_seconds:g} s ...", flush=True)
-                rt_best = realtime_run(long, best, tmp, tick_ns, f"x{best:g}")
-            results["realtime"] = {"x1": rt1, "best_rate": best, "search": tried,
-                                   "at_best_rate": rt_best}
+            for key, composed in (("realtime", False), ("realtime_composed", True)):
+                mode = "composed" if composed else "multi-process"
+                print(f"realtime x1 {mode}, {args.realtime_seconds:g} s ...", flush=True)
+                rt1 = realtime_run(long, 1.0, tmp, tick_ns, "x1", composed)
+                print(f"rate search {mode} ...", flush=True)
+                best, tried = rate_search(short, tmp, tick_ns, composed)
+                rt_best = None
+                if best is not None and 0.25 <= best != 1.0:
+                    print(f"realtime x{best:g} {mode}, {args.realtime_seconds:g} s ...",
+                          flush=True)
+                    rt_best = realtime_run(long, best, tmp, tick_ns, f"x{best:g}", composed)
+                results[key] = {"x1": rt1, "best_rate": best, "search": tried,
+                                "at_best_rate": rt_best}
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     results["machine"]["loadavg_at_end"] = Path("/proc/loadavg").read_text().split()[:3]
@@ -609,17 +621,21 @@ def report(r: dict) -> None:
             for k in ("graph_plant_to_allocator", "tick_period_plant_to_plant"):
                 s = lat[k]
                 print(f"    {k:<34} {s['median_ms']:8.3f} {s['p99_ms']:8.3f}")
-    if "realtime" in r:
-        rt = r["realtime"]
+    for key, mode in (("realtime", "multi-process"), ("realtime_composed", "composed")):
+        if key not in r:
+            continue
+        rt = r[key]
         for label, run in (("x1", rt["x1"]), (f"x{rt['best_rate']}", rt["at_best_rate"])):
             if run is None:
                 continue
-            print(f"\nrealtime {label}, {run['simulated_s']:g} s: missed deadlines "
-                  f"{run['missed_deadlines_plant']} of {run['ticks']} ticks (bag: commands "
-                  f"after the next tick {run['late_ticks_bag']['late']} of "
-                  f"{run['late_ticks_bag']['checked']}), lockstep timeouts "
-                  f"{run['lockstep_timeouts']}, achieved factor {run['real_time_factor']:.2f}")
-        print(f"highest rate factor with 0 missed deadlines: {rt['best_rate']} (tried "
+            print(f"\nrealtime {label} {mode}, {run['simulated_s']:g} s: missed deadlines "
+                  f"{run['missed_deadlines_plant']} of {run['ticks'] + run['skipped_frames_plant']}"
+                  f" periods (skipped frames "
+                  f"{run['skipped_frames_plant']}; bag: commands after the next tick "
+                  f"{run['late_ticks_bag']['late']} of {run['late_ticks_bag']['checked']}), "
+                  f"lockstep timeouts {run['lockstep_timeouts']}, achieved factor "
+                  f"{run['real_time_factor']:.2f}")
+        print(f"highest rate factor with 0 missed deadlines ({mode}): {rt['best_rate']} (tried "
               + ", ".join(f"x{x['rate']:g}: {x['missed_deadlines_plant']}" for x in rt["search"])
               + ")")
 
