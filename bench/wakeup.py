@@ -7,11 +7,16 @@ graph's per-hop latency and its tail. Two figures, as percentiles:
 * **oversleep** of ``time.sleep(0.001)``: the wall time past the 1 ms asked
   (timer wake-up of an idle thread);
 * **round trip** between two processes over a pipe, one byte each way (two
-  wake-ups of a blocked process, the OS's own cost of a lockstep hop pair).
+  wake-ups of a blocked process, the OS's own cost of a lockstep hop pair);
+* **stalls of a spinning thread**: a loop reading the monotonic clock for
+  ``--spin-seconds``, counting the gaps between two readings longer than
+  2, 5, 10 and 20 ms. A thread that never sleeps still stops when the
+  machine (a VM's host) takes its CPU away: no pacing of a real-time run can
+  beat these.
 
 Figures go to ``bench/results/wakeup.json``.
 
-    python bench/wakeup.py [--samples 3000]
+    python bench/wakeup.py [--samples 3000] [--spin-seconds 20]
 """
 from __future__ import annotations
 
@@ -61,14 +66,33 @@ def pipe_round_trip(samples: int) -> dict:
     return percentiles_us(trips)
 
 
+SPIN_GAPS_MS = (2, 5, 10, 20)
+
+
+def spin_stalls(seconds: float) -> dict:
+    gaps = []
+    last = t0 = time.monotonic()
+    while last - t0 < seconds:
+        now = time.monotonic()
+        if now - last > SPIN_GAPS_MS[0] * 1e-3:
+            gaps.append(now - last)
+        last = now
+    out = {"seconds": seconds, "max_ms": max(gaps, default=0.0) * 1e3}
+    for ms in SPIN_GAPS_MS:
+        out[f"over_{ms}ms"] = sum(g > ms * 1e-3 for g in gaps)
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--samples", type=int, default=3000)
+    parser.add_argument("--spin-seconds", type=float, default=20.0)
     args = parser.parse_args()
     results = {"machine": {"cpus": os.cpu_count(), "processor": platform.machine(),
                            "loadavg": Path("/proc/loadavg").read_text().split()[:3]},
                "oversleep_1ms": oversleep(args.samples),
-               "pipe_round_trip": pipe_round_trip(args.samples)}
+               "pipe_round_trip": pipe_round_trip(args.samples),
+               "spin_stalls": spin_stalls(args.spin_seconds)}
     print(f"wake-up latency, {args.samples} samples, {os.cpu_count()} CPUs "
           f"{platform.machine()}, load {' '.join(results['machine']['loadavg'])}")
     print(f"{'':28} {'median':>9} {'p99':>9} {'p99.9':>9} {'max':>9}  (us)")
@@ -76,6 +100,10 @@ def main() -> None:
         r = results[name]
         print(f"{name:28} {r['median_us']:9.0f} {r['p99_us']:9.0f} {r['p99.9_us']:9.0f} "
               f"{r['max_us']:9.0f}")
+    st = results["spin_stalls"]
+    print(f"spinning {st['seconds']:g} s, gaps between two clock readings: "
+          + ", ".join(f"> {ms} ms: {st[f'over_{ms}ms']}" for ms in SPIN_GAPS_MS)
+          + f"; longest {st['max_ms']:.1f} ms")
     write_results("wakeup", results)
 
 
