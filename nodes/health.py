@@ -87,9 +87,10 @@ def reason(exc: Exception | str) -> str:
 def bounded(values, what: str, limit: float = MAX_ABS) -> np.ndarray:
     """``values`` as an array if every entry is finite and within ±limit, else MessageError."""
     arr = np.asarray(values, dtype=float)
-    if not np.all(np.isfinite(arr)):
-        raise MessageError(f"{what}: non-finite value {arr.tolist()}")
-    if arr.size and np.abs(arr).max() > limit:
+    # One reduction on the good path: the largest |value| is NaN or infinite if any value is.
+    if arr.size and not np.abs(arr).max() <= limit:
+        if not np.isfinite(arr).all():
+            raise MessageError(f"{what}: non-finite value {arr.tolist()}")
         raise MessageError(f"{what}: out of range (|value| {np.abs(arr).max():.3g} > {limit:g})")
     return arr
 
@@ -102,7 +103,7 @@ def topic_of(exc: Exception, default: str) -> str:
 
 def finite(*arrays) -> bool:
     """True if every value of every array is finite (the check before publishing)."""
-    return all(np.all(np.isfinite(np.asarray(a, dtype=float))) for a in arrays)
+    return all(np.isfinite(np.asarray(a, dtype=float)).all() for a in arrays)
 
 
 def observer_contact(status: DiagnosticStatus) -> bool:

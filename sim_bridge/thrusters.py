@@ -33,6 +33,8 @@ class ThrusterCluster:
         self._t0 = np.zeros(n)          # start of the current exponential segment [s]
         self._f0 = np.zeros(n)          # force at _t0 [N]
         self._open = np.zeros(n, bool)  # valve state of the current segment
+        self._target = np.zeros(n)      # force the segment tends to [N] (f_max open, 0 closed)
+        self._tau = np.full(n, cfg.tau_fall)   # its time constant [s]
         self._events: list[tuple[float, int, bool]] = []   # (time, thruster, opens), sorted
         # Wrench map: force and torque about the base origin (the spacecraft CoM), in base.
         self.force_map = cfg.directions.T                                   # (3, n)
@@ -58,19 +60,22 @@ class ThrusterCluster:
         self._events.sort()
 
     def _advance(self, t: float) -> None:
-        while self._events and self._events[0][0] <= t:
-            te, i, opens = self._events.pop(0)
+        """Apply the valve events up to ``t``: each starts a new exponential segment."""
+        events = self._events
+        if not events or events[0][0] > t:
+            return
+        cfg = self.cfg
+        while events and events[0][0] <= t:
+            te, i, opens = events.pop(0)
             self._f0[i] = self._force_at(te, i)
             self._t0[i] = te
             self._open[i] = opens
-        # A closed valve's thrust below 1 uN is zero: exp(-t/tau_fall) no longer matters.
-        decayed = ~self._open & (self._f0 * np.exp(-(t - self._t0) / self.cfg.tau_fall) < 1e-6)
-        self._f0[decayed] = 0.0
+            self._target[i] = cfg.f_max if opens else 0.0
+            self._tau[i] = cfg.tau_rise if opens else cfg.tau_fall
 
-    def _force_at(self, t: float, i: int | slice) -> np.ndarray:
-        target = np.where(self._open[i], self.cfg.f_max, 0.0)
-        tau = np.where(self._open[i], self.cfg.tau_rise, self.cfg.tau_fall)
-        return target + (self._f0[i] - target) * np.exp(-(t - self._t0[i]) / tau)
+    def _force_at(self, t: float, i: int) -> float:
+        target = self._target[i]
+        return target + (self._f0[i] - target) * np.exp(-(t - self._t0[i]) / self._tau[i])
 
     @property
     def idle(self) -> bool:
@@ -78,11 +83,20 @@ class ThrusterCluster:
         return not self._events and not self._open.any() and not self._f0.any()
 
     def forces(self, t: float) -> np.ndarray:
-        """Thrust of each thruster [N] at time ``t`` (non-decreasing between calls)."""
+        """Thrust of each thruster [N] at time ``t`` (non-decreasing between calls).
+
+        A closed valve whose thrust fell below 1 uN starts a zero segment: exp(-t/tau_fall)
+        no longer matters, and the cluster becomes idle once every valve is so."""
         if self.idle:
             return np.zeros_like(self._f0)
         self._advance(t)
-        return self._force_at(t, slice(None))
+        target = self._target
+        f = target + (self._f0 - target) * np.exp(-(t - self._t0) / self._tau)
+        decayed = (f < 1e-6) & ~self._open
+        if decayed.any():
+            self._f0[decayed] = 0.0
+            f[decayed] = 0.0
+        return f
 
     def wrench(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Total force and torque about the base origin, in base, at time ``t``."""
