@@ -52,9 +52,9 @@ DISCOVERY_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 STACK_DUMP_SIGNAL = signal.SIGUSR1
 #: [s wall] QoS events and the sim-time clock are polled at least this often (LeanExecutor).
 POLL_PERIOD = 0.1
-#: Messages a LeanExecutor hands over from the LocalBus between two waits (some ten ticks of
-#: the composed graph, whose tick makes about fifty deliveries).
-BUS_BATCH = 500
+#: Messages a LeanExecutor hands over from the LocalBus between two waits (some seven ticks of
+#: the composed graph, whose tick makes 27 deliveries).
+BUS_BATCH = 200
 
 #: Subscriptions that wake the spin loop only while a predicate holds (:func:`wake_only_when`).
 _WAKE_POLICY: "weakref.WeakKeyDictionary[Subscription, Callable[[], bool]]" = (
