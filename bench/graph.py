@@ -11,10 +11,11 @@ In one run, on the paper's collision-handling scenario (``collision_reaction``,
     DDS, no messages (PlantSim, SensorSuite, attitude EKF, velocity KF,
     MomentumObserver + ContactTracker, Controller, Allocator, each called as
     its node calls it), with the cost of each per tick;
-* from the multi-process run's bag: **per-hop latency**, median and p99. A
-  stage's time at a stamp is the latest publish time (DDS source timestamp,
-  wall clock) of its outputs with that header stamp; a hop is the difference
-  to the stages it waits for, the latest of them (plant -> sensors ->
+* from the multi-process run's bag (and the real-time runs'): **per-hop
+  latency**, median and p99. A stage's time at a stamp is the latest
+  publish time (DDS source timestamp, wall clock) of its outputs with that
+  header stamp; a hop is the difference to the stages it waits for, the
+  latest of them (plant -> sensors ->
   attitude EKF and velocity KF side by side -> observer -> controller ->
   allocator -> plant at the next stamp). The graph latency is plant ->
   allocator at one stamp, the tick period plant -> plant;
@@ -467,7 +468,9 @@ def realtime_run(scenario: Path, rate: float, tmp: Path, tick_ns: int, tag: str,
     bag_path = tmp / f"rt_{tag}"
     r = run_graph(scenario, bag=bag_path, realtime=True, rate=rate, composed=composed)
     r["rate"] = rate
-    r["late_ticks_bag"] = late_ticks(stage_times(bag_path), tick_ns)
+    times = stage_times(bag_path)
+    r["late_ticks_bag"] = late_ticks(times, tick_ns)
+    r["latency"] = latencies(times, tick_ns)
     shutil.rmtree(bag_path, ignore_errors=True)
     print(f"  realtime x{rate:g}{' composed' if composed else ''}: missed deadlines "
           f"{r['missed_deadlines_plant']} (skipped frames {r['skipped_frames_plant']}) of "
@@ -635,6 +638,10 @@ def report(r: dict) -> None:
                   f"{run['late_ticks_bag']['late']} of {run['late_ticks_bag']['checked']}), "
                   f"lockstep timeouts {run['lockstep_timeouts']}, achieved factor "
                   f"{run['real_time_factor']:.2f}")
+            g = run["latency"]["graph_plant_to_allocator"]
+            if g["n"]:
+                print(f"  end-to-end tick latency (plant -> allocator): median "
+                      f"{g['median_ms']:.2f} ms, p99 {g['p99_ms']:.2f} ms over {g['n']} ticks")
         print(f"highest rate factor with 0 missed deadlines ({mode}): {rt['best_rate']} (tried "
               + ", ".join(f"x{x['rate']:g}: {x['missed_deadlines_plant']}" for x in rt["search"])
               + ")")
