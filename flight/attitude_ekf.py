@@ -154,7 +154,7 @@ def chi2_quantile(probability: float, dof: int) -> float:
 
 
 def all_finite(*arrays) -> bool:
-    return all(np.all(np.isfinite(np.asarray(a, dtype=float))) for a in arrays)
+    return all(np.isfinite(np.asarray(a, dtype=float)).all() for a in arrays)
 
 
 def markov_factor(correlation_time: float, rate: float) -> float:
@@ -291,7 +291,7 @@ class AttitudeEKF:
     # -------------------------------------------------------------- steps
     def predict(self, omega_m: np.ndarray, dt: float) -> None:
         """Propagate q̂ and P over dt with the gyro sample ``omega_m`` [rad/s] (Eq. 74)."""
-        if not np.all(np.isfinite(omega_m)):
+        if not np.isfinite(omega_m).all():
             self.rejected["predict_nonfinite"] += 1
             return
         omega_m = np.array(omega_m, dtype=float)
@@ -318,7 +318,7 @@ class AttitudeEKF:
         Phi[0:3, 3:6] = -G1
         # P = Φ P Φ' + Q
         P = Phi @ self._P @ Phi.T + self._q_matrix(dt)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(P))):   # last line of defence
+        if not (np.isfinite(q).all() and np.isfinite(P).all()):   # last line of defence
             self.rejected["predict_nonfinite"] += 1
             return
         self._q_tb = q / np.linalg.norm(q)
@@ -379,7 +379,7 @@ class AttitudeEKF:
         # P = (I - KH) P (I - KH)' + K R K'   (Joseph form)
         I_KH = np.eye(self.n) - K @ H
         P = I_KH @ P @ I_KH.T + K @ self.R @ K.T
-        if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(P))):  # last line of defence
+        if not (np.isfinite(dx).all() and np.isfinite(P).all()):  # last line of defence
             self.rejected["nonfinite"] += 1
             return False
         # fold the error into the nominal state: q̂ ← q̂ ⊗ exp(δθ), b̂ ← b̂ + δb, ε̂ ← ε̂ + δε

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dgesv
 
 from sim_bridge.model import ARM_Q, build_model
 from sim_bridge.rotations import skew
@@ -71,6 +72,7 @@ class FlightDynamics:
         self.data = self.model.createData()
         self._data_dT = self.model.createData()     # RNEA derivatives (dT_dq) write their own
         self._q = pin.neutral(self.model)           # base at the origin, R_tb = E
+        self._lower = np.tril_indices(self.model.nv, -1)
         self._body_joints = tuple(self.rm.body_joints[b] for b in BODY_NAMES)
         self._U_s0, self._U_t0, U_g = (U.T for U in vscmg.axes())   # (3, k) at gamma = 0
         self.U_g = U_g
@@ -84,8 +86,9 @@ class FlightDynamics:
         q = self._q
         q[ARM_Q] = q_arm
         model, data = self.model, self.data
-        M = pin.crba(model, data, q)
-        M = np.triu(M) + np.triu(M, 1).T            # (a copy: data.M is Pinocchio's)
+        M = pin.crba(model, data, q).copy()         # (a copy: data.M is Pinocchio's)
+        lower = self._lower
+        M[lower] = M.T[lower]                       # crba fills the upper triangle
         pin.computeJointJacobians(model, data, q)   # placements + joint Jacobians, in B
         self.M = M
         self.m = m = M[0, 0]
@@ -96,7 +99,9 @@ class FlightDynamics:
         self.M_star = M[3:, 3:] - M_w_t @ M_t_w / m                     # Eq. 33
         self.I_c = self.M_star[0:3, 0:3]                                # Eq. 13
         self.I_c_J_w_bar = self.M_star[0:3, 3:]
-        self.J_w_bar = np.linalg.solve(self.I_c, self.I_c_J_w_bar)      # Eq. 14
+        _, _, self.J_w_bar, info = dgesv(self.I_c, self.I_c_J_w_bar)    # Eq. 14
+        if info != 0:
+            raise np.linalg.LinAlgError(f"I_c singular (LAPACK info {info})")
         self.M_m_tilde = self.M_star[3:, 3:]                            # Eq. 15
 
         c, s = np.cos(gamma), np.sin(gamma)

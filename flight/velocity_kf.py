@@ -267,7 +267,7 @@ class VelocityKF:
     # -------------------------------------------------------------- steps
     def predict(self, omega_b: np.ndarray, accel_b: np.ndarray, dt: float) -> None:
         """Propagate over dt with the rate ``omega_b`` [rad/s] and specific force ``accel_b`` [m/s²]."""
-        if not (np.all(np.isfinite(omega_b)) and np.all(np.isfinite(accel_b))):
+        if not (np.isfinite(omega_b).all() and np.isfinite(accel_b).all()):
             self.rejected["predict_nonfinite"] += 1
             return
         omega_b = np.array(omega_b, dtype=float)
@@ -292,7 +292,7 @@ class VelocityKF:
         x_prev, P_prev = self.kf.x, self.kf.P
         # x = F x + B u;  P = F P F' + Q
         self.kf.predict(u=accel_bar.reshape(3, 1), B=B, F=F, Q=Q)
-        if not (np.all(np.isfinite(self.kf.x)) and np.all(np.isfinite(self.kf.P))):
+        if not (np.isfinite(self.kf.x).all() and np.isfinite(self.kf.P).all()):
             self.kf.x, self.kf.P = x_prev, P_prev            # last line of defence
             self.rejected["predict_nonfinite"] += 1
 
@@ -329,7 +329,7 @@ class VelocityKF:
         self.kf.x, self.kf.P = x, P
         # x = x + K y;  P = (I - KH) P (I - KH)' + K R K'   (filterpy, Joseph form)
         self.kf.update(z, R=self.R, H=H)
-        if not (np.all(np.isfinite(self.kf.x)) and np.all(np.isfinite(self.kf.P))):
+        if not (np.isfinite(self.kf.x).all() and np.isfinite(self.kf.P).all()):
             self.kf.x, self.kf.P = x_prev, P_prev            # last line of defence
             self.rejected["nonfinite"] += 1
             return False

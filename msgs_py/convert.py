@@ -61,7 +61,7 @@ def clock_msg(ns: int) -> Clock:
 def _finite(values: np.ndarray, what: str) -> np.ndarray:
     # A finite sum means every value is finite (a NaN or an infinity makes it NaN or
     # infinite); a non-finite sum (or an overflow of finite values) is decided element-wise.
-    if not math.isfinite(sum(values.ravel().tolist())) and not np.all(np.isfinite(values)):
+    if not math.isfinite(sum(values.ravel().tolist())) and not np.isfinite(values).all():
         raise MessageError(f"{what}: non-finite value {values.tolist()}")
     return values
 
