@@ -9,11 +9,12 @@ actuator commands of the allocator. Time model (BRIEF.md, "Time"):
   answered it re-sends tick 0 (downstream nodes drop duplicate stamps), so a
   graph that starts in any order still starts.
 * realtime: paced to the wall clock times ``realtime_factor``; whatever
-  commands have arrived are applied. Missed deadlines (``sim_bridge.clock.Deadlines``):
-  ticks whose commands came after the step was due, and periods the pacing
-  timer skipped because a step came a period late. The pacing starts once the graph has answered
-  tick 0 (re-sent until then, as in lockstep), so the graph's start-up is not
-  counted and the observer gets the allocator's base wrench of each tick.
+  commands have arrived are applied. Missed deadlines
+  (``sim_bridge.clock.Deadlines``): ticks whose commands came after the step
+  was due, and periods the pacing timer skipped because a step came a period
+  late. The pacing starts once the graph has answered tick 0 (re-sent until
+  then, as in lockstep), so the graph's start-up is not counted and the
+  observer gets the allocator's base wrench of each tick.
 * open loop (scenario ``open_loop: true``): no command is expected.
 
 Parameters: ``plant.*`` (config/plant.yaml), ``robot.*``, ``actuators.*``

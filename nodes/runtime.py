@@ -582,8 +582,9 @@ class LocalBus:
     order, until the queue is empty or :data:`BUS_BATCH` messages went (a
     lockstep graph would otherwise run to its end in one call); the executor
     then waits again (without blocking while messages are queued) and serves
-    DDS and timers. A ``wait`` costs here some 70 us of CPU, twenty deliveries:
-    one per hop would make the bus slower than the DDS delivery it replaces.
+    DDS and timers. A ``wait`` costs here some 70 us of CPU, more than a hop's
+    deliveries: one wait per hop made the composed graph slower than with DDS
+    delivery (0.93x against 1.05x real time).
     A node's sim-time clock (``/clock`` over DDS) thus lags the stamps of the
     messages it handles by up to a batch; the tick path uses the stamps only.
     """
@@ -591,7 +592,6 @@ class LocalBus:
     def __init__(self) -> None:
         self.subscribers: dict[str, list[Callable[[bytes], None]]] = {}
         self.queue: deque[tuple[Callable[[bytes], None], bytes]] = deque()
-        self.delivered = 0          # messages handed to subscribers (for benchmarks)
 
     def subscribe(self, name: str, receive: Callable[[bytes], None]) -> None:
         self.subscribers.setdefault(name, []).append(receive)
@@ -608,7 +608,6 @@ class LocalBus:
             receive, data = queue.popleft()
             n += 1
             receive(data)
-        self.delivered += n
         return n
 
 
