@@ -435,3 +435,37 @@ def test_diagnostics_once_per_second_and_at_once_on_a_level_change(make):
     # t = 0 (first report), 0.335 s (WARN: camera rejected), 1 s (periodic, WARN: that
     # period's rejection), 1.005 s (OK at once: the rejection has expired), 2 s (periodic).
     assert reports == [(0, OK), (67, WARN), (200, WARN), (201, OK), (400, OK)]
+
+
+def test_plant_realtime_counts_late_answers_and_skipped_frames(make, monkeypatch):
+    """The plant's real-time books (sim_bridge.clock.Deadlines) on a made-up wall clock: its
+    pacing timer is not spun, the test calls it at chosen times."""
+    now = [1000.0]
+    monkeypatch.setattr("nodes.plant.time.monotonic", lambda: now[0])
+    plant = make("plant", "-p", "plant.mode:=realtime")
+    node = plant.node
+    period = node.sim.dt / node.cfg.realtime_factor
+
+    def at(periods: float) -> None:
+        now[0] = 1000.0 + periods * period
+
+    def answer() -> None:
+        for topic in T.COMMAND_TOPICS:
+            plant.feed(topic.name, valid(topic.name, node.sim.stamp_ns))
+
+    answer()                        # tick 0 answered at 1000 s: the pacing starts there
+    assert node.deadlines is not None
+    at(1.0)
+    node._realtime_tick()           # steps to tick 1 on time (tick 0's answer was in)
+    at(1.5)
+    answer()
+    at(2.0)
+    node._realtime_tick()           # tick 1 answered in time
+    at(3.0)
+    node._realtime_tick()           # tick 2 never answered: missed
+    at(3.5)
+    answer()                        # tick 3 answered in time, but the plant steps
+    at(5.5)
+    node._realtime_tick()           # 1.5 periods late: the timer dropped one period
+    assert node.sim.tick == 4
+    assert (node.missed_deadlines, node.skipped_frames) == (2, 1)
