@@ -291,8 +291,8 @@ class RawStream(Waitable):
 
 
 class RecorderNode(Node):
-    def __init__(self):
-        super().__init__("recorder")
+    def __init__(self, **node_options):
+        super().__init__("recorder", **node_options)
         self.opts = read_options(self)
         try:
             self.writer = bag.BagWriter(
@@ -398,6 +398,11 @@ class RecorderNode(Node):
                 self.get_logger().info(
                     f"recording {topic} [{types[0]}] {qos.reliability.name.lower()}/"
                     f"{qos.durability.name.lower()}")
+
+    def drain(self) -> None:
+        """Take and write what is queued now (a host process that stops spinning first)."""
+        if self.stream is not None:
+            self.stream.run(burst=0.0)
 
     def destroy_node(self):
         """Finalize the bag (Ctrl-C, SIGTERM or the end of the spin loop)."""

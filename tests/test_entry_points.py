@@ -113,3 +113,11 @@ def test_run_gives_the_node_localhost(monkeypatch):
     with pytest.raises(_Stop):
         cli.main(["run", "observer"])
     assert seen["range"] == "LOCALHOST"
+
+
+@pytest.mark.parametrize("extra", [[], ["--composed", "--no-record"]])
+def test_record_in_process_needs_composed_and_a_bag(extra, capsys):
+    from tools import cli
+    scenario = str(REPO / "config" / "scenarios" / "plant_free_drift.yaml")
+    assert cli.main(["launch", scenario, "--record-in-process", *extra]) == 2
+    assert "--record-in-process needs --composed and a bag" in capsys.readouterr().err

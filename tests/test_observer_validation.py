@@ -5,7 +5,8 @@ robot holds its pose with Eq. 35; a constant force [-4, -10, -6] N acts at the
 midsection of link 5 from t = 1.5 s for 1 s. The assertions read the bag of the
 run: the observer's outputs and the plant's truth (for the comparison only). The
 same run with ``--composed`` (one process, the nodes' LocalBus) must give the
-same bytes on every tick topic.
+same bytes on every tick topic; with ``--record-in-process`` too, but for the trailing
+padding Fast DDS's transports add (compared re-encoded by ``msgs_py.cdr``).
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from graph_harness import BIN
 from msgs_py import topics as T
 from msgs_py.convert import stamp_ns
 from sim_bridge.config import CONFIG_DIR
+from msgs_py.cdr import decode, encode
 from tools.bag import iter_raw, read_topics
 
 pytestmark = pytest.mark.graph
@@ -51,14 +53,26 @@ def _launch(bag, *options: str) -> tuple[int, str]:
     return proc.returncode, proc.stdout + proc.stderr
 
 
-def _tick_topics(bag) -> dict[str, dict[int, bytes]]:
+def _tick_topics(bag, canonical: bool = False) -> dict[str, dict[int, bytes]]:
     """Serialized messages of the catalog's topics by topic and log time (the stamp), but
-    /diagnostics (counts wall-clock events)."""
+    /diagnostics (counts wall-clock events); ``canonical``: decoded and encoded again."""
     wanted = [name for name in T.CATALOG if name != T.DIAGNOSTICS.name]
     out: dict[str, dict[int, bytes]] = {}
     for m in iter_raw(bag, wanted):
-        out.setdefault(m.topic, {})[m.log_time] = bytes(m.data)
+        data = bytes(m.data)
+        if canonical:
+            data = encode(decode(data, T.CATALOG[m.topic].type))
+        out.setdefault(m.topic, {})[m.log_time] = data
     return out
+
+
+def _same_ticks(multi: dict, composed: dict) -> None:
+    assert len(multi) >= 30 and set(composed) == set(multi)
+    for topic, msgs in multi.items():
+        both = sorted(set(msgs) & set(composed[topic]))
+        assert len(both) >= 0.95 * len(msgs), topic      # the late-match window at most
+        differ = [s for s in both if msgs[s] != composed[topic][s]]
+        assert not differ, f"{topic}: first difference at stamp {differ[0] * 1e-9:.3f} s"
 
 
 def _vec(v):
@@ -110,10 +124,15 @@ def test_composed_graph_gives_the_same_bytes_on_every_tick_topic(run, tmp_path):
     deliver what DDS delivers, in an order that changes nothing."""
     code, out = _launch(tmp_path / "composed", "--composed")
     assert code == 0, out
-    multi, composed = _tick_topics(run[3]), _tick_topics(tmp_path / "composed")
-    assert len(multi) >= 30 and set(composed) == set(multi)
-    for topic, msgs in multi.items():
-        both = sorted(set(msgs) & set(composed[topic]))
-        assert len(both) >= 0.95 * len(msgs), topic      # the late-match window at most
-        differ = [s for s in both if msgs[s] != composed[topic][s]]
-        assert not differ, f"{topic}: first difference at stamp {differ[0] * 1e-9:.3f} s"
+    _same_ticks(_tick_topics(run[3]), _tick_topics(tmp_path / "composed"))
+
+
+def test_composed_graph_recording_itself_records_every_tick_to_the_last(run, tmp_path):
+    code, out = _launch(tmp_path / "in_process", "--composed", "--record-in-process")
+    assert code == 0, out
+    assert not any(line.startswith("[recorder]") for line in out.splitlines())   # no process
+    multi = _tick_topics(run[3], canonical=True)
+    composed = _tick_topics(tmp_path / "in_process", canonical=True)
+    _same_ticks(multi, composed)
+    last = max(composed[T.ACTUATORS_JOINT_TORQUES.name])
+    assert last == 800 * 5_000_000                  # the final drain: the last tick's answer too

@@ -2,7 +2,8 @@
 
 Subcommands:
 
-* ``launch SCENARIO.yaml [--realtime [--rate R]] [--composed]``: run the node graph.
+* ``launch SCENARIO.yaml [--realtime [--rate R]] [--composed [--record-in-process]]``: run
+  the node graph.
 * ``catalog [--internal]``: the topic catalog (name, type, rate, producer, QoS).
 * ``topics``, ``echo TOPIC [--once] [--field a.b] [--csv]``, ``hz TOPIC``: the live graph.
 * ``check-config [FILE ...]``: validate the parameter files and scenarios.
@@ -33,8 +34,13 @@ def _launch(args) -> int:
     if not args.no_record:
         bag = Path(args.bag) if args.bag else Path("bags") / (
             f"{scenario.stem}_{time.strftime('%Y%m%d-%H%M%S')}")
+    if args.record_in_process and not (args.composed and bag is not None):
+        print("freeflyer launch: --record-in-process needs --composed and a bag (not "
+              "--no-record)", file=sys.stderr)
+        return 2
     return launch(LaunchOptions(scenario=scenario, realtime=args.realtime, rate=args.rate,
-                                composed=args.composed, bag=bag))
+                                composed=args.composed, bag=bag,
+                                record_in_process=args.record_in_process))
 
 
 def _catalog(args) -> int:
@@ -197,6 +203,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--bag", help="bag to record (.mcap file or rosbag2 directory); "
                                  "default bags/SCENARIO_DATE")
     p.add_argument("--no-record", action="store_true", help="do not start the recorder")
+    p.add_argument("--record-in-process", action="store_true",
+                   help="with --composed: record in that process (faster; a crash of it also "
+                        "loses the bag's open chunk)")
     p.set_defaults(func=_launch)
     p = sub.add_parser("catalog", help="list the topics (public ICD ones by default)")
     p.add_argument("--internal", action="store_true", help="include the internal topics")

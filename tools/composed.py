@@ -8,7 +8,13 @@ parameter file of the graph is passed once as a global ``--params-file``:
 files keyed ``/**`` reach every node, node-keyed files (``observer:`` ...)
 only their node, exactly as in the multi-process graph.
 
-    python -m tools.composed SCENARIO.yaml [--realtime --rate R]
+With ``--bag PATH`` the process hosts the recorder node too (``freeflyer
+launch --composed --record-in-process``): Fast DDS hands it the messages
+within the process, no transport. Faster than a recorder process, but a
+crash of this process then also loses the bag's open chunk (``freeflyer bag
+recover`` repairs the rest), where a separate recorder loses nothing.
+
+    python -m tools.composed SCENARIO.yaml [--realtime --rate R] [--bag PATH]
 """
 from __future__ import annotations
 
@@ -21,6 +27,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 
+from nodes.recorder import RecorderNode
 from nodes.runtime import init_process, spin_all, use_local_bus
 from sim_bridge.config import ConfigError
 from tools.graph import GRAPH
@@ -46,12 +53,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("scenario")
     parser.add_argument("--realtime", action="store_true")
     parser.add_argument("--rate", type=float, default=1.0)
+    parser.add_argument("--bag", help="record here, in this process")
     a = parser.parse_args(argv)
     opts = LaunchOptions(scenario=Path(a.scenario), realtime=a.realtime, rate=a.rate)
     init_process(["composed"] + ros_args(opts))
-    use_local_bus()
-    nodes = []
+    bus = use_local_bus()
+    nodes, recorder = [], None
     try:
+        if a.bag:          # first, so that it has subscribed before anything is published
+            recorder = RecorderNode(parameter_overrides=[
+                Parameter("recorder.bag", Parameter.Type.STRING, a.bag),
+                Parameter("recorder.catalog", Parameter.Type.BOOL, True)])
+            nodes.append(recorder)
         for spec in GRAPH:
             module, cls = spec.node_class.split(":")
             node = getattr(importlib.import_module(module), cls)()
@@ -59,6 +72,9 @@ def main(argv: list[str] | None = None) -> int:
                 node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
             nodes.append(node)
         spin_all(nodes)
+        if recorder is not None:      # what the last ticks sent, before the bag is closed
+            bus.deliver(len(bus.queue))
+            recorder.drain()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigError as exc:

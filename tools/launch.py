@@ -59,6 +59,7 @@ class LaunchOptions:
     realtime: bool = False
     rate: float = 1.0
     composed: bool = False    # all nodes in one process (tools/composed.py)
+    record_in_process: bool = False   # composed: that process records too (no recorder process)
     bag: Path | None = None   # record every topic there (None: no recorder)
     config_dir: Path = CONFIG_DIR
     extra_args: dict[str, list[str]] = field(default_factory=dict)   # node -> extra ros args
@@ -81,6 +82,8 @@ COMPOSED = NodeSpec("composed", sys.executable, "", ())
 def command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
     if spec is COMPOSED:
         extra = ["--realtime", "--rate", str(opts.rate)] if opts.realtime else []
+        if opts.record_in_process and opts.bag is not None:
+            extra += ["--bag", str(opts.bag)]
         return [sys.executable, "-m", "tools.composed", str(opts.scenario)] + extra
     args = [spec.script, "--ros-args"]
     for name in spec.params:
@@ -165,7 +168,7 @@ def launch(opts: LaunchOptions, out=sys.stdout) -> int:
     running: list[Running] = []
     died: list[Running] = []
     try:
-        recorder = (RECORDER,) if opts.bag is not None else ()
+        recorder = (RECORDER,) if opts.bag is not None and not opts.record_in_process else ()
         for spec in recorder + ((COMPOSED,) if opts.composed else GRAPH):
             running.append(start(spec, opts, env, out))
         while not interrupted:
