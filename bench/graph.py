@@ -6,16 +6,17 @@ In one run, on the paper's collision-handling scenario (``collision_reaction``,
 * **real-time factor** (simulated s / wall s, from the plant's first step to
   the scenario's end, start-up excluded; the plant logs that span) of
   - the lockstep multi-process graph with the recorder on (``freeflyer launch --bag``),
-  - the same graph composed in one process (``--composed``, no recorder),
+  - the same graph composed in one process (``--composed``), without a
+    recorder, with the recorder process, and recording in that process
+    (``--record-in-process``),
   - the **compute floor**: the same algorithms called in one Python loop, no
     DDS, no messages (PlantSim, SensorSuite, attitude EKF, velocity KF,
     MomentumObserver + ContactTracker, Controller, Allocator, each called as
     its node calls it), with the cost of each per tick;
-* from the multi-process run's bag (and the real-time runs'): **per-hop
-  latency**, median and p99. A stage's time at a stamp is the latest
-  publish time (DDS source timestamp, wall clock) of its outputs with that
-  header stamp; a hop is the difference to the stages it waits for, the
-  latest of them (plant -> sensors ->
+* from each recorded run's bag: **per-hop latency**, median and p99. A
+  stage's time at a stamp is the latest publish time (DDS source timestamp,
+  wall clock) of its outputs with that header stamp; a hop is the
+  difference to the stages it waits for, the latest of them (plant -> sensors ->
   attitude EKF and velocity KF side by side -> observer -> controller ->
   allocator -> plant at the next stamp). The graph latency is plant ->
   allocator at one stamp, the tick period plant -> plant;
@@ -23,7 +24,8 @@ In one run, on the paper's collision-handling scenario (``collision_reaction``,
   ``/proc/<pid>/stat`` utime + stime, all threads, and ``VmHWM``), with the
   machine's load (``/proc/stat``, ``/proc/loadavg``): the other engineers'
   processes share these cores;
-* **real time** (``--realtime``, recorder on), multi-process and composed:
+* **real time** (``--realtime``, recorder on), multi-process and composed (with
+  the recorder process, and recording in process):
   missed deadlines (the plant's count, ``sim_bridge.clock.Deadlines``: late
   answers and skipped frames; its pacing starts once the graph has answered
   tick 0) and lockstep time-outs at 1x for ``--realtime-seconds`` simulated
@@ -351,13 +353,27 @@ class _Lines:
         pass
 
 
+#: The graph's ways of running, measured side by side: (key, label, launch options). The
+#: recorder is on (a bag) where ``record`` is.
+MODES = (
+    ("multiprocess_recorder", "multi-process, recorder on", {"record": True}),
+    ("composed", "composed (one process), no recorder", {"composed": True}),
+    ("composed_recorder", "composed, recorder process", {"composed": True, "record": True}),
+    ("composed_in_process", "composed, recording in process (--record-in-process)",
+     {"composed": True, "record": True, "record_in_process": True}),
+)
+#: The modes of the real-time runs (a bag each: the late ticks are read from it).
+REALTIME_MODES = ("multiprocess_recorder", "composed_recorder", "composed_in_process")
+
+
 def run_graph(scenario: Path, *, composed: bool = False, bag: Path | None = None,
-              realtime: bool = False, rate: float = 1.0, echo: bool = False) -> dict:
+              record_in_process: bool = False, realtime: bool = False, rate: float = 1.0,
+              echo: bool = False) -> dict:
     """One ``freeflyer launch`` (in this process, nodes as children), measured."""
     from tools.launch import LaunchOptions, launch
 
     opts = LaunchOptions(scenario=scenario, composed=composed, bag=bag, realtime=realtime,
-                         rate=rate)
+                         rate=rate, record_in_process=record_in_process)
     out = _Lines(echo)
     sampler = ProcSampler()
     load_before = Path("/proc/loadavg").read_text().split()[:3]
@@ -464,15 +480,17 @@ def _median(runs: list[dict], key: str) -> float:
 
 
 def realtime_run(scenario: Path, rate: float, tmp: Path, tick_ns: int, tag: str,
-                 composed: bool = False) -> dict:
+                 mode: dict) -> dict:
     bag_path = tmp / f"rt_{tag}"
-    r = run_graph(scenario, bag=bag_path, realtime=True, rate=rate, composed=composed)
+    r = run_graph(scenario, bag=bag_path, realtime=True, rate=rate,
+                  composed=mode.get("composed", False),
+                  record_in_process=mode.get("record_in_process", False))
     r["rate"] = rate
     times = stage_times(bag_path)
     r["late_ticks_bag"] = late_ticks(times, tick_ns)
     r["latency"] = latencies(times, tick_ns)
     shutil.rmtree(bag_path, ignore_errors=True)
-    print(f"  realtime x{rate:g}{' composed' if composed else ''}: missed deadlines "
+    print(f"  realtime x{rate:g} {tag}: missed deadlines "
           f"{r['missed_deadlines_plant']} (skipped frames {r['skipped_frames_plant']}) of "
           f"{r['ticks'] + r['skipped_frames_plant']} periods"
           f" (bag: {r['late_ticks_bag']['late']} of {r['late_ticks_bag']['checked']} late), "
@@ -481,7 +499,7 @@ def realtime_run(scenario: Path, rate: float, tmp: Path, tick_ns: int, tag: str,
     return r
 
 
-def rate_search(scenario: Path, tmp: Path, tick_ns: int, composed: bool = False,
+def rate_search(scenario: Path, tmp: Path, tick_ns: int, mode: dict, key: str,
                 min_rate: float = 1 / 16, max_rate: float = 16.0
                 ) -> tuple[float | None, list[dict]]:
     """Highest rate factor with 0 missed deadlines (the plant's count): from 1x, doubling
@@ -489,7 +507,7 @@ def rate_search(scenario: Path, tmp: Path, tick_ns: int, composed: bool = False,
     tried: list[dict] = []
 
     def ok(rate: float) -> bool:
-        r = realtime_run(scenario, rate, tmp, tick_ns, f"search_{rate:g}", composed)
+        r = realtime_run(scenario, rate, tmp, tick_ns, f"search_{rate:g}_{key}", mode)
         tried.append(r)
         return r["missed_deadlines_plant"] == 0
 
@@ -547,39 +565,42 @@ def main() -> None:
                                 "real_time_factor": _median(floors, "real_time_factor"),
                                 "real_time_factor_cpu": _median(floors, "real_time_factor_cpu")}
         if want("lockstep"):
-            multi, comp = [], []
-            for i in range(args.repeat):      # interleaved, so both see the same load
-                print(f"lockstep run {i + 1}/{args.repeat}: multi-process + recorder ...",
-                      flush=True)
-                bag_path = (keep or tmp) / f"lockstep_{i}"
-                shutil.rmtree(bag_path, ignore_errors=True)
-                r = run_graph(args.scenario, bag=bag_path)
-                r["latency"] = latencies(stage_times(bag_path), tick_ns)
-                multi.append(r)
-                if not keep:
-                    shutil.rmtree(bag_path, ignore_errors=True)
-                print(f"lockstep run {i + 1}/{args.repeat}: composed ...", flush=True)
-                comp.append(run_graph(args.scenario, composed=True))
-            results["lockstep_multiprocess_recorder"] = {
-                "runs": multi, "real_time_factor": _median(multi, "real_time_factor")}
-            results["lockstep_composed"] = {
-                "runs": comp, "real_time_factor": _median(comp, "real_time_factor")}
+            runs: dict[str, list[dict]] = {key: [] for key, _, _ in MODES}
+            for i in range(args.repeat):      # interleaved, so all see the same load
+                for key, label, mode in MODES:
+                    print(f"lockstep run {i + 1}/{args.repeat}: {label} ...", flush=True)
+                    bag_path = (keep or tmp) / f"lockstep_{key}_{i}" if mode.get("record") \
+                        else None
+                    if bag_path is not None:
+                        shutil.rmtree(bag_path, ignore_errors=True)
+                    r = run_graph(args.scenario, bag=bag_path,
+                                  composed=mode.get("composed", False),
+                                  record_in_process=mode.get("record_in_process", False))
+                    if bag_path is not None:
+                        r["latency"] = latencies(stage_times(bag_path), tick_ns)
+                        if not keep:
+                            shutil.rmtree(bag_path, ignore_errors=True)
+                    runs[key].append(r)
+            for key, _, _ in MODES:
+                results[f"lockstep_{key}"] = {
+                    "runs": runs[key], "real_time_factor": _median(runs[key], "real_time_factor")}
         if want("realtime") and not args.no_realtime:
             long = _scenario_with_duration(args.scenario, args.realtime_seconds, tmp)
             short = _scenario_with_duration(args.scenario, args.search_seconds, tmp)
-            for key, composed in (("realtime", False), ("realtime_composed", True)):
-                mode = "composed" if composed else "multi-process"
-                print(f"realtime x1 {mode}, {args.realtime_seconds:g} s ...", flush=True)
-                rt1 = realtime_run(long, 1.0, tmp, tick_ns, "x1", composed)
-                print(f"rate search {mode} ...", flush=True)
-                best, tried = rate_search(short, tmp, tick_ns, composed)
+            for key, label, mode in MODES:
+                if key not in REALTIME_MODES:
+                    continue
+                print(f"realtime x1 {label}, {args.realtime_seconds:g} s ...", flush=True)
+                rt1 = realtime_run(long, 1.0, tmp, tick_ns, f"x1_{key}", mode)
+                print(f"rate search {label} ...", flush=True)
+                best, tried = rate_search(short, tmp, tick_ns, mode, key)
                 rt_best = None
                 if best is not None and 0.25 <= best != 1.0:
-                    print(f"realtime x{best:g} {mode}, {args.realtime_seconds:g} s ...",
+                    print(f"realtime x{best:g} {label}, {args.realtime_seconds:g} s ...",
                           flush=True)
-                    rt_best = realtime_run(long, best, tmp, tick_ns, f"x{best:g}", composed)
-                results[key] = {"x1": rt1, "best_rate": best, "search": tried,
-                                "at_best_rate": rt_best}
+                    rt_best = realtime_run(long, best, tmp, tick_ns, f"x{best:g}_{key}", mode)
+                results[f"realtime_{key}"] = {"x1": rt1, "best_rate": best, "search": tried,
+                                              "at_best_rate": rt_best}
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     results["machine"]["loadavg_at_end"] = Path("/proc/loadavg").read_text().split()[:3]
@@ -601,8 +622,8 @@ def report(r: dict) -> None:
         total = sum(per.values())
         for k, v in per.items():
             print(f"  {k:<14} {v:8.0f} us/tick  {100 * v / total:5.1f} %")
-    for key, label in (("lockstep_multiprocess_recorder", "lockstep, multi-process, recorder on"),
-                       ("lockstep_composed", "lockstep, composed (one process)")):
+    for key, label, _ in MODES:
+        key, label = f"lockstep_{key}", f"lockstep, {label}"
         if key not in r:
             continue
         g = r[key]
@@ -624,7 +645,8 @@ def report(r: dict) -> None:
             for k in ("graph_plant_to_allocator", "tick_period_plant_to_plant"):
                 s = lat[k]
                 print(f"    {k:<34} {s['median_ms']:8.3f} {s['p99_ms']:8.3f}")
-    for key, mode in (("realtime", "multi-process"), ("realtime_composed", "composed")):
+    for key, mode, _ in MODES:
+        key = f"realtime_{key}"
         if key not in r:
             continue
         rt = r[key]
