@@ -24,6 +24,11 @@ _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
 
 
+def _segment(t, target, f0, t0, tau):
+    """The module docstring's f(t) on a segment from (t0, f0) (scalars or arrays)."""
+    return target + (f0 - target) * np.exp(-(t - t0) / tau)
+
+
 class ThrusterCluster:
     """State of the 12 valves and thrust levels; time in seconds since the run start."""
 
@@ -61,10 +66,7 @@ class ThrusterCluster:
 
     def _advance(self, t: float) -> None:
         """Apply the valve events up to ``t``: each starts a new exponential segment."""
-        events = self._events
-        if not events or events[0][0] > t:
-            return
-        cfg = self.cfg
+        events, cfg = self._events, self.cfg
         while events and events[0][0] <= t:
             te, i, opens = events.pop(0)
             self._f0[i] = self._force_at(te, i)
@@ -74,8 +76,7 @@ class ThrusterCluster:
             self._tau[i] = cfg.tau_rise if opens else cfg.tau_fall
 
     def _force_at(self, t: float, i: int) -> float:
-        target = self._target[i]
-        return target + (self._f0[i] - target) * np.exp(-(t - self._t0[i]) / self._tau[i])
+        return _segment(t, self._target[i], self._f0[i], self._t0[i], self._tau[i])
 
     @property
     def idle(self) -> bool:
@@ -90,8 +91,7 @@ class ThrusterCluster:
         if self.idle:
             return np.zeros_like(self._f0)
         self._advance(t)
-        target = self._target
-        f = target + (self._f0 - target) * np.exp(-(t - self._t0) / self._tau)
+        f = _segment(t, self._target, self._f0, self._t0, self._tau)
         decayed = (f < 1e-6) & ~self._open
         if decayed.any():
             self._f0[decayed] = 0.0
