@@ -1,6 +1,8 @@
 """Every entry point keeps DDS on loopback: ROS_AUTOMATIC_DISCOVERY_RANGE is set before rclpy.init."""
 from __future__ import annotations
 
+import io
+
 import importlib
 import os
 import tomllib
@@ -121,3 +123,23 @@ def test_record_in_process_needs_composed_and_a_bag(extra, capsys):
     scenario = str(REPO / "config" / "scenarios" / "plant_free_drift.yaml")
     assert cli.main(["launch", scenario, "--record-in-process", *extra]) == 2
     assert "--record-in-process needs --composed and a bag" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("composed,first,bag_arg", [(False, "recorder", False),
+                                                  (True, "composed", True)])
+def test_only_a_composed_launch_records_in_process(composed, first, bag_arg, monkeypatch,
+                                                   tmp_path):
+    """--record-in-process without --composed still starts the recorder process first."""
+    from tools import launch
+    started = []
+
+    def fake_start(spec, opts, env, out):
+        started.append((spec.name, "--bag" in launch.command(spec, opts)))
+        raise _Stop
+
+    monkeypatch.setattr(launch, "start", fake_start)
+    with pytest.raises(_Stop):
+        launch.launch(launch.LaunchOptions(
+            scenario=REPO / "config" / "scenarios" / "plant_free_drift.yaml",
+            bag=tmp_path / "bag", composed=composed, record_in_process=True), io.StringIO())
+    assert started == [(first, bag_arg)]

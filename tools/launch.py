@@ -64,6 +64,11 @@ class LaunchOptions:
     config_dir: Path = CONFIG_DIR
     extra_args: dict[str, list[str]] = field(default_factory=dict)   # node -> extra ros args
 
+    @property
+    def records_in_process(self) -> bool:
+        """The composed process records (and no recorder process is started)."""
+        return self.composed and self.record_in_process and self.bag is not None
+
 
 def validate_files(opts: LaunchOptions) -> None:
     """Fail before starting anything if a parameter file is bad (message names file and field)."""
@@ -82,7 +87,7 @@ COMPOSED = NodeSpec("composed", sys.executable, "", ())
 def command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
     if spec is COMPOSED:
         extra = ["--realtime", "--rate", str(opts.rate)] if opts.realtime else []
-        if opts.record_in_process and opts.bag is not None:
+        if opts.records_in_process:
             extra += ["--bag", str(opts.bag)]
         return [sys.executable, "-m", "tools.composed", str(opts.scenario)] + extra
     args = [spec.script, "--ros-args"]
@@ -168,7 +173,7 @@ def launch(opts: LaunchOptions, out=sys.stdout) -> int:
     running: list[Running] = []
     died: list[Running] = []
     try:
-        recorder = (RECORDER,) if opts.bag is not None and not opts.record_in_process else ()
+        recorder = (RECORDER,) if opts.bag is not None and not opts.records_in_process else ()
         for spec in recorder + ((COMPOSED,) if opts.composed else GRAPH):
             running.append(start(spec, opts, env, out))
         while not interrupted:
