@@ -353,17 +353,16 @@ class _Lines:
         pass
 
 
-#: The graph's ways of running, measured side by side: (key, label, launch options). The
-#: recorder is on (a bag) where ``record`` is.
+#: The graph's ways of running, measured side by side: (key, label, recorder on, options of
+#: ``run_graph``). The recorded ones also run in real time (the late ticks are read from the
+#: bag).
 MODES = (
-    ("multiprocess_recorder", "multi-process, recorder on", {"record": True}),
-    ("composed", "composed (one process), no recorder", {"composed": True}),
-    ("composed_recorder", "composed, recorder process", {"composed": True, "record": True}),
-    ("composed_in_process", "composed, recording in process (--record-in-process)",
-     {"composed": True, "record": True, "record_in_process": True}),
+    ("multiprocess_recorder", "multi-process, recorder on", True, {}),
+    ("composed", "composed (one process), no recorder", False, {"composed": True}),
+    ("composed_recorder", "composed, recorder process", True, {"composed": True}),
+    ("composed_in_process", "composed, recording in process (--record-in-process)", True,
+     {"composed": True, "record_in_process": True}),
 )
-#: The modes of the real-time runs (a bag each: the late ticks are read from it).
-REALTIME_MODES = ("multiprocess_recorder", "composed_recorder", "composed_in_process")
 
 
 def run_graph(scenario: Path, *, composed: bool = False, bag: Path | None = None,
@@ -482,9 +481,7 @@ def _median(runs: list[dict], key: str) -> float:
 def realtime_run(scenario: Path, rate: float, tmp: Path, tick_ns: int, tag: str,
                  mode: dict) -> dict:
     bag_path = tmp / f"rt_{tag}"
-    r = run_graph(scenario, bag=bag_path, realtime=True, rate=rate,
-                  composed=mode.get("composed", False),
-                  record_in_process=mode.get("record_in_process", False))
+    r = run_graph(scenario, bag=bag_path, realtime=True, rate=rate, **mode)
     r["rate"] = rate
     times = stage_times(bag_path)
     r["late_ticks_bag"] = late_ticks(times, tick_ns)
@@ -565,30 +562,27 @@ def main() -> None:
                                 "real_time_factor": _median(floors, "real_time_factor"),
                                 "real_time_factor_cpu": _median(floors, "real_time_factor_cpu")}
         if want("lockstep"):
-            runs: dict[str, list[dict]] = {key: [] for key, _, _ in MODES}
+            runs: dict[str, list[dict]] = {key: [] for key, *_ in MODES}
             for i in range(args.repeat):      # interleaved, so all see the same load
-                for key, label, mode in MODES:
+                for key, label, recorded, mode in MODES:
                     print(f"lockstep run {i + 1}/{args.repeat}: {label} ...", flush=True)
-                    bag_path = (keep or tmp) / f"lockstep_{key}_{i}" if mode.get("record") \
-                        else None
+                    bag_path = (keep or tmp) / f"lockstep_{key}_{i}" if recorded else None
                     if bag_path is not None:
                         shutil.rmtree(bag_path, ignore_errors=True)
-                    r = run_graph(args.scenario, bag=bag_path,
-                                  composed=mode.get("composed", False),
-                                  record_in_process=mode.get("record_in_process", False))
+                    r = run_graph(args.scenario, bag=bag_path, **mode)
                     if bag_path is not None:
                         r["latency"] = latencies(stage_times(bag_path), tick_ns)
                         if not keep:
                             shutil.rmtree(bag_path, ignore_errors=True)
                     runs[key].append(r)
-            for key, _, _ in MODES:
+            for key, *_ in MODES:
                 results[f"lockstep_{key}"] = {
                     "runs": runs[key], "real_time_factor": _median(runs[key], "real_time_factor")}
         if want("realtime") and not args.no_realtime:
             long = _scenario_with_duration(args.scenario, args.realtime_seconds, tmp)
             short = _scenario_with_duration(args.scenario, args.search_seconds, tmp)
-            for key, label, mode in MODES:
-                if key not in REALTIME_MODES:
+            for key, label, recorded, mode in MODES:
+                if not recorded:
                     continue
                 print(f"realtime x1 {label}, {args.realtime_seconds:g} s ...", flush=True)
                 rt1 = realtime_run(long, 1.0, tmp, tick_ns, f"x1_{key}", mode)
@@ -622,7 +616,7 @@ def report(r: dict) -> None:
         total = sum(per.values())
         for k, v in per.items():
             print(f"  {k:<14} {v:8.0f} us/tick  {100 * v / total:5.1f} %")
-    for key, label, _ in MODES:
+    for key, label, *_ in MODES:
         key, label = f"lockstep_{key}", f"lockstep, {label}"
         if key not in r:
             continue
@@ -645,7 +639,7 @@ def report(r: dict) -> None:
             for k in ("graph_plant_to_allocator", "tick_period_plant_to_plant"):
                 s = lat[k]
                 print(f"    {k:<34} {s['median_ms']:8.3f} {s['p99_ms']:8.3f}")
-    for key, mode, _ in MODES:
+    for key, mode, *_ in MODES:
         key = f"realtime_{key}"
         if key not in r:
             continue
