@@ -9,7 +9,10 @@ actuator commands of the allocator. Time model (BRIEF.md, "Time"):
   answered it re-sends tick 0 (downstream nodes drop duplicate stamps), so a
   graph that starts in any order still starts.
 * realtime: paced to the wall clock times ``realtime_factor``; whatever
-  commands have arrived are applied. Missed deadlines
+  commands have arrived are applied. A tick answered before its due time is
+  integrated at once and its outputs, serialized, are held and sent at the
+  due time: the step is off the graph's critical path (same outputs, same
+  times, as stepping at the due time). Missed deadlines
   (``sim_bridge.clock.Deadlines``): ticks whose commands came after the step
   was due, and periods the pacing timer skipped because a step came a period
   late. The pacing starts once the graph has answered tick 0 (re-sent until
@@ -71,6 +74,7 @@ class PlantNode(Node):
         self.timeouts = 0          # lockstep ticks stepped without their commands
         self.deadlines: Deadlines | None = None   # realtime, from the start of the pacing
         self._answered_at: float | None = None    # [s wall] the current tick's commands all in
+        self._held = False         # realtime: the next tick integrated, its outputs not yet sent
         self.rejected = 0          # malformed command messages
         self.health = Health(self)  # /diagnostics (nodes/health.py)
         self.health.add_source(lambda: {"lockstep_timeouts": self.timeouts,
@@ -118,6 +122,9 @@ class PlantNode(Node):
                 self._advance()
             elif not self._answered_first:
                 self._start_pacing()        # realtime: the graph is up, start the clock
+            elif not self._held and not self.sim.finished:
+                self._advance(send=False)   # realtime, in time: step now, send when due
+                self._held = True
         return callback
 
     def _on_thrusters(self, msg, topic: str) -> None:
@@ -143,8 +150,9 @@ class PlantNode(Node):
         return all(self.received.get(t.name) == now for t in T.COMMAND_TOPICS)
 
     # ------------------------------------------------------------------ time
-    def _advance(self) -> None:
-        """Integrate one tick and publish it, or finish at the scenario's end."""
+    def _advance(self, send: bool = True) -> None:
+        """Integrate one tick and publish it (``send=False``: hold its outputs, see
+        :meth:`_release`), or finish at the scenario's end."""
         if self.ended:
             return
         if self.sim.finished:
@@ -153,8 +161,9 @@ class PlantNode(Node):
         if self._t_first_step is None:
             self._t_first_step = time.monotonic()
         self.sim.step()
-        self._answered_at = None
-        self._publish_tick()
+        if send:
+            self._answered_at = None
+        self._publish_tick(send)
 
     def _lockstep_watchdog(self) -> None:
         waited = time.monotonic() - self._published_at
@@ -197,7 +206,18 @@ class PlantNode(Node):
     def _realtime_tick(self) -> None:
         if self.expect_commands:
             self.deadlines.step(time.monotonic(), self._answered_at)
-        self._advance()
+        if self._held:
+            self._release()
+        else:
+            self._advance()
+
+    def _release(self) -> None:
+        """Send the held outputs of the tick integrated ahead (realtime, at its due time)."""
+        self._held = False
+        self._answered_at = None
+        ns = self.sim.stamp_ns
+        self.out.repeat(ns)
+        self._sent(ns)
 
     @property
     def missed_deadlines(self) -> int:
@@ -222,27 +242,34 @@ class PlantNode(Node):
         self.finished = self.cfg.exit_at_end
 
     # --------------------------------------------------------------- outputs
-    def _publish_tick(self) -> None:
+    def _publish_tick(self, send: bool = True) -> None:
+        """The current tick's outputs, published (``send=False``: serialized and held)."""
         ns = self.sim.stamp_ns
         self.health.begin(ns)
         tr: Truth = self.sim.truth()
-        out = self.out                      # the sensors' four inputs first, then the rest
-        out.publish(ns, T.TRUTH_BASE_ODOM,
-                    odometry_msg(ns, tr.q[0:3], tr.q[3:7], tr.v[0:3], tr.v[3:6]))
-        out.publish(ns, T.TRUTH_BASE_ACCEL,
-                    accel_msg(ns, "base", tr.specific_force_b, tr.angular_accel_b))
-        out.publish(ns, T.TRUTH_JOINT_STATES,
-                    joint_state_msg(ns, JOINT_NAMES, tr.q[7:14], tr.v[6:13], tr.joint_torques))
-        out.publish(ns, T.TRUTH_VSCMG, joint_state_msg(
-            ns, self.vscmg_encoders, position=np.concatenate([tr.gimbal_angles, tr.wheel_angles]),
-            velocity=np.concatenate([tr.gimbal_rates, tr.wheel_speeds])))
-        out.publish(ns, T.CLOCK, clock_msg(ns))
-        out.publish(ns, T.TRUTH_COM, point_msg(ns, "world", tr.com_w))
         c = tr.contact
-        out.publish(ns, T.TRUTH_CONTACT, wrench_msg(ns, c.body, c.force_w))
-        out.publish(ns, T.TRUTH_CONTACT_POINT, point_msg(ns, c.body, c.point_body))
-        out.publish(ns, T.TRUTH_THRUSTERS,
-                    joint_state_msg(ns, self.thruster_names, effort=tr.thruster_forces))
+        outputs = (                         # the sensors' four inputs first, then the rest
+            (T.TRUTH_BASE_ODOM, odometry_msg(ns, tr.q[0:3], tr.q[3:7], tr.v[0:3], tr.v[3:6])),
+            (T.TRUTH_BASE_ACCEL, accel_msg(ns, "base", tr.specific_force_b, tr.angular_accel_b)),
+            (T.TRUTH_JOINT_STATES, joint_state_msg(ns, JOINT_NAMES, tr.q[7:14], tr.v[6:13],
+                                                   tr.joint_torques)),
+            (T.TRUTH_VSCMG, joint_state_msg(
+                ns, self.vscmg_encoders,
+                position=np.concatenate([tr.gimbal_angles, tr.wheel_angles]),
+                velocity=np.concatenate([tr.gimbal_rates, tr.wheel_speeds]))),
+            (T.CLOCK, clock_msg(ns)),
+            (T.TRUTH_COM, point_msg(ns, "world", tr.com_w)),
+            (T.TRUTH_CONTACT, wrench_msg(ns, c.body, c.force_w)),
+            (T.TRUTH_CONTACT_POINT, point_msg(ns, c.body, c.point_body)),
+            (T.TRUTH_THRUSTERS, joint_state_msg(ns, self.thruster_names,
+                                                effort=tr.thruster_forces)))
+        for topic, msg in outputs:
+            self.out.publish(ns, topic, msg, send)
+        if send:
+            self._sent(ns)
+
+    def _sent(self, ns: int) -> None:
+        """Tick ``ns``'s outputs went out: the lockstep watchdog's reference, the health report."""
         self._published_at = time.monotonic()
         self._report(ns)
 

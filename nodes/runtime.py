@@ -630,15 +630,19 @@ class TickOutputs:
         self.sent: list[tuple[str, bytes]] = []
         self.sent_ns = -1
 
-    def publish(self, ns: int, topic, msg) -> None:
+    def publish(self, ns: int, topic, msg, send: bool = True) -> None:
+        """Publish ``msg`` as one of tick ``ns``'s outputs (``send=False``: only serialize and
+        keep it, for :meth:`repeat` to send)."""
         if ns != self.sent_ns:
             self.sent, self.sent_ns = [], ns
         data = encode(msg)
         self.sent.append((topic.name, data))
-        self._send(topic.name, data)
+        if send:
+            self._send(topic.name, data)
 
     def repeat(self, ns: int) -> None:
-        """Send the tick's outputs again (only if they are those of tick ``ns``)."""
+        """Send the tick's outputs (again, if they went already), only if they are those of
+        tick ``ns``."""
         if ns == self.sent_ns:
             for name, data in self.sent:
                 self._send(name, data)

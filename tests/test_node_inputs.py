@@ -469,3 +469,37 @@ def test_plant_realtime_counts_late_answers_and_skipped_frames(make, monkeypatch
     node._realtime_tick()           # 1.5 periods late: the timer dropped one period
     assert node.sim.tick == 4
     assert (node.missed_deadlines, node.skipped_frames) == (2, 1)
+
+
+def test_plant_realtime_integrates_an_answered_tick_at_once_and_sends_it_when_due(make,
+                                                                               monkeypatch):
+    """Real time: a tick answered before its due time is integrated on the answer, its nine
+    outputs held until the pacing timer fires; an unanswered one is integrated and sent by
+    the timer (made-up wall clock, the timer called by the test)."""
+    now = [1000.0]
+    monkeypatch.setattr("nodes.plant.time.monotonic", lambda: now[0])
+    plant = make("plant", "-p", "plant.mode:=realtime")
+    node = plant.node
+    plant_topics = set(node.out.pub)        # /clock and the eight /truth topics
+
+    def answer(ns: int) -> None:
+        for topic in T.COMMAND_TOPICS:
+            plant.feed(topic.name, valid(topic.name, ns))
+
+    def stamps() -> set[int]:
+        return {stamp_ns(m.clock if t == T.CLOCK.name else m.header.stamp)
+                for t, m in plant.take() if t in plant_topics}
+
+    answer(0)                      # tick 0: starts the pacing
+    now[0] = node.deadlines.due
+    node._realtime_tick()          # first due time: tick 1 integrated and sent now
+    assert node.sim.tick == 1 and stamps() == {TICK}
+    now[0] += 0.5 * node.deadlines.period
+    answer(TICK)                   # tick 1 answered early: tick 2 integrated, held
+    assert node.sim.tick == 2 and stamps() == set()
+    answer(TICK)                   # a repeat of the answer integrates nothing more
+    assert node.sim.tick == 2
+    now[0] = node.deadlines.due
+    node._realtime_tick()          # due: the held tick 2 goes out, nothing integrated
+    assert node.sim.tick == 2 and stamps() == {2 * TICK}
+    assert node.missed_deadlines == 0
