@@ -108,11 +108,11 @@ class PlantSim:
         self.contact_model = ContactModel(robot.shapes, scenario.obstacles)
         self._pairs: list = []        # broad phase of tick _pairs_tick (body-obstacle pairs)
         self._pairs_tick = -1
-        self._t_substep = 0.0        # start of the substep being integrated [s]
         self.vscmg = actuators.vscmg
         self.thrusters = ThrusterCluster(actuators.thrusters)
         self.faults = ActuatorFaults(scenario, actuators)   # injected (sim_bridge/faults.py)
         self.scenario = scenario
+        self._begin_substep(0.0)     # _t_substep [s] and the scripted forces acting from it
         self.dt = 1.0 / plant.control_rate
         self._contact_margin = CONTACT_MAX_SPEED * self.dt
         self.tick_ns = round(1e9 / plant.control_rate)
@@ -189,14 +189,19 @@ class PlantSim:
                 self._add_point_force(j, p_local, force_w, R)
                 if collect is not None:
                     collect.append((c.body, p_local, force_w))
-        for sf in self.scenario.forces:
-            # Held over whole substeps (by the substep's start time), so a force that starts
-            # on a tick boundary gives no impulse to the tick before it (RK4 samples t + h).
-            if sf.start - TIME_EPS <= self._t_substep < sf.start + sf.duration - TIME_EPS:
-                self._add_point_force(joints[sf.body], sf.point, sf.force)
-                if collect is not None:
-                    collect.append((sf.body, sf.point, sf.force))
+        for sf in self._forces_now:
+            self._add_point_force(joints[sf.body], sf.point, sf.force)
+            if collect is not None:
+                collect.append((sf.body, sf.point, sf.force))
         return fext
+
+    def _begin_substep(self, t: float) -> None:
+        """Start the substep at ``t``: the scripted forces acting in it. They are held over
+        whole substeps (by the substep's start time), so a force that starts on a tick
+        boundary gives no impulse to the tick before it (RK4 samples t + h)."""
+        self._t_substep = t
+        self._forces_now = [sf for sf in self.scenario.forces
+                            if sf.start - TIME_EPS <= t < sf.start + sf.duration - TIME_EPS]
 
     def _thrust(self, t: float) -> pin.Force:
         """The thrusters' wrench on the base at ``t``, computed once per distinct time
@@ -217,10 +222,13 @@ class PlantSim:
             out[body] = (M.rotation, M.translation)
         return out
 
+    def _broad_phase_due(self) -> bool:
+        return bool(self.contact_model.obstacles) and self._pairs_tick != self.tick
+
     def _update_contact_pairs(self) -> None:
         """Broad phase at the start of the tick, once (``truth`` and ``step`` share it); needs
         the placements at the tick's ``q`` on ``self.data``."""
-        if self.contact_model.obstacles and self._pairs_tick != self.tick:
+        if self._broad_phase_due():
             self._pairs = self.contact_model.candidates(self._poses(), self._contact_margin)
             self._pairs_tick = self.tick
 
@@ -248,9 +256,10 @@ class PlantSim:
     def acceleration(self, t: float, q: np.ndarray, v: np.ndarray,
                      collect: list | None = None, kinematics_done: bool = False) -> np.ndarray:
         """Generalized acceleration vdot at (t, q, v) under the held commands
-        (``kinematics_done``: ``forwardKinematics(q, v)`` is already on ``self.data``)."""
+        (``kinematics_done``: ``forwardKinematics(q, v)`` is already on ``self.data``; it is
+        needed only for contact pairs and scripted forces, the thrust is in the base frame)."""
         model, data = self.model, self.data
-        if not kinematics_done:
+        if not kinematics_done and (self._pairs or self._forces_now):
             pin.forwardKinematics(model, data, q, v)
         fext = self._external_wrenches(t, q, v, collect)
         a = np.zeros(model.nv)
@@ -279,10 +288,13 @@ class PlantSim:
         q, v = self.q, self.v
         model, data = self.model, self.data
         for k in range(self.substeps):
-            t = self._t_substep = t0 + k * h
-            pin.forwardKinematics(model, data, q, v)     # for the broad phase and stage 1
-            self._update_contact_pairs()                 # done at k = 0 (or by truth())
-            a1 = self.acceleration(t, q, v, kinematics_done=True)
+            t = t0 + k * h
+            self._begin_substep(t)
+            broad_phase = k == 0 and self._broad_phase_due()   # (or done by truth())
+            if broad_phase:
+                pin.forwardKinematics(model, data, q, v)
+                self._update_contact_pairs()
+            a1 = self.acceleration(t, q, v, kinematics_done=broad_phase)
             v2 = v + 0.5 * h * a1
             q2 = pin.integrate(self.model, q, 0.5 * h * v)
             a2 = self.acceleration(t + 0.5 * h, q2, v2)
@@ -302,7 +314,7 @@ class PlantSim:
         """The true state and signals at the current tick."""
         collected: list = []
         t, q, v = self.t, self.q, self.v
-        self._t_substep = t
+        self._begin_substep(t)
         pin.forwardKinematics(self.model, self.data, q, v)
         self._update_contact_pairs()
         a = self.acceleration(t, q, v, collected, kinematics_done=True)
