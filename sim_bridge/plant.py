@@ -112,7 +112,7 @@ class PlantSim:
         self.thrusters = ThrusterCluster(actuators.thrusters)
         self.faults = ActuatorFaults(scenario, actuators)   # injected (sim_bridge/faults.py)
         self.scenario = scenario
-        self._begin_substep(0.0)     # _t_substep [s] and the scripted forces acting from it
+        self._begin_substep(0.0)     # the scripted forces acting from t = 0 (_forces_now)
         self.dt = 1.0 / plant.control_rate
         self._contact_margin = CONTACT_MAX_SPEED * self.dt
         self.tick_ns = round(1e9 / plant.control_rate)
@@ -199,7 +199,6 @@ class PlantSim:
         """Start the substep at ``t``: the scripted forces acting in it. They are held over
         whole substeps (by the substep's start time), so a force that starts on a tick
         boundary gives no impulse to the tick before it (RK4 samples t + h)."""
-        self._t_substep = t
         self._forces_now = [sf for sf in self.scenario.forces
                             if sf.start - TIME_EPS <= t < sf.start + sf.duration - TIME_EPS]
 
