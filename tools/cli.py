@@ -34,13 +34,14 @@ def _launch(args) -> int:
     if not args.no_record:
         bag = Path(args.bag) if args.bag else Path("bags") / (
             f"{scenario.stem}_{time.strftime('%Y%m%d-%H%M%S')}")
-    if args.record_in_process and not (args.composed and bag is not None):
+    opts = LaunchOptions(scenario=scenario, realtime=args.realtime, rate=args.rate,
+                         composed=args.composed, bag=bag,
+                         record_in_process=args.record_in_process)
+    if opts.record_in_process and not opts.records_in_process:
         print("freeflyer launch: --record-in-process needs --composed and a bag (not "
               "--no-record)", file=sys.stderr)
         return 2
-    return launch(LaunchOptions(scenario=scenario, realtime=args.realtime, rate=args.rate,
-                                composed=args.composed, bag=bag,
-                                record_in_process=args.record_in_process))
+    return launch(opts)
 
 
 def _catalog(args) -> int:
