@@ -639,7 +639,7 @@ def report(r: dict) -> None:
             for k in ("graph_plant_to_allocator", "tick_period_plant_to_plant"):
                 s = lat[k]
                 print(f"    {k:<34} {s['median_ms']:8.3f} {s['p99_ms']:8.3f}")
-    for key, mode, *_ in MODES:
+    for key, mode_label, *_ in MODES:
         key = f"realtime_{key}"
         if key not in r:
             continue
@@ -647,7 +647,7 @@ def report(r: dict) -> None:
         for label, run in (("x1", rt["x1"]), (f"x{rt['best_rate']}", rt["at_best_rate"])):
             if run is None:
                 continue
-            print(f"\nrealtime {label} {mode}, {run['simulated_s']:g} s: missed deadlines "
+            print(f"\nrealtime {label} {mode_label}, {run['simulated_s']:g} s: missed deadlines "
                   f"{run['missed_deadlines_plant']} of {run['ticks'] + run['skipped_frames_plant']}"
                   f" periods (skipped frames "
                   f"{run['skipped_frames_plant']}; bag: commands after the next tick "
@@ -658,7 +658,8 @@ def report(r: dict) -> None:
             if g["n"]:
                 print(f"  end-to-end tick latency (plant -> allocator): median "
                       f"{g['median_ms']:.2f} ms, p99 {g['p99_ms']:.2f} ms over {g['n']} ticks")
-        print(f"highest rate factor with 0 missed deadlines ({mode}): {rt['best_rate']} (tried "
+        print(f"highest rate factor with 0 missed deadlines ({mode_label}): {rt['best_rate']} "
+              "(tried "
               + ", ".join(f"x{x['rate']:g}: {x['missed_deadlines_plant']}" for x in rt["search"])
               + ")")
 
