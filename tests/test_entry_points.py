@@ -1,9 +1,8 @@
 """Every entry point keeps DDS on loopback: ROS_AUTOMATIC_DISCOVERY_RANGE is set before rclpy.init."""
 from __future__ import annotations
 
-import io
-
 import importlib
+import io
 import os
 import tomllib
 from pathlib import Path

@@ -437,12 +437,24 @@ def test_diagnostics_once_per_second_and_at_once_on_a_level_change(make):
     assert reports == [(0, OK), (67, WARN), (200, WARN), (201, OK), (400, OK)]
 
 
-def test_plant_realtime_counts_late_answers_and_skipped_frames(make, monkeypatch):
-    """The plant's real-time books (sim_bridge.clock.Deadlines) on a made-up wall clock: its
-    pacing timer is not spun, the test calls it at chosen times."""
+@pytest.fixture
+def realtime_plant(make, monkeypatch):
+    """The plant in real-time mode on a made-up wall clock (``now[0]``, seconds): its pacing
+    timer is not spun, the tests call it at chosen times. Returns (plant, now)."""
     now = [1000.0]
     monkeypatch.setattr("nodes.plant.time.monotonic", lambda: now[0])
-    plant = make("plant", "-p", "plant.mode:=realtime")
+    return make("plant", "-p", "plant.mode:=realtime"), now
+
+
+def _answer(plant: InProcess, ns: int) -> None:
+    """The allocator's three commands for tick ``ns``."""
+    for topic in T.COMMAND_TOPICS:
+        plant.feed(topic.name, valid(topic.name, ns))
+
+
+def test_plant_realtime_counts_late_answers_and_skipped_frames(realtime_plant):
+    """The plant's real-time books (sim_bridge.clock.Deadlines)."""
+    plant, now = realtime_plant
     node = plant.node
     period = node.sim.dt / node.cfg.realtime_factor
 
@@ -450,8 +462,7 @@ def test_plant_realtime_counts_late_answers_and_skipped_frames(make, monkeypatch
         now[0] = 1000.0 + periods * period
 
     def answer() -> None:
-        for topic in T.COMMAND_TOPICS:
-            plant.feed(topic.name, valid(topic.name, node.sim.stamp_ns))
+        _answer(plant, node.sim.stamp_ns)
 
     answer()                        # tick 0 answered at 1000 s: the pacing starts there
     assert node.deadlines is not None
@@ -471,33 +482,27 @@ def test_plant_realtime_counts_late_answers_and_skipped_frames(make, monkeypatch
     assert (node.missed_deadlines, node.skipped_frames) == (2, 1)
 
 
-def test_plant_realtime_integrates_an_answered_tick_at_once_and_sends_it_when_due(make,
-                                                                               monkeypatch):
+def test_plant_realtime_integrates_an_answered_tick_at_once_and_sends_it_when_due(
+        realtime_plant):
     """Real time: a tick answered before its due time is integrated on the answer, its nine
     outputs held until the pacing timer fires; an unanswered one is integrated and sent by
-    the timer (made-up wall clock, the timer called by the test)."""
-    now = [1000.0]
-    monkeypatch.setattr("nodes.plant.time.monotonic", lambda: now[0])
-    plant = make("plant", "-p", "plant.mode:=realtime")
+    the timer."""
+    plant, now = realtime_plant
     node = plant.node
     plant_topics = set(node.out.pub)        # /clock and the eight /truth topics
-
-    def answer(ns: int) -> None:
-        for topic in T.COMMAND_TOPICS:
-            plant.feed(topic.name, valid(topic.name, ns))
 
     def stamps() -> set[int]:
         return {stamp_ns(m.clock if t == T.CLOCK.name else m.header.stamp)
                 for t, m in plant.take() if t in plant_topics}
 
-    answer(0)                      # tick 0: starts the pacing
+    _answer(plant, 0)              # tick 0: starts the pacing
     now[0] = node.deadlines.due
     node._realtime_tick()          # first due time: tick 1 integrated and sent now
     assert node.sim.tick == 1 and stamps() == {TICK}
     now[0] += 0.5 * node.deadlines.period
-    answer(TICK)                   # tick 1 answered early: tick 2 integrated, held
+    _answer(plant, TICK)           # tick 1 answered early: tick 2 integrated, held
     assert node.sim.tick == 2 and stamps() == set()
-    answer(TICK)                   # a repeat of the answer integrates nothing more
+    _answer(plant, TICK)           # a repeat of the answer integrates nothing more
     assert node.sim.tick == 2
     now[0] = node.deadlines.due
     node._realtime_tick()          # due: the held tick 2 goes out, nothing integrated

@@ -17,9 +17,9 @@ import pytest
 
 from graph_harness import BIN
 from msgs_py import topics as T
+from msgs_py.cdr import decode, encode
 from msgs_py.convert import stamp_ns
 from sim_bridge.config import CONFIG_DIR
-from msgs_py.cdr import decode, encode
 from tools.bag import iter_raw, read_topics
 
 pytestmark = pytest.mark.graph
