@@ -4,6 +4,10 @@ VENV      ?= .venv
 PYTHON    ?= python3
 BIN       := $(VENV)/bin
 STAMP     := $(VENV)/.installed-stamp
+NATIVE    := $(wildcard native/*.cpp native/*.hpp) native/CMakeLists.txt
+# What the compiled numerics are built with (pinned in constraints.txt); installed first so
+# that the package builds in the venv itself (no second copy of pin in an isolated build env).
+BUILD_DEPS := scikit-build-core nanobind pin cmeel-eigen cmeel-urdfdom-headers cmake ninja
 SCENARIO  ?= config/scenarios/collision_reaction.yaml
 DEMO_BAG  ?= bags/demo_collision_reaction
 
@@ -14,10 +18,13 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml constraints.txt
+$(STAMP): pyproject.toml constraints.txt $(NATIVE)
+	@command -v c++ >/dev/null 2>&1 || { echo "make: no C++ compiler (c++) found: install Debian's build-essential (apt install build-essential)" >&2; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip==26.3
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt $(BUILD_DEPS)
+	@echo "building the compiled numerics (native/, a few minutes the first time) ..."
+	$(BIN)/python -m pip install --quiet --no-build-isolation -c constraints.txt -e '.[test]'
 	touch $@
 
 demo: $(STAMP)
@@ -34,4 +41,4 @@ bench: $(STAMP)
 	$(BIN)/python bench/plant.py
 
 clean:
-	rm -rf $(VENV) .pytest_cache
+	rm -rf $(VENV) .pytest_cache build

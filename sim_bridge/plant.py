@@ -16,6 +16,12 @@ exact and the total momentum is conserved by construction.
 No gravity and no environmental disturbances (Sect. II.A). Integration: RK4
 on the configuration manifold (``pin.integrate`` keeps the quaternion unit)
 at ``integration_rate``; time advances in whole control ticks.
+
+The substeps and the tick's outputs are computed by the compiled
+``sim_bridge._native.PlantCore`` (native/plant.cpp, the same equations in the
+same order) unless the Python reference is selected (:mod:`sim_bridge.numerics`);
+the tick-level logic (commands, actuator faults, PWM periods) is this class's
+in both cases.
 """
 from __future__ import annotations
 
@@ -25,6 +31,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg.lapack import dposv
 
+from sim_bridge import numerics
 from sim_bridge.contact import ContactModel, normal_force
 from sim_bridge.model import ARM_Q, ARM_V, RobotModel, build_model
 from sim_bridge.schema import (ActuatorsConfig, PlantConfig, RobotConfig, ScenarioConfig,
@@ -101,7 +108,7 @@ class PlantSim:
     """Integrates the robot through whole control ticks; no ROS here."""
 
     def __init__(self, robot: RobotConfig, actuators: ActuatorsConfig,
-                 scenario: ScenarioConfig, plant: PlantConfig):
+                 scenario: ScenarioConfig, plant: PlantConfig, numerics_choice: str | None = None):
         self.rm: RobotModel = build_model(robot, actuators, with_vscmg=True)
         self.model = self.rm.model
         self.data = self.model.createData()
@@ -135,6 +142,8 @@ class PlantSim:
         self._loaded: set[int] = set()
         self._thrust_at: tuple[float, pin.Force] | None = None   # last thruster wrench, by time
         self.q, self.v = self._initial_state(scenario)
+        self._joint_body = {j: body for body, j in self._body_joints.items()}
+        self._core = _native_core(self) if numerics.use_native(numerics_choice) else None
 
     # ------------------------------------------------------------------ state
     def _initial_state(self, sc: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -277,14 +286,24 @@ class PlantSim:
     def step(self) -> None:
         """Advance one control tick (PWM periods start on their tick boundary)."""
         if self.tick % self.pwm_ticks == 0:
-            self.thrusters.latch(self.t, self.faults.on_times(self.stamp_ns,
-                                                              self.commands.thruster_on_times))
-            self._thrust_at = None
+            on_times = self.faults.on_times(self.stamp_ns, self.commands.thruster_on_times)
+            if self._core is not None:
+                self._core.latch(self.t, np.asarray(on_times, float))
+            else:
+                self.thrusters.latch(self.t, on_times)
+                self._thrust_at = None
         self._hold_commands()
         self._rate_cmd = self.faults.gimbal_rates(self.stamp_ns, self._rate_cmd)
+        if self._core is not None:
+            self.q, self.v = self._core.step(self.tick, self.t, self.q, self.v, self._rate_cmd,
+                                             self._wheel_acc, self._u)
+        else:
+            self.q, self.v = self._rk4(self.t, self.q, self.v)
+        self.tick += 1
+
+    def _rk4(self, t0: float, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The tick's RK4 substeps from (t0, q, v) under the held commands."""
         h = self.dt / self.substeps
-        t0 = self.t
-        q, v = self.q, self.v
         model, data = self.model, self.data
         for k in range(self.substeps):
             t = t0 + k * h
@@ -305,26 +324,30 @@ class PlantSim:
             a4 = self.acceleration(t + h, q4, v4)
             q = pin.integrate(self.model, q, h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4))
             v = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        self.q, self.v = q, v
-        self.tick += 1
+        return q, v
 
     # ---------------------------------------------------------------- outputs
     def truth(self) -> Truth:
         """The true state and signals at the current tick."""
-        collected: list = []
         t, q, v = self.t, self.q, self.v
-        self._begin_substep(t)
-        pin.forwardKinematics(self.model, self.data, q, v)
-        self._update_contact_pairs()
-        a = self.acceleration(t, q, v, collected, kinematics_done=True)
+        if self._core is not None:
+            a, com, thrust, joints, points, forces = self._core.truth(
+                self.tick, t, q, v, self._rate_cmd, self._wheel_acc, self._u)
+            collected = [(self._joint_body[j], p, f) for j, p, f in zip(joints.tolist(), points,
+                                                                         forces)]
+        else:
+            collected = []
+            self._begin_substep(t)
+            pin.forwardKinematics(self.model, self.data, q, v)
+            self._update_contact_pairs()
+            a = self.acceleration(t, q, v, collected, kinematics_done=True)
+            com = pin.centerOfMass(self.model, self.data, q).copy()
+            thrust = self.thrusters.forces(t)
         rm = self.rm
-        com = pin.centerOfMass(self.model, self.data, q)
         return Truth(
-            t=t, q=q.copy(), v=v.copy(), joint_torques=self._u[6:].copy(),
-            com_w=com.copy(),
+            t=t, q=q.copy(), v=v.copy(), joint_torques=self._u[6:].copy(), com_w=com,
             specific_force_b=a[0:3] + _cross(v[3:6], v[0:3]),
-            angular_accel_b=a[3:6].copy(),
-            thruster_forces=self.thrusters.forces(t),
+            angular_accel_b=a[3:6].copy(), thruster_forces=thrust,
             gimbal_angles=q[rm.vscmg_gimbal_q].copy(), gimbal_rates=v[rm.vscmg_gimbal_v].copy(),
             wheel_angles=q[rm.vscmg_wheel_q].copy(), wheel_speeds=v[rm.vscmg_wheel_v].copy(),
             contact=_resultant(collected))
@@ -356,3 +379,38 @@ def _resultant(collected: list[tuple[str, np.ndarray, np.ndarray]]) -> ExternalW
     w = np.array([np.linalg.norm(f) for b, _, f in collected if b == body])
     pts = np.array([p for b, p, _ in collected if b == body])
     return ExternalWrench(body, total, (w[:, None] * pts).sum(axis=0) / w.sum())
+
+
+def _native_core(sim: PlantSim):
+    """The compiled plant (native/plant.cpp) with ``sim``'s model, actuators, contact shapes,
+    obstacles and scripted forces."""
+    native = numerics.native_module("sim_bridge._native")
+    rm, th = sim.rm, sim.thrusters
+    core = native.PlantCore(**numerics.model_arrays(sim.model),
+                            gimbal_v=rm.vscmg_gimbal_v.astype(np.int32),
+                            wheel_v=rm.vscmg_wheel_v.astype(np.int32), n_free=FREE_V.stop,
+                            dt=sim.dt, substeps=sim.substeps,
+                            servo_time_constant=sim.vscmg.gimbal_servo_time_constant,
+                            contact_margin=sim._contact_margin)
+    c = th.cfg
+    core.set_thrusters(c.f_max, c.pwm_period, c.valve_delay, c.tau_rise, c.tau_fall,
+                       c.min_on_time, np.ascontiguousarray(th.force_map),
+                       np.ascontiguousarray(th.torque_map))
+    for body in sim.contact_model.bodies:
+        s = body.shape
+        a, b = {"capsule": (s.p0, s.p1), "sphere": (s.center, np.zeros(3)),
+                "box": (s.center, s.half_extents)}[s.type]
+        core.add_body(sim._body_joints[body.name], SHAPE_KINDS[s.type],
+                      np.ascontiguousarray(body.features, float), body.radius, a, b,
+                      body.bound_center, body.bound_radius)
+    for ob in sim.contact_model.obstacles:
+        core.add_obstacle(OBSTACLE_KINDS[ob.type], ob.point, ob.normal, ob.center, ob.radius,
+                          ob.stiffness, ob.damping)
+    for sf in sim.scenario.forces:
+        core.add_force(sim._body_joints[sf.body], sf.point, sf.force, sf.start, sf.duration)
+    return core
+
+
+#: Shape and obstacle kinds as native/plant.cpp numbers them.
+SHAPE_KINDS = {"capsule": 0, "sphere": 1, "box": 2}
+OBSTACLE_KINDS = {"plane": 0, "sphere": 1}

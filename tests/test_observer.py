@@ -59,9 +59,11 @@ def ideal_inputs(tr: Truth, f_b: np.ndarray, m_b: np.ndarray) -> ObserverInputs:
 
 
 class PlantRun:
-    """A PlantSim whose true state feeds a MomentumObserver every tick."""
+    """A PlantSim whose true state feeds a MomentumObserver every tick (the reference plant:
+    :func:`thrust_average` reads its Python thruster state)."""
 
     def __init__(self, sim: PlantSim):
+        assert sim._core is None, "PlantRun needs the reference plant (make_sim(numerics='python'))"
         self.sim = sim
         self.dyn = FlightDynamics(ROBOT, ACT.vscmg)
         self.obs = MomentumObserver(self.dyn, CFG)
@@ -120,7 +122,8 @@ def step_run(body: str, point_i: np.ndarray, f_t: np.ndarray, t_end: float):
     starts exactly on the tick boundary.
     """
     sf = ScriptedForce("step", body, point_i, f_t, T_ON, 10.0)
-    run = PlantRun(make_sim(duration=t_end, forces=[sf], joint_velocities=np.zeros(7)))
+    run = PlantRun(make_sim(duration=t_end, forces=[sf], joint_velocities=np.zeros(7),
+                            numerics="python"))
     truth_of = ExternalReference(body, point_i, f_t)
     q_hold = BASE_SCENARIO.initial.joint_positions
     a = np.exp(-run.obs._K * run.sim.dt)
@@ -213,7 +216,7 @@ def test_zero_residual_while_arm_vscmgs_and_thrusters_move():
     torque m_b about B). Measured max: 2.1e-5 N, 6.6e-5 N m, 0.028 N m (joint
     4, the trapezoid error, quartered at 400 Hz); never a detection.
     """
-    run = PlantRun(make_sim(duration=2.0))
+    run = PlantRun(make_sim(duration=2.0, numerics="python"))
     on_times = np.array([0.02, 0.02, 0.0, 0.0, 0.01, 0.03, 0.0, 0.0, 0.0, 0.0, 0.015, 0.015])
     peak, joint_speed, detected = np.zeros(13), 0.0, False
     while not run.sim.finished:
@@ -237,7 +240,8 @@ def test_momenta_are_the_plants_true_momenta():
     centroidal momentum; h_j = Gamma^-T of Pinocchio's generalized momentum M v
     (its arm rows minus J_v_bar^T times its base-linear rows).
     """
-    run = PlantRun(make_sim(duration=0.5, base_angular_velocity=np.array([0.02, -0.03, 0.01])))
+    run = PlantRun(make_sim(duration=0.5, base_angular_velocity=np.array([0.02, -0.03, 0.01]),
+                            numerics="python"))
     while not run.sim.finished:
         drive(run.sim)
         tr = run.step()
@@ -250,7 +254,7 @@ def test_momenta_are_the_plants_true_momenta():
 
 
 def test_samples_must_advance():
-    run = PlantRun(make_sim(duration=0.1))
+    run = PlantRun(make_sim(duration=0.1, numerics="python"))
     with pytest.raises(ValueError, match="advance in time"):
         run.obs.update(run.sim.t, ideal_inputs(run.truth, np.zeros(3), np.zeros(3)))
 

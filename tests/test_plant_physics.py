@@ -22,11 +22,11 @@ ROBOT, ACT, PLANT = load_robot(), load_actuators(), load_plant()
 BASE_SCENARIO = load_scenario(CONFIG_DIR / "scenarios" / "plant_free_drift.yaml")
 
 
-def make_sim(duration=10.0, forces=(), obstacles=(), **initial) -> PlantSim:
+def make_sim(duration=10.0, forces=(), obstacles=(), numerics=None, **initial) -> PlantSim:
     ini = dataclasses.replace(BASE_SCENARIO.initial, **initial)
     sc = dataclasses.replace(BASE_SCENARIO, duration=duration, forces=tuple(forces),
                              obstacles=tuple(obstacles), initial=ini)
-    return PlantSim(ROBOT, ACT, sc, PLANT)
+    return PlantSim(ROBOT, ACT, sc, PLANT, numerics)
 
 
 def drive(sim: PlantSim) -> None:

@@ -1,0 +1,435 @@
+// The plant's control tick in C++: the same equations, in the same order, as the Python
+// reference (sim_bridge/plant.py, thrusters.py, contact.py); module sim_bridge._native.
+//
+// Equations of motion (Eq. 2 in Pinocchio's form, VSCMG joints included):
+//     M(q) vdot + h(q, v) = S^T u + sum_j J_j^T F_j
+// with the gimbals driven by a first-order rate servo and the wheels by the commanded
+// acceleration (prescribed a_p); the free accelerations solve M_ff a_f = u_f - b_f with
+// b = rnea(q, v, [0, a_p], fext). RK4 on the configuration manifold.
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <tuple>
+#include <vector>
+
+#include <nanobind/nanobind.h>
+#include <nanobind/eigen/dense.h>
+#include <nanobind/stl/tuple.h>
+#include <nanobind/stl/vector.h>
+
+#include <Eigen/Cholesky>
+#include <pinocchio/algorithm/center-of-mass.hpp>
+#include <pinocchio/algorithm/crba.hpp>
+#include <pinocchio/algorithm/joint-configuration.hpp>
+#include <pinocchio/algorithm/kinematics.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
+#include <pinocchio/multibody/data.hpp>
+
+#include "model.hpp"
+
+namespace nb = nanobind;
+using namespace ff;
+using Eigen::VectorXd;
+using Eigen::Ref;
+using Force = pinocchio::Force;
+
+namespace {
+
+constexpr double EVENT_EPS = 1e-9;   // thrusters.py EVENT_EPS
+constexpr double TIME_EPS = 1e-9;    // plant.py TIME_EPS
+constexpr double DECAYED = 1e-6;     // [N] thrusters.py: a closed valve's thrust below this is zero
+
+// ------------------------------------------------------------------ thrusters
+// thrusters.py ThrusterCluster: PWM latch, valve events, first-order rise/fall in closed form.
+struct Thrusters {
+  double f_max, pwm_period, valve_delay, tau_rise, tau_fall, min_on_time;
+  Eigen::Matrix<double, 3, Eigen::Dynamic> force_map, torque_map;
+  VectorXd t0, f0, target, tau;
+  std::vector<bool> open;
+  struct Event { double t; int i; bool opens; };
+  std::vector<Event> events;   // sorted as Python sorts (time, thruster, opens) tuples
+
+  int n() const { return static_cast<int>(t0.size()); }
+
+  void init(double f_max_, double pwm, double delay, double rise, double fall, double min_on,
+            const Ref<const RowMatrixXd>& force_map_, const Ref<const RowMatrixXd>& torque_map_) {
+    f_max = f_max_; pwm_period = pwm; valve_delay = delay; tau_rise = rise; tau_fall = fall;
+    min_on_time = min_on;
+    force_map = force_map_; torque_map = torque_map_;
+    const auto k = force_map.cols();
+    t0 = VectorXd::Zero(k); f0 = VectorXd::Zero(k); target = VectorXd::Zero(k);
+    tau = VectorXd::Constant(k, tau_fall);
+    open.assign(k, false);
+    events.clear();
+  }
+
+  double segment(double t, int i) const {
+    return target[i] + (f0[i] - target[i]) * std::exp(-(t - t0[i]) / tau[i]);
+  }
+
+  void latch(double t_period, const Ref<const VectorXd>& on_times) {
+    const double opens = t_period + valve_delay;
+    for (int i = 0; i < n(); ++i) {
+      double on = std::isnan(on_times[i]) ? 0.0
+                  : std::isinf(on_times[i]) ? (on_times[i] > 0 ? pwm_period : 0.0)
+                                            : on_times[i];
+      on = std::clamp(on, 0.0, pwm_period);
+      if (on < min_on_time) on = 0.0;   // dead-zone: no pulse
+      if (!(on > 0.0)) continue;
+      auto close = std::find_if(events.begin(), events.end(), [&](const Event& e) {
+        return e.i == i && !e.opens && std::abs(e.t - opens) <= EVENT_EPS;
+      });
+      if (close != events.end())
+        events.erase(close);   // full duty across the period boundary: the valve stays open
+      else
+        events.push_back({opens, i, true});
+      events.push_back({opens + on, i, false});
+    }
+    std::stable_sort(events.begin(), events.end(), [](const Event& a, const Event& b) {
+      return std::tie(a.t, a.i, a.opens) < std::tie(b.t, b.i, b.opens);
+    });
+  }
+
+  bool idle() const {
+    if (!events.empty()) return false;
+    for (int i = 0; i < n(); ++i)
+      if (open[i] || f0[i] != 0.0) return false;
+    return true;
+  }
+
+  void advance(double t) {
+    std::size_t k = 0;
+    for (; k < events.size() && events[k].t <= t; ++k) {
+      const Event& e = events[k];
+      f0[e.i] = segment(e.t, e.i);
+      t0[e.i] = e.t;
+      open[e.i] = e.opens;
+      target[e.i] = e.opens ? f_max : 0.0;
+      tau[e.i] = e.opens ? tau_rise : tau_fall;
+    }
+    events.erase(events.begin(), events.begin() + k);
+  }
+
+  VectorXd forces(double t) {
+    if (idle()) return VectorXd::Zero(n());
+    advance(t);
+    VectorXd f(n());
+    for (int i = 0; i < n(); ++i) {
+      f[i] = segment(t, i);
+      if (f[i] < DECAYED && !open[i]) { f0[i] = 0.0; f[i] = 0.0; }
+    }
+    return f;
+  }
+};
+
+// ------------------------------------------------------------------- contact
+// contact.py ContactModel: bounding-sphere broad phase, narrow phase per feature.
+enum ShapeType : int { CAPSULE = 0, SPHERE = 1, BOX = 2 };
+enum ObstacleType : int { PLANE = 0, OBSTACLE_SPHERE = 1 };
+
+struct Body {
+  int joint, type;
+  RowMatrixXd features;   // (k, 3) capsule ends / sphere centre / box corners, body frame
+  double radius;
+  Vec3 a, b;              // capsule p0, p1; box centre, half extents; sphere centre in a
+  Vec3 bound_center;
+  double bound_radius;
+
+  Vec3 closest_core_point(const Vec3& x) const {
+    if (type == CAPSULE) {
+      const Vec3 d = b - a;
+      const double u = std::clamp((x - a).dot(d) / std::max(d.dot(d), 1e-300), 0.0, 1.0);
+      return a + u * d;
+    }
+    if (type == SPHERE) return a;
+    return x.cwiseMax(a - b).cwiseMin(a + b);
+  }
+};
+
+struct Obstacle {
+  int type;
+  Vec3 point, normal, center;
+  double radius, stiffness, damping;
+};
+
+struct ScriptedForce {
+  int joint;
+  Vec3 point, force;
+  double start, duration;
+};
+
+struct Applied { int joint; Vec3 point, force; };   // what /truth/contact sums
+
+// -------------------------------------------------------------------- plant
+class PlantCore {
+ public:
+  PlantCore(const Ref<const Eigen::VectorXi>& kinds, const Ref<const Eigen::VectorXi>& parents,
+            const Ref<const RowMatrixXd>& placements, const Ref<const RowMatrixXd>& axes,
+            const Ref<const RowMatrixXd>& inertias, const Ref<const Eigen::VectorXi>& gimbal_v,
+            const Ref<const Eigen::VectorXi>& wheel_v, int n_free, double dt, int substeps,
+            double servo_time_constant, double contact_margin)
+      : model_(build_model(kinds, parents, placements, axes, inertias)), data_(model_),
+        gimbal_v_(gimbal_v), wheel_v_(wheel_v), n_free_(n_free), dt_(dt), substeps_(substeps),
+        servo_T_(servo_time_constant), margin_(contact_margin) {
+    if (gimbal_v_.size() != wheel_v_.size())
+      throw std::invalid_argument("PlantCore: gimbal and wheel index counts differ");
+    fext_.assign(model_.njoints, Force::Zero());
+    u_ = VectorXd::Zero(n_free_);
+    rate_cmd_ = VectorXd::Zero(gimbal_v_.size());
+    wheel_acc_ = VectorXd::Zero(wheel_v_.size());
+  }
+
+  void set_thrusters(double f_max, double pwm, double delay, double rise, double fall,
+                     double min_on, const Ref<const RowMatrixXd>& force_map,
+                     const Ref<const RowMatrixXd>& torque_map) {
+    thrusters_.init(f_max, pwm, delay, rise, fall, min_on, force_map, torque_map);
+    thrust_valid_ = false;
+  }
+
+  void add_body(int joint, int type, const Ref<const RowMatrixXd>& features, double radius,
+                const Vec3& a, const Vec3& b, const Vec3& bound_center, double bound_radius) {
+    bodies_.push_back({joint, type, features, radius, a, b, bound_center, bound_radius});
+  }
+
+  void add_obstacle(int type, const Vec3& point, const Vec3& normal, const Vec3& center,
+                    double radius, double stiffness, double damping) {
+    obstacles_.push_back({type, point, normal, center, radius, stiffness, damping});
+  }
+
+  void add_force(int joint, const Vec3& point, const Vec3& force, double start, double duration) {
+    forces_.push_back({joint, point, force, start, duration});
+  }
+
+  void latch(double t_period, const Ref<const VectorXd>& on_times) {
+    if (on_times.size() != thrusters_.n())
+      throw std::invalid_argument("PlantCore.latch: wrong number of on-times");
+    thrusters_.latch(t_period, on_times);
+    thrust_valid_ = false;
+  }
+
+  // plant.py PlantSim.step after the commands are held: RK4 over the tick starting at t0.
+  std::tuple<VectorXd, VectorXd> step(long tick, double t0, const Ref<const VectorXd>& q0,
+                                      const Ref<const VectorXd>& v0,
+                                      const Ref<const VectorXd>& rate_cmd,
+                                      const Ref<const VectorXd>& wheel_acc,
+                                      const Ref<const VectorXd>& u_free) {
+    check_state(q0, v0);
+    hold(rate_cmd, wheel_acc, u_free);
+    const double h = dt_ / substeps_;
+    VectorXd q = q0, v = v0;
+    VectorXd q2(model_.nq), q3(model_.nq), q4(model_.nq);
+    for (int k = 0; k < substeps_; ++k) {
+      const double t = t0 + k * h;
+      begin_substep(t);
+      const bool broad_phase = k == 0 && broad_phase_due(tick);
+      if (broad_phase) {
+        pinocchio::forwardKinematics(model_, data_, q, v);
+        update_pairs(tick);
+      }
+      const VectorXd a1 = acceleration(t, q, v, broad_phase, nullptr);
+      const VectorXd v2 = v + 0.5 * h * a1;
+      pinocchio::integrate(model_, q, (0.5 * h * v).eval(), q2);
+      const VectorXd a2 = acceleration(t + 0.5 * h, q2, v2, false, nullptr);
+      const VectorXd v3 = v + 0.5 * h * a2;
+      pinocchio::integrate(model_, q, (0.5 * h * v2).eval(), q3);
+      const VectorXd a3 = acceleration(t + 0.5 * h, q3, v3, false, nullptr);
+      const VectorXd v4 = v + h * a3;
+      pinocchio::integrate(model_, q, (h * v3).eval(), q4);
+      const VectorXd a4 = acceleration(t + h, q4, v4, false, nullptr);
+      const VectorXd dq = h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4);
+      pinocchio::integrate(model_, q, dq, q2);
+      q = q2;
+      v = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4);
+    }
+    return {q, v};
+  }
+
+  // plant.py PlantSim.truth: (vdot, CoM in world, thrust of each thruster, the external
+  // forces applied: joints, points in the joint frames, forces in world).
+  std::tuple<VectorXd, Vec3, VectorXd, Eigen::VectorXi, RowMatrixXd, RowMatrixXd>
+  truth(long tick, double t, const Ref<const VectorXd>& q_ref, const Ref<const VectorXd>& v_ref,
+        const Ref<const VectorXd>& rate_cmd, const Ref<const VectorXd>& wheel_acc,
+        const Ref<const VectorXd>& u_free) {
+    check_state(q_ref, v_ref);
+    hold(rate_cmd, wheel_acc, u_free);
+    const VectorXd q = q_ref, v = v_ref;
+    begin_substep(t);
+    pinocchio::forwardKinematics(model_, data_, q, v);
+    if (broad_phase_due(tick)) update_pairs(tick);
+    std::vector<Applied> applied;
+    const VectorXd a = acceleration(t, q, v, true, &applied);
+    const Vec3 com = pinocchio::centerOfMass(model_, data_, q);
+    const VectorXd f = thrusters_.forces(t);
+    Eigen::VectorXi joints(applied.size());
+    RowMatrixXd points(applied.size(), 3), forces(applied.size(), 3);
+    for (std::size_t k = 0; k < applied.size(); ++k) {
+      joints[k] = applied[k].joint;
+      points.row(k) = applied[k].point.transpose();
+      forces.row(k) = applied[k].force.transpose();
+    }
+    return {a, com, f, joints, points, forces};
+  }
+
+ private:
+  void check_state(const Ref<const VectorXd>& q, const Ref<const VectorXd>& v) const {
+    if (q.size() != model_.nq || v.size() != model_.nv)
+      throw std::invalid_argument("PlantCore: q and v must have the model's nq and nv");
+  }
+
+  void hold(const Ref<const VectorXd>& rate_cmd, const Ref<const VectorXd>& wheel_acc,
+            const Ref<const VectorXd>& u_free) {
+    if (rate_cmd.size() != rate_cmd_.size() || wheel_acc.size() != wheel_acc_.size() ||
+        u_free.size() != u_.size())
+      throw std::invalid_argument("PlantCore: wrong command sizes");
+    rate_cmd_ = rate_cmd; wheel_acc_ = wheel_acc; u_ = u_free;
+  }
+
+  void begin_substep(double t) {
+    active_.clear();
+    for (const auto& sf : forces_)
+      if (sf.start - TIME_EPS <= t && t < sf.start + sf.duration - TIME_EPS) active_.push_back(&sf);
+  }
+
+  bool broad_phase_due(long tick) const { return !obstacles_.empty() && pairs_tick_ != tick; }
+
+  // contact.py ContactModel.candidates, on the placements of data_ (body by body, then obstacle).
+  void update_pairs(long tick) {
+    pairs_.clear();
+    for (std::size_t i = 0; i < bodies_.size(); ++i) {
+      const Body& bd = bodies_[i];
+      const auto& M = data_.oMi[bd.joint];
+      const Vec3 c = M.rotation() * bd.bound_center + M.translation();
+      for (std::size_t k = 0; k < obstacles_.size(); ++k) {
+        const Obstacle& ob = obstacles_[k];
+        const double gap = ob.type == PLANE ? (c - ob.point).dot(ob.normal) - bd.bound_radius
+                                            : (c - ob.center).norm() - ob.radius - bd.bound_radius;
+        if (gap < margin_) pairs_.emplace_back(i, k);
+      }
+    }
+    pairs_tick_ = tick;
+  }
+
+  Vec3 thrust_force_, thrust_torque_;
+  double thrust_t_ = 0.0;
+  bool thrust_valid_ = false;
+
+  // plant.py _thrust: the thrusters' wrench once per distinct time.
+  void thrust(double t) {
+    if (thrust_valid_ && thrust_t_ == t) return;
+    if (thrusters_.idle()) {
+      thrust_force_.setZero(); thrust_torque_.setZero();
+    } else {
+      const VectorXd f = thrusters_.forces(t);
+      thrust_force_ = thrusters_.force_map * f;
+      thrust_torque_ = thrusters_.torque_map * f;
+    }
+    thrust_t_ = t; thrust_valid_ = true;
+  }
+
+  void add_point_force(int joint, const Vec3& p_local, const Vec3& force_w, const Mat3& R) {
+    const Vec3 f_local = R.transpose() * force_w;
+    fext_[joint] += Force(f_local, p_local.cross(f_local));
+  }
+
+  // plant.py _external_wrenches: fext per joint (local frames), on forward kinematics done.
+  void external_wrenches(double t, std::vector<Applied>* collect) {
+    for (auto& f : fext_) f.setZero();
+    thrust(t);
+    fext_[1] = Force(thrust_force_, thrust_torque_);
+    for (const auto& [i, k] : pairs_) {
+      const Body& bd = bodies_[i];
+      const Obstacle& ob = obstacles_[k];
+      const Mat3& R = data_.oMi[bd.joint].rotation();
+      const Vec3& p = data_.oMi[bd.joint].translation();
+      auto apply = [&](const Vec3& point_w, const Vec3& n, double depth) {
+        const Vec3 p_local = R.transpose() * (point_w - p);
+        const auto& vel = data_.v[bd.joint];
+        const Vec3 v_point_w = R * (vel.linear() + vel.angular().cross(p_local));
+        const double depth_rate = -n.dot(v_point_w);
+        const double magnitude = ob.stiffness * depth + ob.damping * depth_rate;
+        const Vec3 force_w = std::max(magnitude, 0.0) * n;
+        add_point_force(bd.joint, p_local, force_w, R);
+        if (collect) collect->push_back({bd.joint, p_local, force_w});
+      };
+      if (ob.type == PLANE) {
+        for (Eigen::Index f = 0; f < bd.features.rows(); ++f) {
+          const Vec3 pt = R * bd.features.row(f).transpose() + p;
+          const double dist = (pt - ob.point).dot(ob.normal) - bd.radius;
+          if (dist < 0.0) apply(pt - bd.radius * ob.normal, ob.normal, -dist);
+        }
+      } else {
+        const Vec3 core = R * bd.closest_core_point(R.transpose() * (ob.center - p)) + p;
+        const Vec3 gap = core - ob.center;
+        const double dist = gap.norm();
+        const double depth = ob.radius + bd.radius - dist;
+        if (depth > 0.0 && dist > 1e-12) {
+          const Vec3 n = gap / dist;
+          apply(core - bd.radius * n, n, depth);
+        }
+      }
+    }
+    for (const ScriptedForce* sf : active_) {
+      add_point_force(sf->joint, sf->point, sf->force, data_.oMi[sf->joint].rotation());
+      if (collect) collect->push_back({sf->joint, sf->point, sf->force});
+    }
+  }
+
+  // plant.py PlantSim.acceleration.
+  VectorXd acceleration(double t, const VectorXd& q, const VectorXd& v, bool kinematics_done,
+                        std::vector<Applied>* collect) {
+    if (!kinematics_done && (!pairs_.empty() || !active_.empty()))
+      pinocchio::forwardKinematics(model_, data_, q, v);
+    external_wrenches(t, collect);
+    VectorXd a = VectorXd::Zero(model_.nv);
+    for (Eigen::Index k = 0; k < gimbal_v_.size(); ++k)
+      a[gimbal_v_[k]] = (rate_cmd_[k] - v[gimbal_v_[k]]) / servo_T_;
+    for (Eigen::Index k = 0; k < wheel_v_.size(); ++k) a[wheel_v_[k]] = wheel_acc_[k];
+    const VectorXd b = pinocchio::rnea(model_, data_, q, v, a, fext_);
+    pinocchio::crba(model_, data_, q, pinocchio::Convention::LOCAL);   // as pin.crba
+    llt_.compute(data_.M.topLeftCorner(n_free_, n_free_).selfadjointView<Eigen::Upper>());
+    if (llt_.info() != Eigen::Success)
+      throw std::runtime_error("mass matrix not positive definite");
+    a.head(n_free_) = llt_.solve(u_ - b.head(n_free_));
+    return a;
+  }
+
+  pinocchio::Model model_;
+  pinocchio::Data data_;
+  Eigen::VectorXi gimbal_v_, wheel_v_;
+  int n_free_;
+  double dt_;
+  int substeps_;
+  double servo_T_, margin_;
+  Thrusters thrusters_;
+  std::vector<Body> bodies_;
+  std::vector<Obstacle> obstacles_;
+  std::vector<ScriptedForce> forces_;
+  std::vector<const ScriptedForce*> active_;
+  std::vector<std::pair<std::size_t, std::size_t>> pairs_;
+  long pairs_tick_ = -1;
+  pinocchio::container::aligned_vector<Force> fext_;
+  VectorXd u_, rate_cmd_, wheel_acc_;
+  Eigen::LLT<Eigen::MatrixXd> llt_;
+};
+
+}  // namespace
+
+NB_MODULE(_native, m) {
+  m.doc() = "The plant's control tick, compiled (sim_bridge/plant.py is the reference).";
+  nb::class_<PlantCore>(m, "PlantCore")
+      .def(nb::init<const Ref<const Eigen::VectorXi>&, const Ref<const Eigen::VectorXi>&,
+                    const Ref<const RowMatrixXd>&, const Ref<const RowMatrixXd>&,
+                    const Ref<const RowMatrixXd>&, const Ref<const Eigen::VectorXi>&,
+                    const Ref<const Eigen::VectorXi>&, int, double, int, double, double>(),
+           nb::arg("kinds"), nb::arg("parents"), nb::arg("placements"), nb::arg("axes"),
+           nb::arg("inertias"), nb::arg("gimbal_v"), nb::arg("wheel_v"), nb::arg("n_free"),
+           nb::arg("dt"), nb::arg("substeps"), nb::arg("servo_time_constant"),
+           nb::arg("contact_margin"))
+      .def("set_thrusters", &PlantCore::set_thrusters)
+      .def("add_body", &PlantCore::add_body)
+      .def("add_obstacle", &PlantCore::add_obstacle)
+      .def("add_force", &PlantCore::add_force)
+      .def("latch", &PlantCore::latch)
+      .def("step", &PlantCore::step)
+      .def("truth", &PlantCore::truth);
+}
