@@ -27,6 +27,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg.lapack import dgesv
 
+from sim_bridge import numerics
 from sim_bridge.model import ARM_Q, build_model
 from sim_bridge.rotations import skew
 from sim_bridge.schema import BODY_NAMES, N_JOINTS, RobotConfig, VscmgConfig
@@ -66,7 +67,8 @@ class FlightDynamics:
     Eq. 65/73 (I_c plus the gimbal-wheel structures).
     """
 
-    def __init__(self, robot: RobotConfig, vscmg: VscmgConfig):
+    def __init__(self, robot: RobotConfig, vscmg: VscmgConfig,
+                 numerics_choice: str | None = None):
         self.rm = build_model(robot)                # no VSCMG joints (module docstring)
         self.model = self.rm.model
         self.data = self.model.createData()
@@ -78,11 +80,24 @@ class FlightDynamics:
         self.U_g = U_g
         self.I_ws = vscmg.I_w[0]
         self.I_cs, self.I_ct, self.I_cg = vscmg.I_c
+        self._core = None       # the compiled terms (native/flight_dynamics.cpp), if selected
+        if numerics.use_native(numerics_choice):
+            self._core = numerics.native_module("flight._native").FlightModel(
+                **numerics.model_arrays(self.model),
+                body_joints=np.array(self._body_joints, np.int32), U_s0=self._U_s0,
+                U_t0=self._U_t0, U_g=np.ascontiguousarray(U_g), I_c_vscmg=np.array(vscmg.I_c))
         self.update(np.zeros(N_JOINTS), np.zeros(vscmg.count))
 
     # ----------------------------------------------------- configuration terms
     def update(self, q_arm: np.ndarray, gamma: np.ndarray) -> None:
         """Evaluate everything that depends on joint angles q_arm and gimbal angles gamma [rad]."""
+        if self._core is not None:
+            (self.M, self.p_bc_b, self.J_v_bar, self.M_star, self.J_w_bar, self.U_s, self.U_t,
+             self.I_c_Omega) = self._core.update(q_arm, gamma)
+            self.m = self.M[0, 0]
+            self.I_c, self.I_c_J_w_bar = self.M_star[0:3, 0:3], self.M_star[0:3, 3:]
+            self.M_m_tilde = self.M_star[3:, 3:]
+            return
         q = self._q
         q[ARM_Q] = q_arm
         model, data = self.model, self.data
@@ -168,6 +183,8 @@ class FlightDynamics:
         v*, and dM/dq v* = d(M a)/dq at a = v* comes from Pinocchio's RNEA
         derivatives with zero velocity (no gravity in the model).
         """
+        if self._core is not None:
+            return self._core.dT_dq(omega_b, qd)
         v = np.concatenate([skew(self.p_bc_b) @ omega_b - self.J_v_bar @ qd, omega_b, qd])
         dtau_dq = pin.computeRNEADerivatives(self.model, self._data_dT, self._q,
                                              np.zeros_like(v), v)[0]
@@ -181,6 +198,10 @@ class FlightDynamics:
         and ``J_i`` (8, 6, 7): [linear; angular] velocity of frame i's origin per
         qd, in B with the base held (the paper's J_p of Eq. 3); zero for the base.
         """
+        if self._core is not None:
+            R, p, J = self._core.body_kinematics()
+            n = len(self._body_joints)
+            return R.reshape(n, 3, 3), p, J.reshape(n, 6, N_JOINTS)
         data = self.data
         R = np.array([data.oMi[j].rotation for j in self._body_joints])
         p = np.array([data.oMi[j].translation for j in self._body_joints])

@@ -29,8 +29,8 @@ execute_process(COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
                 OUTPUT_VARIABLE nanobind_ROOT OUTPUT_STRIP_TRAILING_WHITESPACE)
 find_package(nanobind CONFIG REQUIRED)
 
-# One module per layer, named _native: sim_bridge._native (the plant).
-# NOMINSIZE: nanobind would build with -Os.
+# One module per layer, both named _native: sim_bridge._native (the plant) and
+# flight._native (the flight kernels). NOMINSIZE: nanobind would build with -Os.
 function(freeflyer_module target package)
   nanobind_add_module(${target} NB_STATIC NOMINSIZE ${ARGN})
   set_target_properties(${target} PROPERTIES OUTPUT_NAME _native
@@ -42,3 +42,4 @@ function(freeflyer_module target package)
 endfunction()
 
 freeflyer_module(plant_native sim_bridge plant.cpp)
+freeflyer_module(flight_native flight flight_module.cpp flight_dynamics.cpp)

@@ -1,0 +1,7 @@
+// Module flight._native: the flight software's per-tick kernels (flight/*.py are the reference).
+#include "flight.hpp"
+
+NB_MODULE(_native, m) {
+  m.doc() = "The flight software's per-tick kernels, compiled (flight/*.py are the reference).";
+  ff::bind_flight_dynamics(m);
+}
