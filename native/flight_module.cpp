@@ -3,5 +3,8 @@
 
 NB_MODULE(_native, m) {
   m.doc() = "The flight software's per-tick kernels, compiled (flight/*.py are the reference).";
+  // The nodes freeze their objects out of the garbage collector (nodes.runtime.spin_all), so
+  // instances are still alive when the interpreter unloads the module: not a leak to report.
+  nanobind::set_leak_warnings(false);
   ff::bind_flight_dynamics(m);
 }

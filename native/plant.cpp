@@ -416,6 +416,9 @@ class PlantCore {
 
 NB_MODULE(_native, m) {
   m.doc() = "The plant's control tick, compiled (sim_bridge/plant.py is the reference).";
+  // The nodes freeze their objects out of the garbage collector (nodes.runtime.spin_all), so
+  // instances are still alive when the interpreter unloads the module: not a leak to report.
+  nanobind::set_leak_warnings(false);
   nb::class_<PlantCore>(m, "PlantCore")
       .def(nb::init<const Ref<const Eigen::VectorXi>&, const Ref<const Eigen::VectorXi>&,
                     const Ref<const RowMatrixXd>&, const Ref<const RowMatrixXd>&,
