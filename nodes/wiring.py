@@ -1,0 +1,120 @@
+"""The data flow of the graph, once: which stage field each topic feeds and fills.
+
+Each node of the graph runs one stage (:mod:`sim_bridge.stages`,
+:mod:`flight.stages`): its inputs are the fields of the stage's input
+dataclass, each fed by one catalog topic (``previous``: the value of the tick
+before, the command held over the step), its outputs the fields of the
+stage's output dataclass, each published on one topic, in field order. The
+nodes subscribe and publish from this table, the one-loop runner
+(``tools/loop.py``: compute floor, campaigns, scenario tests) hands the
+payloads from stage to stage by it, and the containers' buses carry what it
+says each container produces.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Any
+
+from flight.stages.allocator import AllocatorInputs, AllocatorStage
+from flight.stages.controller import ControllerStage, ControllerStageInputs
+from flight.stages.estimators import (AttitudeEKFInputs, AttitudeEKFStage, VelocityKFInputs,
+                                      VelocityKFStage)
+from flight.stages.observer import ObserverStage, ObserverStageInputs
+from msgs_py import topics as T
+from sim_bridge.stages import PlantStage, SensorsInputs, SensorsStage
+
+
+@dataclass(frozen=True)
+class Port:
+    field: str              # the stage's input or output field
+    topic: T.Topic
+    previous: bool = False  # an input taken one tick later (the value held over the step)
+
+
+@dataclass(frozen=True)
+class Wiring:
+    stage: type             # with from_config(section, health, numerics) and step(ns, inputs)
+    inputs_type: type | None    # the stage's input dataclass (None: the plant, commanded)
+    inputs: tuple[Port, ...]
+    outputs: tuple[Port, ...]
+
+    def input_names(self) -> dict[str, str]:
+        """Field -> topic name: what the stage's health log calls its inputs."""
+        return {p.field: p.topic.name for p in self.inputs}
+
+    def make_inputs(self, current: dict[str, Any], previous: dict[str, Any]):
+        """The stage's inputs from this tick's and the last tick's payloads, by topic name
+        (None where a topic has none)."""
+        return self.inputs_type(**{p.field: (previous if p.previous else current).get(p.topic.name)
+                                   for p in self.inputs})
+
+    def by_topic(self, outputs) -> dict[str, Any]:
+        """A stage's outputs by topic name (the ones it gives this tick: not None)."""
+        out = {}
+        for p in self.outputs:
+            value = getattr(outputs, p.field)
+            if value is not None:
+                out[p.topic.name] = value
+        return out
+
+
+def _ports(*pairs, previous: tuple[str, ...] = ()) -> tuple[Port, ...]:
+    return tuple(Port(f, t, f in previous) for f, t in pairs)
+
+
+WIRING: dict[str, Wiring] = {
+    "plant": Wiring(PlantStage, None, _ports(
+        ("thrusters", T.ACTUATORS_THRUSTERS), ("vscmg", T.ACTUATORS_VSCMG),
+        ("joint_torques", T.ACTUATORS_JOINT_TORQUES)), _ports(
+        ("base_odom", T.TRUTH_BASE_ODOM), ("base_accel", T.TRUTH_BASE_ACCEL),
+        ("joint_states", T.TRUTH_JOINT_STATES), ("vscmg", T.TRUTH_VSCMG), ("clock", T.CLOCK),
+        ("com", T.TRUTH_COM), ("contact", T.TRUTH_CONTACT),
+        ("contact_point", T.TRUTH_CONTACT_POINT), ("thrusters", T.TRUTH_THRUSTERS))),
+    "sensors": Wiring(SensorsStage, SensorsInputs, _ports(
+        ("base_odom", T.TRUTH_BASE_ODOM), ("base_accel", T.TRUTH_BASE_ACCEL),
+        ("joint_states", T.TRUTH_JOINT_STATES), ("vscmg", T.TRUTH_VSCMG)), _ports(
+        ("star_tracker", T.SENSORS_STAR_TRACKER), ("imu", T.SENSORS_IMU),
+        ("camera", T.SENSORS_CAMERA), ("joint_states", T.SENSORS_JOINT_STATES),
+        ("vscmg", T.SENSORS_VSCMG))),
+    "attitude_ekf": Wiring(AttitudeEKFStage, AttitudeEKFInputs, _ports(
+        ("imu", T.SENSORS_IMU), ("star_tracker", T.SENSORS_STAR_TRACKER)), _ports(
+        ("angular_velocity", T.ESTIMATION_ANGULAR_VELOCITY),
+        ("attitude", T.ESTIMATION_ATTITUDE))),
+    "velocity_kf": Wiring(VelocityKFStage, VelocityKFInputs, _ports(
+        ("imu", T.SENSORS_IMU), ("angular_velocity", T.ESTIMATION_ANGULAR_VELOCITY),
+        ("camera", T.SENSORS_CAMERA), previous=("angular_velocity",)), _ports(
+        ("base_twist", T.ESTIMATION_BASE_TWIST),
+        ("target_position", T.ESTIMATION_TARGET_POSITION))),
+    "observer": Wiring(ObserverStage, ObserverStageInputs, _ports(
+        ("joints", T.SENSORS_JOINT_STATES), ("vscmg", T.SENSORS_VSCMG),
+        ("attitude", T.ESTIMATION_ATTITUDE), ("twist", T.ESTIMATION_BASE_TWIST),
+        ("base_wrench", T.ACTUATORS_BASE_WRENCH), previous=("base_wrench",)), _ports(
+        ("status", T.OBSERVER_STATUS), ("contact", T.OBSERVER_CONTACT),
+        ("residual_joints", T.OBSERVER_RESIDUAL_JOINTS),
+        ("residual_momentum", T.OBSERVER_RESIDUAL_MOMENTUM),
+        ("residual_force", T.OBSERVER_RESIDUAL_FORCE),
+        ("contact_point", T.OBSERVER_CONTACT_POINT))),
+    "controller": Wiring(ControllerStage, ControllerStageInputs, _ports(
+        ("joints", T.SENSORS_JOINT_STATES), ("attitude", T.ESTIMATION_ATTITUDE),
+        ("twist", T.ESTIMATION_BASE_TWIST), ("target_position", T.ESTIMATION_TARGET_POSITION),
+        ("status", T.OBSERVER_STATUS), ("contact", T.OBSERVER_CONTACT),
+        ("residual_joints", T.OBSERVER_RESIDUAL_JOINTS)), _ports(
+        ("generalized_forces", T.CONTROL_GENERALIZED_FORCES),
+        ("setpoint", T.CONTROL_SETPOINT), ("mode", T.CONTROL_MODE))),
+    "allocator": Wiring(AllocatorStage, AllocatorInputs, _ports(
+        ("generalized_forces", T.CONTROL_GENERALIZED_FORCES),
+        ("joints", T.SENSORS_JOINT_STATES), ("attitude", T.ESTIMATION_ATTITUDE),
+        ("twist", T.ESTIMATION_BASE_TWIST), ("vscmg", T.SENSORS_VSCMG)), _ports(
+        ("thrusters", T.ACTUATORS_THRUSTERS), ("vscmg", T.ACTUATORS_VSCMG),
+        ("joint_torques", T.ACTUATORS_JOINT_TORQUES), ("base_wrench", T.ACTUATORS_BASE_WRENCH))),
+}
+
+
+def check_wiring() -> None:
+    """Every port names a field of its stage's dataclass, and every input field has a port."""
+    for name, w in WIRING.items():
+        if w.inputs_type is not None:
+            declared = {f.name for f in fields(w.inputs_type)}
+            wired = {p.field for p in w.inputs}
+            if declared != wired:
+                raise AssertionError(f"{name}: inputs {sorted(declared ^ wired)} not wired")
