@@ -127,7 +127,7 @@ def _bag_recover(args) -> int:
 
 
 def _analyze(args) -> int:
-    from tools.analyze import main as analyze_main
+    from tools.analysis.command import main as analyze_main
     return analyze_main(args)
 
 
