@@ -193,9 +193,8 @@ def _check_config(args) -> int:
     return 1 if failed else 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="freeflyer", description=__doc__.split("\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+def _add_graph_commands(sub) -> None:
+    """launch, catalog, topics, echo, hz: the node graph and its live topics."""
     p = sub.add_parser("launch", help="run the node graph on a scenario")
     p.add_argument("scenario", help="scenario file, e.g. config/scenarios/plant_free_drift.yaml")
     p.add_argument("--realtime", action="store_true", help="pace the plant to the wall clock")
@@ -229,6 +228,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, help="stop after this many wall seconds")
     p.add_argument("--timeout", type=float, default=10.0)
     p.set_defaults(func=_hz)
+
+
+def _add_bag_commands(sub) -> None:
+    """record, info, bag recover."""
     p = sub.add_parser("record", help="record every topic into a bag (the recorder node)")
     p.add_argument("--bag", help="BAG.mcap (one file) or a rosbag2 directory "
                    "(default bags/freeflyer_<date>-<time>)")
@@ -245,6 +248,10 @@ def main(argv: list[str] | None = None) -> int:
     q.add_argument("bag", help="a .mcap file or a rosbag2 directory")
     q.add_argument("-o", "--output", help="write here (.mcap or directory) instead of in place")
     q.set_defaults(func=_bag_recover)
+
+
+def _add_analysis_commands(sub) -> None:
+    """analyze, calibrate-thresholds."""
     p = sub.add_parser("analyze", help="metrics, report and the paper's figures of a bag")
     p.add_argument("bag", help="a .mcap file or a rosbag2 directory")
     p.add_argument("--out", help="output directory (default <bag>_analysis/)")
@@ -272,6 +279,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--write", action="store_true",
                    help="write the suggested thresholds into the observer parameter file")
     p.set_defaults(func=_calibrate)
+
+
+def _add_replay_commands(sub) -> None:
+    """replay, run: recorded data into a node under test."""
     p = sub.add_parser("replay", help="publish a bag's messages again (like ros2 bag play)")
     p.add_argument("bag", help="a .mcap file or a rosbag2 directory")
     p.add_argument("--topics", nargs="+", metavar="T", help="topic names or globs (default: "
@@ -307,10 +318,23 @@ def main(argv: list[str] | None = None) -> int:
                    help="the rest: more ROS arguments, e.g. --ros-args -p "
                         "observer.gains.k_m:=10.0 -r /observer/status:=/new/status")
     p.set_defaults(func=_run)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="freeflyer", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_graph_commands(sub)
+    _add_bag_commands(sub)
+    _add_analysis_commands(sub)
+    _add_replay_commands(sub)
     p = sub.add_parser("check-config", help="validate parameter files and scenarios")
     p.add_argument("files", nargs="*", help="files to check (default: all of config/)")
     p.set_defaults(func=_check_config)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     try:
         return args.func(args)
     except ConfigError as exc:
