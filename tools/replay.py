@@ -60,11 +60,13 @@ import os
 import signal
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, Sequence
 
-from msgs_py.topics import CLOCK
+from msgs_py.convert import clock_msg
+from msgs_py.topics import CLOCK, qos_for_publishers
 from tools import bag
 
 CLOCK_TOPIC = CLOCK.name
@@ -422,30 +424,104 @@ def _fmt_s(ns: int | None) -> str:
     return "-" if ns is None else f"{ns * 1e-9:.3f}"
 
 
-def replay(opts: ReplayOptions, out=sys.stdout) -> int:
-    """Run a replay; returns the exit code (0 done, 1 sync time-outs, 130 interrupted).
+class _Session:
+    """The replay's publishers and sync subscriptions on ``node``, and the callbacks that
+    :class:`Player` calls."""
 
-    Raises ReplayError / BagError before anything is published when the bag,
-    a topic or an option is bad, or when the wait for subscribers times out.
-    """
-    plan = make_plan(opts)
+    def __init__(self, node, executor, plan: ReplayPlan, opts: ReplayOptions,
+                 say: Callable[[str], None]):
+        self.node, self.executor, self.plan, self.opts, self.say = node, executor, plan, opts, say
+        self.pubs = {t.name: node.create_publisher(t.msg_class, t.out, t.qos)
+                     for t in plan.topics}
+        self.clock_pub = (node.create_publisher(CLOCK.type, CLOCK.name, CLOCK.qos)
+                          if opts.clock else None)
+        self.latest = {s: -1 for s in opts.sync}     # newest stamp seen per sync topic [ns]
+        self.sync_subs: dict = {}
+
+    def announce(self) -> None:
+        """The bag, the options and every replayed topic with its QoS."""
+        plan, opts = self.plan, self.opts
+        self.say(f"{plan.bag}: {len(plan.topics)} topics, log time {_fmt_s(plan.start_ns)}-"
+                 f"{_fmt_s(plan.bag_end_ns)} s, rate "
+                 f"{'max' if opts.rate <= 0 else f'{opts.rate:g}'}"
+                 f"{', /clock' if opts.clock else ''}{', loop' if opts.loop else ''}"
+                 f"{', sync on ' + ', '.join(opts.sync) if opts.sync else ''} | ROS_DOMAIN_ID="
+                 f"{os.environ.get('ROS_DOMAIN_ID', '0')}")
+        for t in plan.topics:
+            q = t.qos
+            self.say(f"  {t.name}{' -> ' + t.out if t.out != t.name else ''} [{t.type_name}] "
+                     f"{q.reliability.name.lower()}/{q.durability.name.lower()}/{q.depth}")
+
+    def wait_to_start(self, sync_types: dict) -> None:
+        """``--wait-subscribers`` and the sync publishers, then ``--delay``."""
+        _wait_for_graph(self.node, self.executor, self.opts, self.pubs, sync_types,
+                        self.sync_subs, self.latest, self.say)
+        deadline = time.monotonic() + self.opts.delay
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def emit(self, m: bag.RawMessage) -> None:
+        self.pubs[m.topic].publish(m.data)
+
+    def clock(self, ns: int) -> None:
+        self.clock_pub.publish(clock_msg(ns))
+
+    def sync(self, ns: int) -> bool:
+        """Wait until every sync topic has answered tick ``ns``; False on a time-out."""
+        deadline = time.monotonic() + self.opts.sync_timeout
+        while any(v < ns for v in self.latest.values()):
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            self.executor.spin_once(timeout_sec=min(left, 0.05))
+        return True
+
+    def progress(self, st: PlayStats, ns: int) -> None:
+        sim = (st.last_ns - st.first_ns) * 1e-9 if st.first_ns is not None else 0.0
+        self.say(f"t = {ns * 1e-9:7.3f} s  {st.messages:7d} messages  {st.wall:6.2f} s wall"
+                 + (f"  ({sim / st.wall:.2f}x)" if st.wall > 0 and st.loops == 1 else "")
+                 + (f"  sync time-outs {st.sync_timeouts}" if st.sync_timeouts else "")
+                 + (f"  loop {st.loops}" if self.opts.loop else ""))
+
+    def play(self) -> tuple[PlayStats, float, list[str]]:
+        """The bag once (or in a loop until Ctrl-C): stats, wall seconds, the bag's problems."""
+        opts, plan = self.opts, self.plan
+        player = Player(opts.rate, self.emit, self.clock if opts.clock else None,
+                        self.sync if opts.sync else None, progress=self.progress,
+                        progress_ns=int(opts.progress * 1e9))
+        problems: list[str] = []
+        t_start = time.monotonic()
+        try:
+            while True:
+                raw = bag.iter_raw(plan.bag, [t.name for t in plan.topics], problems=problems)
+                before = player.stats.ticks
+                player.play(tick_groups(raw, plan.start_ns))
+                if not opts.loop or player.stats.ticks == before:
+                    break
+        except KeyboardInterrupt:
+            player.stats.interrupted = True
+        return player.stats, time.monotonic() - t_start, problems
+
+    def flush(self) -> None:
+        """Let the last ticks reach their reliable subscribers (Ctrl-C skips it)."""
+        from rclpy.duration import Duration
+        from rclpy.qos import ReliabilityPolicy
+        try:
+            for p in self.pubs.values():
+                if p.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
+                    p.wait_for_all_acked(Duration(seconds=2.0))
+        except KeyboardInterrupt:
+            pass
+
+
+@contextmanager
+def _replay_node() -> Iterator[tuple[object, object]]:
+    """rclpy with a node and its executor, SIGINT/SIGTERM as KeyboardInterrupt, shut down
+    on exit."""
     import rclpy
-    from rclpy.duration import Duration
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-    from rclpy.qos import ReliabilityPolicy
     from rclpy.signals import SignalHandlerOptions
-
-    from msgs_py.convert import clock_msg
-    from msgs_py.topics import CLOCK, qos_for_publishers
-    from nodes.runtime import ensure_localhost_discovery
-
-    def say(text: str) -> None:
-        out.write(f"[replay] {text}\n")
-        out.flush()
-
-    sync_types = {s: _sync_type(s, plan.bag) for s in opts.sync}
-    ensure_localhost_discovery()
     # No command-line arguments for rcl (``--remap A:=B`` would read as a remap rule), and
     # Ctrl-C is a plain KeyboardInterrupt (rclpy's handler would invalidate the context
     # under a publish).
@@ -456,81 +532,7 @@ def replay(opts: ReplayOptions, out=sys.stdout) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         try:
-            pubs = {t.name: node.create_publisher(t.msg_class, t.out, t.qos)
-                    for t in plan.topics}
-            clock_pub = (node.create_publisher(CLOCK.type, CLOCK.name, CLOCK.qos)
-                         if opts.clock else None)
-            say(f"{plan.bag}: {len(plan.topics)} topics, log time {_fmt_s(plan.start_ns)}-"
-                f"{_fmt_s(plan.bag_end_ns)} s, rate "
-                f"{'max' if opts.rate <= 0 else f'{opts.rate:g}'}"
-                f"{', /clock' if opts.clock else ''}{', loop' if opts.loop else ''}"
-                f"{', sync on ' + ', '.join(opts.sync) if opts.sync else ''} | ROS_DOMAIN_ID="
-                f"{os.environ.get('ROS_DOMAIN_ID', '0')}")
-            for t in plan.topics:
-                q = t.qos
-                say(f"  {t.name}{' -> ' + t.out if t.out != t.name else ''} [{t.type_name}] "
-                    f"{q.reliability.name.lower()}/{q.durability.name.lower()}/{q.depth}")
-            latest = {s: -1 for s in opts.sync}
-            sync_subs = {}
-            try:
-                _wait_for_graph(node, executor, opts, pubs, sync_types, sync_subs, latest,
-                                qos_for_publishers, say)
-                deadline = time.monotonic() + opts.delay
-                while time.monotonic() < deadline:
-                    executor.spin_once(timeout_sec=0.05)
-            except KeyboardInterrupt:
-                say("interrupted before the first message")
-                return 130
-
-            def emit(m: bag.RawMessage) -> None:
-                pubs[m.topic].publish(m.data)
-
-            def clock(ns: int) -> None:
-                clock_pub.publish(clock_msg(ns))
-
-            def sync(ns: int) -> bool:
-                deadline = time.monotonic() + opts.sync_timeout
-                while any(v < ns for v in latest.values()):
-                    left = deadline - time.monotonic()
-                    if left <= 0:
-                        return False
-                    executor.spin_once(timeout_sec=min(left, 0.05))
-                return True
-
-            def progress(st: PlayStats, ns: int) -> None:
-                sim = (st.last_ns - st.first_ns) * 1e-9 if st.first_ns is not None else 0.0
-                say(f"t = {ns * 1e-9:7.3f} s  {st.messages:7d} messages  {st.wall:6.2f} s wall"
-                    + (f"  ({sim / st.wall:.2f}x)" if st.wall > 0 and st.loops == 1 else "")
-                    + (f"  sync time-outs {st.sync_timeouts}" if st.sync_timeouts else "")
-                    + (f"  loop {st.loops}" if opts.loop else ""))
-
-            player = Player(opts.rate, emit, clock if opts.clock else None,
-                            sync if opts.sync else None, progress=progress,
-                            progress_ns=int(opts.progress * 1e9))
-            problems: list[str] = []
-            t_start = time.monotonic()
-            try:
-                while True:
-                    raw = bag.iter_raw(plan.bag, [t.name for t in plan.topics],
-                                       problems=problems)
-                    before = player.stats.ticks
-                    player.play(tick_groups(raw, plan.start_ns))
-                    if not opts.loop or player.stats.ticks == before:
-                        break
-            except KeyboardInterrupt:
-                player.stats.interrupted = True
-            wall = time.monotonic() - t_start
-            try:
-                for p in pubs.values():     # the last ticks reach their subscribers first
-                    if p.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
-                        p.wait_for_all_acked(Duration(seconds=2.0))
-            except KeyboardInterrupt:
-                pass
-            st = player.stats
-            _summary(st, wall, plan, opts, problems, say)
-            if st.interrupted:
-                return 130
-            return 1 if st.sync_timeouts else 0
+            yield node, executor
         finally:
             executor.remove_node(node)
             node.destroy_node()
@@ -540,6 +542,37 @@ def replay(opts: ReplayOptions, out=sys.stdout) -> int:
         rclpy.try_shutdown()
 
 
+def replay(opts: ReplayOptions, out=sys.stdout) -> int:
+    """Run a replay; returns the exit code (0 done, 1 sync time-outs, 130 interrupted).
+
+    Raises ReplayError / BagError before anything is published when the bag,
+    a topic or an option is bad, or when the wait for subscribers times out.
+    """
+    plan = make_plan(opts)
+    from nodes.runtime import ensure_localhost_discovery
+
+    def say(text: str) -> None:
+        out.write(f"[replay] {text}\n")
+        out.flush()
+
+    sync_types = {s: _sync_type(s, plan.bag) for s in opts.sync}
+    ensure_localhost_discovery()
+    with _replay_node() as (node, executor):
+        session = _Session(node, executor, plan, opts, say)
+        session.announce()
+        try:
+            session.wait_to_start(sync_types)
+        except KeyboardInterrupt:
+            say("interrupted before the first message")
+            return 130
+        st, wall, problems = session.play()
+        session.flush()
+        _summary(st, wall, plan, opts, problems, say)
+        if st.interrupted:
+            return 130
+        return 1 if st.sync_timeouts else 0
+
+
 def _interrupt(signum, _frame):
     """SIGINT and SIGTERM: stop the replay where it is (also when started with SIGINT
     ignored, as a background job of a script is)."""
@@ -547,7 +580,7 @@ def _interrupt(signum, _frame):
 
 
 def _wait_for_graph(node, executor, opts: ReplayOptions, pubs: dict, sync_types: dict,
-                    sync_subs: dict, latest: dict, qos_for_publishers, say) -> None:
+                    sync_subs: dict, latest: dict, say) -> None:
     """Wait for N matched subscribers per replayed topic and a matched publisher per sync
     topic (subscribed once found, with a QoS matching it); ReplayError on time-out."""
     from rclpy.qos import QoSProfile
