@@ -8,10 +8,12 @@ the values straight out of bytes laid out as this codec writes them and
 going through the general decoder (:func:`msgs_py.cdr.decode`) and the
 readers of :mod:`msgs_py.convert` for anything else (another publisher's
 entry order, other frames). Both paths give the same payload, and the same
-:class:`~msgs_py.convert.MessageError` for unusable content: every value
-the payload carries must be finite, quaternions are normalised (and refused
-far from unit norm), entry names must be the topic's. Malformed bytes raise
-:class:`~msgs_py.cdr.DecodeError`.
+:class:`~msgs_py.convert.MessageError` for unusable content (``check``):
+every value the payload carries must be finite, quaternions are normalised
+(and refused far from unit norm), entry names must be the topic's.
+Malformed bytes raise :class:`~msgs_py.cdr.DecodeError`. A payload handed
+from stage to stage without bytes gets the same ``check``, so it is what the
+receiving stage would have decoded.
 """
 from __future__ import annotations
 
@@ -28,7 +30,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
 from msgs_py import cdr, wire
-from msgs_py.convert import (MessageError, joint_state_arrays, stamp, stamp_ns)
+from msgs_py import topics as T
+from msgs_py.convert import (GENERALIZED_FORCE_NAMES, SETPOINT_NAMES, MessageError,
+                             joint_state_arrays, stamp, stamp_ns)
+from sim_bridge.schema import JOINT_NAMES, ActuatorsConfig
 from sim_bridge.signals import (Accel, ImuSample, Joints, Located, ObserverStatus, Odometry,
                                 TwistEstimate, Wrench)
 
@@ -67,7 +72,29 @@ def _xyz(v) -> np.ndarray:
     return np.array((v.x, v.y, v.z), dtype=float)
 
 
-class _Stamped:
+class Codec:
+    """``encode(ns, payload) -> bytes``; ``decode(data, topic) -> (ns, payload)``, which is
+    ``parse`` (the bytes' structure: the fast path or the general one) then ``check`` (what a
+    usable payload must be: finite, quaternions normalised). A payload handed over without
+    bytes (a container's bus, the one-loop runner) gets the same ``check``."""
+
+    type: type
+
+    def encode(self, ns: int, payload) -> bytes:
+        raise NotImplementedError
+
+    def parse(self, data, topic: str = "") -> tuple[int, object]:
+        raise NotImplementedError
+
+    def check(self, payload, topic: str):
+        return payload
+
+    def decode(self, data, topic: str) -> tuple[int, object]:
+        ns, payload = self.parse(data, topic)
+        return ns, self.check(payload, topic)
+
+
+class _Stamped(Codec):
     """A *Stamped message that is a header and one float64 block (layouts cached per frame)."""
 
     def __init__(self, msg_type: type, layout_of, frame: str | None = None):
@@ -107,17 +134,18 @@ class VectorCodec(_Stamped):
     def encode(self, ns: int, v: np.ndarray) -> bytes:
         return self._encode(ns, self.frame, v)
 
-    def decode(self, data, topic: str) -> tuple[int, np.ndarray]:
+    def parse(self, data, topic: str = "") -> tuple[int, np.ndarray]:
         got = self._block(data)
         if got is not None:
-            ns, _, values = got
-        else:
-            msg = cdr.decode(data, self.type)
-            f = getattr(msg, self.field)
-            ns = stamp_ns(msg.header.stamp)
-            values = np.array((f.x, f.y, f.z, f.w) if self.n == 4 else (f.x, f.y, f.z), float)
-        values = _finite(values, topic)
-        return ns, _unit(values, topic) if self.n == 4 else values
+            return got[0], got[2]
+        msg = cdr.decode(data, self.type)
+        f = getattr(msg, self.field)
+        return stamp_ns(msg.header.stamp), np.array(
+            (f.x, f.y, f.z, f.w) if self.n == 4 else (f.x, f.y, f.z), dtype=float)
+
+    def check(self, v: np.ndarray, topic: str) -> np.ndarray:
+        v = _finite(v, topic)
+        return _unit(v, topic) if self.n == 4 else v
 
 
 class LocatedCodec(_Stamped):
@@ -129,13 +157,17 @@ class LocatedCodec(_Stamped):
     def encode(self, ns: int, p: Located) -> bytes:
         return self._encode(ns, p.frame, p.v)
 
-    def decode(self, data, topic: str) -> tuple[int, Located]:
+    def parse(self, data, topic: str = "") -> tuple[int, Located]:
         got = self._block(data)
         if got is None:
             msg = cdr.decode(data, PointStamped)
             got = stamp_ns(msg.header.stamp), msg.header.frame_id, _xyz(msg.point)
         ns, frame, values = got
-        return ns, Located(frame, _finite(values, topic))
+        return ns, Located(frame, values)
+
+    def check(self, p: Located, topic: str) -> Located:
+        _finite(p.v, topic)
+        return p
 
 
 class WrenchCodec(_Stamped):
@@ -147,7 +179,7 @@ class WrenchCodec(_Stamped):
     def encode(self, ns: int, w: Wrench) -> bytes:
         return self._encode(ns, w.frame, np.concatenate([w.force, w.torque]))
 
-    def decode(self, data, topic: str) -> tuple[int, Wrench]:
+    def parse(self, data, topic: str = "") -> tuple[int, Wrench]:
         got = self._block(data)
         if got is None:
             msg = cdr.decode(data, WrenchStamped)
@@ -155,8 +187,11 @@ class WrenchCodec(_Stamped):
             got = (stamp_ns(msg.header.stamp), msg.header.frame_id,
                    np.concatenate([_xyz(w.force), _xyz(w.torque)]))
         ns, frame, values = got
-        values = _finite(values, topic)
         return ns, Wrench(frame, values[0:3], values[3:6])
+
+    def check(self, w: Wrench, topic: str) -> Wrench:
+        _finite(np.concatenate([w.force, w.torque]), topic)
+        return w
 
 
 class AccelCodec(_Stamped):
@@ -168,15 +203,18 @@ class AccelCodec(_Stamped):
     def encode(self, ns: int, a: Accel) -> bytes:
         return self._encode(ns, self.frame, np.concatenate([a.linear, a.angular]))
 
-    def decode(self, data, topic: str) -> tuple[int, Accel]:
+    def parse(self, data, topic: str = "") -> tuple[int, Accel]:
         got = self._block(data)
         if got is None:
             msg = cdr.decode(data, AccelStamped)
             got = (stamp_ns(msg.header.stamp), self.frame,
                    np.concatenate([_xyz(msg.accel.linear), _xyz(msg.accel.angular)]))
         ns, _, values = got
-        values = _finite(values, topic)
         return ns, Accel(values[0:3], values[3:6])
+
+    def check(self, a: Accel, topic: str) -> Accel:
+        _finite(np.concatenate([a.linear, a.angular]), topic)
+        return a
 
 
 class ImuCodec(_Stamped):
@@ -194,20 +232,21 @@ class ImuCodec(_Stamped):
         x[16:25:4], x[28:37:4] = s.omega_var, s.accel_var
         return self._encode(ns, self.frame, x)
 
-    def decode(self, data, topic: str) -> tuple[int, ImuSample]:
+    def parse(self, data, topic: str = "") -> tuple[int, ImuSample]:
         got = self._block(data)
         if got is not None:
             ns, _, x = got
-            omega, accel, omega_var, accel_var = x[13:16], x[25:28], x[16], x[28]
-        else:
-            msg = cdr.decode(data, Imu)
-            ns = stamp_ns(msg.header.stamp)
-            omega, accel = _xyz(msg.angular_velocity), _xyz(msg.linear_acceleration)
-            omega_var = msg.angular_velocity_covariance[0]
-            accel_var = msg.linear_acceleration_covariance[0]
-        return ns, ImuSample(_finite(omega, f"{topic}.angular_velocity"),
-                             _finite(accel, f"{topic}.linear_acceleration"),
-                             float(omega_var), float(accel_var))
+            return ns, ImuSample(x[13:16], x[25:28], float(x[16]), float(x[28]))
+        msg = cdr.decode(data, Imu)
+        return stamp_ns(msg.header.stamp), ImuSample(
+            _xyz(msg.angular_velocity), _xyz(msg.linear_acceleration),
+            float(msg.angular_velocity_covariance[0]),
+            float(msg.linear_acceleration_covariance[0]))
+
+    def check(self, s: ImuSample, topic: str) -> ImuSample:
+        _finite(s.omega, f"{topic}.angular_velocity")
+        _finite(s.accel, f"{topic}.linear_acceleration")
+        return s
 
 
 class TwistCodec(_Stamped):
@@ -218,14 +257,20 @@ class TwistCodec(_Stamped):
         super().__init__(TwistWithCovarianceStamped, wire.twist_with_covariance_stamped, frame)
 
     def encode(self, ns: int, t: TwistEstimate) -> bytes:
+        return self._encode(ns, self.frame,
+                            np.concatenate([t.v_b, t.omega_b, self._marked(t).ravel()]))
+
+    @staticmethod
+    def _marked(t: TwistEstimate) -> np.ndarray:
+        """The covariance with the held parts' diagonals -1."""
         cov = np.array(t.covariance, dtype=float).reshape(6, 6)
         if t.v_b_held:
             cov[0:3, 0:3] = np.diag([HELD] * 3)
         if t.omega_b_held:
             cov[3:6, 3:6] = np.diag([HELD] * 3)
-        return self._encode(ns, self.frame, np.concatenate([t.v_b, t.omega_b, cov.ravel()]))
+        return cov
 
-    def decode(self, data, topic: str) -> tuple[int, TwistEstimate]:
+    def parse(self, data, topic: str = "") -> tuple[int, TwistEstimate]:
         got = self._block(data)
         if got is not None:
             ns, _, x = got
@@ -236,13 +281,18 @@ class TwistCodec(_Stamped):
             x = np.concatenate([_xyz(tw.linear), _xyz(tw.angular),
                                 np.asarray(msg.twist.covariance, dtype=float)])
         cov = x[6:42].reshape(6, 6)
-        return ns, TwistEstimate(_finite(x[0:3], f"{topic}.twist.linear"),
-                                 _finite(x[3:6], f"{topic}.twist.angular"), cov,
-                                 v_b_held=bool(cov[0, 0] < 0.0),
+        return ns, TwistEstimate(x[0:3], x[3:6], cov, v_b_held=bool(cov[0, 0] < 0.0),
                                  omega_b_held=bool(cov[3, 3] < 0.0))
 
+    def check(self, t: TwistEstimate, topic: str) -> TwistEstimate:
+        _finite(t.v_b, f"{topic}.twist.linear")
+        _finite(t.omega_b, f"{topic}.twist.angular")
+        cov = self._marked(t)
+        return t if np.array_equal(cov, t.covariance) else TwistEstimate(
+            t.v_b, t.omega_b, cov, t.v_b_held, t.omega_b_held)
 
-class OdometryCodec:
+
+class OdometryCodec(Codec):
     """nav_msgs/Odometry, world to base: payload :class:`Odometry` (covariances zero)."""
 
     type = OdometryMsg
@@ -255,24 +305,26 @@ class OdometryCodec:
         x[0:3], x[3:7], x[43:46], x[46:49] = o.p_tb_t, o.q_tb, o.v_b, o.omega_b
         return self._layout.encode(ns, x)
 
-    def decode(self, data, topic: str) -> tuple[int, Odometry]:
+    def parse(self, data, topic: str = "") -> tuple[int, Odometry]:
         if self._layout.matches(data):
             ns, (x,) = self._layout.decode(data)
-            p, q, v, w = x[0:3], x[3:7], x[43:46], x[46:49]
-        else:
-            msg = cdr.decode(data, OdometryMsg)
-            ns = stamp_ns(msg.header.stamp)
-            pose, tw = msg.pose.pose, msg.twist.twist
-            o = pose.orientation
-            p, q = _xyz(pose.position), np.array((o.x, o.y, o.z, o.w), dtype=float)
-            v, w = _xyz(tw.linear), _xyz(tw.angular)
-        q = _unit(_finite(q, f"{topic}.pose.orientation"), f"{topic}.pose.orientation")
-        return ns, Odometry(_finite(p, f"{topic}.pose.position"), q,
-                            _finite(v, f"{topic}.twist.linear"),
-                            _finite(w, f"{topic}.twist.angular"))
+            return ns, Odometry(x[0:3], x[3:7], x[43:46], x[46:49])
+        msg = cdr.decode(data, OdometryMsg)
+        pose, tw = msg.pose.pose, msg.twist.twist
+        o = pose.orientation
+        return stamp_ns(msg.header.stamp), Odometry(
+            _xyz(pose.position), np.array((o.x, o.y, o.z, o.w), dtype=float), _xyz(tw.linear),
+            _xyz(tw.angular))
+
+    def check(self, o: Odometry, topic: str) -> Odometry:
+        what = f"{topic}.pose.orientation"
+        return Odometry(_finite(o.p_tb_t, f"{topic}.pose.position"),
+                        _unit(_finite(o.q_tb, what), what),
+                        _finite(o.v_b, f"{topic}.twist.linear"),
+                        _finite(o.omega_b, f"{topic}.twist.angular"))
 
 
-class JointsCodec:
+class JointsCodec(Codec):
     """sensor_msgs/JointState over fixed entry names with the given fields: payload
     :class:`Joints` in ``names`` order (a message in another order is reordered; other names
     or sizes are refused)."""
@@ -291,20 +343,26 @@ class JointsCodec:
         return self._layout.encode(ns, *((getattr(j, f) if f in self.fields else ())
                                          for f in self.FIELDS))
 
-    def decode(self, data, topic: str) -> tuple[int, Joints]:
+    def parse(self, data, topic: str = "") -> tuple[int, Joints]:
         if self._layout.matches(data):
             ns, blocks = self._layout.decode(data)
-            values = {f: _finite(v, f"{topic}.{f}")
-                      for f, v in zip(self.FIELDS, blocks) if f in self.fields}
-        else:
-            msg = cdr.decode(data, JointState)
-            ns = stamp_ns(msg.header.stamp)
-            values = dict(zip(self.fields, joint_state_arrays(msg, self.names, self.fields,
-                                                              topic)))
-        return ns, Joints(**values)
+            return ns, Joints(**{f: v for f, v in zip(self.FIELDS, blocks) if f in self.fields})
+        msg = cdr.decode(data, JointState)
+        return stamp_ns(msg.header.stamp), Joints(**dict(zip(
+            self.fields, joint_state_arrays(msg, self.names, self.fields, topic))))
+
+    def check(self, j: Joints, topic: str) -> Joints:
+        n = len(self.names)
+        for f in self.fields:
+            v = getattr(j, f)
+            if v is None or len(v) != n:
+                raise MessageError(f"{topic}: {f} has {0 if v is None else len(v)} values for "
+                                   f"{n} names")
+            _finite(v, f"{topic}.{f}")
+        return j
 
 
-class ClockCodec:
+class ClockCodec(Codec):
     """rosgraph_msgs/Clock: payload the time [ns]."""
 
     type = Clock
@@ -313,7 +371,7 @@ class ClockCodec:
     def encode(self, ns: int, _payload=None) -> bytes:
         return self._layout.encode(ns)
 
-    def decode(self, data, topic: str) -> tuple[int, int]:
+    def parse(self, data, topic: str = "") -> tuple[int, int]:
         if self._layout.matches(data):
             ns, _ = self._layout.decode(data)
         else:
@@ -321,7 +379,7 @@ class ClockCodec:
         return ns, ns
 
 
-class StatusCodec:
+class StatusCodec(Codec):
     """/observer/status (diagnostic_msgs/DiagnosticArray, one status): payload
     :class:`ObserverStatus`. Level WARN exactly when a contact is detected (ICD); key/values:
     the residual components above threshold, then ``sensor_fault`` and ``suppressed``."""
@@ -344,19 +402,63 @@ class StatusCodec:
         msg.header.stamp = stamp(ns)
         return cdr.encode(msg)
 
-    def decode(self, data, topic: str) -> tuple[int, ObserverStatus]:
+    def parse(self, data, topic: str = "") -> tuple[int, ObserverStatus | None]:
         msg = cdr.decode(data, DiagnosticArray)
         if not msg.status:
-            raise MessageError(f"{topic}: empty status array")
+            return stamp_ns(msg.header.stamp), None
         st = msg.status[0]
         kv = {v.key: v.value for v in st.values}
-        components = []
-        for v in st.values:
-            if v.key.startswith(RESIDUAL_KEYS):
-                try:
-                    components.append((v.key, float(v.value)))
-                except ValueError:
-                    raise MessageError(f"{topic}: {v.key} is not a number: {v.value!r}") from None
+        components = tuple((v.key, v.value) for v in st.values if v.key.startswith(RESIDUAL_KEYS))
         return stamp_ns(msg.header.stamp), ObserverStatus(
-            contact=bool(components), message=st.message, components=tuple(components),
+            contact=bool(components), message=st.message, components=components,
             sensor_fault=kv.get(SENSOR_FAULT_KEY), suppressed=kv.get(SUPPRESSED_KEY))
+
+    def check(self, s: ObserverStatus | None, topic: str) -> ObserverStatus:
+        if s is None:
+            raise MessageError(f"{topic}: empty status array")
+        try:
+            return ObserverStatus(s.contact, s.message,
+                                  tuple((k, float(v)) for k, v in s.components),
+                                  s.sensor_fault, s.suppressed)
+        except ValueError:
+            raise MessageError(f"{topic}: a residual component is not a number: "
+                               f"{s.components}") from None
+
+
+def topic_codecs(actuators: ActuatorsConfig) -> dict[str, object]:
+    """The codec of every tick topic of the catalog (entry names from the actuators' config)."""
+    th, vs = actuators.thrusters.names, actuators.vscmg
+    joints3 = JointsCodec(JOINT_NAMES, "position", "velocity", "effort")
+    vscmg2 = JointsCodec(vs.encoder_names, "position", "velocity")
+    return {
+        T.CLOCK.name: ClockCodec(),
+        T.TRUTH_BASE_ODOM.name: OdometryCodec(),
+        T.TRUTH_JOINT_STATES.name: joints3,
+        T.TRUTH_COM.name: VectorCodec(PointStamped, "world"),
+        T.TRUTH_CONTACT.name: WrenchCodec(),
+        T.TRUTH_CONTACT_POINT.name: LocatedCodec(),
+        T.TRUTH_VSCMG.name: vscmg2,
+        T.TRUTH_BASE_ACCEL.name: AccelCodec(),
+        T.TRUTH_THRUSTERS.name: JointsCodec(th, "effort"),
+        T.SENSORS_IMU.name: ImuCodec(),
+        T.SENSORS_STAR_TRACKER.name: VectorCodec(QuaternionStamped, "world"),
+        T.SENSORS_CAMERA.name: VectorCodec(PointStamped, "base"),
+        T.SENSORS_JOINT_STATES.name: joints3,
+        T.SENSORS_VSCMG.name: vscmg2,
+        T.ESTIMATION_ATTITUDE.name: VectorCodec(QuaternionStamped, "world"),
+        T.ESTIMATION_ANGULAR_VELOCITY.name: VectorCodec(Vector3Stamped, "base"),
+        T.ESTIMATION_BASE_TWIST.name: TwistCodec(),
+        T.ESTIMATION_TARGET_POSITION.name: VectorCodec(PointStamped, "base"),
+        T.OBSERVER_STATUS.name: StatusCodec(),
+        T.OBSERVER_CONTACT.name: WrenchCodec(),
+        T.OBSERVER_CONTACT_POINT.name: LocatedCodec(),
+        T.OBSERVER_RESIDUAL_JOINTS.name: JointsCodec(JOINT_NAMES, "effort"),
+        T.OBSERVER_RESIDUAL_MOMENTUM.name: VectorCodec(Vector3Stamped, "base"),
+        T.OBSERVER_RESIDUAL_FORCE.name: VectorCodec(Vector3Stamped, "world"),
+        T.CONTROL_GENERALIZED_FORCES.name: JointsCodec(GENERALIZED_FORCE_NAMES, "effort"),
+        T.CONTROL_SETPOINT.name: JointsCodec(SETPOINT_NAMES, "position"),
+        T.ACTUATORS_THRUSTERS.name: JointsCodec(th, "effort"),
+        T.ACTUATORS_VSCMG.name: JointsCodec(vs.names, "velocity", "effort"),
+        T.ACTUATORS_JOINT_TORQUES.name: JointsCodec(JOINT_NAMES, "effort"),
+        T.ACTUATORS_BASE_WRENCH.name: WrenchCodec("base"),
+    }

@@ -33,6 +33,8 @@ from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from sim_bridge.health import InputError
+
 
 #: Entry names of /control/generalized_forces (effort) and /control/setpoint (position).
 GENERALIZED_FORCE_NAMES = (("f_t_x", "f_t_y", "f_t_z", "m_c_x", "m_c_y", "m_c_z")
@@ -40,8 +42,9 @@ GENERALIZED_FORCE_NAMES = (("f_t_x", "f_t_y", "f_t_z", "m_c_x", "m_c_y", "m_c_z"
 SETPOINT_NAMES = ("p_tc_d_x", "p_tc_d_y", "p_tc_d_z") + tuple(f"q_d_{i}" for i in range(1, 8))
 
 
-class MessageError(ValueError):
-    """A received message is unusable (non-finite values, wrong sizes or names)."""
+#: A received message is unusable (non-finite values, wrong sizes or names): the stages'
+#: InputError, raised while decoding.
+MessageError = InputError
 
 
 # ----------------------------------------------------------------------- time

@@ -21,6 +21,7 @@ from flight.stages.estimators import (AttitudeEKFInputs, AttitudeEKFStage, Veloc
                                       VelocityKFStage)
 from flight.stages.observer import ObserverStage, ObserverStageInputs
 from msgs_py import topics as T
+from sim_bridge.health import HealthLog, InputError
 from sim_bridge.stages import PlantStage, SensorsInputs, SensorsStage
 
 
@@ -42,11 +43,13 @@ class Wiring:
         """Field -> topic name: what the stage's health log calls its inputs."""
         return {p.field: p.topic.name for p in self.inputs}
 
-    def make_inputs(self, current: dict[str, Any], previous: dict[str, Any]):
-        """The stage's inputs from this tick's and the last tick's payloads, by topic name
-        (None where a topic has none)."""
-        return self.inputs_type(**{p.field: (previous if p.previous else current).get(p.topic.name)
-                                   for p in self.inputs})
+    def make_inputs(self, current: dict[str, Any], previous: dict[str, Any],
+                    codecs: dict[str, Any], health: HealthLog):
+        """The stage's inputs from this tick's and the last tick's payloads, by topic name,
+        each checked as its node would decode it (``Codec.check``: an unusable one is
+        rejected and counted, and None; None too where a topic has none)."""
+        return self.inputs_type(**{p.field: checked(p, previous if p.previous else current,
+                                                     codecs, health) for p in self.inputs})
 
     def by_topic(self, outputs) -> dict[str, Any]:
         """A stage's outputs by topic name (the ones it gives this tick: not None)."""
@@ -56,6 +59,19 @@ class Wiring:
             if value is not None:
                 out[p.topic.name] = value
         return out
+
+
+def checked(port: Port, payloads: dict[str, Any], codecs: dict[str, Any], health: HealthLog):
+    """``port``'s payload as its node would decode it (``Codec.check``: an unusable one is
+    rejected, counted and None; None too where the topic has none)."""
+    payload = payloads.get(port.topic.name)
+    if payload is None:
+        return None
+    try:
+        return codecs[port.topic.name].check(payload, port.topic.name)
+    except InputError as exc:
+        health.reject(port.field, exc)
+        return None
 
 
 def _ports(*pairs, previous: tuple[str, ...] = ()) -> tuple[Port, ...]:

@@ -21,9 +21,11 @@ from typing import Any, Callable
 
 import yaml
 
-from nodes.wiring import WIRING
+from msgs_py.codecs import topic_codecs
+from nodes.wiring import WIRING, checked
 from sim_bridge.config import CONFIG_DIR, ConfigError, Fields
 from sim_bridge.health import HealthLog
+from sim_bridge.schema import ActuatorsConfig
 from tools.graph import GRAPH
 
 #: The order a lockstep tick runs the stages in (the plant apart: it steps the tick).
@@ -87,6 +89,8 @@ class Loop:
             self.stages[name] = wiring.stage.from_config(node_sections(name, files),
                                                          self.health[name], numerics)
         self.plant = self.stages["plant"]
+        self.codecs = topic_codecs(ActuatorsConfig.from_fields(
+            node_sections("plant", [config_dir / f for f in specs["plant"].params])("actuators")))
 
     def run(self, on_tick: Callable[[int, dict[str, Any]], None] | None = None,
             timed: bool = False) -> LoopRun:
@@ -103,8 +107,8 @@ class Loop:
             ns = sim.stamp_ns
             for name in ORDER:
                 wiring, t0 = WIRING[name], clock() if timed else 0.0
-                current.update(wiring.by_topic(
-                    self.stages[name].step(ns, wiring.make_inputs(current, previous))))
+                inputs = wiring.make_inputs(current, previous, self.codecs, self.health[name])
+                current.update(wiring.by_topic(self.stages[name].step(ns, inputs)))
                 if timed:
                     cost[name] += clock() - t0
             if on_tick is not None:
@@ -113,10 +117,11 @@ class Loop:
                 break
             t0 = clock() if timed else 0.0
             for port in commands:
-                plant.command(port.field, current.get(port.topic.name))
+                plant.command(port.field, checked(port, current, self.codecs, self.health["plant"]))
             plant.step()
             plant.report(sim.stamp_ns)
             previous, current = current, WIRING["plant"].by_topic(plant.outputs())
             if timed:
                 cost["plant"] += clock() - t0
         return LoopRun(self.stages, self.health, sim.tick, clock() - t_start, cost)
+
