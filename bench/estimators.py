@@ -23,7 +23,7 @@ import numpy as np
 from common import write_results
 from flight.attitude_ekf import AttitudeEKF, load_attitude_ekf
 from flight.velocity_kf import VelocityKF, load_velocity_kf
-from sim_bridge.clock import due, tick_ns
+from sim_bridge.clock import due, tick_ns, tick_s
 from sim_bridge.rotations import euler_xyz_to_quat, quat_multiply, quat_to_matrix, rotvec_to_quat
 from sim_bridge.schema import load_sensors
 from sim_bridge.sensors import SensorSuite
@@ -35,7 +35,7 @@ def run(seconds: float, kf_cfg, label: str) -> dict:
     sensors = load_sensors()
     suite = SensorSuite(sensors, seed=1, control_rate=RATE)
     ekf, kf = AttitudeEKF(load_attitude_ekf(), sensors), VelocityKF(kf_cfg, sensors)
-    tick, dt = tick_ns(RATE), 1.0 / RATE
+    tick, dt = tick_ns(RATE), tick_s(RATE)
     omega_b = np.array([0.01, -0.02, 0.015])                 # [rad/s]
     v_t = np.array([0.01, -0.005, 0.003])                    # [m/s] drift in world
     q_tb = np.array([0.0, 0.0, 0.0, 1.0])

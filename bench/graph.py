@@ -545,7 +545,7 @@ def main() -> None:
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     from sim_bridge.schema import load_plant
-    tick_ns = round(1e9 / load_plant().control_rate)
+    tick_ns = load_plant().tick_ns
     tmp = Path(tempfile.mkdtemp(prefix="bench_graph_"))
     keep = args.keep
     if keep:

@@ -45,7 +45,7 @@ BIN = Path(sys.executable).parent
 # The baseline: the same writer fed by rclpy's executor, one raw callback per message.
 BASELINE = """
 import sys, json
-from nodes.runtime import main
+from nodes.process import main
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from tools import bag
@@ -137,7 +137,7 @@ def run_stream(rate: float, seconds: float, workdir: Path, label: str,
     import rclpy
     from rclpy.node import Node
 
-    from nodes.runtime import ensure_localhost_discovery
+    from nodes.process import ensure_localhost_discovery
     from tools import bag
     env = dict(os.environ)
     ensure_localhost_discovery(env)

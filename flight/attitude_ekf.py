@@ -241,7 +241,6 @@ class AttitudeEKF:
         self._P = np.zeros((self.n, self.n))
         self._omega_m_prev: np.ndarray | None = None   # last valid gyro sample
         self._since_sample = 0.0                # [s] since the last processed star-tracker epoch
-        self._last_dt: float | None = None      # [s] of the last propagation
         self._Phi = np.eye(self.n)
         self._q_cache: tuple[float, np.ndarray] | None = None
         # Diagnostics (the node's) -----------------------------------------
@@ -272,13 +271,6 @@ class AttitudeEKF:
         return self._omega_m_prev - self._b
 
     @property
-    def omega_cov(self) -> np.ndarray | None:
-        """Covariance of :attr:`omega` [rad²/s²]: gyro white noise per sample + P_bb (needs dt)."""
-        if not self.ready or self._last_dt is None:
-            return None
-        return self.q_omega / self._last_dt * np.eye(3) + self._P[3:6, 3:6]
-
-    @property
     def P(self) -> np.ndarray | None:
         """(6, 6) covariance of [δθ (rad, base), b_ω (rad/s)]; None until ready."""
         return self._P[:6, :6].copy() if self.ready else None
@@ -305,7 +297,6 @@ class AttitudeEKF:
         self._omega_m_prev = omega_m
         if not self.ready or dt == 0.0:
             return
-        self._last_dt = dt
         self._since_sample += dt
         # ω̄ = ½ (ω̂_{k-1} + ω̂_k),  ω̂ = ω_m - b̂
         omega_bar = 0.5 * (prev + omega_m) - self._b

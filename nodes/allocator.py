@@ -28,9 +28,10 @@ from msgs_py import topics as T
 from msgs_py.convert import (GENERALIZED_FORCE_NAMES, MessageError, joint_state_arrays,
                              joint_state_msg, quaternion_array, vector3_array, wrench_msg)
 from nodes.health import Health, Watchdog, bounded, finite, tick_sync_counters, watch_clock
-from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
-                           subscribe_inputs)
-from sim_bridge.clock import tick_ns
+from nodes.parameters import config_section
+from nodes.process import main as run_main
+from nodes.tick_sync import TickSync
+from nodes.transport import LocalBus, TickOutputs, subscribe_inputs
 from sim_bridge.rotations import quat_to_matrix
 from sim_bridge.schema import JOINT_NAMES, ActuatorsConfig, PlantConfig, RobotConfig
 
@@ -39,7 +40,7 @@ INPUTS = (T.CONTROL_GENERALIZED_FORCES, T.SENSORS_JOINT_STATES, T.ESTIMATION_ATT
 
 
 class AllocatorNode(Node):
-    def __init__(self, **node_options):
+    def __init__(self, bus: LocalBus | None = None, **node_options):
         super().__init__("allocator", automatically_declare_parameters_from_overrides=True,
                          **node_options)
         section = config_section(self, "allocator")
@@ -50,14 +51,14 @@ class AllocatorNode(Node):
         self.dyn = FlightDynamics(RobotConfig.from_fields(config_section(self, "robot")),
                                   self.actuators.vscmg)
         self.allocator = Allocator(self.actuators, steering, self.dyn)
-        self.tick = tick_ns(plant.control_rate)
+        self.tick = plant.tick_ns
         self.pwm_ticks = max(1, round(self.actuators.thrusters.pwm_period * plant.control_rate))
         outputs = (T.ACTUATORS_THRUSTERS, T.ACTUATORS_VSCMG, T.ACTUATORS_JOINT_TORQUES,
                    T.ACTUATORS_BASE_WRENCH)
-        self.out = TickOutputs(self, outputs)
+        self.out = TickOutputs(self, outputs, bus)
         self.sync = TickSync(lambda ns: tuple(t.name for t in INPUTS), self._on_tick,
                              self.out.repeat)
-        subscribe_inputs(self, INPUTS, self.sync)
+        subscribe_inputs(self, INPUTS, self.sync, bus)
         self.answered_ns = -1       # last tick answered by the watchdog (inputs stale)
         self.health = Health(self)
         self.health.add_source(tick_sync_counters(self.sync))

@@ -16,7 +16,8 @@ Rejections (by input and reason, and the filter's own counters) and stale
 inputs (``stale_ticks``, nodes/health.py) are reported on ``/diagnostics``.
 
 Parameters: ``attitude_ekf.*`` (config/estimators.yaml), ``sensors.*``
-(the noise model and the star tracker's rate), ``stale_ticks``.
+(the noise model and the star tracker's rate), ``plant.*`` (the tick),
+``stale_ticks``.
 """
 from __future__ import annotations
 
@@ -28,14 +29,16 @@ from msgs_py import topics as T
 from msgs_py.convert import (quaternion_array, quaternion_msg, vector3_array,
                              vector_msg)
 from nodes.health import WARN, Health, Watchdog, bounded, finite, poll_clock, tick_sync_counters
-from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
-                           subscribe_inputs)
+from nodes.parameters import config_section
+from nodes.process import main as run_main
+from nodes.tick_sync import TickSync
+from nodes.transport import LocalBus, TickOutputs, subscribe_inputs
 from sim_bridge.clock import due
-from sim_bridge.schema import SensorsConfig
+from sim_bridge.schema import PlantConfig, SensorsConfig
 
 
 class AttitudeEKFNode(Node):
-    def __init__(self, **node_options):
+    def __init__(self, bus: LocalBus | None = None, **node_options):
         super().__init__("attitude_ekf", automatically_declare_parameters_from_overrides=True,
                          **node_options)
         sensors = SensorsConfig.from_fields(config_section(self, "sensors"))
@@ -44,11 +47,11 @@ class AttitudeEKFNode(Node):
         self.ekf = AttitudeEKF(cfg, sensors)
         self.max_rate = cfg.max_angular_rate
         self.st_rate = sensors.star_tracker["rate"]
-        self.tick = round(1e9 / sensors.rate)
+        self.tick = PlantConfig.from_fields(config_section(self, "plant")).tick_ns
         self.prev_ns: int | None = None
-        self.out = TickOutputs(self, (T.ESTIMATION_ATTITUDE, T.ESTIMATION_ANGULAR_VELOCITY))
+        self.out = TickOutputs(self, (T.ESTIMATION_ATTITUDE, T.ESTIMATION_ANGULAR_VELOCITY), bus)
         self.sync = TickSync(self._required, self._on_tick, self.out.repeat)
-        subscribe_inputs(self, (T.SENSORS_IMU, T.SENSORS_STAR_TRACKER), self.sync)
+        subscribe_inputs(self, (T.SENSORS_IMU, T.SENSORS_STAR_TRACKER), self.sync, bus)
         self.health = Health(self)
         self.health.add_source(tick_sync_counters(self.sync))
         self.health.add_source(lambda: {f"ekf.{k}": v for k, v in self.ekf.rejected.items()}

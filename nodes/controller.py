@@ -42,9 +42,10 @@ from msgs_py.convert import (GENERALIZED_FORCE_NAMES, SETPOINT_NAMES, MessageErr
 from nodes.health import (WARN, Health, Watchdog, bounded, finite, first_status,
                           observer_contact, observer_sensor_fault, tick_sync_counters,
                           twist_marked_invalid, watch_clock)
-from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
-                           subscribe_inputs)
-from sim_bridge.clock import tick_ns
+from nodes.parameters import config_section
+from nodes.process import main as run_main
+from nodes.tick_sync import TickSync
+from nodes.transport import LocalBus, TickOutputs, subscribe_inputs
 from sim_bridge.schema import (JOINT_NAMES, ActuatorsConfig, PlantConfig, RobotConfig,
                                ScenarioConfig)
 
@@ -54,7 +55,7 @@ INPUTS = (T.SENSORS_JOINT_STATES, T.ESTIMATION_ATTITUDE, T.ESTIMATION_BASE_TWIST
 
 
 class ControllerNode(Node):
-    def __init__(self, **node_options):
+    def __init__(self, bus: LocalBus | None = None, **node_options):
         super().__init__("controller", automatically_declare_parameters_from_overrides=True,
                          **node_options)
         scenario = ScenarioConfig.from_fields(config_section(self, "scenario", ""))
@@ -63,18 +64,18 @@ class ControllerNode(Node):
         dyn = FlightDynamics(RobotConfig.from_fields(config_section(self, "robot")),
                              ActuatorsConfig.from_fields(config_section(self, "actuators")).vscmg)
         self.controller = Controller(cfg, dyn, scenario.controller)
-        self.tick = tick_ns(PlantConfig.from_fields(config_section(self, "plant")).control_rate)
+        self.tick = PlantConfig.from_fields(config_section(self, "plant")).tick_ns
         self.last_good: ControllerInputs | None = None
         self.healthy = False        # the last tick's inputs: all valid, fresh, no sensor fault
         self.answered_ns = -1       # last tick the watchdog answered (inputs stale)
         self.safe_reason = ""
 
-        self.out = TickOutputs(self, (T.CONTROL_GENERALIZED_FORCES, T.CONTROL_SETPOINT))
+        self.out = TickOutputs(self, (T.CONTROL_GENERALIZED_FORCES, T.CONTROL_SETPOINT), bus)
         self.pub_mode = self.create_publisher(T.CONTROL_MODE.type, T.CONTROL_MODE.name,
                                               T.CONTROL_MODE.qos)
         self.sync = TickSync(lambda ns: tuple(t.name for t in INPUTS), self._on_tick,
                              self.out.repeat)
-        subscribe_inputs(self, INPUTS, self.sync)
+        subscribe_inputs(self, INPUTS, self.sync, bus)
         self.create_subscription(T.CONTROL_MODE_REQUEST.type, T.CONTROL_MODE_REQUEST.name,
                                  self._on_request, T.CONTROL_MODE_REQUEST.qos)
         self.health = Health(self)

@@ -28,7 +28,7 @@ Input guards: :func:`reason` classifies a :class:`msgs_py.convert.MessageError`;
 :class:`Watchdog`: a flight-software node's inputs are *stale* when the
 simulation clock has moved ``stale_ticks`` ticks (ROS parameter of the node,
 default 3; the allocator waits one more) past the last tick its
-:class:`~nodes.runtime.TickSync` completed; armed from the first completed
+:class:`~nodes.tick_sync.TickSync` completed; armed from the first completed
 tick. Reported as ERROR with the inputs that are missing.
 
 Injected crash: a scenario fault ``{type: node_crash, node: NAME, start: T}``

@@ -49,9 +49,10 @@ from msgs_py.convert import (joint_state_arrays, joint_state_msg, point_msg,
                              wrench_msg)
 from nodes.health import (SENSOR_FAULT_KEY, WARN, Health, Watchdog, bounded, finite,
                           poll_clock, tick_sync_counters, twist_marked_invalid)
-from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
-                           subscribe_inputs)
-from sim_bridge.clock import tick_ns
+from nodes.parameters import config_section
+from nodes.process import main as run_main
+from nodes.tick_sync import TickSync
+from nodes.transport import LocalBus, TickOutputs, subscribe_inputs
 from sim_bridge.rotations import quat_to_matrix
 from sim_bridge.schema import JOINT_NAMES, ActuatorsConfig, PlantConfig, RobotConfig
 
@@ -61,13 +62,13 @@ PREVIOUS = T.ACTUATORS_BASE_WRENCH   # filed one tick later: the command held ov
 
 
 class ObserverNode(Node):
-    def __init__(self, **node_options):
+    def __init__(self, bus: LocalBus | None = None, **node_options):
         super().__init__("observer", automatically_declare_parameters_from_overrides=True,
                          **node_options)
         self.cfg = ObserverConfig.from_fields(config_section(self, "observer"))
         robot = RobotConfig.from_fields(config_section(self, "robot"))
         self.vscmg = ActuatorsConfig.from_fields(config_section(self, "actuators")).vscmg
-        self.tick = tick_ns(PlantConfig.from_fields(config_section(self, "plant")).control_rate)
+        self.tick = PlantConfig.from_fields(config_section(self, "plant")).tick_ns
         self.dyn = FlightDynamics(robot, self.vscmg)
         self.observer = MomentumObserver(self.dyn, self.cfg)
         self.tracker = ContactTracker(Isolator(robot, self.cfg.isolation))
@@ -80,10 +81,10 @@ class ObserverNode(Node):
         outputs = (T.OBSERVER_RESIDUAL_MOMENTUM, T.OBSERVER_RESIDUAL_JOINTS,
                    T.OBSERVER_RESIDUAL_FORCE, T.OBSERVER_STATUS, T.OBSERVER_CONTACT,
                    T.OBSERVER_CONTACT_POINT)
-        self.out = TickOutputs(self, outputs)
+        self.out = TickOutputs(self, outputs, bus)
         self.sync = TickSync(self._required, self._on_tick, self.out.repeat)
-        subscribe_inputs(self, INPUTS, self.sync)
-        subscribe_inputs(self, (PREVIOUS,), self.sync, delay_ns=self.tick)
+        subscribe_inputs(self, INPUTS, self.sync, bus)
+        subscribe_inputs(self, (PREVIOUS,), self.sync, bus, delay_ns=self.tick)
         self.health = Health(self)
         self.health.add_source(tick_sync_counters(self.sync))
         self.watchdog = Watchdog(self, self.health, self.sync, self.tick)

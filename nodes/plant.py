@@ -35,7 +35,9 @@ from msgs_py import topics as T
 from msgs_py.convert import (MessageError, accel_msg, clock_msg, joint_state_arrays,
                              joint_state_msg, odometry_msg, point_msg, stamp_ns, wrench_msg)
 from nodes.health import WARN, Health, bounded
-from nodes.runtime import TickOutputs, config_section, main as run_main, subscribe
+from nodes.parameters import config_section
+from nodes.process import main as run_main
+from nodes.transport import LocalBus, TickOutputs, subscribe
 from sim_bridge.clock import Deadlines
 from sim_bridge.plant import PlantSim, Truth
 from sim_bridge.schema import (JOINT_NAMES, ActuatorsConfig, PlantConfig, RobotConfig,
@@ -45,7 +47,7 @@ STARTUP_RESEND_PERIOD = 0.25   # [s wall] re-send tick 0 until the graph answers
 
 
 class PlantNode(Node):
-    def __init__(self, **node_options):
+    def __init__(self, bus: LocalBus | None = None, **node_options):
         super().__init__("plant", automatically_declare_parameters_from_overrides=True,
                          **node_options)
         self.cfg = PlantConfig.from_fields(config_section(self, "plant"))
@@ -62,14 +64,14 @@ class PlantNode(Node):
         # Outputs
         self.out = TickOutputs(self, (
             T.CLOCK, T.TRUTH_BASE_ODOM, T.TRUTH_JOINT_STATES, T.TRUTH_COM, T.TRUTH_CONTACT,
-            T.TRUTH_CONTACT_POINT, T.TRUTH_VSCMG, T.TRUTH_BASE_ACCEL, T.TRUTH_THRUSTERS))
+            T.TRUTH_CONTACT_POINT, T.TRUTH_VSCMG, T.TRUTH_BASE_ACCEL, T.TRUTH_THRUSTERS), bus)
         # Inputs: the allocator's commands, stamped with the tick they answer
         self.expect_commands = not self.scenario.open_loop
         self.received: dict[str, int] = {}   # topic -> stamp of the last command taken
         for topic, handler in ((T.ACTUATORS_THRUSTERS, self._on_thrusters),
                                (T.ACTUATORS_VSCMG, self._on_vscmg),
                                (T.ACTUATORS_JOINT_TORQUES, self._on_joint_torques)):
-            subscribe(self, topic, self._command_cb(topic, handler))
+            subscribe(self, topic, self._command_cb(topic, handler), bus)
 
         self.timeouts = 0          # lockstep ticks stepped without their commands
         self.deadlines: Deadlines | None = None   # realtime, from the start of the pacing

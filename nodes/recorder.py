@@ -14,7 +14,7 @@ What it does, as ``ros2 bag record`` does (the bag format is ``tools.bag``'s):
 * Messages are taken serialized (no Python decoding) by one lean loop over
   all subscriptions (``take_message`` until empty, polled every 10 ms while
   messages flow; see :class:`RawStream`), hosted as one waitable in the
-  shared spin loop of ``nodes.runtime``. No executor work per message.
+  shared spin loop of ``nodes.process``. No executor work per message.
 * Log time = simulation time. A message with a ``std_msgs/Header`` first
   (every data topic of the ICD) gets its ``header.stamp``, a clock message its
   time, both read from 8 bytes of the CDR payload: deterministic for a
@@ -53,16 +53,15 @@ from pathlib import Path
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
-from rclpy.type_support import check_is_valid_msg_type
 from rclpy.waitable import NumberOfEntities, Waitable
 
 from msgs_py import topics as T
 from nodes.health import WARN, Health
-from nodes.runtime import main as run_main, stop_requested
+from nodes.executor import raw_subscription
+from nodes.process import main as run_main, stop_requested
 from sim_bridge.config import ConfigError
 from tools import bag
 
@@ -164,7 +163,7 @@ def adapted_qos(topic: str, publishers, depth: int) -> tuple[QoSProfile, str]:
 @dataclass
 class _Sub:
     topic: str
-    handle: object         # rclpy _rclpy.Subscription (not a Node subscription)
+    handle: object         # nodes.executor.raw_subscription (not a Node subscription)
     msg_class: type
     channel: int           # 0: taken for the simulation time only, not written
     stamped: bool          # header.stamp or clock time leads the payload
@@ -182,7 +181,7 @@ class RawStream(Waitable):
     :data:`BURST` in all, hand back to the executor, whose wait set then blocks
     until the next message. ``housekeeping(now)`` (the graph poll, chunk
     flushes) runs between drains. When the executor also spins other nodes
-    (``freeflyer launch --composed``), each call is a single drain of
+    (a container: ``freeflyer launch --processes one``), each call is a single drain of
     everything queued, so the other nodes' callbacks are never held up.
 
     Why: every wake-up of a thread costs about 100 us of CPU on this machine
@@ -207,10 +206,7 @@ class RawStream(Waitable):
 
     # ------------------------------------------------------------ entities
     def add(self, topic: str, msg_class, qos: QoSProfile, channel: int) -> None:
-        check_is_valid_msg_type(msg_class)
-        with self.node.handle:
-            handle = _rclpy.Subscription(self.node.handle, msg_class, topic,
-                                         qos.get_c_qos_profile())
+        handle = raw_subscription(self.node, msg_class, topic, qos)
         self.subs.append(_Sub(topic, handle, msg_class, channel,
                               bag.leading_stamp(msg_class) is not None))
 
@@ -230,7 +226,7 @@ class RawStream(Waitable):
         return any(wait_set.is_ready("subscription", i) for i in self._indices)
 
     def take_data(self):
-        # Sharing the executor with other nodes (composed mode): one drain, then hand back
+        # Sharing the executor with other nodes (a container): one drain, then hand back
         # at once, so that the recorder never delays the control path.
         executor = self.node.executor
         alone = executor is None or len(executor.get_nodes()) <= 1

@@ -27,8 +27,10 @@ from msgs_py import topics as T
 from msgs_py.convert import (MessageError, joint_state_arrays, joint_state_msg,
                              odometry_arrays, point_msg, quaternion_msg, stamp, vector3_array)
 from nodes.health import WARN, Health, tick_sync_counters, topic_of
-from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
-                           subscribe_inputs)
+from nodes.parameters import config_section
+from nodes.process import main as run_main
+from nodes.tick_sync import TickSync
+from nodes.transport import LocalBus, TickOutputs, subscribe_inputs
 from sim_bridge.clock import due
 from sim_bridge.faults import SensorFaults
 from sim_bridge.schema import (JOINT_NAMES, ActuatorsConfig, PlantConfig, ScenarioConfig,
@@ -39,7 +41,7 @@ INPUTS = (T.TRUTH_BASE_ODOM, T.TRUTH_BASE_ACCEL, T.TRUTH_JOINT_STATES, T.TRUTH_V
 
 
 class SensorsNode(Node):
-    def __init__(self, **node_options):
+    def __init__(self, bus: LocalBus | None = None, **node_options):
         super().__init__("sensors", automatically_declare_parameters_from_overrides=True,
                          **node_options)
         cfg = SensorsConfig.from_fields(config_section(self, "sensors"))
@@ -51,15 +53,15 @@ class SensorsNode(Node):
         self.cfg = cfg
         self.encoder_names = vscmg.encoder_names
         self.n_vscmg = vscmg.count
-        dt = 1.0 / plant.control_rate
+        dt = plant.dt
         self.gyro_var = (cfg.gyro["sigma_noise"] ** 2) / dt        # per-sample variances
         self.accel_var = (cfg.accelerometer["sigma_noise"] ** 2) / dt
 
         self.out = TickOutputs(self, (T.SENSORS_IMU, T.SENSORS_STAR_TRACKER, T.SENSORS_CAMERA,
-                                      T.SENSORS_JOINT_STATES, T.SENSORS_VSCMG))
+                                      T.SENSORS_JOINT_STATES, T.SENSORS_VSCMG), bus)
         self.sync = TickSync(lambda ns: tuple(t.name for t in INPUTS), self._on_tick,
                              self.out.repeat)
-        subscribe_inputs(self, INPUTS, self.sync)
+        subscribe_inputs(self, INPUTS, self.sync, bus)
         self.health = Health(self)
         self.health.add_source(tick_sync_counters(self.sync))
 

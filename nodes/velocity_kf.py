@@ -20,7 +20,8 @@ observer and the controller take that marker as an invalid input. A rejected
 camera sample is skipped (the filter coasts).
 Rejections and stale inputs (``stale_ticks``) are reported on ``/diagnostics``.
 
-Parameters: ``velocity_kf.*`` (config/estimators.yaml), ``sensors.*``, ``stale_ticks``.
+Parameters: ``velocity_kf.*`` (config/estimators.yaml), ``sensors.*``, ``plant.*`` (the
+tick), ``stale_ticks``.
 """
 from __future__ import annotations
 
@@ -34,17 +35,19 @@ from msgs_py import topics as T
 from msgs_py.convert import MessageError, point_msg, stamp, vector3_array
 from nodes.health import (INVALID_COVARIANCE, WARN, Health, Watchdog, bounded, finite,
                           poll_clock, tick_sync_counters)
-from nodes.runtime import (TickOutputs, TickSync, config_section, main as run_main,
-                           subscribe_inputs)
+from nodes.parameters import config_section
+from nodes.process import main as run_main
+from nodes.tick_sync import TickSync
+from nodes.transport import LocalBus, TickOutputs, subscribe_inputs
 from sim_bridge.clock import due
-from sim_bridge.schema import SensorsConfig
+from sim_bridge.schema import PlantConfig, SensorsConfig
 
 INPUTS = (T.SENSORS_IMU, T.SENSORS_CAMERA)
 PREVIOUS = T.ESTIMATION_ANGULAR_VELOCITY   # filed one tick later: the EKF's bias as of k-1
 
 
 class VelocityKFNode(Node):
-    def __init__(self, **node_options):
+    def __init__(self, bus: LocalBus | None = None, **node_options):
         super().__init__("velocity_kf", automatically_declare_parameters_from_overrides=True,
                          **node_options)
         sensors = SensorsConfig.from_fields(config_section(self, "sensors"))
@@ -52,13 +55,14 @@ class VelocityKFNode(Node):
         self.kf = VelocityKF(cfg, sensors)
         self.max_rate, self.max_accel = cfg.max_angular_rate, cfg.max_specific_force
         self.camera_rate = sensors.camera["rate"]
-        self.tick = round(1e9 / sensors.rate)
+        self.tick = PlantConfig.from_fields(config_section(self, "plant")).tick_ns
         self.gyro_var = sensors.gyro["sigma_noise"] ** 2 * sensors.rate   # per-sample variance
         self.prev_ns: int | None = None
-        self.out = TickOutputs(self, (T.ESTIMATION_BASE_TWIST, T.ESTIMATION_TARGET_POSITION))
+        self.out = TickOutputs(self, (T.ESTIMATION_BASE_TWIST, T.ESTIMATION_TARGET_POSITION),
+                               bus)
         self.sync = TickSync(self._required, self._on_tick, self.out.repeat)
-        subscribe_inputs(self, INPUTS, self.sync)
-        subscribe_inputs(self, (PREVIOUS,), self.sync, delay_ns=self.tick)
+        subscribe_inputs(self, INPUTS, self.sync, bus)
+        subscribe_inputs(self, (PREVIOUS,), self.sync, bus, delay_ns=self.tick)
         self.rates = RateCorrector()
         self.health = Health(self)
         self.health.add_source(tick_sync_counters(self.sync))

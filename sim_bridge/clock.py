@@ -15,8 +15,13 @@ NS_PER_S = 1_000_000_000
 
 
 def tick_ns(control_rate: float) -> int:
-    """Length of one tick [ns]."""
+    """Length of one tick [ns]: the one definition of the tick period."""
     return round(NS_PER_S / control_rate)
+
+
+def tick_s(control_rate: float) -> float:
+    """Length of one tick [s], exactly the :func:`tick_ns` tick (a whole number of ns)."""
+    return tick_ns(control_rate) / NS_PER_S
 
 
 def due(stamp_ns: int, rate: float, tick: int) -> bool:

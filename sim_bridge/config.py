@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import difflib
 import math
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -232,13 +231,3 @@ def _looks_numeric(text: str) -> bool:
 
 def _show(value: Any) -> str:
     return f"{type(value).__name__} {value!r}"
-
-
-@dataclass(frozen=True)
-class ConfigFiles:
-    """Paths of the parameter files a run uses (defaults: the repository's ``config/``)."""
-
-    robot: Path = CONFIG_DIR / "robot.yaml"
-    actuators: Path = CONFIG_DIR / "actuators.yaml"
-    sensors: Path = CONFIG_DIR / "sensors.yaml"
-    plant: Path = CONFIG_DIR / "plant.yaml"

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sim_bridge import clock
 from sim_bridge.config import CONFIG_DIR, ConfigError, Fields, load_section
 
 N_JOINTS = 7
@@ -247,6 +248,16 @@ class PlantConfig:
     def substeps(self) -> int:
         return round(self.integration_rate / self.control_rate)
 
+    @property
+    def tick_ns(self) -> int:
+        """[ns] one tick (:func:`sim_bridge.clock.tick_ns`)."""
+        return clock.tick_ns(self.control_rate)
+
+    @property
+    def dt(self) -> float:
+        """[s] one tick (:func:`sim_bridge.clock.tick_s`)."""
+        return clock.tick_s(self.control_rate)
+
     @staticmethod
     def from_fields(f: Fields) -> "PlantConfig":
         cfg = PlantConfig(
@@ -262,7 +273,7 @@ class PlantConfig:
         if ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
             raise f.error("integration_rate", "must be a whole multiple of control_rate "
                           f"({cfg.control_rate:g} Hz), got {cfg.integration_rate:g}")
-        if abs(1e9 / cfg.control_rate - round(1e9 / cfg.control_rate)) > 1e-6:
+        if abs(clock.NS_PER_S / cfg.control_rate - cfg.tick_ns) > 1e-6:
             raise f.error("control_rate", "the tick 1/control_rate must be a whole number of "
                           f"nanoseconds, got {cfg.control_rate:g} Hz")
         f.done()

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim_bridge.clock import due, tick_ns
+from sim_bridge.clock import due, tick_ns, tick_s
 from sim_bridge.rotations import euler_xyz_to_quat, quat_multiply, quat_to_matrix
 from sim_bridge.schema import SensorsConfig
 
@@ -102,7 +102,7 @@ class SensorSuite:
 
     def __init__(self, cfg: SensorsConfig, seed: int, control_rate: float):
         self.cfg = cfg
-        self.dt = 1.0 / control_rate
+        self.dt = tick_s(control_rate)
         self.tick = tick_ns(control_rate)
         seqs = np.random.SeedSequence([seed, cfg.seed_offset]).spawn(len(STREAMS))
         rng = {name: np.random.default_rng(s) for name, s in zip(STREAMS, seqs)}

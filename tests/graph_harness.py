@@ -20,7 +20,7 @@ from msgs_py import topics as T
 from msgs_py.convert import joint_state_msg, stamp_ns
 from sim_bridge.schema import JOINT_NAMES, load_actuators
 from tools.graph import GRAPH
-from tools.launch import LaunchOptions, command
+from tools.launch import LaunchOptions, node_command
 
 ACT = load_actuators()
 
@@ -30,7 +30,7 @@ BIN = Path(sys.executable).parent
 def node_process(name: str, scenario: Path, *ros_args: str) -> subprocess.Popen:
     """Start graph node ``name`` on ``scenario`` as the launcher would, output captured."""
     spec = next(s for s in GRAPH if s.name == name)
-    cmd = command(spec, LaunchOptions(scenario=scenario))
+    cmd = node_command(spec, LaunchOptions(scenario=scenario))
     cmd[0] = str(BIN / cmd[0])
     return subprocess.Popen(cmd + list(ros_args), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)

@@ -43,7 +43,7 @@ def test_node_entry_point_sets_localhost_before_init(script, monkeypatch):
 
 
 def test_an_explicit_choice_is_respected(monkeypatch):
-    from nodes.runtime import ensure_localhost_discovery
+    from nodes.process import ensure_localhost_discovery
     env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
     ensure_localhost_discovery(env)
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
@@ -77,11 +77,13 @@ def test_cli_tools_set_localhost_before_init(argv, monkeypatch):
     assert seen["range"] == "LOCALHOST"
 
 
-def test_composed_mode_sets_localhost_before_init(monkeypatch):
-    from tools import composed
+@pytest.mark.parametrize("name", ["sim", "flight", "graph"])
+def test_a_container_sets_localhost_before_init(name, monkeypatch):
+    from tools import container
     seen = _stop_at_init(monkeypatch)
     with pytest.raises(_Stop):
-        composed.main([str(REPO / "config" / "scenarios" / "plant_free_drift.yaml")])
+        container.main([name, "--ros-args", "--params-file",
+                        str(REPO / "config" / "scenarios" / "plant_free_drift.yaml")])
     assert seen["range"] == "LOCALHOST"
 
 
@@ -116,29 +118,38 @@ def test_run_gives_the_node_localhost(monkeypatch):
     assert seen["range"] == "LOCALHOST"
 
 
-@pytest.mark.parametrize("extra", [[], ["--composed", "--no-record"]])
-def test_record_in_process_needs_composed_and_a_bag(extra, capsys):
+@pytest.mark.parametrize("extra", [[], ["--processes", "sim-flight"], ["--processes", "per-node"],
+                                   ["--composed", "--no-record"],
+                                   ["--processes", "one", "--no-record"]])
+def test_record_in_process_needs_processes_one_and_a_bag(extra, capsys):
     from tools import cli
     scenario = str(REPO / "config" / "scenarios" / "plant_free_drift.yaml")
     assert cli.main(["launch", scenario, "--record-in-process", *extra]) == 2
-    assert "--record-in-process needs --composed and a bag" in capsys.readouterr().err
+    assert "--record-in-process needs --processes one (or --composed) and a bag" in \
+        capsys.readouterr().err
 
 
-@pytest.mark.parametrize("composed,first,bag_arg", [(False, "recorder", False),
-                                                  (True, "composed", True)])
-def test_only_a_composed_launch_records_in_process(composed, first, bag_arg, monkeypatch,
-                                                   tmp_path):
-    """--record-in-process without --composed still starts the recorder process first."""
+@pytest.mark.parametrize("processes,first,records", [("sim-flight", "recorder", False),
+                                                     ("per-node", "recorder", False),
+                                                     ("one", "graph", True)])
+def test_only_the_one_process_launch_records_in_process(processes, first, records, monkeypatch,
+                                                        tmp_path):
+    """The one process records with --record-in-process (no recorder process); the launcher
+    refuses the option for the other deployments (LaunchOptions.check)."""
     from tools import launch
     started = []
 
-    def fake_start(spec, opts, env, out):
-        started.append((spec.name, "--bag" in launch.command(spec, opts)))
+    def fake_start(process, opts, env, out):
+        started.append((process.name, "--record" in launch.command(process, opts)))
         raise _Stop
 
     monkeypatch.setattr(launch, "start", fake_start)
+    opts = launch.LaunchOptions(scenario=REPO / "config" / "scenarios" / "plant_free_drift.yaml",
+                                bag=tmp_path / "bag", processes=processes, record_in_process=True)
+    if not records:
+        with pytest.raises(launch.LaunchError, match="--record-in-process needs"):
+            launch.launch(opts, io.StringIO())
+        opts.record_in_process = False
     with pytest.raises(_Stop):
-        launch.launch(launch.LaunchOptions(
-            scenario=REPO / "config" / "scenarios" / "plant_free_drift.yaml",
-            bag=tmp_path / "bag", composed=composed, record_in_process=True), io.StringIO())
-    assert started == [(first, bag_arg)]
+        launch.launch(opts, io.StringIO())
+    assert started == [(first, records)]

@@ -157,11 +157,11 @@ def test_check_config_checks_the_fault_targets(tmp_path, capsys):
 
 
 def test_realtime_runs_give_the_watchdogs_a_wall_clock_margin():
-    from tools.launch import REALTIME_STALE_TICKS, command
+    from tools.launch import REALTIME_STALE_TICKS, node_command
     scenario = SCENARIOS / "fault_node_crash.yaml"
     for spec in GRAPH:
-        lockstep = command(spec, LaunchOptions(scenario=scenario))
-        realtime = command(spec, LaunchOptions(scenario=scenario, realtime=True))
+        lockstep = node_command(spec, LaunchOptions(scenario=scenario))
+        realtime = node_command(spec, LaunchOptions(scenario=scenario, realtime=True))
         assert not any(a.startswith("stale_ticks") for a in lockstep)
         assert (f"stale_ticks:={REALTIME_STALE_TICKS}" in realtime) == spec.sim_time
     assert REALTIME_STALE_TICKS * TICK >= 1_000_000_000

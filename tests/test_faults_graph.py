@@ -40,7 +40,7 @@ from sim_bridge.schema import load_actuators
 from test_node_inputs import floats
 from tools.bag import read_info, read_topics
 from tools.graph import GRAPH, RECORDER
-from tools.launch import LaunchOptions, command
+from tools.launch import LaunchOptions, node_command
 
 pytestmark = pytest.mark.graph
 SCENARIOS = CONFIG_DIR / "scenarios"
@@ -244,10 +244,17 @@ def test_a_thruster_stuck_on_reads_as_a_force_on_the_base(actuators_run):
 
 
 # ---------------------------------------------------------------- node crash
-def test_a_killed_node_ends_the_launch_within_seconds_and_the_bag_keeps_every_tick(tmp_path):
+@pytest.mark.parametrize("processes, died", [
+    ("sim-flight", "flight (attitude_ekf: node_crash)"),     # the default
+    ("one", "graph (attitude_ekf: node_crash)"),
+    ("per-node", "attitude_ekf")])
+def test_a_killed_node_ends_the_launch_within_seconds_and_the_bag_keeps_every_tick(
+        tmp_path, processes, died):
+    """Its process dies (a container with it: named with the node the fault kills)."""
     bag = tmp_path / "crash"
     proc = subprocess.Popen([str(BIN / "freeflyer"), "launch",
-                             str(SCENARIOS / "fault_node_crash.yaml"), "--bag", str(bag)],
+                             str(SCENARIOS / "fault_node_crash.yaml"), "--bag", str(bag),
+                             "--processes", processes],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines: list[tuple[float, str]] = []
     reader = threading.Thread(target=lambda: lines.extend(
@@ -261,8 +268,8 @@ def test_a_killed_node_ends_the_launch_within_seconds_and_the_bag_keeps_every_ti
     assert code == 1, log[-3000:]
     assert killed and t_end - killed[0] < 5.0, log[-3000:]
     print(f"launcher exit {t_end - killed[0]:.2f} s after the kill")
-    assert "attitude_ekf   DIED with exit code -9 before the scenario ended" in log
-    assert "[launch] FAILED: attitude_ekf died" in log
+    assert f"{died.split()[0]:<14} DIED with exit code -9 before the scenario ended" in log
+    assert f"[launch] FAILED: {died} died" in log
     info = read_info(bag)
     assert info.problem is None                           # finalized by the recorder on SIGINT
     d = read_topics(bag, [T.CLOCK.name, T.ESTIMATION_ATTITUDE.name, T.TRUTH_BASE_ODOM.name,
@@ -300,7 +307,7 @@ def test_without_the_launcher_the_graph_degrades_safely_around_a_dead_node(tmp_p
                                lambda m: clock.__setitem__(0, stamp_ns(m.clock)), T.CLOCK.qos)
     try:
         for spec in (RECORDER,) + GRAPH:
-            cmd = command(spec, opts)
+            cmd = node_command(spec, opts)
             cmd[0] = str(BIN / cmd[0])
             if spec.name == "plant":
                 cmd += ["-p", "plant.lockstep_timeout:=1.0"]

@@ -13,9 +13,9 @@ import threading
 
 import pytest
 
-from nodes.runtime import STACK_DUMP_SIGNAL
+from nodes.process import STACK_DUMP_SIGNAL
 from tools import launch
-from tools.graph import GRAPH, RECORDER
+from tools.graph import GRAPH, RECORDER, Process
 
 HUNG = f"""
 import faulthandler, signal, sys, time
@@ -30,15 +30,17 @@ stuck_in_shutdown()
 
 
 def _running(spec, code: str, out, ready: bool = True) -> launch.Running:
+    """``code`` run as the process of node ``spec`` alone (the per-node deployment)."""
+    process = Process(spec.name, (spec,), container=False)
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True,
                             bufsize=1)
     if ready:                                     # its signal handlers are in place
         assert proc.stdout.readline() == "ready\n"
-    reader = threading.Thread(target=launch._pump, args=(spec.name, proc.stdout, out),
+    reader = threading.Thread(target=launch._pump, args=(process, proc.stdout, out),
                               daemon=True)
     reader.start()
-    return launch.Running(spec, proc, reader)
+    return launch.Running(process, proc, reader)
 
 
 @pytest.fixture
@@ -103,5 +105,5 @@ def test_every_node_prints_its_stacks_on_the_stack_dump_signal():
     proc.send_signal(signal.SIGINT)
     code, out = finish(proc, timeout=30.0)
     # the dump (from wherever the node is: building itself or spinning), and it lives on
-    assert code == 0 and "most recent call first" in out and "nodes/runtime.py" in out, \
+    assert code == 0 and "most recent call first" in out and "nodes/process.py" in out, \
         out[-2000:]

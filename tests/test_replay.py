@@ -31,8 +31,9 @@ from msgs_py import topics as T
 from msgs_py.convert import clock_msg, joint_state_msg, vector_msg
 from sim_bridge.config import CONFIG_DIR
 from tools import bag, cli
-from tools.replay import (Player, ReplayError, ReplayOptions, make_plan, node_command,
-                          parse_rate, parse_remaps, qos_from_offers, select_topics, tick_groups)
+from tools.launch import LaunchError, run_command
+from tools.replay import (Player, ReplayError, ReplayOptions, make_plan, parse_rate,
+                          parse_remaps, qos_from_offers, select_topics, tick_groups)
 
 pytestmark = pytest.mark.graph
 TICK = 5_000_000                      # [ns]
@@ -210,15 +211,15 @@ def test_bad_bag_and_unknown_topic_are_one_line_errors(tmp_path, small_bag, caps
 
 
 def test_run_builds_the_launchers_command_plus_the_users_files():
-    cmd = node_command("observer", [RETUNED], ros_args=["--ros-args", "-p", "a:=1"])
+    cmd = run_command("observer", [RETUNED], extra=["--ros-args", "-p", "a:=1"])
     files = [cmd[i + 1] for i, a in enumerate(cmd) if a == "--params-file"]
     assert Path(cmd[0]).name == "freeflyer-observer"
     assert [Path(f).name for f in files] == ["observer.yaml", "robot.yaml", "actuators.yaml",
                                              "plant.yaml", RETUNED.name]   # overlay last
     assert cmd[-4:] == ["-p", "use_sim_time:=true", "-p", "a:=1"]
-    assert node_command("freeflyer-observer") == node_command("observer")
-    with pytest.raises(ReplayError, match="unknown node 'observr'"):
-        node_command("observr")
+    assert run_command("freeflyer-observer") == run_command("observer")
+    with pytest.raises(LaunchError, match="unknown node 'observr'"):
+        run_command("observr")
 
 
 # ============================================================ through DDS
@@ -276,8 +277,8 @@ def replayed(recorded, tmp_path_factory):
     try:
         start([str(BIN / "freeflyer"), "record", "--bag", str(out), "--include", "/observer/*",
                f"{PREFIX}/observer/*"], "recorder.log")
-        start(node_command("observer"), "observer.log")
-        start(node_command("observer", [RETUNED], ros_args=["--ros-args", *remaps]),
+        start(run_command("observer"), "observer.log")
+        start(run_command("observer", [RETUNED], extra=["--ros-args", *remaps]),
               "observer_retuned.log")
         recorded_topics = [p + t.name for t in OUTPUTS for p in ("", PREFIX)]
 

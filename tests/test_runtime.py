@@ -1,4 +1,4 @@
-"""The shared spin loop (LeanExecutor), TickSync and TickOutputs (nodes/runtime.py).
+"""The shared spin loop (nodes/executor.py, nodes/process.py), TickSync and the transport.
 
 TickSync is tested on its own (no ROS). The executor tests use a private
 rclpy Context each (STYLE.md 11) and nodes in this process; they count
@@ -21,9 +21,10 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header, String
 
 from msgs_py.convert import stamp
-from nodes import runtime
-from nodes.runtime import (POLL_PERIOD, LeanExecutor, LocalBus, TickOutputs, TickSync, spin_all,
-                           subscribe, subscribe_inputs, wake_only_when)
+from nodes.executor import POLL_PERIOD, LeanExecutor, wake_only_when
+from nodes.process import spin_all
+from nodes.tick_sync import TickSync
+from nodes.transport import LocalBus, TickOutputs, subscribe, subscribe_inputs
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -331,7 +332,7 @@ def test_tick_outputs_repeat_sends_the_same_messages_only_for_their_tick(ctx):
 
 # ------------------------------------------------------------------ LocalBus
 def test_local_bus_delivers_in_order_what_callbacks_publish_too_up_to_the_limit():
-    bus, got = LocalBus(), []
+    bus, got = LocalBus({"/a", "/b", "/nobody"}), []
 
     def relay(data):              # a node that answers each message on another topic
         got.append(("relay", data))
@@ -350,18 +351,17 @@ def test_local_bus_delivers_in_order_what_callbacks_publish_too_up_to_the_limit(
     assert bus.deliver(limit=5) == 1 and got[-1] == ("b", b"2'") and not bus.queue
 
 
-def test_tick_outputs_go_on_the_bus_and_on_dds_only_for_outside_subscribers_or_latched(
-        ctx, monkeypatch):
-    monkeypatch.setattr(runtime, "_BUS", LocalBus())
+def test_tick_outputs_go_on_the_bus_and_on_dds_only_for_outside_subscribers_or_latched(ctx):
+    bus = LocalBus({"/bus_data", "/bus_latched"})
     data = type("Topic", (), {"name": "/bus_data", "type": Header, "qos": QOS})
     latched = type("Topic", (), {"name": "/bus_latched", "type": Header, "qos": LATCHED})
     pub_node, local, outside = (Node(n, context=ctx) for n in ("bus_pub", "bus_local",
                                                                "bus_outside"))
     local_got, outside_got, late_got = [], [], []
-    assert subscribe(local, data, lambda m: local_got.append(m.frame_id)) is None
+    assert subscribe(local, data, lambda m: local_got.append(m.frame_id), bus) is None
     assert list(local.subscriptions) == []            # no DDS subscription for the bus
-    out = TickOutputs(pub_node, (data, latched))
-    ex = LeanExecutor(context=ctx)
+    out = TickOutputs(pub_node, (data, latched), bus)
+    ex = LeanExecutor(context=ctx, bus=bus)
     for n in (local, outside):
         ex.add_node(n)
     try:
@@ -391,7 +391,7 @@ def test_tick_outputs_go_on_the_bus_and_on_dds_only_for_outside_subscribers_or_l
 def test_main_treats_an_rcl_error_from_a_shut_down_context_as_a_clean_stop():
     """Ctrl-C: rclpy's handler shuts the context down from its own thread; a callback's rcl
     call can then fail (here: a graph query after the shutdown). main() still returns 0."""
-    from nodes.runtime import main
+    from nodes.process import main
 
     class Quitter(Node):
         def __init__(self):

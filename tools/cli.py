@@ -2,8 +2,8 @@
 
 Subcommands:
 
-* ``launch SCENARIO.yaml [--realtime [--rate R]] [--composed [--record-in-process]]``: run
-  the node graph.
+* ``launch SCENARIO.yaml [--processes per-node|sim-flight|one] [--realtime [--rate R]]
+  [--record-in-process]``: run the node graph (``--composed``: ``--processes one``).
 * ``catalog [--internal]``: the topic catalog (name, type, rate, producer, QoS).
 * ``topics``, ``echo TOPIC [--once] [--field a.b] [--csv]``, ``hz TOPIC``: the live graph.
 * ``check-config [FILE ...]``: validate the parameter files and scenarios.
@@ -28,18 +28,19 @@ from sim_bridge.config import CONFIG_DIR, ConfigError
 
 
 def _launch(args) -> int:
-    from tools.launch import LaunchOptions, launch
+    from tools.launch import LaunchError, LaunchOptions, launch
     scenario = Path(args.scenario)
     bag = None
     if not args.no_record:
         bag = Path(args.bag) if args.bag else Path("bags") / (
             f"{scenario.stem}_{time.strftime('%Y%m%d-%H%M%S')}")
     opts = LaunchOptions(scenario=scenario, realtime=args.realtime, rate=args.rate,
-                         composed=args.composed, bag=bag,
+                         processes=args.processes, bag=bag,
                          record_in_process=args.record_in_process)
-    if opts.record_in_process and not opts.records_in_process:
-        print("freeflyer launch: --record-in-process needs --composed and a bag (not "
-              "--no-record)", file=sys.stderr)
+    try:
+        opts.check()
+    except LaunchError as exc:
+        print(f"freeflyer launch: {exc}", file=sys.stderr)
         return 2
     return launch(opts)
 
@@ -154,13 +155,13 @@ def _replay(args) -> int:
 
 def _run(args) -> int:
     import os
-    from tools.replay import ReplayError, node_command
+    from tools.launch import LaunchError, run_command
     try:
-        cmd = node_command(args.node, args.params_file or (), args.scenario, args.ros_args)
-    except ReplayError as exc:
+        cmd = run_command(args.node, args.params_file or (), args.scenario, args.ros_args)
+    except LaunchError as exc:
         print(f"freeflyer run: {exc}", file=sys.stderr)
         return 2
-    from nodes.runtime import ensure_localhost_discovery
+    from nodes.process import ensure_localhost_discovery
     ensure_localhost_discovery()
     print("freeflyer run: " + " ".join(cmd), flush=True)
     os.execvp(cmd[0], cmd)
@@ -194,19 +195,24 @@ def _check_config(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from tools.graph import DEFAULT_DEPLOYMENT, DEPLOYMENTS
     parser = argparse.ArgumentParser(prog="freeflyer", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("launch", help="run the node graph on a scenario")
     p.add_argument("scenario", help="scenario file, e.g. config/scenarios/plant_free_drift.yaml")
     p.add_argument("--realtime", action="store_true", help="pace the plant to the wall clock")
     p.add_argument("--rate", type=float, default=1.0, help="real-time factor with --realtime")
-    p.add_argument("--composed", action="store_true", help="run all nodes in one process")
+    p.add_argument("--processes", default=DEFAULT_DEPLOYMENT, choices=DEPLOYMENTS,
+                   help="how the nodes are grouped into processes (tools/graph.py; default "
+                        "%(default)s)")
+    p.add_argument("--composed", dest="processes", action="store_const", const="one",
+                   help="the same as --processes one (all nodes in one process)")
     p.add_argument("--bag", help="bag to record (.mcap file or rosbag2 directory); "
                                  "default bags/SCENARIO_DATE")
     p.add_argument("--no-record", action="store_true", help="do not start the recorder")
     p.add_argument("--record-in-process", action="store_true",
-                   help="with --composed: record in that process (faster; a crash of it also "
-                        "loses the bag's open chunk)")
+                   help="with --processes one: record in that process (faster; a crash of "
+                        "it also loses the bag's open chunk)")
     p.set_defaults(func=_launch)
     p = sub.add_parser("catalog", help="list the topics (public ICD ones by default)")
     p.add_argument("--internal", action="store_true", help="include the internal topics")

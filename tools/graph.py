@@ -1,10 +1,16 @@
-"""The node graph: which nodes a run starts, with which parameter files.
+"""The node graph: which nodes a run starts, with which parameter files, in which processes.
 
-One place for the wiring (Drake's DiagramBuilder plays this role there): the
-launcher starts every entry here as its own process, with
-``--ros-args --params-file`` for each file (config-relative) plus the
-scenario's file. Topic wiring needs nothing here: names come from the
-catalog in ``msgs_py.topics``.
+One place for the wiring (Drake's DiagramBuilder plays this role there):
+
+* :data:`GRAPH`: the nodes, each with its entry script, class and parameter
+  files (config-relative; the launcher adds the scenario's file).
+* :data:`DEPLOYMENTS`: how the nodes are grouped into processes
+  (``freeflyer launch --processes``). A container process hosts several nodes
+  on one in-process bus (``tools/container.py``); the bus carries the topics
+  that a node of the container produces (:meth:`Process.local_topics`, from
+  the catalog's ``Topic.producer``), DDS everything else.
+
+Topic wiring needs nothing here: names come from the catalog in ``msgs_py.topics``.
 """
 from __future__ import annotations
 
@@ -15,9 +21,15 @@ from dataclasses import dataclass
 class NodeSpec:
     name: str                   # ROS node name, also the log prefix
     script: str                 # console entry point
-    node_class: str             # "module:Class", for the composed (one-process) mode
+    node_class: str             # "module:Class", for the containers
     params: tuple[str, ...]     # parameter files in config/
     sim_time: bool = True       # runs on /clock (all but the plant, which publishes it)
+
+    @property
+    def producer(self) -> str:
+        """The node as the catalog's ``Topic.producer`` names it (the entry script without
+        ``freeflyer-``)."""
+        return self.script.removeprefix("freeflyer-")
 
 
 #: Records every topic (rosbag2-compatible MCAP); started first, not on sim time: it takes
@@ -25,22 +37,62 @@ class NodeSpec:
 RECORDER = NodeSpec("recorder", "freeflyer-recorder", "nodes.recorder:RecorderNode", (),
                     sim_time=False)
 
-GRAPH: tuple[NodeSpec, ...] = (
-    NodeSpec("plant", "freeflyer-plant", "nodes.plant:PlantNode",
-             ("plant.yaml", "robot.yaml", "actuators.yaml"), sim_time=False),
-    NodeSpec("sensors", "freeflyer-sensors", "nodes.sensors:SensorsNode",
-             ("sensors.yaml", "plant.yaml", "actuators.yaml")),
-    NodeSpec("attitude_ekf", "freeflyer-attitude-ekf", "nodes.attitude_ekf:AttitudeEKFNode",
-             ("estimators.yaml", "sensors.yaml")),
-    NodeSpec("velocity_kf", "freeflyer-velocity-kf", "nodes.velocity_kf:VelocityKFNode",
-             ("estimators.yaml", "sensors.yaml")),
-    NodeSpec("observer", "freeflyer-observer", "nodes.observer:ObserverNode",
-             ("observer.yaml", "robot.yaml", "actuators.yaml", "plant.yaml")),
-    NodeSpec("controller", "freeflyer-controller", "nodes.controller:ControllerNode",
-             ("controller.yaml", "robot.yaml", "actuators.yaml", "plant.yaml")),
-    NodeSpec("allocator", "freeflyer-allocator", "nodes.allocator:AllocatorNode",
-             ("allocator.yaml", "robot.yaml", "actuators.yaml", "plant.yaml")),
-)
+PLANT = NodeSpec("plant", "freeflyer-plant", "nodes.plant:PlantNode",
+                 ("plant.yaml", "robot.yaml", "actuators.yaml"), sim_time=False)
+SENSORS = NodeSpec("sensors", "freeflyer-sensors", "nodes.sensors:SensorsNode",
+                   ("sensors.yaml", "plant.yaml", "actuators.yaml"))
+ATTITUDE_EKF = NodeSpec("attitude_ekf", "freeflyer-attitude-ekf",
+                        "nodes.attitude_ekf:AttitudeEKFNode",
+                        ("estimators.yaml", "sensors.yaml", "plant.yaml"))
+VELOCITY_KF = NodeSpec("velocity_kf", "freeflyer-velocity-kf", "nodes.velocity_kf:VelocityKFNode",
+                       ("estimators.yaml", "sensors.yaml", "plant.yaml"))
+OBSERVER = NodeSpec("observer", "freeflyer-observer", "nodes.observer:ObserverNode",
+                    ("observer.yaml", "robot.yaml", "actuators.yaml", "plant.yaml"))
+CONTROLLER = NodeSpec("controller", "freeflyer-controller", "nodes.controller:ControllerNode",
+                      ("controller.yaml", "robot.yaml", "actuators.yaml", "plant.yaml"))
+ALLOCATOR = NodeSpec("allocator", "freeflyer-allocator", "nodes.allocator:AllocatorNode",
+                     ("allocator.yaml", "robot.yaml", "actuators.yaml", "plant.yaml"))
+
+GRAPH: tuple[NodeSpec, ...] = (PLANT, SENSORS, ATTITUDE_EKF, VELOCITY_KF, OBSERVER, CONTROLLER,
+                               ALLOCATOR)
 
 #: The node whose clean exit ends a run (it stops at the scenario's end time).
 TIMEKEEPER = "plant"
+
+
+@dataclass(frozen=True)
+class Process:
+    """One process of a deployment: a node's own entry script (``container=False``, one node)
+    or a container of several nodes on one in-process bus (``tools/container.py``)."""
+    name: str                     # log prefix; a container's nodes log as [name/node]
+    nodes: tuple[NodeSpec, ...]
+    container: bool = True
+
+    def local_topics(self) -> frozenset[str]:
+        """The catalog topics produced by a node of this process (its bus carries them)."""
+        from msgs_py.topics import CATALOG   # here: the CLI reads this module at every start
+        producers = {spec.producer for spec in self.nodes}
+        return frozenset(t.name for t in CATALOG.values() if t.producer in producers)
+
+
+#: ``freeflyer launch --processes NAME``: the graph's nodes grouped into processes.
+#: * ``per-node``: every node its own process (its entry script).
+#: * ``sim-flight``: a simulator (plant, sensors) and a flight computer (the estimators,
+#:   observer, controller, allocator), DDS between them as between hardware in the loop.
+#: * ``one``: every node in one process.
+DEPLOYMENTS: dict[str, tuple[Process, ...]] = {
+    "per-node": tuple(Process(spec.name, (spec,), container=False) for spec in GRAPH),
+    "sim-flight": (Process("sim", (PLANT, SENSORS)),
+                   Process("flight", (ATTITUDE_EKF, VELOCITY_KF, OBSERVER, CONTROLLER,
+                                      ALLOCATOR))),
+    "one": (Process("graph", GRAPH),),
+}
+DEFAULT_DEPLOYMENT = "sim-flight"
+
+
+def find_process(name: str) -> Process:
+    """The container process ``name`` of any deployment (KeyError naming the choices)."""
+    found = {p.name: p for group in DEPLOYMENTS.values() for p in group if p.container}
+    if name not in found:
+        raise KeyError(f"unknown container {name!r} (containers: {', '.join(found)})")
+    return found[name]

@@ -20,7 +20,7 @@ from rclpy.node import Node
 from msgs_py.convert import stamp_ns
 from msgs_py.introspect import flatten, get_field, message_class, to_data
 from msgs_py.topics import qos_for_publishers
-from nodes.runtime import ros_session
+from nodes.process import ros_session
 
 DISCOVERY_WAIT = 2.0   # [s] graph discovery: at least this, and this long without a new topic
 DISCOVERY_LIMIT = 10.0  # [s] longest discovery of `topics` (an empty graph)

@@ -1,25 +1,34 @@
-"""``freeflyer launch SCENARIO.yaml``: start the graph, one process per node.
+"""``freeflyer launch SCENARIO.yaml``: start the graph in the processes of a deployment.
 
-Every node of :data:`tools.graph.GRAPH` is started as its own process with its
-parameter files and the scenario (``--ros-args --params-file``). Their output
-is printed line by line with a ``[node]`` prefix. The run ends when the plant
-reaches the scenario's end time (it exits 0), on Ctrl-C / SIGTERM, or when a
-node dies; then every node is stopped (SIGINT, then SIGTERM, then SIGKILL
-after grace periods) and a summary is printed. With a bag path the recorder
+``--processes`` picks a deployment of :data:`tools.graph.DEPLOYMENTS`:
+``sim-flight`` (default: a simulator and a flight-computer container),
+``per-node`` (every node its own entry script) or ``one`` (one container).
+Each process is started with its nodes' parameter files and the scenario
+(``--ros-args --params-file``, :func:`ros_args`). Their output is printed line
+by line with a ``[node]`` prefix, ``[container/node]`` in a container
+(:func:`line_prefix`). The run ends when the plant reaches the scenario's end
+time (its process exits 0), on Ctrl-C / SIGTERM, or when a process dies; then
+every process is stopped (SIGINT, then SIGTERM, then SIGKILL after grace
+periods) and a summary is printed. With a bag path the recorder
 (``freeflyer-recorder``) is started first and records every topic; it is
 stopped last with the others, with SIGINT, so the bag is finalized.
 
-Exit code 0 if the plant finished the scenario, no node died before it and the
-recorder closed its bag; 1 if a node died, or the recorder (or, after an
-interrupt, any node) did not stop cleanly; 130 if interrupted. A
-flight-software node that had to be killed after a completed scenario (it
+Exit code 0 if the plant finished the scenario, no process died before it and
+the recorder closed its bag; 1 if a process died (named; a container killed by
+a scenario's ``node_crash`` fault names that node too), or the recorder (or,
+after an interrupt, any process) did not stop cleanly; 130 if interrupted. A
+flight-software process that had to be killed after a completed scenario (it
 ignored SIGINT and SIGTERM: a hang in its shutdown; it prints its threads'
-stacks on ``nodes.runtime.STACK_DUMP_SIGNAL`` first) is reported as a WARNING:
+stacks on ``nodes.process.STACK_DUMP_SIGNAL`` first) is reported as a WARNING:
 its outputs are all in the bag, as ``ros2 launch`` treats it.
+
+``freeflyer run NODE`` (:func:`run_command`) starts one node alone, with the
+command line the launcher gives it plus the user's files and arguments.
 """
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -27,12 +36,14 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Sequence
 
-from nodes.runtime import STACK_DUMP_SIGNAL, ensure_localhost_discovery
+from nodes.process import STACK_DUMP_SIGNAL, ensure_localhost_discovery
 from sim_bridge.config import CONFIG_DIR
-from sim_bridge.schema import (check_fault_targets, load_actuators, load_plant, load_robot,
-                               load_scenario, load_sensors)
-from tools.graph import GRAPH, RECORDER, TIMEKEEPER, NodeSpec
+from sim_bridge.schema import (ScenarioConfig, check_fault_targets, load_actuators, load_plant,
+                               load_robot, load_scenario, load_sensors)
+from tools.graph import (DEFAULT_DEPLOYMENT, DEPLOYMENTS, GRAPH, RECORDER, TIMEKEEPER, NodeSpec,
+                         Process)
 
 STOP_GRACE = 5.0   # [s] per escalation step (SIGINT -> SIGTERM -> SIGKILL)
 STACK_DUMP_WAIT = 0.5   # [s] for a hung node's stacks to reach its log before the SIGKILL
@@ -42,11 +53,17 @@ STACK_DUMP_WAIT = 0.5   # [s] for a hung node's stacks to reach its log before t
 #: within a second. Lockstep keeps the nodes' own (3, the allocator 4): deterministic there.
 REALTIME_STALE_TICKS = 200
 CLEAN_STOP_CODES = (-signal.SIGINT, 130, -signal.SIGTERM)   # a node we stopped, stopping
+#: The recorder's own process (every deployment but ``one --record-in-process``).
+RECORDER_PROCESS = Process(RECORDER.name, (RECORDER,), container=False)
+
+
+class LaunchError(Exception):
+    """The launch (or ``freeflyer run``) cannot start: a one-line message, no traceback."""
 
 
 @dataclass
 class Running:
-    spec: NodeSpec
+    process: Process
     proc: subprocess.Popen
     reader: threading.Thread
     returncode: int | None = None
@@ -55,76 +72,151 @@ class Running:
 
 @dataclass
 class LaunchOptions:
-    scenario: Path
+    scenario: Path | None        # None only for ``freeflyer run`` of a node that needs none
     realtime: bool = False
     rate: float = 1.0
-    composed: bool = False    # all nodes in one process (tools/composed.py)
-    record_in_process: bool = False   # composed: that process records too (no recorder process)
+    processes: str = DEFAULT_DEPLOYMENT   # a key of tools.graph.DEPLOYMENTS
+    record_in_process: bool = False   # --processes one: that process records too
     bag: Path | None = None   # record every topic there (None: no recorder)
     config_dir: Path = CONFIG_DIR
+    params_files: tuple[Path, ...] = ()   # more parameter files, after the scenario
     extra_args: dict[str, list[str]] = field(default_factory=dict)   # node -> extra ros args
 
     @property
     def records_in_process(self) -> bool:
-        """The composed process records (and no recorder process is started)."""
-        return self.composed and self.record_in_process and self.bag is not None
+        """The one process records (and no recorder process is started)."""
+        return self.processes == "one" and self.record_in_process and self.bag is not None
+
+    def check(self) -> None:
+        """LaunchError (one line) for options that do not go together."""
+        if self.processes not in DEPLOYMENTS:
+            raise LaunchError(f"--processes: one of {', '.join(DEPLOYMENTS)}, got "
+                              f"{self.processes!r}")
+        if self.record_in_process and not self.records_in_process:
+            raise LaunchError("--record-in-process needs --processes one (or --composed) and "
+                              "a bag (not --no-record): only a process that hosts every node "
+                              "can record without a recorder process")
 
 
-def validate_files(opts: LaunchOptions) -> None:
-    """Fail before starting anything if a parameter file is bad (message names file and field)."""
+def validate_files(opts: LaunchOptions) -> ScenarioConfig:
+    """Fail before starting anything if a parameter file is bad (message names file and field);
+    returns the scenario."""
     scenario = load_scenario(opts.scenario)
     cfg = opts.config_dir
     load_robot(cfg / "robot.yaml")
     check_fault_targets(scenario, load_actuators(cfg / "actuators.yaml"))
     load_sensors(cfg / "sensors.yaml")
     load_plant(cfg / "plant.yaml")
+    return scenario
 
 
-#: The one process of ``--composed`` (it ends, like the plant, at the scenario's end).
-COMPOSED = NodeSpec("composed", sys.executable, "", ())
+def ros_args(specs: Sequence[NodeSpec], opts: LaunchOptions) -> list[str]:
+    """The ROS arguments of a process running ``specs`` (one node, or a container's nodes).
 
-
-def command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
-    if spec is COMPOSED:
-        extra = ["--realtime", "--rate", str(opts.rate)] if opts.realtime else []
-        if opts.records_in_process:
-            extra += ["--bag", str(opts.bag)]
-        return [sys.executable, "-m", "tools.composed", str(opts.scenario)] + extra
-    args = [spec.script, "--ros-args"]
-    for name in spec.params:
+    Their parameter files (config/, each once, in graph order), the scenario and
+    ``opts.params_files`` (later files override earlier ones, parameter by
+    parameter); ``use_sim_time`` for a node alone (in a container each node gets
+    its own, tools/container.py); in realtime the plant's mode and the
+    watchdogs' threshold (in a container they reach every node: the others
+    read ``plant.*`` for the tick only, the plant has no watchdog); with a bag
+    the plant waits for the recorder.
+    """
+    args = ["--ros-args"]
+    for name in dict.fromkeys(f for spec in specs for f in spec.params):
         args += ["--params-file", str(opts.config_dir / name)]
-    args += ["--params-file", str(opts.scenario)]
-    if spec.sim_time:
+    for path in ([opts.scenario] if opts.scenario else []) + list(opts.params_files):
+        args += ["--params-file", str(path)]
+    if len(specs) == 1 and specs[0].sim_time:
         args += ["-p", "use_sim_time:=true"]
-    if spec.name == TIMEKEEPER and opts.realtime:
+    has_plant = any(spec.name == TIMEKEEPER for spec in specs)
+    if opts.realtime and has_plant:
         args += ["-p", "plant.mode:=realtime", "-p", f"plant.realtime_factor:={opts.rate}"]
-    if spec.sim_time and opts.realtime:
+    if opts.realtime and any(spec.sim_time for spec in specs):
         args += ["-p", f"stale_ticks:={REALTIME_STALE_TICKS}"]
-    if spec.name == TIMEKEEPER and opts.bag is not None:
+    if opts.bag is not None and has_plant:
         args += ["-p", "plant.wait_for_recorder:=true"]
+    return args
+
+
+def node_command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
+    """The command line of one node run alone by its entry script."""
     if spec is RECORDER:
-        args = [spec.script, "--ros-args", "-p", f"recorder.bag:={opts.bag}",
+        return [spec.script, "--ros-args", "-p", f"recorder.bag:={opts.bag}",
                 "-p", "recorder.catalog:=true"]
-    return args + opts.extra_args.get(spec.name, [])
+    return [spec.script] + ros_args((spec,), opts) + opts.extra_args.get(spec.name, [])
 
 
-def _pump(prefix: str, stream, out) -> None:
+def command(process: Process, opts: LaunchOptions) -> list[str]:
+    """The command line of one process of a deployment (tools/graph.py)."""
+    if not process.container:
+        return node_command(process.nodes[0], opts)
+    record = ["--record", str(opts.bag)] if opts.records_in_process else []
+    return ([sys.executable, "-m", "tools.container", process.name] + record
+            + ros_args(process.nodes, opts))
+
+
+def run_command(name: str, params_files: Sequence[str | Path] = (),
+                scenario: str | Path | None = None, extra: Sequence[str] = ()) -> list[str]:
+    """``freeflyer run NODE``: the command line of graph node ``name`` (``observer`` or
+    ``freeflyer-observer``) started alone, as the launcher starts it, then the scenario if
+    given, then ``params_files``, then the ROS arguments ``extra``; LaunchError on an unknown
+    node or a missing file."""
+    specs = {s.name: s for s in GRAPH + (RECORDER,)}
+    spec = specs.get(name.removeprefix("freeflyer-").replace("-", "_"))
+    if spec is None:
+        raise LaunchError(f"unknown node {name!r} (nodes: {', '.join(specs)})")
+    files = ([scenario] if scenario else []) + list(params_files)
+    for f in files:
+        if not Path(f).is_file():
+            raise LaunchError(f"parameter file {f}: no such file")
+    rest = list(extra)
+    for lead in ("--", "--ros-args"):
+        if rest[:1] == [lead]:
+            rest = rest[1:]
+    opts = LaunchOptions(scenario=None, params_files=tuple(Path(f) for f in files),
+                         extra_args={spec.name: rest})
+    return resolve(node_command(spec, opts))
+
+
+#: A log line of rcutils' default format, ``[INFO] [1734.5] [plant]: ...``: the logger's name.
+_ROS_LOG = re.compile(r"\[[A-Z]+\] \[[0-9.]+\] \[([A-Za-z0-9_]+)[.\]]")
+#: A line a node prints itself (``[attitude_ekf] node_crash fault ...``): the node's name.
+_OWN_LINE = re.compile(r"\[([a-z_]+)\] ")
+_NODE_NAMES = frozenset(spec.name for spec in GRAPH + (RECORDER,))
+
+
+def line_prefix(process: Process, line: str) -> str:
+    """The launcher's prefix of one output line: ``[node]`` for a process of its own, and
+    ``[container/node]`` for a container's line that names its node (a ROS log line, or one
+    the node prints), ``[container]`` for the others (a traceback ...)."""
+    if not process.container:
+        return f"[{process.name}]"
+    m = _ROS_LOG.match(line) or _OWN_LINE.match(line)
+    if m and m.group(1) in _NODE_NAMES:
+        return f"[{process.name}/{m.group(1)}]"
+    return f"[{process.name}]"
+
+
+def _pump(process: Process, stream, out) -> None:
     for line in iter(stream.readline, ""):
-        out.write(f"[{prefix}] {line}")
+        out.write(f"{line_prefix(process, line)} {line}")
         out.flush()
     stream.close()
 
 
-def start(spec: NodeSpec, opts: LaunchOptions, env: dict, out) -> Running:
-    bindir = Path(sys.executable).parent
-    cmd = command(spec, opts)
-    script = bindir / cmd[0]
-    cmd[0] = str(script) if script.exists() else cmd[0]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=env, start_new_session=True, bufsize=1)
-    reader = threading.Thread(target=_pump, args=(spec.name, proc.stdout, out), daemon=True)
+def resolve(cmd: list[str]) -> list[str]:
+    """``cmd`` with its entry script from this interpreter's bin/ (the .venv), if it is there."""
+    script = Path(sys.executable).parent / cmd[0]
+    return [str(script) if script.exists() else cmd[0]] + cmd[1:]
+
+
+def start(process: Process, opts: LaunchOptions, env: dict, out) -> Running:
+    proc = subprocess.Popen(resolve(command(process, opts)), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=env,
+                            start_new_session=True, bufsize=1)
+    reader = threading.Thread(target=_pump, args=(process, proc.stdout, out), daemon=True)
     reader.start()
-    return Running(spec, proc, reader)
+    return Running(process, proc, reader)
 
 
 def stop_all(running: list[Running]) -> None:
@@ -157,12 +249,17 @@ def _signal(r: Running, sig: int) -> None:
 
 
 def launch(opts: LaunchOptions, out=sys.stdout) -> int:
-    validate_files(opts)
+    opts.check()
+    scenario = validate_files(opts)
+    crashes = {f.node: f.name for f in scenario.faults if f.type == "node_crash"}
+    processes = DEPLOYMENTS[opts.processes]
     env = dict(os.environ)
     ensure_localhost_discovery(env)
-    out.write(f"[launch] scenario {opts.scenario} | nodes: "
-              f"{', '.join(s.name for s in GRAPH)}{' (composed)' if opts.composed else ''} | ROS_DOMAIN_ID="
-              f"{env.get('ROS_DOMAIN_ID', '0')} | discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}\n")
+    groups = ", ".join(p.name if not p.container else
+                       f"{p.name} ({', '.join(s.name for s in p.nodes)})" for p in processes)
+    out.write(f"[launch] scenario {opts.scenario} | processes {opts.processes}: {groups} | "
+              f"ROS_DOMAIN_ID={env.get('ROS_DOMAIN_ID', '0')} | discovery "
+              f"{env['ROS_AUTOMATIC_DISCOVERY_RANGE']}\n")
     interrupted = []
 
     def on_signal(signum, _frame):
@@ -173,9 +270,10 @@ def launch(opts: LaunchOptions, out=sys.stdout) -> int:
     running: list[Running] = []
     died: list[Running] = []
     try:
-        recorder = (RECORDER,) if opts.bag is not None and not opts.records_in_process else ()
-        for spec in recorder + ((COMPOSED,) if opts.composed else GRAPH):
-            running.append(start(spec, opts, env, out))
+        recorder = ((RECORDER_PROCESS,) if opts.bag is not None and not opts.records_in_process
+                    else ())
+        for process in recorder + processes:
+            running.append(start(process, opts, env, out))
         while not interrupted:
             ended = [r for r in running if r.proc.poll() is not None]
             keeper_done = any(_keeps_time(r) and r.proc.returncode == 0 for r in ended)
@@ -185,23 +283,38 @@ def launch(opts: LaunchOptions, out=sys.stdout) -> int:
             time.sleep(0.05)
     finally:
         # The graph first, the recorder last: it still takes what they sent before stopping.
-        stop_all([r for r in running if r.spec is not RECORDER])
-        stop_all([r for r in running if r.spec is RECORDER])
+        stop_all([r for r in running if not _records(r)])
+        stop_all([r for r in running if _records(r)])
         for s, handler in old.items():
             signal.signal(s, handler)
     wall = time.monotonic() - t0
-    code = _summary(running, died, interrupted, wall, out)
+    code = _summary(running, died, interrupted, wall, out, crashes)
     if opts.bag is not None:
         out.write(f"[launch] bag: {opts.bag}\n")
     return code
 
 
+def _records(r: Running) -> bool:
+    """The recorder's own process (stopped last; it must stop cleanly)."""
+    return r.process.nodes == (RECORDER,)
+
+
 def _keeps_time(r: Running) -> bool:
-    return r.spec.name in (TIMEKEEPER, COMPOSED.name)
+    return any(spec.name == TIMEKEEPER for spec in r.process.nodes)
+
+
+def _died_as(r: Running, crashes: dict[str, str]) -> str:
+    """The process's name, and for a container killed by a ``node_crash`` fault the node."""
+    if not r.process.container or r.returncode != -signal.SIGKILL:
+        return r.process.name
+    named = [spec.name for spec in r.process.nodes if spec.name in crashes]
+    return f"{r.process.name} ({', '.join(named)}: node_crash)" if named else r.process.name
 
 
 def _summary(running: list[Running], died: list[Running], interrupted: list, wall: float,
-             out) -> int:
+             out, crashes: dict[str, str] | None = None) -> int:
+    """Print each process's end and the verdict; returns the launch's exit code.
+    ``crashes``: node -> name of the scenario's ``node_crash`` fault that kills it."""
     out.write(f"[launch] run ended after {wall:.1f} s wall"
               f"{' (interrupted)' if interrupted else ''}\n")
     failed = False
@@ -215,18 +328,19 @@ def _summary(running: list[Running], died: list[Running], interrupted: list, wal
             status = "ok"
         elif r.stopped_by_us and r.returncode in CLEAN_STOP_CODES:
             status = f"stopped ({r.returncode})"
-        elif completed and r.spec is not RECORDER and r.returncode == -signal.SIGKILL:
+        elif completed and not _records(r) and r.returncode == -signal.SIGKILL:
             status = "killed: did not stop on SIGINT and SIGTERM (WARNING)"
-            stragglers.append(r.spec.name)
+            stragglers.append(r.process.name)
         else:
             status, failed = f"exit code {r.returncode} when stopped", True
-        out.write(f"[launch]   {r.spec.name:<14} {status}\n")
+        out.write(f"[launch]   {r.process.name:<14} {status}\n")
     if stragglers:
         out.write(f"[launch] WARNING: {', '.join(stragglers)} hung while stopping after the "
                   "scenario's end (their stacks above, printed before the kill); the run is "
                   "complete\n")
     if died:
-        out.write(f"[launch] FAILED: {', '.join(r.spec.name for r in died)} died\n")
+        out.write(f"[launch] FAILED: {', '.join(_died_as(r, crashes or {}) for r in died)} "
+                  "died\n")
     if failed:
         return 1
     return 130 if interrupted else 0

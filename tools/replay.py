@@ -48,7 +48,7 @@ The pure parts (selection, remaps, QoS, grouping, the paced loop with an
 injected clock) are plain functions and :class:`Player`, tested without DDS;
 :func:`replay` wires them to rclpy.
 
-``freeflyer run NODE`` (:func:`node_command`) starts one node of the graph
+``freeflyer run NODE`` (``tools.launch.run_command``) starts the node under test
 alone with its parameter files, plus the user's, for the regression workflow
 (a fresh observer with other thresholds fed by ``replay --sync``).
 """
@@ -438,7 +438,7 @@ def replay(opts: ReplayOptions, out=sys.stdout) -> int:
 
     from msgs_py.convert import clock_msg
     from msgs_py.topics import CLOCK, qos_for_publishers
-    from nodes.runtime import ensure_localhost_discovery
+    from nodes.process import ensure_localhost_discovery
 
     def say(text: str) -> None:
         out.write(f"[replay] {text}\n")
@@ -614,38 +614,3 @@ def _summary(st: PlayStats, wall: float, plan: ReplayPlan, opts: ReplayOptions,
                if st.sync_timeouts else ""))
     for p in problems + ([plan.problem] if plan.problem and not problems else []):
         say(f"warning: {p}")
-
-
-# ============================================================ freeflyer run
-def node_command(name: str, params_files: Sequence[str | Path] = (),
-                 scenario: str | Path | None = None, ros_args: Sequence[str] = (),
-                 config_dir: Path | None = None) -> list[str]:
-    """The command line of graph node ``name`` (``observer`` or ``freeflyer-observer``)
-    started alone: as the launcher starts it (its config files, ``use_sim_time``),
-    then the scenario if given, then ``params_files`` (later files override
-    earlier ones, parameter by parameter), then ``ros_args``."""
-    from sim_bridge.config import CONFIG_DIR
-    from tools.graph import GRAPH, RECORDER
-    specs = {s.name: s for s in GRAPH + (RECORDER,)}
-    specs.update({s.script: s for s in GRAPH + (RECORDER,)})
-    spec = specs.get(name) or specs.get(name.replace("-", "_"))
-    if spec is None:
-        raise ReplayError(f"unknown node {name!r} (nodes: "
-                          f"{', '.join(s.name for s in GRAPH + (RECORDER,))})")
-    cfg = config_dir or CONFIG_DIR
-    script = Path(sys.executable).parent / spec.script
-    cmd = [str(script) if script.exists() else spec.script, "--ros-args"]
-    for f in spec.params:
-        cmd += ["--params-file", str(cfg / f)]
-    for f in ([scenario] if scenario else []) + list(params_files):
-        if not Path(f).is_file():
-            raise ReplayError(f"parameter file {f}: no such file")
-        cmd += ["--params-file", str(f)]
-    if spec.sim_time:
-        cmd += ["-p", "use_sim_time:=true"]
-    rest = list(ros_args)
-    if rest[:1] == ["--"]:
-        rest = rest[1:]
-    if rest[:1] == ["--ros-args"]:
-        rest = rest[1:]
-    return cmd + rest

@@ -1,0 +1,132 @@
+"""A node process: loopback discovery, signals, the one ``main()`` of every node, the spin loop.
+
+* :func:`ensure_localhost_discovery` sets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
+  when it is unset. Every entry point calls it (through :func:`main`) before
+  ``rclpy.init``: DDS discovery must never leave the machine.
+* :func:`init_process` handles SIGINT / SIGTERM itself (:func:`stop_requested`).
+  A signal is process-wide, so is this flag: it is the one module-level state.
+* :func:`main` is the one ``main()`` of every node (ros2/demos pattern):
+  init, build, spin until the node says it is finished, clean shutdown.
+* :func:`spin` / :func:`spin_all` are the shared spin loop, on a
+  :class:`nodes.executor.LeanExecutor`.
+"""
+from __future__ import annotations
+
+import faulthandler
+import gc
+import os
+import signal
+import threading
+from contextlib import contextmanager
+from typing import Callable, Iterator
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from nodes.executor import SHUTDOWN_ERRORS, LeanExecutor
+from sim_bridge.config import ConfigError
+
+DISCOVERY_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+#: Makes a node print the stacks of all its threads (:func:`main`; the launcher's last resort).
+STACK_DUMP_SIGNAL = signal.SIGUSR1
+
+_STOP = threading.Event()      # SIGINT / SIGTERM received (init_process)
+
+
+def ensure_localhost_discovery(env: dict | None = None) -> None:
+    """Keep DDS discovery on loopback unless the user explicitly chose otherwise."""
+    env = os.environ if env is None else env
+    if not env.get(DISCOVERY_VAR):
+        env[DISCOVERY_VAR] = "LOCALHOST"
+
+
+@contextmanager
+def ros_session(args: list[str] | None = None) -> Iterator[None]:
+    """rclpy initialised on loopback-only discovery for a tool; shut down on exit."""
+    ensure_localhost_discovery()
+    rclpy.init(args=args)
+    try:
+        yield
+    finally:
+        rclpy.try_shutdown()
+
+
+def init_process(args: list[str] | None = None) -> None:
+    """rclpy for a node process: loopback discovery, and SIGINT / SIGTERM handled here.
+
+    rclpy's own handlers shut the context down from their thread while the spin loop may be
+    inside an rcl call on that context's handles (seen: a recorder segfault on Ctrl-C). Ours
+    only set :func:`stop_requested`; the spin loops (:func:`spin_all`, the recorder's lean
+    loop) see it within ``POLL_PERIOD`` and return, and the node shuts down from the main
+    thread. SIGUSR1 prints every thread's stack (from C, without the GIL): the launcher
+    sends it to a node that ignored SIGINT and SIGTERM before killing it.
+    """
+    ensure_localhost_discovery()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: _STOP.set())
+    faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True)
+
+
+def stop_requested() -> bool:
+    """SIGINT or SIGTERM received (:func:`init_process`)."""
+    return _STOP.is_set()
+
+
+def main(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Run one node until it finishes, Ctrl-C, SIGTERM or an external shutdown; returns the
+    exit code."""
+    init_process(args)
+    node = None
+    try:
+        node = node_factory()
+        spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except SHUTDOWN_ERRORS:
+        # The context shut down by another party (a container host, a test): not an error.
+        if rclpy.ok():
+            raise
+    except ConfigError as exc:
+        print(f"[{getattr(node, 'get_name', lambda: 'node')()}] configuration error: {exc}",
+              flush=True)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def spin(node: Node, executor=None) -> None:
+    """The shared spin loop: runs callbacks until ``node.finished`` becomes true."""
+    spin_all([node], executor)
+
+
+def spin_all(nodes: list[Node], executor=None, bus=None) -> None:
+    """Spin several nodes on one executor until any of them is ``finished`` (a container).
+
+    Default executor: a :class:`LeanExecutor` of the nodes' context that delivers ``bus``
+    (the container's :class:`nodes.transport.LocalBus`, if any); shut down on return.
+
+    Everything built so far (modules, models, the nodes) is frozen out of the cyclic
+    garbage collector first: a full collection would otherwise scan those ~80 000
+    objects, tens of milliseconds each time, a latency spike every few seconds of a run.
+    """
+    gc.collect()
+    gc.freeze()
+    own = executor is None
+    executor = executor or LeanExecutor(context=nodes[0].context if nodes else None, bus=bus)
+    for node in nodes:
+        executor.add_node(node)
+    try:
+        while rclpy.ok(context=executor.context) and not stop_requested() and not any(
+                getattr(n, "finished", False) for n in nodes):
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        for node in nodes:
+            executor.remove_node(node)
+        if own:
+            executor.shutdown()

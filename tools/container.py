@@ -1,0 +1,104 @@
+"""A container: several nodes of the graph in one process, on one in-process bus.
+
+``freeflyer launch --processes sim-flight`` starts two (``sim``, ``flight``),
+``--processes one`` one (``graph``); which nodes each holds is
+:data:`tools.graph.DEPLOYMENTS`. The nodes are the same classes the entry
+scripts run; they share one rclpy context and the shared spin loop
+(:func:`nodes.process.spin_all`), and each is handed the container's
+:class:`nodes.transport.LocalBus`: the topics produced inside the container
+pass between its nodes on the bus, the others (produced by the other
+container, or by a user: ``/control/mode_request``) come over DDS, which also
+carries the container's own topics to every reader outside it (the other
+container, the recorder, ``freeflyer echo``). The ROS arguments are the
+launcher's (:func:`tools.launch.ros_args`): files keyed ``/**`` reach every
+node, node-keyed files (``observer:`` ...) only their node, exactly as in the
+per-node graph; ``use_sim_time`` is set per node (all but the plant).
+
+With ``--record BAG`` the process hosts the recorder node too (``freeflyer
+launch --processes one --record-in-process``): Fast DDS hands it the messages
+within the process, no transport. Faster than a recorder process, but a crash
+of this process then also loses the bag's open chunk (``freeflyer bag
+recover`` repairs the rest), where a separate recorder loses nothing.
+
+    python -m tools.container NAME [--record BAG] --ros-args ...
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from nodes.executor import SHUTDOWN_ERRORS
+from nodes.process import init_process, spin_all
+from nodes.recorder import RecorderNode
+from nodes.transport import LocalBus
+from sim_bridge.config import ConfigError
+from tools.graph import Process, find_process
+
+
+def build(process: Process, bus: LocalBus, context=None) -> list[Node]:
+    """The container's nodes, in graph order, each handed ``bus`` (checked once built:
+    :meth:`LocalBus.check`); the nodes are destroyed again if one fails to build."""
+    nodes: list[Node] = []
+    try:
+        for spec in process.nodes:
+            module, cls = spec.node_class.split(":")
+            overrides = [Parameter("use_sim_time", Parameter.Type.BOOL, True)] * spec.sim_time
+            nodes.append(getattr(importlib.import_module(module), cls)(
+                bus=bus, context=context, parameter_overrides=overrides))
+        bus.check()
+    except BaseException:
+        for node in nodes:
+            node.destroy_node()
+        raise
+    return nodes
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    cut = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    parser = argparse.ArgumentParser(prog="python -m tools.container")
+    parser.add_argument("name", help="a container of tools/graph.py (sim, flight, graph)")
+    parser.add_argument("--record", metavar="BAG", help="record every topic here, in this process")
+    a = parser.parse_args(argv[:cut])
+    try:
+        process = find_process(a.name)
+    except KeyError as exc:
+        print(f"[container] {exc.args[0]}", file=sys.stderr, flush=True)
+        return 2
+    init_process([process.name] + argv[cut:])
+    bus = LocalBus(process.local_topics())
+    nodes, recorder = [], None
+    try:
+        if a.record:       # first, so that it has subscribed before anything is published
+            recorder = RecorderNode(parameter_overrides=[
+                Parameter("recorder.bag", Parameter.Type.STRING, a.record),
+                Parameter("recorder.catalog", Parameter.Type.BOOL, True)])
+            nodes.append(recorder)
+        nodes += build(process, bus)
+        spin_all(nodes, bus=bus)
+        if recorder is not None:      # what the last ticks sent, before the bag is closed
+            bus.deliver(len(bus.queue))
+            recorder.drain()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except SHUTDOWN_ERRORS:
+        if rclpy.ok():
+            raise
+    except ConfigError as exc:
+        print(f"[{process.name}] configuration error: {exc}", file=sys.stderr, flush=True)
+        return 2
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
