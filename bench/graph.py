@@ -5,8 +5,11 @@ In one run, on the paper's collision-handling scenario (``collision_reaction``,
 
 * **real-time factor** (simulated s / wall s, from the plant's first step to
   the scenario's end, start-up excluded; the plant logs that span) of
-  - the lockstep multi-process graph with the recorder on (``freeflyer launch --bag``),
-  - the same graph composed in one process (``--composed``), without a
+  - the lockstep graph, one process per node, with the recorder on
+    (``freeflyer launch --processes per-node --bag``),
+  - the same in the default deployment, a simulator and a flight-computer
+    container (``--processes sim-flight``), with the recorder on,
+  - the same graph in one process (``--processes one``), without a
     recorder, with the recorder process, and recording in that process
     (``--record-in-process``),
   - the **compute floor**: the same algorithms called in one Python loop, no
@@ -24,13 +27,13 @@ In one run, on the paper's collision-handling scenario (``collision_reaction``,
   ``/proc/<pid>/stat`` utime + stime, all threads, and ``VmHWM``), with the
   machine's load (``/proc/stat``, ``/proc/loadavg``): the other engineers'
   processes share these cores;
-* **real time** (``--realtime``, recorder on), multi-process and composed (with
-  the recorder process, and recording in process):
+* **real time** (``--realtime``, recorder on), per-node, sim-flight and one
+  process (with the recorder process, and recording in process):
   missed deadlines (the plant's count, ``sim_bridge.clock.Deadlines``: late
   answers and skipped frames; its pacing starts once the graph has answered
   tick 0) and lockstep time-outs at 1x for ``--realtime-seconds`` simulated
   seconds, with, from the bag, the ticks whose commands were published after
-  the plant's next tick (never when composed: the plant steps in the thread
+  the plant's next tick (never in one process: the plant steps in the thread
   that runs the chain, its lateness is in the plant's count); then a short
   search (runs of ``--search-seconds``) for the highest rate factor that
   still keeps 0 missed deadlines, and that rate for the full duration (if it
@@ -249,8 +252,9 @@ def _proc_name(pid: int) -> str | None:
         return None
     for a in argv:
         a = a.decode(errors="replace")
-        if "tools.composed" in a:
-            return "composed"
+        if a == "tools.container":         # python -m tools.container NAME ...
+            i = argv.index(b"tools.container")
+            return argv[i + 1].decode(errors="replace") if i + 1 < len(argv) else "container"
         base = os.path.basename(a)
         if base.startswith("freeflyer-"):
             return base[len("freeflyer-"):].replace("-", "_")
@@ -357,21 +361,25 @@ class _Lines:
 #: ``run_graph``). The recorded ones also run in real time (the late ticks are read from the
 #: bag).
 MODES = (
-    ("multiprocess_recorder", "multi-process, recorder on", True, {}),
-    ("composed", "composed (one process), no recorder", False, {"composed": True}),
-    ("composed_recorder", "composed, recorder process", True, {"composed": True}),
-    ("composed_in_process", "composed, recording in process (--record-in-process)", True,
-     {"composed": True, "record_in_process": True}),
+    ("multiprocess_recorder", "per-node processes, recorder on", True,
+     {"processes": "per-node"}),
+    ("sim_flight_recorder", "sim-flight (two containers), recorder on", True,
+     {"processes": "sim-flight"}),
+    ("composed", "one process, no recorder", False, {"processes": "one"}),
+    ("composed_recorder", "one process, recorder process", True, {"processes": "one"}),
+    ("composed_in_process", "one process, recording in process (--record-in-process)", True,
+     {"processes": "one", "record_in_process": True}),
 )
 
 
-def run_graph(scenario: Path, *, composed: bool = False, bag: Path | None = None,
+def run_graph(scenario: Path, *, processes: str, bag: Path | None = None,
               record_in_process: bool = False, realtime: bool = False, rate: float = 1.0,
               echo: bool = False) -> dict:
-    """One ``freeflyer launch`` (in this process, nodes as children), measured."""
+    """One ``freeflyer launch --processes PROCESSES`` (in this process, the graph's processes
+    as children), measured."""
     from tools.launch import LaunchOptions, launch
 
-    opts = LaunchOptions(scenario=scenario, composed=composed, bag=bag, realtime=realtime,
+    opts = LaunchOptions(scenario=scenario, processes=processes, bag=bag, realtime=realtime,
                          rate=rate, record_in_process=record_in_process)
     out = _Lines(echo)
     sampler = ProcSampler()

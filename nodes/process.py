@@ -6,8 +6,9 @@
 * :func:`init_process` handles SIGINT / SIGTERM itself (:func:`stop_requested`).
   A signal is process-wide, so is this flag: it is the one module-level state.
 * :func:`main` is the one ``main()`` of every node (ros2/demos pattern):
-  init, build, spin until the node says it is finished, clean shutdown.
-* :func:`spin` / :func:`spin_all` are the shared spin loop, on a
+  init, build, spin until the node says it is finished, clean shutdown;
+  :func:`run_nodes` the same for the nodes of a container.
+* :func:`spin_all` is the shared spin loop, on a
   :class:`nodes.executor.LeanExecutor`.
 """
 from __future__ import annotations
@@ -78,11 +79,24 @@ def stop_requested() -> bool:
 def main(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Run one node until it finishes, Ctrl-C, SIGTERM or an external shutdown; returns the
     exit code."""
+    return run_nodes(lambda nodes: nodes.append(node_factory()), args)
+
+
+def run_nodes(build: Callable[[list[Node]], None], args: list[str] | None = None, *,
+              name: str | None = None, bus=None, finish: Callable[[], None] | None = None
+              ) -> int:
+    """A process's life: init, ``build(nodes)`` (appends the nodes to the list, so that those
+    built before a failure are destroyed too), spin them (:func:`spin_all`, delivering
+    ``bus``) until one finishes, Ctrl-C, SIGTERM or an external shutdown, ``finish()`` after
+    a normal end, clean shutdown. Returns the exit code: 0, or 2 on a configuration error
+    (printed with ``name``, default the last node built)."""
     init_process(args)
-    node = None
+    nodes: list[Node] = []
     try:
-        node = node_factory()
-        spin(node)
+        build(nodes)
+        spin_all(nodes, bus=bus)
+        if finish is not None:
+            finish()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except SHUTDOWN_ERRORS:
@@ -90,19 +104,14 @@ def main(node_factory: Callable[[], Node], args: list[str] | None = None) -> int
         if rclpy.ok():
             raise
     except ConfigError as exc:
-        print(f"[{getattr(node, 'get_name', lambda: 'node')()}] configuration error: {exc}",
-              flush=True)
+        label = name or (nodes[-1].get_name() if nodes else "node")
+        print(f"[{label}] configuration error: {exc}", flush=True)
         return 2
     finally:
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
-
-
-def spin(node: Node, executor=None) -> None:
-    """The shared spin loop: runs callbacks until ``node.finished`` becomes true."""
-    spin_all([node], executor)
 
 
 def spin_all(nodes: list[Node], executor=None, bus=None) -> None:

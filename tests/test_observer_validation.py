@@ -3,9 +3,11 @@
 ``config/scenarios/observer_validation.yaml`` run by ``freeflyer launch``: the
 robot holds its pose with Eq. 35; a constant force [-4, -10, -6] N acts at the
 midsection of link 5 from t = 1.5 s for 1 s. The assertions read the bag of the
-run: the observer's outputs and the plant's truth (for the comparison only). The
-same run with ``--composed`` (one process, the nodes' LocalBus) must give the
-same bytes on every tick topic; with ``--record-in-process`` too, but for the trailing
+run (the default deployment, sim-flight): the observer's outputs and the plant's
+truth (for the comparison only). Every deployment must record the same ticks: the
+per-node graph (every message over DDS) the same messages on every tick topic as
+sim-flight (two containers on their LocalBus, DDS between them), ``--processes one``
+the same bytes as per-node; with ``--record-in-process`` too, but for the trailing
 padding Fast DDS's transports add (compared re-encoded by ``msgs_py.cdr``).
 """
 from __future__ import annotations
@@ -45,6 +47,16 @@ def run(tmp_path_factory):
         for m in msgs:
             got[name][stamp_ns(m.msg.header.stamp) * 1e-9] = m.msg
     return code, out, got, bag
+
+
+@pytest.fixture(scope="module")
+def per_node(tmp_path_factory):
+    """The bag of the same run with every node its own process (``--processes per-node``)."""
+    bag = tmp_path_factory.mktemp("observer_validation") / "per_node"
+    code, out = _launch(bag, "--processes", "per-node")
+    assert code == 0, out
+    assert "[plant] " in out and "[sim/plant]" not in out      # the node's own process
+    return bag
 
 
 def _launch(bag, *options: str) -> tuple[int, str]:
@@ -119,19 +131,26 @@ def test_isolated_on_link_5_within_the_papers_1_4_cm(run):
     assert forces.max() <= 0.10                        # 10 % of |f| after the transient
 
 
-def test_composed_graph_gives_the_same_bytes_on_every_tick_topic(run, tmp_path):
-    """Lockstep is deterministic (seeded noise, stamps decide): the LocalBus of --composed must
-    deliver what DDS delivers, in an order that changes nothing."""
+def test_sim_flight_gives_the_per_node_messages_on_every_tick_topic(run, per_node):
+    """Lockstep is deterministic (seeded noise, stamps decide): the two containers' buses must
+    deliver what DDS delivers, in an order that changes nothing (compared decoded)."""
+    assert "processes sim-flight" in run[1] and "[sim/plant] " in run[1]
+    _same_ticks(_tick_topics(per_node, canonical=True), _tick_topics(run[3], canonical=True))
+
+
+def test_one_process_gives_the_same_bytes_on_every_tick_topic(per_node, tmp_path):
+    """``--composed`` (``--processes one``): every node on one LocalBus, DDS to the recorder
+    only: the bag holds the per-node graph's bytes."""
     code, out = _launch(tmp_path / "composed", "--composed")
     assert code == 0, out
-    _same_ticks(_tick_topics(run[3]), _tick_topics(tmp_path / "composed"))
+    _same_ticks(_tick_topics(per_node), _tick_topics(tmp_path / "composed"))
 
 
-def test_composed_graph_recording_itself_records_every_tick_to_the_last(run, tmp_path):
-    code, out = _launch(tmp_path / "in_process", "--composed", "--record-in-process")
+def test_one_process_recording_itself_records_every_tick_to_the_last(per_node, tmp_path):
+    code, out = _launch(tmp_path / "in_process", "--processes", "one", "--record-in-process")
     assert code == 0, out
     assert not any(line.startswith("[recorder]") for line in out.splitlines())   # no process
-    multi = _tick_topics(run[3], canonical=True)
+    multi = _tick_topics(per_node, canonical=True)
     composed = _tick_topics(tmp_path / "in_process", canonical=True)
     _same_ticks(multi, composed)
     last = max(composed[T.ACTUATORS_JOINT_TORQUES.name])

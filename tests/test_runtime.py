@@ -21,7 +21,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header, String
 
 from msgs_py.convert import stamp
-from nodes.executor import POLL_PERIOD, LeanExecutor, wake_only_when
+from nodes.executor import (POLL_PERIOD, RCLPY_SERIES, LeanExecutor, check_rclpy_version,
+                            wake_only_when)
 from nodes.process import spin_all
 from nodes.tick_sync import TickSync
 from nodes.transport import LocalBus, TickOutputs, subscribe, subscribe_inputs
@@ -410,3 +411,50 @@ def test_main_treats_an_rcl_error_from_a_shut_down_context_as_a_clean_stop():
     made = []
     assert main(lambda: made.append(Quitter()) or made[-1], args=[]) == 0
     assert made[0].destroyed
+
+
+def test_a_topic_the_bus_does_not_carry_is_a_dds_subscription(ctx):
+    bus = LocalBus({"/bus_local"})
+    node = Node("bus_mixed", context=ctx)
+    local = type("Topic", (), {"name": "/bus_local", "type": Header, "qos": QOS})
+    remote = type("Topic", (), {"name": "/bus_remote", "type": Header, "qos": QOS})
+    try:
+        assert subscribe(node, local, lambda m: None, bus) is None
+        assert subscribe(node, remote, lambda m: None, bus) is not None
+        assert [s.topic_name for s in node.subscriptions] == ["/bus_remote"]
+        assert list(bus.subscribers) == ["/bus_local"]
+    finally:
+        node.destroy_node()
+
+
+def test_the_bus_refuses_a_local_topic_that_nobody_publishes_on_it(ctx):
+    bus = LocalBus({"/bus_fed", "/bus_unfed"})
+    node = Node("bus_check", context=ctx)
+    fed = type("Topic", (), {"name": "/bus_fed", "type": Header, "qos": QOS})
+    unfed = type("Topic", (), {"name": "/bus_unfed", "type": Header, "qos": QOS})
+    try:
+        for topic in (fed, unfed):
+            subscribe(node, topic, lambda m: None, bus)
+        TickOutputs(node, (fed,), bus)
+        with pytest.raises(ValueError, match="/bus_unfed subscribed on the bus but not "
+                                             "published on it"):
+            bus.check()
+        TickOutputs(node, (unfed,), bus)
+        bus.check()
+    finally:
+        node.destroy_node()
+
+
+# ------------------------------------------------------------- rclpy internals
+@pytest.mark.parametrize("installed", ["7.1.5", "7.1.0"])
+def test_the_executor_accepts_the_rclpy_series_it_was_written_for(installed):
+    check_rclpy_version(installed)
+
+
+@pytest.mark.parametrize("installed", ["7.2.0", "8.0.1", "4.1.5"])
+def test_another_rclpy_is_refused_with_one_line_naming_both_versions(installed):
+    with pytest.raises(ImportError) as err:
+        check_rclpy_version(installed)
+    text = str(err.value)
+    assert "\n" not in text and f"rclpy {installed} is installed" in text
+    assert f"rclpy {RCLPY_SERIES}.x internals" in text

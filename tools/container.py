@@ -28,16 +28,12 @@ import argparse
 import importlib
 import sys
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from nodes.executor import SHUTDOWN_ERRORS
-from nodes.process import init_process, spin_all
+from nodes.process import run_nodes
 from nodes.recorder import RecorderNode
 from nodes.transport import LocalBus
-from sim_bridge.config import ConfigError
 from tools.graph import Process, find_process
 
 
@@ -71,33 +67,24 @@ def main(argv: list[str] | None = None) -> int:
     except KeyError as exc:
         print(f"[container] {exc.args[0]}", file=sys.stderr, flush=True)
         return 2
-    init_process([process.name] + argv[cut:])
     bus = LocalBus(process.local_topics())
-    nodes, recorder = [], None
-    try:
+    recorder: list[RecorderNode] = []
+
+    def build_all(nodes: list[Node]) -> None:
         if a.record:       # first, so that it has subscribed before anything is published
-            recorder = RecorderNode(parameter_overrides=[
+            recorder.append(RecorderNode(parameter_overrides=[
                 Parameter("recorder.bag", Parameter.Type.STRING, a.record),
-                Parameter("recorder.catalog", Parameter.Type.BOOL, True)])
-            nodes.append(recorder)
+                Parameter("recorder.catalog", Parameter.Type.BOOL, True)]))
+            nodes += recorder
         nodes += build(process, bus)
-        spin_all(nodes, bus=bus)
-        if recorder is not None:      # what the last ticks sent, before the bag is closed
+
+    def finish() -> None:
+        for r in recorder:            # what the last ticks sent, before the bag is closed
             bus.deliver(len(bus.queue))
-            recorder.drain()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except SHUTDOWN_ERRORS:
-        if rclpy.ok():
-            raise
-    except ConfigError as exc:
-        print(f"[{process.name}] configuration error: {exc}", file=sys.stderr, flush=True)
-        return 2
-    finally:
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+            r.drain()
+
+    return run_nodes(build_all, [process.name] + argv[cut:], name=process.name, bus=bus,
+                     finish=finish)
 
 
 if __name__ == "__main__":
