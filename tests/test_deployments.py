@@ -162,3 +162,13 @@ def test_in_the_sim_container_the_truth_comes_on_the_bus_and_the_commands_over_d
     assert {t.name for t in T.COMMAND_TOPICS} <= _dds_topics(nodes["plant"])
     assert not nodes["plant"].get_parameter("use_sim_time").value
     assert nodes["sensors"].get_parameter("use_sim_time").value
+
+
+def test_run_gives_the_recorder_only_the_users_arguments(tmp_path):
+    extra = tmp_path / "rec.yaml"
+    extra.write_text("recorder:\n  ros__parameters: {}\n")
+    cmd = launch.run_command("freeflyer-recorder", [extra], extra=["-p", "recorder.bag:=x"])
+    assert cmd[1:] == ["--ros-args", "--params-file", str(extra), "-p", "recorder.bag:=x"]
+    launched = launch.node_command(RECORDER, LaunchOptions(scenario=SCENARIO, bag=tmp_path))
+    assert launched[1:] == ["--ros-args", "-p", f"recorder.bag:={tmp_path}",
+                            "-p", "recorder.catalog:=true"]

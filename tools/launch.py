@@ -139,11 +139,17 @@ def ros_args(specs: Sequence[NodeSpec], opts: LaunchOptions) -> list[str]:
 
 
 def node_command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
-    """The command line of one node run alone by its entry script."""
+    """The command line of one node run alone by its entry script (the recorder: no config
+    file of its own nor the scenario; the launch's bag and the whole catalog, if a bag)."""
     if spec is RECORDER:
-        return [spec.script, "--ros-args", "-p", f"recorder.bag:={opts.bag}",
-                "-p", "recorder.catalog:=true"]
-    return [spec.script] + ros_args((spec,), opts) + opts.extra_args.get(spec.name, [])
+        args = ["--ros-args"]
+        for path in opts.params_files:
+            args += ["--params-file", str(path)]
+        if opts.bag is not None:
+            args += ["-p", f"recorder.bag:={opts.bag}", "-p", "recorder.catalog:=true"]
+    else:
+        args = ros_args((spec,), opts)
+    return [spec.script] + args + opts.extra_args.get(spec.name, [])
 
 
 def command(process: Process, opts: LaunchOptions) -> list[str]:
