@@ -38,7 +38,10 @@ def check_rclpy_version(installed: str) -> None:
                           f"constraints.txt) or port nodes/executor.py")
 
 
-check_rclpy_version(version("rclpy"))
+try:
+    check_rclpy_version(version("rclpy"))
+except ImportError as exc:     # one line for the user, not a traceback through the imports
+    raise SystemExit(f"freeflyer: {exc}") from None
 
 #: [s wall] QoS events and the sim-time clock are polled at least this often (LeanExecutor).
 POLL_PERIOD = 0.1

@@ -458,3 +458,17 @@ def test_another_rclpy_is_refused_with_one_line_naming_both_versions(installed):
     text = str(err.value)
     assert "\n" not in text and f"rclpy {installed} is installed" in text
     assert f"rclpy {RCLPY_SERIES}.x internals" in text
+
+
+def test_a_node_process_on_another_rclpy_stops_with_that_one_line():
+    import subprocess
+    import sys
+    code = ("import importlib.metadata as m; real = m.version; "
+            "m.version = lambda n: '8.0.0' if n == 'rclpy' else real(n); import nodes.executor")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 1
+    assert proc.stderr.splitlines() == [
+        f"freeflyer: nodes/executor.py uses rclpy {RCLPY_SERIES}.x internals, but rclpy 8.0.0 is "
+        f"installed: install rclpy {RCLPY_SERIES}.x (see constraints.txt) or port "
+        "nodes/executor.py"]
