@@ -66,9 +66,11 @@ def _launch(bag, *options: str) -> tuple[int, str]:
 
 
 def _tick_topics(bag, canonical: bool = False) -> dict[str, dict[int, bytes]]:
-    """Serialized messages of the catalog's topics by topic and log time (the stamp), but
-    /diagnostics (counts wall-clock events); ``canonical``: decoded and encoded again."""
-    wanted = [name for name in T.CATALOG if name != T.DIAGNOSTICS.name]
+    """Serialized messages of the catalog's tick topics by topic and log time (the stamp): not
+    /diagnostics (counts wall-clock events) nor the on-change topics (no stamp: logged at the
+    recorder's time of arrival, see _modes); ``canonical``: decoded and encoded again."""
+    wanted = [name for name, t in T.CATALOG.items()
+              if name != T.DIAGNOSTICS.name and t.rate_hz is not None]
     out: dict[str, dict[int, bytes]] = {}
     for m in iter_raw(bag, wanted):
         data = bytes(m.data)
@@ -76,6 +78,11 @@ def _tick_topics(bag, canonical: bool = False) -> dict[str, dict[int, bytes]]:
             data = encode(decode(data, T.CATALOG[m.topic].type))
         out.setdefault(m.topic, {})[m.log_time] = data
     return out
+
+
+def _modes(bag) -> list[str]:
+    """The controller's /control/mode messages, in order (on change, no stamp)."""
+    return [m.msg.data for m in read_topics(bag, [T.CONTROL_MODE.name])[T.CONTROL_MODE.name]]
 
 
 def _same_ticks(multi: dict, composed: dict) -> None:
@@ -136,6 +143,7 @@ def test_sim_flight_gives_the_per_node_messages_on_every_tick_topic(run, per_nod
     deliver what DDS delivers, in an order that changes nothing (compared decoded)."""
     assert "processes sim-flight" in run[1] and "[sim/plant] " in run[1]
     _same_ticks(_tick_topics(per_node, canonical=True), _tick_topics(run[3], canonical=True))
+    assert _modes(run[3]) == _modes(per_node) == ["HOLD"]
 
 
 def test_one_process_gives_the_same_bytes_on_every_tick_topic(per_node, tmp_path):
@@ -144,6 +152,7 @@ def test_one_process_gives_the_same_bytes_on_every_tick_topic(per_node, tmp_path
     code, out = _launch(tmp_path / "composed", "--composed")
     assert code == 0, out
     _same_ticks(_tick_topics(per_node), _tick_topics(tmp_path / "composed"))
+    assert _modes(tmp_path / "composed") == _modes(per_node)
 
 
 def test_one_process_recording_itself_records_every_tick_to_the_last(per_node, tmp_path):
