@@ -1,4 +1,4 @@
-"""The shared spin loop (LeanExecutor), TickSync and TickOutputs (nodes/runtime.py).
+"""The shared spin loop (nodes/executor.py, nodes/process.py), TickSync and the transport.
 
 TickSync is tested on its own (no ROS). The executor tests use a private
 rclpy Context each (STYLE.md 11) and nodes in this process; they count
@@ -21,9 +21,11 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header, String
 
 from msgs_py.convert import stamp
-from nodes import runtime
-from nodes.runtime import (POLL_PERIOD, LeanExecutor, LocalBus, TickOutputs, TickSync, spin_all,
-                           subscribe, subscribe_inputs, wake_only_when)
+from nodes.executor import (POLL_PERIOD, RCLPY_SERIES, LeanExecutor, check_rclpy_version,
+                            wake_only_when)
+from nodes.process import spin_all
+from nodes.tick_sync import TickSync
+from nodes.transport import LocalBus, TickOutputs, subscribe, subscribe_inputs
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -331,7 +333,7 @@ def test_tick_outputs_repeat_sends_the_same_messages_only_for_their_tick(ctx):
 
 # ------------------------------------------------------------------ LocalBus
 def test_local_bus_delivers_in_order_what_callbacks_publish_too_up_to_the_limit():
-    bus, got = LocalBus(), []
+    bus, got = LocalBus({"/a", "/b", "/nobody"}), []
 
     def relay(data):              # a node that answers each message on another topic
         got.append(("relay", data))
@@ -350,18 +352,17 @@ def test_local_bus_delivers_in_order_what_callbacks_publish_too_up_to_the_limit(
     assert bus.deliver(limit=5) == 1 and got[-1] == ("b", b"2'") and not bus.queue
 
 
-def test_tick_outputs_go_on_the_bus_and_on_dds_only_for_outside_subscribers_or_latched(
-        ctx, monkeypatch):
-    monkeypatch.setattr(runtime, "_BUS", LocalBus())
+def test_tick_outputs_go_on_the_bus_and_on_dds_only_for_outside_subscribers_or_latched(ctx):
+    bus = LocalBus({"/bus_data", "/bus_latched"})
     data = type("Topic", (), {"name": "/bus_data", "type": Header, "qos": QOS})
     latched = type("Topic", (), {"name": "/bus_latched", "type": Header, "qos": LATCHED})
     pub_node, local, outside = (Node(n, context=ctx) for n in ("bus_pub", "bus_local",
                                                                "bus_outside"))
     local_got, outside_got, late_got = [], [], []
-    assert subscribe(local, data, lambda m: local_got.append(m.frame_id)) is None
+    assert subscribe(local, data, lambda m: local_got.append(m.frame_id), bus) is None
     assert list(local.subscriptions) == []            # no DDS subscription for the bus
-    out = TickOutputs(pub_node, (data, latched))
-    ex = LeanExecutor(context=ctx)
+    out = TickOutputs(pub_node, (data, latched), bus)
+    ex = LeanExecutor(context=ctx, bus=bus)
     for n in (local, outside):
         ex.add_node(n)
     try:
@@ -391,7 +392,7 @@ def test_tick_outputs_go_on_the_bus_and_on_dds_only_for_outside_subscribers_or_l
 def test_main_treats_an_rcl_error_from_a_shut_down_context_as_a_clean_stop():
     """Ctrl-C: rclpy's handler shuts the context down from its own thread; a callback's rcl
     call can then fail (here: a graph query after the shutdown). main() still returns 0."""
-    from nodes.runtime import main
+    from nodes.process import main
 
     class Quitter(Node):
         def __init__(self):
@@ -410,3 +411,64 @@ def test_main_treats_an_rcl_error_from_a_shut_down_context_as_a_clean_stop():
     made = []
     assert main(lambda: made.append(Quitter()) or made[-1], args=[]) == 0
     assert made[0].destroyed
+
+
+def test_a_topic_the_bus_does_not_carry_is_a_dds_subscription(ctx):
+    bus = LocalBus({"/bus_local"})
+    node = Node("bus_mixed", context=ctx)
+    local = type("Topic", (), {"name": "/bus_local", "type": Header, "qos": QOS})
+    remote = type("Topic", (), {"name": "/bus_remote", "type": Header, "qos": QOS})
+    try:
+        assert subscribe(node, local, lambda m: None, bus) is None
+        assert subscribe(node, remote, lambda m: None, bus) is not None
+        assert [s.topic_name for s in node.subscriptions] == ["/bus_remote"]
+        assert list(bus.subscribers) == ["/bus_local"]
+    finally:
+        node.destroy_node()
+
+
+def test_the_bus_refuses_a_local_topic_that_nobody_publishes_on_it(ctx):
+    bus = LocalBus({"/bus_fed", "/bus_unfed"})
+    node = Node("bus_check", context=ctx)
+    fed = type("Topic", (), {"name": "/bus_fed", "type": Header, "qos": QOS})
+    unfed = type("Topic", (), {"name": "/bus_unfed", "type": Header, "qos": QOS})
+    try:
+        for topic in (fed, unfed):
+            subscribe(node, topic, lambda m: None, bus)
+        TickOutputs(node, (fed,), bus)
+        with pytest.raises(ValueError, match="/bus_unfed subscribed on the bus but not "
+                                             "published on it"):
+            bus.check()
+        TickOutputs(node, (unfed,), bus)
+        bus.check()
+    finally:
+        node.destroy_node()
+
+
+# ------------------------------------------------------------- rclpy internals
+@pytest.mark.parametrize("installed", ["7.1.5", "7.1.0"])
+def test_the_executor_accepts_the_rclpy_series_it_was_written_for(installed):
+    check_rclpy_version(installed)
+
+
+@pytest.mark.parametrize("installed", ["7.2.0", "8.0.1", "4.1.5"])
+def test_another_rclpy_is_refused_with_one_line_naming_both_versions(installed):
+    with pytest.raises(ImportError) as err:
+        check_rclpy_version(installed)
+    text = str(err.value)
+    assert "\n" not in text and f"rclpy {installed} is installed" in text
+    assert f"rclpy {RCLPY_SERIES}.x internals" in text
+
+
+def test_a_node_process_on_another_rclpy_stops_with_that_one_line():
+    import subprocess
+    import sys
+    code = ("import importlib.metadata as m; real = m.version; "
+            "m.version = lambda n: '8.0.0' if n == 'rclpy' else real(n); import nodes.executor")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 1
+    assert proc.stderr.splitlines() == [
+        f"freeflyer: nodes/executor.py uses rclpy {RCLPY_SERIES}.x internals, but rclpy 8.0.0 is "
+        f"installed: install rclpy {RCLPY_SERIES}.x (see constraints.txt) or port "
+        "nodes/executor.py"]
