@@ -12,10 +12,10 @@ In one run, on the paper's collision-handling scenario (``collision_reaction``,
   - the same graph in one process (``--processes one``), without a
     recorder, with the recorder process, and recording in that process
     (``--record-in-process``),
-  - the **compute floor**: the same algorithms called in one Python loop, no
-    DDS, no messages (PlantSim, SensorSuite, attitude EKF, velocity KF,
-    MomentumObserver + ContactTracker, Controller, Allocator, each called as
-    its node calls it), with the cost of each per tick;
+  - the **compute floor**: the graph's stages in one loop (``tools/loop.py``:
+    the nodes' own stages, wiring and input checks, no DDS, no messages), with
+    the compiled numerics and with the Python reference, interleaved, and the
+    cost of each stage per tick;
 * from each recorded run's bag: **per-hop latency**, median and p99. A
   stage's time at a stamp is the latest publish time (DDS source timestamp,
   wall clock) of its outputs with that header stamp; a hop is the
@@ -49,7 +49,6 @@ Figures go to ``bench/results/graph.json``.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import platform
 import re
@@ -75,6 +74,9 @@ from sim_bridge.config import CONFIG_DIR  # noqa: E402
 
 DEFAULT_SCENARIO = CONFIG_DIR / "scenarios" / "collision_reaction.yaml"
 CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+#: The compute floor's numerics, run side by side (sim_bridge/numerics.py).
+FLOOR_NUMERICS = ("python", "native")
 
 #: Each stage of the tick chain and its stamped outputs, in causal order (the two
 #: estimators side by side: both wait for the sensors only, the observer for both).
@@ -106,112 +108,26 @@ LOG_STAMP = re.compile(r"\[INFO\] \[(?P<epoch>\d+\.\d+)\] \[plant\]: scenario en
 
 
 # ======================================================================= floor
-def compute_floor(scenario_path: Path, duration: float | None = None) -> dict:
-    """The graph's algorithms in one Python loop: real-time factor and cost per tick by stage.
+def compute_floor(scenario_path: Path, numerics: str) -> dict:
+    """The graph's stages in one loop (tools/loop.py, the nodes' own stages and wiring, no
+    DDS): real-time factor and cost per tick by stage, with ``numerics`` (native | python)."""
+    from tools.loop import Loop
+    modes, bodies = [], set()
 
-    Each stage is called as its node calls it (nodes/*.py ``_on_tick``), with
-    arrays instead of messages; the observer gets the base force commanded for
-    the previous tick, as it does through ``/actuators/base_wrench``.
-    """
-    from flight.allocation import Allocator, load_steering
-    from flight.attitude_ekf import AttitudeEKF, load_attitude_ekf
-    from flight.controller import Controller, ControllerInputs, load_controller
-    from flight.dynamics import FlightDynamics
-    from flight.isolation import ContactTracker, Isolator
-    from flight.observer import MomentumObserver, ObserverInputs, load_observer
-    from flight.velocity_kf import RateCorrector, VelocityKF, load_velocity_kf
-    from sim_bridge.plant import PlantSim
-    from sim_bridge.rotations import quat_to_matrix
-    from sim_bridge.schema import (load_actuators, load_plant, load_robot, load_scenario,
-                                   load_sensors)
-    from sim_bridge.sensors import SensorSuite, TrueSignals
+    def on_tick(ns: int, payloads: dict) -> None:
+        if payloads.get(T.CONTROL_MODE.name) is not None:
+            modes.append(payloads[T.CONTROL_MODE.name])
+        bodies.add(payloads[T.OBSERVER_CONTACT.name].frame)
 
-    robot, act, plant, sensors = load_robot(), load_actuators(), load_plant(), load_sensors()
-    sc = load_scenario(scenario_path)
-    if duration is not None:
-        sc = dataclasses.replace(sc, duration=duration)
-    sim = PlantSim(robot, act, sc, plant)
-    suite = SensorSuite(sensors, sc.seed, plant.control_rate)
-    ekf = AttitudeEKF(load_attitude_ekf(), sensors)
-    kf = VelocityKF(load_velocity_kf(), sensors)
-    rates = RateCorrector()
-    ocfg = load_observer()
-    dyn_obs = FlightDynamics(robot, act.vscmg)
-    observer = MomentumObserver(dyn_obs, ocfg)
-    tracker = ContactTracker(Isolator(robot, ocfg.isolation))
-    controller = Controller(load_controller(sc.controller), FlightDynamics(robot, act.vscmg),
-                            sc.controller)
-    dyn_alloc = FlightDynamics(robot, act.vscmg)
-    allocator = Allocator(act, load_steering(), dyn_alloc)
-    k = act.vscmg.count
-
-    cost: dict[str, float] = defaultdict(float)
-    clock = time.perf_counter
-    prev_ns, f_b_prev, bodies = None, np.zeros(3), set()
-    cpu0, wall0 = time.process_time(), clock()
-    tr = sim.truth()
-    while True:
-        ns = sim.stamp_ns
-        t0 = clock()
-        m = suite.sample(ns, TrueSignals(
-            q_tb=tr.q[3:7], p_tb_t=tr.q[0:3], omega_b=tr.v[3:6],
-            specific_force_b=tr.specific_force_b, q=tr.q[7:14], qd=tr.v[6:13],
-            tau=tr.joint_torques, gimbal_angles=tr.gimbal_angles, gimbal_rates=tr.gimbal_rates,
-            wheel_angles=tr.wheel_angles, wheel_speeds=tr.wheel_speeds))
-        t1 = clock()
-        dt = 0.0 if prev_ns is None else (ns - prev_ns) * 1e-9
-        prev_ns = ns
-        ekf.predict(m.omega_m, dt)
-        if m.star_tracker is not None:
-            ekf.update(m.star_tracker)
-        t2 = clock()
-        omega = rates.correct(m.omega_m)          # the EKF's bias as of the previous tick
-        kf.predict(omega, m.accel_m, dt)
-        if m.camera is not None:
-            kf.update(m.camera)
-        rates.file_ekf_rate(ekf.omega if ekf.ready else m.omega_m)   # for the next tick
-        t3 = clock()
-        R_tb = quat_to_matrix(ekf.q)
-        observer.update(ns * 1e-9, ObserverInputs(
-            q_arm=m.q_m, qd_arm=m.qd_m, omega_b=omega, R_tb=R_tb, v_b=kf.v_b, tau=m.tau_m,
-            f_b=f_b_prev, gamma=m.gimbal_angles_m, gamma_dot=m.gimbal_rates_m,
-            omega_w=m.wheel_speeds_m))
-        detection = observer.detect()
-        iso = tracker.update(dyn_obs, R_tb, observer.m_ext_c_hat, observer.tau_ext_star_hat,
-                             detection.collision)
-        force = (observer.f_ext_t_hat if detection.collision and iso.body == "none"
-                 else iso.f_ext_t)
-        bodies.add(iso.body)
-        t4 = clock()
-        out = controller.step(ControllerInputs(
-            t=ns * 1e-9, q_tb=ekf.q, p_bt_b=kf.p_bt, v_b=kf.v_b, omega_b=omega, q=m.q_m,
-            qd=m.qd_m, contact=detection.collision, f_ext_t_hat=force,
-            tau_ext_star_hat=observer.tau_ext_star_hat, contact_isolated=iso.body != "none"))
-        t5 = clock()
-        dyn_alloc.update(m.q_m, m.gimbal_angles_m[:k])
-        cmd = allocator.allocate(R_tb, out.f_t, out.m_star, omega, m.gimbal_angles_m[:k],
-                                 m.wheel_speeds_m, period_start=sim.tick % sim.pwm_ticks == 0)
-        f_b_prev = cmd.f_b
-        c = sim.commands
-        c.joint_torques, c.gimbal_rates = cmd.joint_torques, cmd.gimbal_rates
-        c.wheel_accelerations, c.thruster_on_times = cmd.wheel_accelerations, cmd.thruster_on_times
-        t6 = clock()
-        if sim.finished:
-            break
-        sim.step()
-        t7 = clock()
-        tr = sim.truth()
-        t8 = clock()
-        for name, a, b in (("sensors", t0, t1), ("attitude_ekf", t1, t2), ("velocity_kf", t2, t3),
-                           ("observer", t3, t4), ("controller", t4, t5), ("allocator", t5, t6),
-                           ("plant.step", t6, t7), ("plant.truth", t7, t8)):
-            cost[name] += b - a
-    cpu, wall = time.process_time() - cpu0, clock() - wall0
-    return {"simulated_s": sim.t, "wall_s": wall, "cpu_s": cpu,
-            "real_time_factor": sim.t / wall, "real_time_factor_cpu": sim.t / cpu,
-            "us_per_tick": {name: v / sim.tick * 1e6 for name, v in cost.items()},
-            "us_per_tick_total": wall / sim.tick * 1e6,
-            "final_mode": out.mode.value, "isolated_bodies": sorted(bodies)}
+    loop = Loop(scenario_path, numerics=numerics)
+    cpu0 = time.process_time()
+    run = loop.run(on_tick, timed=True)
+    cpu, simulated = time.process_time() - cpu0, run.ticks * loop.plant.sim.dt
+    return {"numerics": numerics, "simulated_s": simulated, "wall_s": run.wall_s, "cpu_s": cpu,
+            "real_time_factor": simulated / run.wall_s, "real_time_factor_cpu": simulated / cpu,
+            "us_per_tick": {name: v / run.ticks * 1e6 for name, v in run.cost_s.items()},
+            "us_per_tick_total": run.wall_s / run.ticks * 1e6,
+            "modes": modes, "isolated_bodies": sorted(bodies)}
 
 
 # ================================================================ /proc reading
@@ -564,11 +480,19 @@ def main() -> None:
     want = (lambda part: args.only in (None, part))
     try:
         if want("floor"):
-            print(f"compute floor ({args.scenario.name}), {args.repeat} runs ...", flush=True)
-            floors = [compute_floor(args.scenario) for _ in range(args.repeat)]
-            results["floor"] = {"runs": floors,
-                                "real_time_factor": _median(floors, "real_time_factor"),
-                                "real_time_factor_cpu": _median(floors, "real_time_factor_cpu")}
+            print(f"compute floor ({args.scenario.name}), {args.repeat} runs of each numerics, "
+                  f"interleaved ...", flush=True)
+            floors: dict[str, list[dict]] = {n: [] for n in FLOOR_NUMERICS}
+            for _ in range(args.repeat):
+                for numerics in FLOOR_NUMERICS:
+                    floors[numerics].append(compute_floor(args.scenario, numerics))
+            results["floor"] = {n: {"runs": runs,
+                                    "real_time_factor": _median(runs, "real_time_factor"),
+                                    "real_time_factor_cpu": _median(runs, "real_time_factor_cpu")}
+                                for n, runs in floors.items()}
+            results["floor"]["native_over_python"] = (
+                results["floor"]["native"]["real_time_factor"]
+                / results["floor"]["python"]["real_time_factor"])
         if want("lockstep"):
             runs: dict[str, list[dict]] = {key: [] for key, *_ in MODES}
             for i in range(args.repeat):      # interleaved, so all see the same load
@@ -616,14 +540,16 @@ def report(r: dict) -> None:
           f"{' '.join(m['loadavg_at_start'])} at start, {' '.join(m['loadavg_at_end'])} at end")
     if "floor" in r:
         f = r["floor"]
-        print(f"\ncompute floor (one Python loop, no DDS): real-time factor "
-              f"{f['real_time_factor']:.2f} wall (median of {len(f['runs'])}), "
-              f"{f['real_time_factor_cpu']:.2f} per CPU second")
-        per = {k: statistics.median(run["us_per_tick"][k] for run in f["runs"])
-               for k in f["runs"][0]["us_per_tick"]}
-        total = sum(per.values())
-        for k, v in per.items():
-            print(f"  {k:<14} {v:8.0f} us/tick  {100 * v / total:5.1f} %")
+        print("\ncompute floor (the stages in one loop, no DDS), median of "
+              f"{len(f['native']['runs'])} runs each: native/python "
+              f"{f['native_over_python']:.2f}x")
+        per = {n: {k: statistics.median(run["us_per_tick"][k] for run in f[n]["runs"])
+                   for k in f[n]["runs"][0]["us_per_tick"]} for n in FLOOR_NUMERICS}
+        print(f"  {'':<14}" + "".join(f"{n:>22}" for n in FLOOR_NUMERICS))
+        print(f"  {'real time':<14}" + "".join(
+            f"{f[n]['real_time_factor']:17.2f}x    " for n in FLOOR_NUMERICS))
+        for k in per["native"]:
+            print(f"  {k:<14}" + "".join(f"{per[n][k]:12.0f} us/tick   " for n in FLOOR_NUMERICS))
     for key, label, *_ in MODES:
         key, label = f"lockstep_{key}", f"lockstep, {label}"
         if key not in r:

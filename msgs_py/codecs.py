@@ -425,26 +425,27 @@ class StatusCodec(Codec):
                                f"{s.components}") from None
 
 
-def topic_codecs(actuators: ActuatorsConfig) -> dict[str, object]:
-    """The codec of every tick topic of the catalog (entry names from the actuators' config)."""
-    th, vs = actuators.thrusters.names, actuators.vscmg
+#: The tick topics whose entry names come from the actuators' config.
+NEEDS_ACTUATORS = frozenset({T.TRUTH_VSCMG.name, T.TRUTH_THRUSTERS.name, T.SENSORS_VSCMG.name,
+                             T.ACTUATORS_THRUSTERS.name, T.ACTUATORS_VSCMG.name})
+
+
+def topic_codecs(actuators: ActuatorsConfig | None) -> dict[str, Codec]:
+    """The codec of every tick topic of the catalog (entry names from the actuators' config;
+    without it, all but :data:`NEEDS_ACTUATORS`)."""
     joints3 = JointsCodec(JOINT_NAMES, "position", "velocity", "effort")
-    vscmg2 = JointsCodec(vs.encoder_names, "position", "velocity")
-    return {
+    codecs = {
         T.CLOCK.name: ClockCodec(),
         T.TRUTH_BASE_ODOM.name: OdometryCodec(),
         T.TRUTH_JOINT_STATES.name: joints3,
         T.TRUTH_COM.name: VectorCodec(PointStamped, "world"),
         T.TRUTH_CONTACT.name: WrenchCodec(),
         T.TRUTH_CONTACT_POINT.name: LocatedCodec(),
-        T.TRUTH_VSCMG.name: vscmg2,
         T.TRUTH_BASE_ACCEL.name: AccelCodec(),
-        T.TRUTH_THRUSTERS.name: JointsCodec(th, "effort"),
         T.SENSORS_IMU.name: ImuCodec(),
         T.SENSORS_STAR_TRACKER.name: VectorCodec(QuaternionStamped, "world"),
         T.SENSORS_CAMERA.name: VectorCodec(PointStamped, "base"),
         T.SENSORS_JOINT_STATES.name: joints3,
-        T.SENSORS_VSCMG.name: vscmg2,
         T.ESTIMATION_ATTITUDE.name: VectorCodec(QuaternionStamped, "world"),
         T.ESTIMATION_ANGULAR_VELOCITY.name: VectorCodec(Vector3Stamped, "base"),
         T.ESTIMATION_BASE_TWIST.name: TwistCodec(),
@@ -457,8 +458,15 @@ def topic_codecs(actuators: ActuatorsConfig) -> dict[str, object]:
         T.OBSERVER_RESIDUAL_FORCE.name: VectorCodec(Vector3Stamped, "world"),
         T.CONTROL_GENERALIZED_FORCES.name: JointsCodec(GENERALIZED_FORCE_NAMES, "effort"),
         T.CONTROL_SETPOINT.name: JointsCodec(SETPOINT_NAMES, "position"),
-        T.ACTUATORS_THRUSTERS.name: JointsCodec(th, "effort"),
-        T.ACTUATORS_VSCMG.name: JointsCodec(vs.names, "velocity", "effort"),
         T.ACTUATORS_JOINT_TORQUES.name: JointsCodec(JOINT_NAMES, "effort"),
         T.ACTUATORS_BASE_WRENCH.name: WrenchCodec("base"),
     }
+    if actuators is not None:
+        th, vs = actuators.thrusters.names, actuators.vscmg
+        vscmg2 = JointsCodec(vs.encoder_names, "position", "velocity")
+        codecs.update({
+            T.TRUTH_VSCMG.name: vscmg2, T.SENSORS_VSCMG.name: vscmg2,
+            T.TRUTH_THRUSTERS.name: JointsCodec(th, "effort"),
+            T.ACTUATORS_THRUSTERS.name: JointsCodec(th, "effort"),
+            T.ACTUATORS_VSCMG.name: JointsCodec(vs.names, "velocity", "effort")})
+    return codecs

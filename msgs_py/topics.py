@@ -204,6 +204,3 @@ DIAGNOSTICS = _t(
 
 #: Every topic, by name.
 CATALOG: dict[str, Topic] = {t.name: t for t in globals().values() if isinstance(t, Topic)}
-
-#: The actuator commands the plant waits for in lockstep (stamped with the tick they answer).
-COMMAND_TOPICS = (ACTUATORS_THRUSTERS, ACTUATORS_VSCMG, ACTUATORS_JOINT_TORQUES)

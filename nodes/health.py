@@ -21,9 +21,9 @@ when the level changes or a condition appears or clears (rejections count as
 a WARN condition until the next periodic report, so a burst of bad messages
 gives one report when it starts and one a second later).
 
-Input guards: :func:`reason` classifies a :class:`msgs_py.convert.MessageError`;
-:func:`bounded` rejects finite values beyond any physical size
-(:data:`MAX_ABS`); :func:`finite` checks outputs before they are published.
+The bookkeeping is the stage's :class:`sim_bridge.health.HealthLog` (a
+node's :class:`Health` is one, so the stage writes into it directly); this
+module publishes it, keeps the report cadence and the injected crash.
 
 :class:`Watchdog`: a flight-software node's inputs are *stale* when the
 simulation clock has moved ``stale_ticks`` ticks (ROS parameter of the node,
@@ -40,89 +40,22 @@ from __future__ import annotations
 import os
 import signal
 import sys
-from typing import Callable, TypeVar
+from typing import Callable, Mapping
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from msgs_py import topics as T
-from msgs_py.convert import MessageError, stamp, stamp_ns
+from msgs_py.convert import stamp, stamp_ns
 from sim_bridge.config import section_from_parameters
+from sim_bridge.health import ERROR, OK, WARN, HealthLog
 from sim_bridge.schema import Fault, ScenarioConfig
 
-T_ = TypeVar("T_")
-OK, WARN, ERROR = 0, 1, 2
-LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR"}
+__all__ = ["ERROR", "OK", "WARN", "Health", "Watchdog", "level_of", "poll_clock",
+           "tick_sync_counters", "watch_clock"]
 NS_PER_S = 1_000_000_000
-#: Values whose magnitude exceeds this are not measurements of this robot in SI units
-#: (positions, speeds, torques, wheel speeds are all below 1e4): rejected as out of range
-#: before they overflow a computation downstream. Wheel angles grow without bound (150 rad/s)
-#: and are never used by the flight software, so they are not checked.
-MAX_ABS = 1e6
-#: Key of the observer's /observer/status key/value that names a flagged sensor fault.
-SENSOR_FAULT_KEY = "sensor_fault"
-#: Keys of /observer/status that name residual components above threshold (a contact).
-RESIDUAL_KEYS = ("m_ext_c.", "tau_ext_star.")
-#: Covariance diagonal entry meaning "no estimate" (ROS convention): /estimation/base_twist
-#: marks so its linear [0, 7, 14] or angular [21, 28, 35] part when that sample was invalid.
-INVALID_COVARIANCE = -1.0
-
-
-# ------------------------------------------------------------------- guards
-def reason(exc: Exception | str) -> str:
-    """Short reason of a rejected input (the kind of :class:`MessageError`)."""
-    text = str(exc)
-    for needle, why in (("non-finite", "nonfinite"), ("out of range", "out_of_range"),
-                        ("expected names", "names"), ("values for", "size"),
-                        ("unit quaternion", "not_unit"), ("empty", "empty"),
-                        ("invalid marker", "invalid_marker")):
-        if needle in text:
-            return why
-    return "invalid"
-
-
-def bounded(values, what: str, limit: float = MAX_ABS) -> np.ndarray:
-    """``values`` as an array if every entry is finite and within ±limit, else MessageError."""
-    arr = np.asarray(values, dtype=float)
-    # One reduction on the good path: the largest |value| is NaN or infinite if any value is.
-    if arr.size and not np.abs(arr).max() <= limit:
-        if not np.isfinite(arr).all():
-            raise MessageError(f"{what}: non-finite value {arr.tolist()}")
-        raise MessageError(f"{what}: out of range (|value| {np.abs(arr).max():.3g} > {limit:g})")
-    return arr
-
-
-def topic_of(exc: Exception, default: str) -> str:
-    """The topic a :class:`MessageError` names (its text starts ``/topic[.field]: ...``)."""
-    head = str(exc).split(":", 1)[0].split(".", 1)[0].strip()
-    return head if head.startswith("/") else default
-
-
-def finite(*arrays) -> bool:
-    """True if every value of every array is finite (the check before publishing)."""
-    return all(np.isfinite(np.asarray(a, dtype=float)).all() for a in arrays)
-
-
-def observer_contact(status: DiagnosticStatus) -> bool:
-    """The observer's status reports a contact: residual components above threshold listed."""
-    return any(kv.key.startswith(RESIDUAL_KEYS) for kv in status.values)
-
-
-def observer_sensor_fault(status: DiagnosticStatus) -> str | None:
-    """The sensor fault /observer/status reports (e.g. ``encoder.joint_3``), or None."""
-    for kv in status.values:
-        if kv.key == SENSOR_FAULT_KEY:
-            return kv.value
-    return None
-
-
-def twist_marked_invalid(msg) -> tuple[bool, bool]:
-    """(linear, angular) parts of a TwistWithCovarianceStamped marked as no estimate."""
-    cov = msg.twist.covariance
-    return bool(cov[0] < 0.0), bool(cov[21] < 0.0)
 
 
 def level_of(status: DiagnosticStatus) -> int:
@@ -140,118 +73,51 @@ def scenario_faults(node: Node) -> tuple[Fault, ...]:
 
 
 # ------------------------------------------------------------------- health
-class Health:
-    """One node's DiagnosticStatus on /diagnostics (see the module docstring)."""
+class Health(HealthLog):
+    """One node's health log, published as its DiagnosticStatus on /diagnostics (see the
+    module docstring). ``names``: the stage's input fields -> their topics."""
 
-    def __init__(self, node: Node, period_ns: int = NS_PER_S):
+    def __init__(self, node: Node, names: Mapping[str, str] | None = None,
+                 period_ns: int = NS_PER_S):
+        super().__init__(log=_logger_of(node), names=names)
         self.node = node
         self.name = node.get_name()
         self.pub = node.create_publisher(T.DIAGNOSTICS.type, T.DIAGNOSTICS.name,
                                          T.DIAGNOSTICS.qos)
         self.period_ns = period_ns
-        self.counts: dict[str, int] = {}                   # cumulative counters
-        self.flags: dict[str, str] = {}                    # current values (text)
-        self._conditions: dict[str, tuple[int, str]] = {}  # until cleared
-        self._period_rejects: dict[str, int] = {}          # topic -> count since the last report
-        self._notes: dict[str, tuple[int, str]] = {}       # until the next periodic report
-        self._sources: list[Callable[[], dict]] = []
         self._next_report = 0
-        self._published: tuple | None = None   # (level, conditions, flags) last reported
+        self._published: tuple | None = None   # signature() of the last report
         self.reports = 0
         crashes = [f for f in scenario_faults(node) if f.type == "node_crash"
                    and f.node == self.name]
         self.crash: Fault | None = min(crashes, key=lambda f: f.start) if crashes else None
-
-    # -------------------------------------------------------------- inputs
-    def add_source(self, source: Callable[[], dict]) -> None:
-        """A callable giving more counters (read at each report)."""
-        self._sources.append(source)
-
-    def count(self, key: str, n: int = 1) -> None:
-        self.counts[key] = self.counts.get(key, 0) + n
-
-    def reject(self, topic: str, exc: Exception | str, log: bool = True) -> str:
-        """Count a rejected input message (a WARN until the next periodic report)."""
-        why = reason(exc)
-        self.count(f"rejected.{topic}.{why}")
-        first = topic not in self._period_rejects
-        self._period_rejects[topic] = self._period_rejects.get(topic, 0) + 1
-        if log and first:     # one log line per input and report period
-            self.node.get_logger().warning(f"rejected {topic} ({why}): {exc}")
-        return why
-
-    def read(self, topic: str, read: Callable[[], T_]) -> T_ | None:
-        """``read()``, or None with the :class:`MessageError` it raised counted as a rejection
-        of ``topic`` (:meth:`reject`)."""
-        try:
-            return read()
-        except MessageError as exc:
-            self.reject(topic, exc)
-            return None
-
-    def set(self, key: str, level: int, text: str) -> None:
-        """A condition that holds until :meth:`clear` (its level counts in the report's)."""
-        self._conditions[key] = (level, text)
-
-    def clear(self, key: str) -> None:
-        self._conditions.pop(key, None)
-
-    def note(self, key: str, level: int, text: str) -> None:
-        """An event: counts in the level until the next periodic report."""
-        self._notes[key] = (level, text)
-
-    def active(self, key: str) -> bool:
-        return key in self._conditions
-
-    # ------------------------------------------------------------- reports
-    @property
-    def level(self) -> int:
-        levels = [lv for lv, _ in self._conditions.values()]
-        levels += [lv for lv, _ in self._notes.values()]
-        if self._period_rejects:
-            levels.append(WARN)
-        return max(levels, default=OK)
 
     def begin(self, ns: int) -> None:
         """Call when a tick (stamp ns) starts being handled: the injected crash happens here."""
         if self.crash is not None and ns >= self.crash.start_ns:
             self._crash(ns)
 
-    def _signature(self) -> tuple:
-        return (self.level, tuple(sorted(self._conditions)), tuple(sorted(self._notes)),
-                tuple(sorted(self.flags.items())))
-
     def tick(self, ns: int) -> None:
         """Call once a tick (stamp ns) is handled: report when due, or at once when the
         level changed or a condition appeared or cleared."""
         if ns >= self._next_report:
             self.publish(ns)
-            self._period_rejects.clear()
-            self._notes.clear()
+            self.end_period()
             self._next_report = (ns // self.period_ns + 1) * self.period_ns
-        elif self._signature() != self._published:
+        elif self.signature() != self._published:
             self.publish(ns)
 
     def status(self, ns: int) -> DiagnosticStatus:
-        level = self.level
-        texts = sorted([*self._conditions.values(), *self._notes.values()], key=lambda c: -c[0])
-        parts = [text for _, text in texts]
-        if self._period_rejects:
-            parts.append("rejected inputs: " + ", ".join(
-                f"{n} on {topic}" for topic, n in sorted(self._period_rejects.items())))
-        counters = dict(self.counts)
-        for source in self._sources:
-            counters.update(source())
-        values = [KeyValue(key=k, value=_text(v)) for k, v in sorted(counters.items())]
+        values = [KeyValue(key=k, value=_text(v)) for k, v in sorted(self.counters().items())]
         values += [KeyValue(key=k, value=v) for k, v in sorted(self.flags.items())]
-        return DiagnosticStatus(level=bytes([level]), name=self.name, hardware_id="freeflyer",
-                                message="; ".join(parts) or "ok", values=values)
+        return DiagnosticStatus(level=bytes([self.level]), name=self.name,
+                                hardware_id="freeflyer", message=self.message(), values=values)
 
     def publish(self, ns: int) -> None:
         msg = DiagnosticArray(status=[self.status(ns)])
         msg.header.stamp = stamp(ns)
         self.pub.publish(msg)
-        self._published = self._signature()
+        self._published = self.signature()
         self.reports += 1
 
     def _crash(self, ns: int) -> None:
@@ -261,6 +127,21 @@ class Health:
         print(f"[{self.name}] {text}", flush=True)
         sys.stderr.flush()
         os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _logger_of(node: Node) -> Callable[[str, str], None]:
+    """``log(level, text)`` on the node's rclpy logger (one call site per level: rclpy keys
+    a logging call's severity by where it is made)."""
+    logger = node.get_logger()
+
+    def log(level: str, text: str) -> None:
+        if level == "error":
+            logger.error(text)
+        elif level == "warning":
+            logger.warning(text)
+        else:
+            logger.info(text)
+    return log
 
 
 def _text(v) -> str:

@@ -27,21 +27,21 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from msgs_py import topics as T
-from msgs_py.convert import (MessageError, accel_msg, clock_msg, joint_state_arrays,
-                             joint_state_msg, odometry_msg, point_msg, stamp_ns, wrench_msg)
-from nodes.health import WARN, Health, bounded
+from msgs_py.cdr import DecodeError
+from msgs_py.codecs import topic_codecs
+from nodes.health import WARN, Health
 from nodes.parameters import config_section
 from nodes.process import main as run_main
-from nodes.transport import LocalBus, TickOutputs, subscribe
+from nodes.transport import LocalBus, TickOutputs, subscribe_raw
+from nodes.wiring import WIRING
 from sim_bridge.clock import Deadlines
-from sim_bridge.plant import PlantSim, Truth
-from sim_bridge.schema import (JOINT_NAMES, ActuatorsConfig, PlantConfig, RobotConfig,
-                               ScenarioConfig)
+from sim_bridge.health import InputError
+from sim_bridge.schema import ActuatorsConfig, PlantConfig, ScenarioConfig
+from sim_bridge.stages import PlantStage
 
 STARTUP_RESEND_PERIOD = 0.25   # [s wall] re-send tick 0 until the graph answers it
 
@@ -50,35 +50,32 @@ class PlantNode(Node):
     def __init__(self, bus: LocalBus | None = None, **node_options):
         super().__init__("plant", automatically_declare_parameters_from_overrides=True,
                          **node_options)
-        self.cfg = PlantConfig.from_fields(config_section(self, "plant"))
-        actuators = ActuatorsConfig.from_fields(config_section(self, "actuators"))
-        self.scenario = ScenarioConfig.from_fields(config_section(self, "scenario", ""))
-        self.sim = PlantSim(RobotConfig.from_fields(config_section(self, "robot")), actuators,
-                            self.scenario, self.cfg)
-        self.thruster_names = actuators.thrusters.names
-        self.vscmg_names = actuators.vscmg.names
-        self.vscmg_encoders = actuators.vscmg.encoder_names
+        self.wiring = WIRING["plant"]
+        self.health = Health(self, self.wiring.input_names())   # /diagnostics (nodes/health.py)
+
+        def section(name: str):
+            return config_section(self, name, "" if name == "scenario" else None)
+        self.stage = PlantStage.from_config(section, self.health)
+        self.sim = self.stage.sim
+        self.cfg = PlantConfig.from_fields(section("plant"))
+        self.scenario = ScenarioConfig.from_fields(section("scenario"))
+        codecs = topic_codecs(ActuatorsConfig.from_fields(section("actuators")))
         self.ended = False      # scenario end reached
         self.finished = False   # tells the spin loop to return (ended and exit_at_end)
 
-        # Outputs
-        self.out = TickOutputs(self, (
-            T.CLOCK, T.TRUTH_BASE_ODOM, T.TRUTH_JOINT_STATES, T.TRUTH_COM, T.TRUTH_CONTACT,
-            T.TRUTH_CONTACT_POINT, T.TRUTH_VSCMG, T.TRUTH_BASE_ACCEL, T.TRUTH_THRUSTERS), bus)
+        # Outputs: the truth topics, in the wiring's order (the sensors' four inputs first)
+        self.out = TickOutputs(self, [p.topic for p in self.wiring.outputs], codecs, bus)
         # Inputs: the allocator's commands, stamped with the tick they answer
         self.expect_commands = not self.scenario.open_loop
         self.received: dict[str, int] = {}   # topic -> stamp of the last command taken
-        for topic, handler in ((T.ACTUATORS_THRUSTERS, self._on_thrusters),
-                               (T.ACTUATORS_VSCMG, self._on_vscmg),
-                               (T.ACTUATORS_JOINT_TORQUES, self._on_joint_torques)):
-            subscribe(self, topic, self._command_cb(topic, handler), bus)
+        for port in self.wiring.inputs:
+            subscribe_raw(self, port.topic, self._command_cb(port, codecs[port.topic.name]), bus)
 
         self.timeouts = 0          # lockstep ticks stepped without their commands
         self.deadlines: Deadlines | None = None   # realtime, from the start of the pacing
         self._answered_at: float | None = None    # [s wall] the current tick's commands all in
         self._held = False         # realtime: the next tick integrated, its outputs not yet sent
-        self.rejected = 0          # malformed command messages
-        self.health = Health(self)  # /diagnostics (nodes/health.py)
+        self.rejected = 0          # unusable command messages
         self.health.add_source(lambda: {"lockstep_timeouts": self.timeouts,
                                         "missed_deadlines": self.missed_deadlines,
                                         "skipped_frames": self.skipped_frames,
@@ -104,15 +101,23 @@ class PlantNode(Node):
             f"{self.cfg.control_rate:g} Hz ticks, {self.cfg.integration_rate:g} Hz RK4")
 
     # ------------------------------------------------------------- commands
-    def _command_cb(self, topic: T.Topic, handler):
-        def callback(msg):
+    def _command_cb(self, port, codec):
+        name, logger = port.topic.name, self.get_logger()
+
+        def callback(data: bytes):
             try:
-                handler(msg, topic.name)
-            except MessageError as exc:
-                self.rejected += 1
-                self.health.reject(topic.name, exc)
+                ns, payload = codec.decode(data, name)
+            except DecodeError as exc:
+                logger.error(f"{name}: message dropped: {exc}", throttle_duration_sec=1.0)
                 return
-            self.received[topic.name] = stamp_ns(msg.header.stamp)
+            except InputError as exc:
+                self.rejected += 1
+                self.health.reject(port.field, exc)
+                return
+            if not self.stage.command(port.field, payload):
+                self.rejected += 1
+                return
+            self.received[name] = ns
             if not self._all_commands_in():
                 return
             if self._answered_at is None:
@@ -129,19 +134,6 @@ class PlantNode(Node):
                 self._held = True
         return callback
 
-    def _on_thrusters(self, msg, topic: str) -> None:
-        (on_times,) = joint_state_arrays(msg, self.thruster_names, ("effort",), topic)
-        self.sim.commands.thruster_on_times = bounded(on_times, topic)
-
-    def _on_vscmg(self, msg, topic: str) -> None:
-        rates, accels = joint_state_arrays(msg, self.vscmg_names, ("velocity", "effort"), topic)
-        self.sim.commands.gimbal_rates = bounded(rates, topic)
-        self.sim.commands.wheel_accelerations = bounded(accels, topic)
-
-    def _on_joint_torques(self, msg, topic: str) -> None:
-        (tau,) = joint_state_arrays(msg, JOINT_NAMES, ("effort",), topic)
-        self.sim.commands.joint_torques = bounded(tau, topic)
-
     def _recorder_ready(self) -> bool:
         """With ``wait_for_recorder``: a recorder (the only subscriber of /truth/contact) is in."""
         return (self._answered_first or not self.cfg.wait_for_recorder
@@ -149,7 +141,7 @@ class PlantNode(Node):
 
     def _all_commands_in(self) -> bool:
         now = self.sim.stamp_ns
-        return all(self.received.get(t.name) == now for t in T.COMMAND_TOPICS)
+        return all(self.received.get(p.topic.name) == now for p in self.wiring.inputs)
 
     # ------------------------------------------------------------------ time
     def _advance(self, send: bool = True) -> None:
@@ -196,7 +188,7 @@ class PlantNode(Node):
 
     def _missing(self) -> str:
         now = self.sim.stamp_ns
-        return ", ".join(t.name for t in T.COMMAND_TOPICS if self.received.get(t.name) != now)
+        return ", ".join(p.topic.name for p in self.wiring.inputs if self.received.get(p.topic.name) != now)
 
     def _start_pacing(self) -> None:
         """Realtime: tick at the wall clock times ``realtime_factor`` from now on."""
@@ -245,28 +237,12 @@ class PlantNode(Node):
 
     # --------------------------------------------------------------- outputs
     def _publish_tick(self, send: bool = True) -> None:
-        """The current tick's outputs, published (``send=False``: serialized and held)."""
+        """The current tick's outputs, published (``send=False``: encoded and held)."""
         ns = self.sim.stamp_ns
         self.health.begin(ns)
-        tr: Truth = self.sim.truth()
-        c = tr.contact
-        outputs = (                         # the sensors' four inputs first, then the rest
-            (T.TRUTH_BASE_ODOM, odometry_msg(ns, tr.q[0:3], tr.q[3:7], tr.v[0:3], tr.v[3:6])),
-            (T.TRUTH_BASE_ACCEL, accel_msg(ns, "base", tr.specific_force_b, tr.angular_accel_b)),
-            (T.TRUTH_JOINT_STATES, joint_state_msg(ns, JOINT_NAMES, tr.q[7:14], tr.v[6:13],
-                                                   tr.joint_torques)),
-            (T.TRUTH_VSCMG, joint_state_msg(
-                ns, self.vscmg_encoders,
-                position=np.concatenate([tr.gimbal_angles, tr.wheel_angles]),
-                velocity=np.concatenate([tr.gimbal_rates, tr.wheel_speeds]))),
-            (T.CLOCK, clock_msg(ns)),
-            (T.TRUTH_COM, point_msg(ns, "world", tr.com_w)),
-            (T.TRUTH_CONTACT, wrench_msg(ns, c.body, c.force_w)),
-            (T.TRUTH_CONTACT_POINT, point_msg(ns, c.body, c.point_body)),
-            (T.TRUTH_THRUSTERS, joint_state_msg(ns, self.thruster_names,
-                                                effort=tr.thruster_forces)))
-        for topic, msg in outputs:
-            self.out.publish(ns, topic, msg, send)
+        truth = self.stage.outputs()
+        for p in self.wiring.outputs:
+            self.out.publish(ns, p.topic.name, getattr(truth, p.field), send)
         if send:
             self._sent(ns)
 
@@ -282,15 +258,7 @@ class PlantNode(Node):
             self._reported_timeouts = self.timeouts
             health.note("lockstep", WARN, f"{self.timeouts} lockstep time-outs so far (last "
                                           f"before t={ns * 1e-9:.3f} s)")
-        faults = self.sim.faults
-        if faults.faults:
-            active = faults.active(ns)
-            if active:
-                health.set("faults", WARN, "injected: " + ", ".join(f.describe() for f in active))
-                health.flags["injected_faults"] = ",".join(f.name for f in active)
-            elif health.active("faults"):
-                health.clear("faults")
-                health.flags.pop("injected_faults", None)
+        self.stage.report(ns)
         health.tick(ns)
 
 

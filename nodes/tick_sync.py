@@ -3,8 +3,6 @@ from __future__ import annotations
 
 from typing import Callable
 
-from msgs_py.convert import stamp_ns
-
 
 class TickSync:
     """Gathers one tick's messages from several inputs and fires once the set is complete.
@@ -22,7 +20,7 @@ class TickSync:
     ``trigger`` is the input that completed the last tick, if it is one that
     every tick so far had (two ticks at least): the last to arrive, from the
     upstream node nearest in the chain. :meth:`wakes` tells the spin loop
-    which inputs must wake it (:func:`nodes.transport.subscribe_inputs`): the
+    which inputs must wake it (:func:`nodes.transport.subscribe_payloads`): the
     trigger alone, or every input while a pending tick holds the trigger but
     misses another one (which then arrived late: the trigger follows whichever
     input completes the ticks).
@@ -41,8 +39,8 @@ class TickSync:
         self._every_tick: set[str] | None = None   # inputs every fired tick had
         self._fired = 0
 
-    def add(self, key: str, header_stamp, msg) -> None:
-        ns = stamp_ns(header_stamp)
+    def add(self, key: str, ns: int, msg) -> None:
+        """File input ``key``'s message for the tick of stamp ``ns`` [ns]."""
         if ns <= self.last_fired:
             self.stale += 1
             if ns == self.last_fired and self.on_repeat and key == self.required(ns)[0]:

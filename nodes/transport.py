@@ -1,8 +1,9 @@
 """How nodes send and take catalog topics: CDR bytes over DDS, or a container's in-process bus.
 
-* :func:`subscribe` and :class:`TickOutputs` carry messages as bytes through
-  :mod:`msgs_py.cdr` (raw subscriptions, ``publish(bytes)``): the nodes see
-  ordinary message objects, at a fraction of rclpy's conversion cost.
+* :func:`subscribe_payloads` and :class:`TickOutputs` carry a topic's
+  payloads (:mod:`sim_bridge.signals`) as bytes through its codec
+  (:mod:`msgs_py.codecs`: raw subscriptions, ``publish(bytes)``): no rosidl
+  message object on the tick path.
 * A node built for a container (several nodes in one process,
   ``tools/container.py``) is handed the container's :class:`LocalBus`: the
   topics produced inside the container pass between its nodes on the bus;
@@ -12,16 +13,18 @@
 from __future__ import annotations
 
 from collections import deque
+from struct import Struct
 from typing import Callable, Iterable
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy
-from rclpy.subscription import Subscription
 
-from msgs_py.cdr import DecodeError, decode, encode
-from msgs_py.convert import stamp, stamp_ns
+from msgs_py.cdr import DecodeError
 from nodes.executor import wake_only_when
 from nodes.tick_sync import TickSync
+from sim_bridge.health import InputError
+
+_TIME = Struct("<iI")       # builtin_interfaces/Time after the 4-byte encapsulation
 
 
 class LocalBus:
@@ -92,11 +95,12 @@ class LocalBus:
 
 
 class TickOutputs:
-    """Publishes a node's outputs for a tick (serialized by :mod:`msgs_py.cdr`) and can send
-    the same messages again; those the container's ``bus`` carries go on it too."""
+    """Publishes a node's outputs for a tick (payloads encoded by their topics' codecs) and
+    can send the same messages again; those the container's ``bus`` carries go on it too."""
 
-    def __init__(self, node: Node, topics, bus: LocalBus | None = None) -> None:
+    def __init__(self, node: Node, topics, codecs: dict, bus: LocalBus | None = None) -> None:
         self.pub = {t.name: node.create_publisher(t.type, t.name, t.qos) for t in topics}
+        self.codecs = {t.name: codecs[t.name] for t in topics}
         self._latched = {t.name for t in topics
                          if t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL}
         self._bus = bus
@@ -106,15 +110,15 @@ class TickOutputs:
         self.sent: list[tuple[str, bytes]] = []
         self.sent_ns = -1
 
-    def publish(self, ns: int, topic, msg, send: bool = True) -> None:
-        """Publish ``msg`` as one of tick ``ns``'s outputs (``send=False``: only serialize and
-        keep it, for :meth:`repeat` to send)."""
+    def publish(self, ns: int, name: str, payload, send: bool = True) -> None:
+        """Publish ``payload`` on topic ``name`` as one of tick ``ns``'s outputs (``send=False``:
+        only encode and keep it, for :meth:`repeat` to send)."""
         if ns != self.sent_ns:
             self.sent, self.sent_ns = [], ns
-        data = encode(msg)
-        self.sent.append((topic.name, data))
+        data = self.codecs[name].encode(ns, payload)
+        self.sent.append((name, data))
         if send:
-            self._send(topic.name, data)
+            self._send(name, data)
 
     def repeat(self, ns: int) -> None:
         """Send the tick's outputs (again, if they went already), only if they are those of
@@ -133,41 +137,56 @@ class TickOutputs:
             pub.publish(data)
 
 
-def subscribe(node: Node, topic, callback: Callable,
-              bus: LocalBus | None = None) -> Subscription | None:
-    """Subscribe ``callback(msg)`` to a catalog topic, the message decoded by :mod:`msgs_py.cdr`
-    from the raw bytes (rclpy's own conversion costs several times more per message).
+class Rejected:
+    """An input that arrived for a tick but is unusable (its :class:`InputError`)."""
 
-    A message that does not decode is logged (naming the topic) and dropped. On ``bus`` if it
-    carries the topic (then no DDS subscription is made: None is returned), else over DDS."""
-    cls, logger = topic.type, node.get_logger()
+    __slots__ = ("error",)
+
+    def __init__(self, error: InputError):
+        self.error = error
+
+
+def subscribe_payloads(node: Node, topic, codec, sync: TickSync, bus: LocalBus | None = None,
+                       delay_ns: int = 0) -> None:
+    """Feed a catalog topic's payloads, decoded by ``codec``, into ``sync`` under the topic's
+    name, by stamp (plus ``delay_ns``: an input a node takes one tick later, e.g. the command
+    held over the step). An unusable payload goes in as :class:`Rejected` (the tick still
+    completes; the node counts it); bytes that do not decode are logged and dropped. On
+    ``bus`` if it carries the topic, else over DDS, where only the input that completes the
+    ticks wakes the spin loop (:meth:`TickSync.wakes`)."""
+    name, logger = topic.name, node.get_logger()
 
     def receive(data: bytes) -> None:
         try:
-            msg = decode(data, cls)
+            ns, payload = codec.parse(data, name)
         except DecodeError as exc:
-            logger.error(f"{topic.name}: message dropped: {exc}", throttle_duration_sec=1.0)
+            logger.error(f"{name}: message dropped: {exc}", throttle_duration_sec=1.0)
             return
-        callback(msg)
+        except InputError as exc:        # readable but unusable (e.g. wrong names)
+            ns, payload = _stamp_of(data), Rejected(exc)
+        else:
+            try:
+                payload = codec.check(payload, name)
+            except InputError as exc:
+                payload = Rejected(exc)
+        sync.add(name, ns + delay_ns, payload)
 
+    sub = subscribe_raw(node, topic, receive, bus)
+    if sub is not None:
+        wake_only_when(sub, lambda: sync.wakes(name))
+
+
+def subscribe_raw(node: Node, topic, receive: Callable[[bytes], None],
+                  bus: LocalBus | None = None):
+    """``receive(bytes)`` for each message of a catalog topic: on ``bus`` if it carries the
+    topic (then no DDS subscription is made: None is returned), else over DDS."""
     if bus is not None and bus.carries(topic.name):
         bus.subscribe(topic.name, receive)
         return None
-    return node.create_subscription(cls, topic.name, receive, topic.qos, raw=True)
+    return node.create_subscription(topic.type, topic.name, receive, topic.qos, raw=True)
 
 
-def subscribe_inputs(node: Node, topics, sync: TickSync, bus: LocalBus | None = None,
-                     delay_ns: int = 0) -> None:
-    """Feed each catalog topic's messages into ``sync`` under the topic's name; only the
-    input that completes the ticks wakes the spin loop (:meth:`TickSync.wakes`).
-
-    ``delay_ns``: each message is filed under its stamp plus this (an input a node takes one
-    tick later, e.g. the command held over the step)."""
-    def add(msg, name: str) -> None:
-        key = msg.header.stamp if not delay_ns else stamp(stamp_ns(msg.header.stamp) + delay_ns)
-        sync.add(name, key, msg)
-
-    for topic in topics:
-        sub = subscribe(node, topic, lambda msg, name=topic.name: add(msg, name), bus)
-        if sub is not None:
-            wake_only_when(sub, lambda name=topic.name: sync.wakes(name))
+def _stamp_of(data) -> int:
+    """The header stamp [ns] of serialized bytes (the first field of every tick message)."""
+    sec, nanosec = _TIME.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nanosec

@@ -78,7 +78,7 @@ class HealthLog:
         self.period_rejects: dict[str, int] = {}           # input -> count since that report
         self._sources: list[Callable[[], dict]] = []
 
-    def name(self, key: str) -> str:
+    def topic(self, key: str) -> str:
         """An input's name as reported (its topic)."""
         return self.names.get(key, key)
 
@@ -95,7 +95,7 @@ class HealthLog:
 
     def reject(self, key: str, exc: Exception | str, log: bool = True) -> str:
         """Count a rejected input (a WARN until the next periodic report)."""
-        topic, why = self.name(key), reason(exc)
+        topic, why = self.topic(key), reason(exc)
         self.count(f"rejected.{topic}.{why}")
         first = topic not in self.period_rejects
         self.period_rejects[topic] = self.period_rejects.get(topic, 0) + 1

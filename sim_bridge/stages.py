@@ -79,7 +79,7 @@ class PlantStage:
         False when it is unusable (refused and counted: the last usable one stays)."""
         if payload is None:
             return False
-        c, what = self.sim.commands, self.health.name(key)
+        c, what = self.sim.commands, self.health.topic(key)
         try:
             if key == "thrusters":
                 c.thruster_on_times = bounded(payload.effort, what)

@@ -21,6 +21,9 @@ from msgs_py.convert import joint_state_msg, stamp_ns
 from sim_bridge.schema import JOINT_NAMES, load_actuators
 from tools.graph import GRAPH
 from tools.launch import LaunchOptions, node_command
+from nodes.wiring import WIRING
+
+COMMAND_TOPICS = tuple(p.topic for p in WIRING["plant"].inputs)   # what the plant waits for
 
 ACT = load_actuators()
 
@@ -85,7 +88,7 @@ class FakeAllocator:
                  tick0_needs=()):
         self.h, self.skip_ns = h, skip_ns
         self.pubs = {t.name: h.node.create_publisher(t.type, t.name, t.qos)
-                     for t in T.COMMAND_TOPICS}
+                     for t in COMMAND_TOPICS}
         self.odom: dict[int, tuple] = {}
         self.contact: dict[int, tuple] = {}
         h.node.create_subscription(trigger.type, trigger.name, self.on_tick, trigger.qos)

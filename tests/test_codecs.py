@@ -21,7 +21,7 @@ from msgs_py.codecs import (AccelCodec, ClockCodec, ImuCodec, JointsCodec, Locat
                             OdometryCodec, StatusCodec, TwistCodec, VectorCodec, WrenchCodec)
 from msgs_py.convert import (MessageError, accel_msg, clock_msg, joint_state_msg, odometry_msg,
                              point_msg, quaternion_msg, stamp, vector_msg, wrench_msg)
-from nodes.health import reason
+from sim_bridge.health import reason
 from sim_bridge.schema import JOINT_NAMES
 from sim_bridge.signals import (Accel, ImuSample, Joints, Located, ObserverStatus, Odometry,
                                 TwistEstimate, Wrench)

@@ -18,6 +18,9 @@ from sim_bridge.config import CONFIG_DIR
 from tools import cli, container, launch
 from tools.graph import DEFAULT_DEPLOYMENT, DEPLOYMENTS, GRAPH, RECORDER, Process, find_process
 from tools.launch import LaunchOptions, command, line_prefix, ros_args
+from nodes.wiring import WIRING
+
+COMMAND_TOPICS = tuple(p.topic for p in WIRING["plant"].inputs)   # what the plant waits for
 
 SCENARIO = CONFIG_DIR / "scenarios" / "fault_node_crash.yaml"
 
@@ -159,7 +162,7 @@ def test_in_the_sim_container_the_truth_comes_on_the_bus_and_the_commands_over_d
     nodes, bus = built
     assert not _dds_topics(nodes["sensors"]) - {T.CLOCK.name}
     assert T.TRUTH_BASE_ODOM.name in bus.subscribers
-    assert {t.name for t in T.COMMAND_TOPICS} <= _dds_topics(nodes["plant"])
+    assert {t.name for t in COMMAND_TOPICS} <= _dds_topics(nodes["plant"])
     assert not nodes["plant"].get_parameter("use_sim_time").value
     assert nodes["sensors"].get_parameter("use_sim_time").value
 

@@ -22,7 +22,7 @@ from flight.controller import load_controller
 from flight.dynamics import FlightDynamics
 from flight.fdir import EncoderCheck, SensorFaultConfig
 from msgs_py.convert import MessageError
-from nodes.health import bounded, reason
+from sim_bridge.health import bounded, reason
 from sim_bridge.config import CONFIG_DIR, ConfigError
 from sim_bridge.faults import ActuatorFaults, SensorFaults
 from sim_bridge.schema import (GRAPH_NODES, HOLD_POSE, JOINT_NAMES, load_actuators, load_robot,

@@ -33,7 +33,8 @@ from std_msgs.msg import String
 from graph_harness import BIN, Harness
 from msgs_py import topics as T
 from msgs_py.convert import stamp_ns
-from nodes.health import ERROR, OK, SENSOR_FAULT_KEY, WARN, level_of
+from msgs_py.codecs import SENSOR_FAULT_KEY
+from nodes.health import ERROR, OK, WARN, level_of
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.rotations import attitude_error, quat_to_rotvec
 from sim_bridge.schema import load_actuators
@@ -41,6 +42,9 @@ from test_node_inputs import floats
 from tools.bag import read_info, read_topics
 from tools.graph import GRAPH, RECORDER
 from tools.launch import LaunchOptions, node_command
+from nodes.wiring import WIRING
+
+COMMAND_TOPICS = tuple(p.topic for p in WIRING["plant"].inputs)   # what the plant waits for
 
 pytestmark = pytest.mark.graph
 SCENARIOS = CONFIG_DIR / "scenarios"
@@ -345,7 +349,7 @@ def test_without_the_launcher_the_graph_degrades_safely_around_a_dead_node(tmp_p
     gf = r.by_stamp(T.CONTROL_GENERALIZED_FORCES.name)
     assert _hole_free(sorted(gf), 2_000_000_000, skip=(1_000_000_000, 1_005_000_000))
     assert all(not any(gf[ns].effort) for ns in gf if ns >= 1_010_000_000)
-    for topic in T.COMMAND_TOPICS:
+    for topic in COMMAND_TOPICS:
         cmds = r.by_stamp(topic.name)
         assert _hole_free(sorted(cmds), 2_000_000_000,
                           skip=(1_000_000_000, 1_005_000_000, 1_010_000_000)), topic.name

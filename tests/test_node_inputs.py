@@ -34,11 +34,15 @@ from msgs_py import topics as T
 from msgs_py.convert import (GENERALIZED_FORCE_NAMES, accel_msg, clock_msg, joint_state_msg,
                              odometry_msg, point_msg, quaternion_msg, stamp, stamp_ns,
                              vector_msg, wrench_msg)
-from nodes.health import ERROR, OK, SENSOR_FAULT_KEY, WARN, level_of
+from msgs_py.codecs import SENSOR_FAULT_KEY
+from nodes.health import ERROR, OK, WARN, level_of
 from sim_bridge.clock import due
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import JOINT_NAMES, load_actuators
 from tools.graph import GRAPH
+from nodes.wiring import WIRING
+
+COMMAND_TOPICS = tuple(p.topic for p in WIRING["plant"].inputs)   # what the plant waits for
 
 SCENARIO = Path(__file__).parent / "scenarios" / "lockstep_short.yaml"
 TICK = 5_000_000
@@ -291,7 +295,7 @@ def _modes(node: InProcess) -> list[str]:
 
 def test_controller_goes_safe_on_an_invalid_input_and_leaves_only_on_request(make):
     c = make("controller")
-    assert c.node.controller.logic.mode.value == "HOLD"     # published before the capture
+    assert c.node.stage.mode == "HOLD"                        # published before the capture
     for k in range(5):
         c.feed(T.CLOCK.name, clock_msg(k * TICK))
         _tick(c, k)
@@ -355,9 +359,9 @@ def test_allocator_answers_invalid_and_stale_ticks_with_zero_commands(make):
     bad_q = joint_state_msg(TICK, JOINT_NAMES, Q0[:6], np.zeros(6), np.zeros(6))
     _tick(a, 1, bad={T.SENSORS_JOINT_STATES.name: bad_q})
     cmds = a.take()
-    assert {t for t, _ in cmds} >= {c.name for c in T.COMMAND_TOPICS}
+    assert {t for t, _ in cmds} >= {c.name for c in COMMAND_TOPICS}
     assert all(not any(np.concatenate([m.effort, m.velocity])) for t, m in cmds
-               if t in {c.name for c in T.COMMAND_TOPICS})
+               if t in {c.name for c in COMMAND_TOPICS})
     # Silent controller from tick 2 (tick 1 was complete, if invalid): the allocator waits
     # 4 ticks (one more than the controller), then answers every clock tick with zeros.
     for k in range(2, 5):
@@ -417,7 +421,7 @@ def test_estimators_hold_their_estimate_over_an_invalid_imu_sample(make):
         marked = np.diag(cov) == -1.0
         assert marked.tolist() == ([True] * 6 if k == 2 else [False] * 6), k
         assert np.all(np.isfinite(floats(twist)))
-    assert ekf.node.ekf.rejected["predict_nonfinite"] == 0        # never reached the filter
+    assert ekf.node.stage.ekf.rejected["predict_nonfinite"] == 0  # never reached the filter
     assert ekf.node.health.counts["rejected./sensors/imu.nonfinite"] == 1
 
 
@@ -448,7 +452,7 @@ def realtime_plant(make, monkeypatch):
 
 def _answer(plant: InProcess, ns: int) -> None:
     """The allocator's three commands for tick ``ns``."""
-    for topic in T.COMMAND_TOPICS:
+    for topic in COMMAND_TOPICS:
         plant.feed(topic.name, valid(topic.name, ns))
 
 

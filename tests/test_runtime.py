@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
 import pytest
 import rclpy
 from builtin_interfaces.msg import Time
@@ -25,7 +26,9 @@ from nodes.executor import (POLL_PERIOD, RCLPY_SERIES, LeanExecutor, check_rclpy
                             wake_only_when)
 from nodes.process import spin_all
 from nodes.tick_sync import TickSync
-from nodes.transport import LocalBus, TickOutputs, subscribe, subscribe_inputs
+from msgs_py.codecs import LocatedCodec, VectorCodec
+from nodes.transport import LocalBus, TickOutputs, subscribe_payloads, subscribe_raw
+from sim_bridge.signals import Located
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -47,12 +50,12 @@ class Recorder:
 def test_ticksync_fires_once_the_set_is_complete_in_any_order():
     r = Recorder()
     sync = r.sync()
-    sync.add("b", stamp(TICK), "b1")
+    sync.add("b", TICK, "b1")
     assert r.fired == []
-    sync.add("a", stamp(TICK), "a1")
+    sync.add("a", TICK, "a1")
     assert r.fired == [(TICK, {"a": "a1", "b": "b1"})]
-    sync.add("a", stamp(2 * TICK), "a2")
-    sync.add("b", stamp(2 * TICK), "b2")
+    sync.add("a", 2 * TICK, "a2")
+    sync.add("b", 2 * TICK, "b2")
     assert [ns for ns, _ in r.fired] == [TICK, 2 * TICK]
     assert sync.pending == {} and sync.dropped_ticks == 0
 
@@ -60,43 +63,43 @@ def test_ticksync_fires_once_the_set_is_complete_in_any_order():
 def test_ticksync_required_inputs_depend_on_the_stamp():
     r = Recorder()
     sync = r.sync(lambda ns: ("a", "slow") if ns % (3 * TICK) == 0 else ("a",))
-    sync.add("a", stamp(TICK), 1)                 # 'slow' not due: fires alone
-    sync.add("a", stamp(3 * TICK), 3)             # due: waits for it
+    sync.add("a", TICK, 1)                 # 'slow' not due: fires alone
+    sync.add("a", 3 * TICK, 3)             # due: waits for it
     assert [ns for ns, _ in r.fired] == [TICK]
-    sync.add("slow", stamp(3 * TICK), "s")
+    sync.add("slow", 3 * TICK, "s")
     assert r.fired[-1] == (3 * TICK, {"a": 3, "slow": "s"})
 
 
 def test_ticksync_drops_older_incomplete_ticks_and_counts_stale_messages():
     r = Recorder()
     sync = r.sync()
-    sync.add("a", stamp(TICK), 1)                  # tick 1 never completes
-    sync.add("a", stamp(2 * TICK), 2)
-    sync.add("b", stamp(2 * TICK), 2)
+    sync.add("a", TICK, 1)                  # tick 1 never completes
+    sync.add("a", 2 * TICK, 2)
+    sync.add("b", 2 * TICK, 2)
     assert [ns for ns, _ in r.fired] == [2 * TICK]
     assert sync.dropped_ticks == 1 and sync.pending == {}
-    sync.add("b", stamp(TICK), 1)                  # older than the last fired tick
+    sync.add("b", TICK, 1)                  # older than the last fired tick
     assert sync.stale == 1 and len(r.fired) == 1
 
 
 def test_ticksync_repeat_of_the_last_tick_calls_on_repeat_once_per_first_input():
     r = Recorder()
     sync = r.sync()
-    sync.add("a", stamp(0), 0)
-    sync.add("b", stamp(0), 0)
-    sync.add("b", stamp(0), 0)                     # not the first required input
-    sync.add("a", stamp(0), 0)                     # the plant re-sent tick 0
+    sync.add("a", 0, 0)
+    sync.add("b", 0, 0)
+    sync.add("b", 0, 0)                     # not the first required input
+    sync.add("a", 0, 0)                     # the plant re-sent tick 0
     assert r.repeats == [0] and len(r.fired) == 1 and sync.stale == 2
 
 
 def test_ticksync_keeps_a_newer_partial_tick_when_an_older_one_completes():
     r = Recorder()
     sync = r.sync()
-    sync.add("a", stamp(2 * TICK), 2)
-    sync.add("a", stamp(TICK), 1)
-    sync.add("b", stamp(TICK), 1)
+    sync.add("a", 2 * TICK, 2)
+    sync.add("a", TICK, 1)
+    sync.add("b", TICK, 1)
     assert [ns for ns, _ in r.fired] == [TICK] and list(sync.pending) == [2 * TICK]
-    sync.add("b", stamp(2 * TICK), 2)
+    sync.add("b", 2 * TICK, 2)
     assert [ns for ns, _ in r.fired] == [TICK, 2 * TICK]
 
 
@@ -105,30 +108,30 @@ def test_ticksync_learns_the_input_that_completes_ticks_and_says_which_inputs_wa
     sync = r.sync(lambda ns: ("a", "b", "slow") if ns == 0 else ("a", "b"))
     assert sync.trigger is None and sync.wakes("a") and sync.wakes("b")   # nothing learnt
     for key in ("a", "slow", "b"):                 # tick 0: one tick teaches nothing
-        sync.add(key, stamp(0), key)
+        sync.add(key, 0, key)
     assert sync.trigger is None and sync.wakes("a")
-    sync.add("a", stamp(TICK), 1)
-    sync.add("b", stamp(TICK), 1)                  # tick 1: 'b' completes it again
+    sync.add("a", TICK, 1)
+    sync.add("b", TICK, 1)                  # tick 1: 'b' completes it again
     assert sync.trigger == "b"
     assert sync.wakes("b") and not sync.wakes("a") and not sync.wakes("slow")
-    sync.add("a", stamp(2 * TICK), 2)              # the usual order: still only 'b' wakes
+    sync.add("a", 2 * TICK, 2)              # the usual order: still only 'b' wakes
     assert not sync.wakes("a")
-    sync.add("b", stamp(2 * TICK), 2)
-    sync.add("b", stamp(3 * TICK), 3)              # the trigger came, 'a' is late:
+    sync.add("b", 2 * TICK, 2)
+    sync.add("b", 3 * TICK, 3)              # the trigger came, 'a' is late:
     assert sync.wakes("a")                         # every input wakes until it is in
-    sync.add("a", stamp(3 * TICK), 3)
+    sync.add("a", 3 * TICK, 3)
     assert sync.trigger == "a" and sync.wakes("a") and not sync.wakes("b")
 
 
 def test_ticksync_never_learns_an_input_that_is_not_in_every_tick():
     r = Recorder()
     sync = r.sync(lambda ns: ("a", "slow") if ns % (3 * TICK) == 0 else ("a",))
-    sync.add("a", stamp(0), 0)
-    sync.add("slow", stamp(0), 0)                  # completes tick 0 ...
-    sync.add("a", stamp(TICK), 1)                  # ... but is absent from tick 1
+    sync.add("a", 0, 0)
+    sync.add("slow", 0, 0)                  # completes tick 0 ...
+    sync.add("a", TICK, 1)                  # ... but is absent from tick 1
     assert sync.trigger == "a"
-    sync.add("a", stamp(3 * TICK), 3)
-    sync.add("slow", stamp(3 * TICK), 3)           # completes tick 3: not every tick's
+    sync.add("a", 3 * TICK, 3)
+    sync.add("slow", 3 * TICK, 3)           # completes tick 3: not every tick's
     assert sync.trigger is None and sync.wakes("a") and sync.wakes("slow")
 
 
@@ -257,14 +260,15 @@ def test_conditional_subscription_waits_for_the_next_wake_up_and_comes_first(ctx
         node.destroy_node()
 
 
-def test_subscribe_inputs_wakes_only_for_the_trigger_once_learnt(ctx):
+def test_subscribe_payloads_wakes_only_for_the_trigger_once_learnt(ctx):
     pub_node = Node("in_pub", context=ctx)
     node = Node("in_sub", context=ctx)
     fired = []
     sync = TickSync(lambda ns: ("/in_a", "/in_b"), lambda ns, g: fired.append(ns))
     topics = [type("Topic", (), {"name": n, "type": PointStamped, "qos": QOS}) for n in
               ("/in_a", "/in_b")]
-    subscribe_inputs(node, topics, sync)
+    for t in topics:
+        subscribe_payloads(node, t, VectorCodec(PointStamped, ""), sync)
     pubs = {t.name: pub_node.create_publisher(PointStamped, t.name, QOS) for t in topics}
     ex = LeanExecutor(context=ctx)
     ex.add_node(node)
@@ -311,14 +315,15 @@ def test_tick_outputs_repeat_sends_the_same_messages_only_for_their_tick(ctx):
     pub_node = Node("outs", context=ctx)
     node = Node("outs_sub", context=ctx)
     got = []
-    node.create_subscription(Header, "/lean_out", lambda m: got.append(m.frame_id), QOS)
-    topic = type("Topic", (), {"name": "/lean_out", "type": Header, "qos": QOS})
-    out = TickOutputs(pub_node, (topic,))
+    node.create_subscription(PointStamped, "/lean_out", lambda m: got.append(m.header.frame_id),
+                             QOS)
+    topic = type("Topic", (), {"name": "/lean_out", "type": PointStamped, "qos": QOS})
+    out = TickOutputs(pub_node, (topic,), {"/lean_out": LocatedCodec()})
     ex = LeanExecutor(context=ctx)
     ex.add_node(node)
     try:
         assert spin_until(ex, lambda: out.pub["/lean_out"].get_subscription_count() == 1)
-        out.publish(TICK, topic, Header(frame_id="t1"))
+        out.publish(TICK, "/lean_out", Located("t1", np.zeros(3)))
         out.repeat(TICK)
         out.repeat(2 * TICK)                   # not the tick sent: nothing
         assert spin_until(ex, lambda: len(got) == 2)
@@ -354,33 +359,36 @@ def test_local_bus_delivers_in_order_what_callbacks_publish_too_up_to_the_limit(
 
 def test_tick_outputs_go_on_the_bus_and_on_dds_only_for_outside_subscribers_or_latched(ctx):
     bus = LocalBus({"/bus_data", "/bus_latched"})
-    data = type("Topic", (), {"name": "/bus_data", "type": Header, "qos": QOS})
-    latched = type("Topic", (), {"name": "/bus_latched", "type": Header, "qos": LATCHED})
+    data = type("Topic", (), {"name": "/bus_data", "type": PointStamped, "qos": QOS})
+    latched = type("Topic", (), {"name": "/bus_latched", "type": PointStamped, "qos": LATCHED})
+    codec = LocatedCodec()
     pub_node, local, outside = (Node(n, context=ctx) for n in ("bus_pub", "bus_local",
                                                                "bus_outside"))
     local_got, outside_got, late_got = [], [], []
-    assert subscribe(local, data, lambda m: local_got.append(m.frame_id), bus) is None
+    assert subscribe_raw(local, data, lambda b: local_got.append(codec.decode(b, "")[1].frame),
+                         bus) is None
     assert list(local.subscriptions) == []            # no DDS subscription for the bus
-    out = TickOutputs(pub_node, (data, latched), bus)
+    out = TickOutputs(pub_node, (data, latched), {"/bus_data": codec, "/bus_latched": codec},
+                      bus)
     ex = LeanExecutor(context=ctx, bus=bus)
     for n in (local, outside):
         ex.add_node(n)
     try:
-        out.publish(TICK, data, Header(frame_id="t1"))
-        out.publish(TICK, latched, Header(frame_id="kept"))
+        out.publish(TICK, "/bus_data", Located("t1", np.zeros(3)))
+        out.publish(TICK, "/bus_latched", Located("kept", np.zeros(3)))
         assert out.pub["/bus_data"].get_subscription_count() == 0
         ex.spin_once(timeout_sec=0.0)
         assert local_got == ["t1"]
         # An outside listener: the next messages go on DDS too.
-        outside.create_subscription(Header, "/bus_data", lambda m: outside_got.append(m.frame_id),
-                                    QOS)
+        outside.create_subscription(PointStamped, "/bus_data",
+                                    lambda m: outside_got.append(m.header.frame_id), QOS)
         assert spin_until(ex, lambda: out.pub["/bus_data"].get_subscription_count() == 1)
-        out.publish(2 * TICK, data, Header(frame_id="t2"))
+        out.publish(2 * TICK, "/bus_data", Located("t2", np.zeros(3)))
         assert spin_until(ex, lambda: outside_got == ["t2"])
         assert local_got == ["t1", "t2"]
         # The latched topic went on DDS with no subscriber at all: a late joiner gets it.
-        outside.create_subscription(Header, "/bus_latched", lambda m: late_got.append(m.frame_id),
-                                    LATCHED)
+        outside.create_subscription(PointStamped, "/bus_latched",
+                                    lambda m: late_got.append(m.header.frame_id), LATCHED)
         assert spin_until(ex, lambda: late_got == ["kept"])
     finally:
         ex.shutdown()
@@ -419,8 +427,8 @@ def test_a_topic_the_bus_does_not_carry_is_a_dds_subscription(ctx):
     local = type("Topic", (), {"name": "/bus_local", "type": Header, "qos": QOS})
     remote = type("Topic", (), {"name": "/bus_remote", "type": Header, "qos": QOS})
     try:
-        assert subscribe(node, local, lambda m: None, bus) is None
-        assert subscribe(node, remote, lambda m: None, bus) is not None
+        assert subscribe_raw(node, local, lambda m: None, bus) is None
+        assert subscribe_raw(node, remote, lambda m: None, bus) is not None
         assert [s.topic_name for s in node.subscriptions] == ["/bus_remote"]
         assert list(bus.subscribers) == ["/bus_local"]
     finally:
@@ -430,16 +438,17 @@ def test_a_topic_the_bus_does_not_carry_is_a_dds_subscription(ctx):
 def test_the_bus_refuses_a_local_topic_that_nobody_publishes_on_it(ctx):
     bus = LocalBus({"/bus_fed", "/bus_unfed"})
     node = Node("bus_check", context=ctx)
-    fed = type("Topic", (), {"name": "/bus_fed", "type": Header, "qos": QOS})
-    unfed = type("Topic", (), {"name": "/bus_unfed", "type": Header, "qos": QOS})
+    fed = type("Topic", (), {"name": "/bus_fed", "type": PointStamped, "qos": QOS})
+    unfed = type("Topic", (), {"name": "/bus_unfed", "type": PointStamped, "qos": QOS})
+    codecs = {"/bus_fed": LocatedCodec(), "/bus_unfed": LocatedCodec()}
     try:
         for topic in (fed, unfed):
-            subscribe(node, topic, lambda m: None, bus)
-        TickOutputs(node, (fed,), bus)
+            subscribe_raw(node, topic, lambda m: None, bus)
+        TickOutputs(node, (fed,), codecs, bus)
         with pytest.raises(ValueError, match="/bus_unfed subscribed on the bus but not "
                                              "published on it"):
             bus.check()
-        TickOutputs(node, (unfed,), bus)
+        TickOutputs(node, (unfed,), codecs, bus)
         bus.check()
     finally:
         node.destroy_node()

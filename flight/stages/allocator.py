@@ -78,14 +78,14 @@ class AllocatorStage:
             return self.zero()              # the node counted the rejection
         key = "generalized_forces"
         try:
-            gf = bounded(u.generalized_forces.effort, health.name(key))
+            gf = bounded(u.generalized_forces.effort, health.topic(key))
             key = "joints"
-            q = bounded(u.joints.position, health.name(key))
+            q = bounded(u.joints.position, health.topic(key))
             key = "twist"
-            omega_b = bounded(u.twist.omega_b, health.name(key))
+            omega_b = bounded(u.twist.omega_b, health.topic(key))
             key = "vscmg"
-            gamma = bounded(u.vscmg.position[:k], health.name(key))
-            rates = bounded(u.vscmg.velocity, health.name(key))
+            gamma = bounded(u.vscmg.position[:k], health.topic(key))
+            rates = bounded(u.vscmg.velocity, health.topic(key))
         except InputError as exc:
             health.reject(key, exc)
             return self.zero()

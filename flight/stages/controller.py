@@ -85,7 +85,7 @@ class ControllerStage:
 
     # ---------------------------------------------------------------- inputs
     def _twist(self, t: TwistEstimate) -> tuple[np.ndarray, np.ndarray]:
-        what = self.health.name("twist")
+        what = self.health.topic("twist")
         if t.v_b_held or t.omega_b_held:
             held = " ".join(n for n, h in (("v_b", t.v_b_held), ("omega_b", t.omega_b_held)) if h)
             raise InputError(f"{what}: invalid marker (covariance -1: {held} held by the "
@@ -100,7 +100,7 @@ class ControllerStage:
         and the rates of an unusable part zero; None when no tick has ever been usable.
         """
         bad: set[str] = {k for k in ControllerStageInputs.__slots__ if getattr(u, k) is None}
-        name = self.health.name
+        topic = self.health.topic
 
         def read(key: str, fn):
             if key in bad:
@@ -112,13 +112,13 @@ class ControllerStage:
                 self.health.reject(key, exc)
                 return None
 
-        joints = read("joints", lambda: (bounded(u.joints.position, name("joints")),
-                                         bounded(u.joints.velocity, name("joints"))))
-        p_bt = read("target_position", lambda: bounded(u.target_position, name("target_position")))
+        joints = read("joints", lambda: (bounded(u.joints.position, topic("joints")),
+                                         bounded(u.joints.velocity, topic("joints"))))
+        p_bt = read("target_position", lambda: bounded(u.target_position, topic("target_position")))
         twist = read("twist", lambda: self._twist(u.twist))
-        f_hat = read("contact", lambda: bounded(u.contact.force, name("contact")))
+        f_hat = read("contact", lambda: bounded(u.contact.force, topic("contact")))
         tau_star = read("residual_joints", lambda: bounded(u.residual_joints.effort,
-                                                           name("residual_joints")))
+                                                           topic("residual_joints")))
         status = u.status
         fault = status.sensor_fault if status is not None else None
         t = ns * 1e-9
@@ -147,7 +147,7 @@ class ControllerStage:
     def step(self, ns: int, u: ControllerStageInputs) -> ControllerOutputs:
         inputs, bad, fault = self._inputs(ns, u)
         self.healthy = not bad and fault is None
-        why = (f"invalid input {', '.join(sorted(self.health.name(k) for k in bad))}" if bad
+        why = (f"invalid input {', '.join(sorted(self.health.topic(k) for k in bad))}" if bad
                else f"observer sensor fault {fault}" if fault else "")
         if inputs is None:
             return self._without_state(ns, why or "no valid input yet")

@@ -66,6 +66,7 @@ class AttitudeEKFStage:
     def __init__(self, cfg: AttitudeEKFConfig, sensors: SensorsConfig,
                  health: HealthLog | None = None):
         self.ekf = AttitudeEKF(cfg, sensors)
+        self.slow_inputs = {"star_tracker": sensors.star_tracker["rate"]}   # [Hz]
         self.max_rate = cfg.max_angular_rate
         self.health = health or HealthLog()
         self.health.add_source(lambda: {f"ekf.{k}": v for k, v in self.ekf.rejected.items()}
@@ -84,7 +85,7 @@ class AttitudeEKFStage:
     def step(self, ns: int, u: AttitudeEKFInputs) -> AttitudeEKFOutputs:
         health, ekf = self.health, self.ekf
         omega_m = None if u.imu is None else health.read(
-            "imu", lambda: bounded(u.imu.omega, health.name("imu"), self.max_rate))
+            "imu", lambda: bounded(u.imu.omega, health.topic("imu"), self.max_rate))
         if omega_m is not None:
             dt = 0.0 if self._prev_ns is None else (ns - self._prev_ns) * 1e-9
             self._prev_ns = ns          # a skipped sample: the next one propagates over the gap
@@ -116,6 +117,7 @@ class VelocityKFStage:
     def __init__(self, cfg: VelocityKFConfig, sensors: SensorsConfig,
                  health: HealthLog | None = None):
         self.kf = VelocityKF(cfg, sensors)
+        self.slow_inputs = {"camera": sensors.camera["rate"]}               # [Hz]
         self.max_rate, self.max_accel = cfg.max_angular_rate, cfg.max_specific_force
         self.gyro_var = sensors.gyro["sigma_noise"] ** 2 * sensors.rate   # per-sample variance
         self.rates = RateCorrector()
@@ -139,7 +141,7 @@ class VelocityKFStage:
         out, first = [], None
         for value, limit in reads:
             try:
-                out.append(None if value is None else bounded(value, self.health.name(key), limit))
+                out.append(None if value is None else bounded(value, self.health.topic(key), limit))
             except InputError as exc:
                 out.append(None)
                 first = first or exc

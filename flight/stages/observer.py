@@ -95,7 +95,7 @@ class ObserverStage:
     def _checked(self, key: str, *arrays) -> list | None:
         """The arrays bounded (None and a rejection counted if one is not)."""
         try:
-            return [bounded(a, self.health.name(key)) for a in arrays]
+            return [bounded(a, self.health.topic(key)) for a in arrays]
         except InputError as exc:
             self.health.reject(key, exc)
             return None

@@ -1,0 +1,121 @@
+"""A node that runs one stage of the graph: its inputs decoded by tick, the stage, its outputs.
+
+What each node adds to its stage (``nodes/wiring.py`` says which topics feed and
+fill which fields; ``sim_bridge/stages.py`` and ``flight/stages/`` hold the
+maths and the fault policy):
+
+* its config sections from its ROS parameters (``--params-file``), built into
+  the stage with the node's :class:`~nodes.health.Health` as the stage's
+  health log;
+* a :class:`~nodes.tick_sync.TickSync` over the stage's inputs: a tick is
+  handled once every input expected at its stamp is in (a 3 Hz input only on
+  its ticks: the stage's ``slow_inputs``; a ``previous`` input from the second
+  tick on), an unusable one counted as a rejection and handed over as None;
+* the outputs published in field order, each by its topic's codec (the next
+  stage's inputs first), and sent again when the tick is repeated;
+* the watchdog (``stale_ticks``, nodes/health.py): stale inputs reported, or
+  answered by the stage itself (``answers_stale``: :meth:`answer_stale`).
+"""
+from __future__ import annotations
+
+from rclpy.node import Node
+
+from flight.attitude_ekf import ESTIMATORS_FILE
+from msgs_py.codecs import NEEDS_ACTUATORS, topic_codecs
+from nodes.health import Health, Watchdog, poll_clock, tick_sync_counters, watch_clock
+from nodes.parameters import config_section
+from nodes.tick_sync import TickSync
+from nodes.transport import LocalBus, Rejected, TickOutputs, subscribe_payloads
+from nodes.wiring import WIRING
+from sim_bridge.clock import due
+from sim_bridge.config import Fields
+from sim_bridge.schema import ActuatorsConfig, PlantConfig
+
+#: Config sections whose default file is not config/<section>.yaml ("": no default).
+DEFAULT_FILES = {"attitude_ekf": ESTIMATORS_FILE, "velocity_kf": ESTIMATORS_FILE,
+                 "scenario": ""}
+
+
+class StageNode(Node):
+    """The graph node ``name`` running its stage (module docstring)."""
+
+    def __init__(self, name: str, bus: LocalBus | None = None, *, answers_stale: bool = False,
+                 stale_ticks: int = 3, **node_options):
+        super().__init__(name, automatically_declare_parameters_from_overrides=True,
+                         **node_options)
+        self.wiring = WIRING[name]
+        self.health = Health(self, self.wiring.input_names())
+        self.stage = self.wiring.stage.from_config(self.section, self.health)
+        self.tick = PlantConfig.from_fields(self.section("plant")).tick_ns
+        ports = self.wiring.inputs + self.wiring.outputs
+        codecs = topic_codecs(ActuatorsConfig.from_fields(self.section("actuators"))
+                              if any(p.topic.name in NEEDS_ACTUATORS for p in ports) else None)
+        ticked = [p.topic for p in self.wiring.outputs if p.topic.name in codecs]
+        self.out = TickOutputs(self, ticked, codecs, bus)
+        self.sync = TickSync(self.required, self._on_tick, self.out.repeat)
+        for p in self.wiring.inputs:
+            subscribe_payloads(self, p.topic, codecs[p.topic.name], self.sync, bus,
+                               delay_ns=self.tick if p.previous else 0)
+        self.health.add_source(tick_sync_counters(self.sync))
+        self.watchdog = Watchdog(self, self.health, self.sync, self.tick, stale_ticks)
+        self.answered_ns = -1            # last tick the node answered itself (inputs stale)
+        if answers_stale:
+            watch_clock(self, self._on_clock)
+        else:
+            poll_clock(self, self._on_clock)
+
+    def section(self, name: str) -> Fields:
+        return config_section(self, name, DEFAULT_FILES.get(name))
+
+    def required(self, ns: int) -> tuple[str, ...]:
+        """The inputs expected at stamp ``ns`` (TickSync: the first one's repeats are answered)."""
+        slow = getattr(self.stage, "slow_inputs", {})      # field -> rate [Hz]
+        return tuple(p.topic.name for p in self.wiring.inputs
+                     if (ns > 0 if p.previous else
+                         p.field not in slow or due(ns, slow[p.field], self.tick)))
+
+    # ------------------------------------------------------------------ ticks
+    def _on_tick(self, ns: int, group: dict) -> None:
+        if not self.watchdog.open_tick(ns, self.answered_ns):
+            return                            # inputs came after the node answered the tick
+        values = {}
+        for p in self.wiring.inputs:
+            value = group.get(p.topic.name)
+            if isinstance(value, Rejected):
+                self.health.reject(p.field, value.error)
+                value = None
+            values[p.field] = value
+        self.publish(ns, self.stage.step(ns, self.wiring.inputs_type(**values)))
+        self.health.tick(ns)
+
+    def publish(self, ns: int, outputs, send: bool = True) -> None:
+        """The stage's outputs of tick ``ns``, in field order (those it gives this tick)."""
+        for p in self.wiring.outputs:
+            value = getattr(outputs, p.field)
+            if value is not None and p.topic.name in self.out.pub:
+                self.out.publish(ns, p.topic.name, value, send)
+
+    def _on_clock(self, ns: int) -> None:
+        """Watchdog at the clock's time ``ns``: stale inputs reported."""
+        if self.watchdog.check(ns):
+            self.health.tick(ns)
+
+
+class AnsweringNode(StageNode):
+    """A stage node that answers the clock's ticks itself once its inputs are stale, so that
+    the lockstep goes on (the controller: SAFE; the allocator: every actuator off)."""
+
+    def __init__(self, name: str, bus: LocalBus | None = None, stale_ticks: int = 3,
+                 **node_options):
+        super().__init__(name, bus, answers_stale=True, stale_ticks=stale_ticks, **node_options)
+
+    def _on_clock(self, ns: int) -> None:
+        """Watchdog at the clock tick ``ns``: answer it if the inputs are stale."""
+        if self.watchdog.stale_tick(ns, self.answered_ns):
+            self.answered_ns = ns
+            self.publish(ns, self.answer_stale(ns))
+            self.health.tick(ns)
+
+    def answer_stale(self, ns: int):
+        """The outputs answering a tick whose inputs are stale."""
+        raise NotImplementedError

@@ -1,0 +1,80 @@
+"""The stages against the graph they replaced: the same messages, tick for tick (issue 15).
+
+``tests/data/stage_reference.json`` holds, for seven shipped scenarios (some
+cut short, as it lists), a digest of every tick topic of the bag the graph
+recorded before the stages existed: commit 77efec7, ``freeflyer launch
+SCENARIO --composed --bag``, Python numerics (the only ones then). Each
+topic's messages from 0.25 s on (a recorder may miss the first ticks while
+DDS matches), one per stamp, decoded and re-encoded by ``msgs_py.cdr``, are
+hashed in stamp order; the few stamps the recorder dropped on the loaded
+host that made the reference (listed per topic, under 5 %) are skipped on both
+sides; ``/control/mode`` is kept as its values in order; ``/diagnostics`` is
+left out (wall-clock dependent counters).
+
+Here the stages run the same scenarios in one loop (tools/loop.py) with the
+Python reference numerics; each tick's payloads, encoded by the topics'
+codecs (byte for byte what ``msgs_py.cdr`` gives, tests/test_codecs.py), must
+hash the same. The graph's nodes run these very stages
+(tests/test_observer_validation.py compares a graph's bag with the loop).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from msgs_py import topics as T
+from msgs_py.codecs import topic_codecs
+from sim_bridge.config import CONFIG_DIR
+from sim_bridge.schema import load_actuators
+from tools.loop import Loop
+
+REFERENCE = json.loads((Path(__file__).parent / "data" / "stage_reference.json").read_text())
+FROM_NS = 250_000_000
+
+
+def _scenario(name: str, duration: float | None, tmp: Path) -> Path:
+    text = (CONFIG_DIR / "scenarios" / f"{name}.yaml").read_text()
+    if duration is not None:
+        text, n = re.subn(r"^(      duration:\s*)[\d.]+", rf"\g<1>{duration}", text, count=1,
+                          flags=re.M)
+        assert n == 1
+    path = tmp / f"{name}.yaml"
+    path.write_text(text)
+    return path
+
+
+def _digests(scenario: Path, missing: dict[str, set[int]]) -> tuple[dict, list[str]]:
+    codecs = topic_codecs(load_actuators())
+    hashes = {name: hashlib.sha256() for name in codecs}
+    ticks = dict.fromkeys(codecs, 0)
+    modes: list[str] = []
+
+    def on_tick(ns: int, payloads: dict) -> None:
+        if payloads.get(T.CONTROL_MODE.name) is not None:
+            modes.append(payloads[T.CONTROL_MODE.name])
+        if ns < FROM_NS:
+            return
+        for name, payload in payloads.items():
+            if name in codecs and ns not in missing.get(name, ()):
+                hashes[name].update(ns.to_bytes(8, "little"))
+                hashes[name].update(codecs[name].encode(ns, payload))
+                ticks[name] += 1
+    Loop(scenario, numerics="python").run(on_tick)
+    return {n: (ticks[n], h.hexdigest()) for n, h in hashes.items() if ticks[n]}, modes
+
+
+@pytest.mark.parametrize("name", sorted(REFERENCE))
+def test_stages_give_the_graphs_messages(name, tmp_path):
+    ref = REFERENCE[name]
+    missing = {t: set(d["missing_ns"]) for t, d in ref["topics"].items()}
+    got, modes = _digests(_scenario(name, ref["duration"], tmp_path), missing)
+    expected = {t: (d["ticks"], d["sha256"]) for t, d in ref["topics"].items()}
+    assert sorted(got) == sorted(expected)
+    differ = [t for t in expected if got[t] != expected[t]]
+    assert not differ, f"{name}: {differ}"
+    # The graph publishes the initial mode at start-up too; the loop gives the changes.
+    assert modes == ref["modes"][1:]
