@@ -25,7 +25,6 @@ other type raises :class:`TypeError` when its codec is first built.
 """
 from __future__ import annotations
 
-import importlib
 import re
 import struct
 from array import array
@@ -33,6 +32,8 @@ from struct import Struct
 from typing import Callable
 
 import numpy as np
+
+from msgs_py.introspect import message_class
 
 ENCAPSULATION = b"\x00\x01\x00\x00"     # CDR_LE, options 0
 _PAD = tuple(b"\x00" * k for k in range(8))
@@ -85,12 +86,38 @@ def decode(data: bytes, cls: type):
     return msg
 
 
+# ------------------------------------------------------------- leading stamp
+_TIME_LE, _TIME_BE = Struct("<iI"), Struct(">iI")
+
+
+def leading_stamp(cls: type) -> str | None:
+    """Where a message type keeps its simulation time, readable from bytes 4..12
+    of its CDR payload without decoding (:func:`leading_stamp_ns`):
+
+    * ``"header"``: the first field is a ``std_msgs/Header`` (the ICD: every
+      data topic's ``header.stamp`` is simulation time);
+    * ``"clock"``: ``rosgraph_msgs/Clock``, the simulation time itself;
+    * None otherwise. A leading ``builtin_interfaces/Time`` of other types
+      (``rcl_interfaces/Log``, ``ParameterEvent``) is the publishing node's
+      clock, wall time for the plant, so it is not used.
+    """
+    if cls.__module__.startswith("rosgraph_msgs.") and cls.__name__ == "Clock":
+        return "clock"
+    fields = cls.get_fields_and_field_types()
+    if fields and next(iter(fields.values())) == "std_msgs/Header":
+        return "header"
+    return None
+
+
+def leading_stamp_ns(data) -> int:
+    """The leading builtin_interfaces/Time of a serialized message (CDR, either byte
+    order) in ns, without decoding it (for a type with a :func:`leading_stamp`)."""
+    unpack = _TIME_LE.unpack_from if data[1] & 1 else _TIME_BE.unpack_from
+    sec, nanosec = unpack(data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
 # --------------------------------------------------------------- code generation
-def _class_of(name: str) -> type:
-    pkg, _, msg = name.partition("/")
-    return getattr(importlib.import_module(f"{pkg}.msg"), msg)
-
-
 # Generated-code pieces shared by several field kinds: ``b`` is the output buffer, ``d`` the
 # input and ``o`` the offset in it; alignment is relative to the payload (after 4 bytes).
 def _align_enc(size: int, ind: str = "    ") -> str:
@@ -115,6 +142,59 @@ def _string_dec(target: str, ind: str = "    ") -> list[str]:
 #: A sequence's element count ``len(v)`` / ``n``.
 _COUNT_ENC = [_align_enc(4), "    b += _U32.pack(len(v))"]
 _COUNT_DEC = [_align_dec(4), "    (n,) = _U32.unpack_from(d, o)", "    o += 4"]
+
+
+def _field_code(cls: type, name: str, typ: str, env: dict) -> tuple[list[str], list[str]]:
+    """Encoder and decoder lines of one field that is not a numeric primitive (nested
+    codecs go into ``env``); TypeError for a field type not supported."""
+    enc: list[str] = []
+    dec: list[str] = []
+    fixed, seq = _FIXED.match(typ), _SEQUENCE.match(typ)
+    if typ == "string":
+        enc += _string_enc(f"m._{name}")
+        dec += _string_dec(f"m._{name}")
+    elif typ == "octet":
+        enc.append(f"    b += m._{name}")
+        dec += [f"    m._{name} = bytes(d[o:o + 1])", "    o += 1"]
+    elif fixed and fixed.group(1) in _ARRAY_CODES:        # numpy array in rosidl
+        code = _ARRAY_CODES[fixed.group(1)]
+        size, n = _PRIMITIVES[fixed.group(1)][1], int(fixed.group(2))
+        enc += [_align_enc(size),
+                f"    b += np.ascontiguousarray(m._{name}, dtype='{_NUMPY[code]}').tobytes()"]
+        dec += [_align_dec(size),
+                f"    m._{name} = np.frombuffer(d, '{_NUMPY[code]}', {n}, o).copy()",
+                f"    o += {size * n}"]
+    elif seq and seq.group(1) in _ARRAY_CODES:          # array.array in rosidl
+        code = _ARRAY_CODES[seq.group(1)]
+        size = _PRIMITIVES[seq.group(1)][1]
+        enc += [f"    v = m._{name}"] + _COUNT_ENC
+        dec += list(_COUNT_DEC)
+        if size > 4:                 # the elements' alignment, only when there are some
+            enc.append(f"    if v: {_align_enc(size, '')}")
+            dec.append(f"    if n: {_align_dec(size, '')}")
+        enc.append(f"    b += v.tobytes() if isinstance(v, array) "
+                   f"else np.asarray(v, dtype='{_NUMPY[code]}').tobytes()")
+        dec += [f"    m._{name} = array('{code}', d[o:o + {size} * n])",
+                f"    o += {size} * n"]
+    elif seq and seq.group(1) == "string":
+        enc += [f"    v = m._{name}"] + _COUNT_ENC + ["    for x in v:"] + _string_enc(
+            "x", "        ")
+        dec += _COUNT_DEC + ["    v = []", "    for _ in range(n):"] + _string_dec(
+            "x", "        ") + ["        v.append(x)", f"    m._{name} = v"]
+    elif seq and "/" in seq.group(1):
+        env[f"enc_{name}"], env[f"dec_{name}"] = _codec(message_class(seq.group(1)))
+        enc += [f"    v = m._{name}"] + _COUNT_ENC + [f"    for x in v: enc_{name}(x, b)"]
+        dec += _COUNT_DEC + ["    v = []", "    for _ in range(n):",
+                             f"        x, o = dec_{name}(d, o)", "        v.append(x)",
+                             f"    m._{name} = v"]
+    elif "/" in typ and not fixed and not seq:
+        env[f"enc_{name}"], env[f"dec_{name}"] = _codec(message_class(typ))
+        enc.append(f"    enc_{name}(m._{name}, b)")
+        dec.append(f"    m._{name}, o = dec_{name}(d, o)")
+    else:
+        raise TypeError(f"{cls.__module__}.{cls.__name__}.{name}: field type {typ!r} "
+                        "is not supported by msgs_py.cdr")
+    return enc, dec
 
 
 def _codec(cls: type) -> tuple[Callable, Callable]:
@@ -154,51 +234,9 @@ def _codec(cls: type) -> tuple[Callable, Callable]:
             run.append((name, typ))
             continue
         flush()
-        fixed, seq = _FIXED.match(typ), _SEQUENCE.match(typ)
-        if typ == "string":
-            enc += _string_enc(f"m._{name}")
-            dec += _string_dec(f"m._{name}")
-        elif typ == "octet":
-            enc.append(f"    b += m._{name}")
-            dec += [f"    m._{name} = bytes(d[o:o + 1])", "    o += 1"]
-        elif fixed and fixed.group(1) in _ARRAY_CODES:        # numpy array in rosidl
-            code = _ARRAY_CODES[fixed.group(1)]
-            size, n = _PRIMITIVES[fixed.group(1)][1], int(fixed.group(2))
-            enc += [_align_enc(size),
-                    f"    b += np.ascontiguousarray(m._{name}, dtype='{_NUMPY[code]}').tobytes()"]
-            dec += [_align_dec(size),
-                    f"    m._{name} = np.frombuffer(d, '{_NUMPY[code]}', {n}, o).copy()",
-                    f"    o += {size * n}"]
-        elif seq and seq.group(1) in _ARRAY_CODES:          # array.array in rosidl
-            code = _ARRAY_CODES[seq.group(1)]
-            size = _PRIMITIVES[seq.group(1)][1]
-            enc += [f"    v = m._{name}"] + _COUNT_ENC
-            dec += list(_COUNT_DEC)
-            if size > 4:                 # the elements' alignment, only when there are some
-                enc.append(f"    if v: {_align_enc(size, '')}")
-                dec.append(f"    if n: {_align_dec(size, '')}")
-            enc.append(f"    b += v.tobytes() if isinstance(v, array) "
-                       f"else np.asarray(v, dtype='{_NUMPY[code]}').tobytes()")
-            dec += [f"    m._{name} = array('{code}', d[o:o + {size} * n])",
-                    f"    o += {size} * n"]
-        elif seq and seq.group(1) == "string":
-            enc += [f"    v = m._{name}"] + _COUNT_ENC + ["    for x in v:"] + _string_enc(
-                "x", "        ")
-            dec += _COUNT_DEC + ["    v = []", "    for _ in range(n):"] + _string_dec(
-                "x", "        ") + ["        v.append(x)", f"    m._{name} = v"]
-        elif seq and "/" in seq.group(1):
-            env[f"enc_{name}"], env[f"dec_{name}"] = _codec(_class_of(seq.group(1)))
-            enc += [f"    v = m._{name}"] + _COUNT_ENC + [f"    for x in v: enc_{name}(x, b)"]
-            dec += _COUNT_DEC + ["    v = []", "    for _ in range(n):",
-                                 f"        x, o = dec_{name}(d, o)", "        v.append(x)",
-                                 f"    m._{name} = v"]
-        elif "/" in typ and not fixed and not seq:
-            env[f"enc_{name}"], env[f"dec_{name}"] = _codec(_class_of(typ))
-            enc.append(f"    enc_{name}(m._{name}, b)")
-            dec.append(f"    m._{name}, o = dec_{name}(d, o)")
-        else:
-            raise TypeError(f"{cls.__module__}.{cls.__name__}.{name}: field type {typ!r} "
-                            "is not supported by msgs_py.cdr")
+        e, d = _field_code(cls, name, typ, env)
+        enc += e
+        dec += d
     flush()
     enc.append("    return b")
     dec.append("    return m, o")

@@ -11,7 +11,6 @@ every length, empty ones included, so that each alignment case occurs:
 """
 from __future__ import annotations
 
-import importlib
 from array import array
 
 import numpy as np
@@ -19,7 +18,8 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
 
-from msgs_py import cdr, topics as T
+from msgs_py import cdr, convert, topics as T
+from msgs_py.introspect import message_class
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 TYPES = sorted({t.type for t in T.CATALOG.values()}, key=lambda c: c.__name__)
@@ -27,11 +27,6 @@ TYPES = sorted({t.type for t in T.CATALOG.values()}, key=lambda c: c.__name__)
 
 def _ros_name(cls) -> str:
     return f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
-
-
-def _class_of(name: str):
-    pkg, _, msg = name.partition("/")
-    return getattr(importlib.import_module(f"{pkg}.msg"), msg)
 
 
 def random_message(cls, rng: np.random.Generator):
@@ -54,10 +49,10 @@ def random_message(cls, rng: np.random.Generator):
             value = ["".join(rng.choice(list("jointab"), int(rng.integers(0, 7))))
                      for _ in range(int(rng.integers(0, 5)))]
         elif typ.startswith("sequence<"):
-            value = [random_message(_class_of(typ[9:-1]), rng)
+            value = [random_message(message_class(typ[9:-1]), rng)
                      for _ in range(int(rng.integers(0, 4)))]
         else:
-            value = random_message(_class_of(typ), rng)
+            value = random_message(message_class(typ), rng)
         setattr(msg, name, value)
     return msg
 
@@ -107,3 +102,21 @@ def test_an_unsupported_field_type_is_named():
             return {"label": "wstring"}
     with pytest.raises(TypeError, match=r"Odd\.label: field type 'wstring'"):
         cdr.encode(Odd())
+
+
+def test_the_leading_stamp_is_read_from_the_bytes_without_decoding():
+    """What the recorder takes as log time, from either byte order (big-endian: rosbags'
+    serializer); a node's own leading clock (Log) does not count."""
+    from rcl_interfaces.msg import Log
+    from std_msgs.msg import String
+    odom = convert.odometry_msg(3_123_456_789, np.zeros(3), np.array([0, 0, 0, 1.0]),
+                                np.zeros(3), np.zeros(3))
+    assert cdr.leading_stamp_ns(serialize_message(odom)) == 3_123_456_789
+    assert cdr.leading_stamp_ns(serialize_message(convert.clock_msg(42))) == 42
+    big = TYPESTORE.serialize_cdr(TYPESTORE.deserialize_cdr(cdr.encode(odom), _ros_name(
+        type(odom))), _ros_name(type(odom)), little_endian=False)
+    assert big[1] == 0 and cdr.leading_stamp_ns(big) == 3_123_456_789
+    assert cdr.leading_stamp(type(odom)) == "header"
+    assert cdr.leading_stamp(T.CLOCK.type) == "clock"
+    assert cdr.leading_stamp(String) is None
+    assert cdr.leading_stamp(Log) is None
