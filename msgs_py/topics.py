@@ -53,21 +53,36 @@ LATE_JOINER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 TICK_RATE = 200.0   # [Hz] nominal; the plant's control_rate in config/plant.yaml sets the tick
 
 
+def _offered(publisher_qos: list[QoSProfile]) -> tuple[bool, bool, str]:
+    """(every publisher reliable, every one transient local, what a subscriber compatible
+    with all of them gives up when they disagree: "" if nothing)."""
+    reliable = [q.reliability == ReliabilityPolicy.RELIABLE for q in publisher_qos]
+    latched = [q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in publisher_qos]
+    warn = []
+    if any(reliable) and not all(reliable):
+        warn.append("some but not all publishers are reliable: best effort")
+    if any(latched) and not all(latched):
+        warn.append("some but not all publishers are transient local: volatile")
+    return bool(reliable) and all(reliable), bool(latched) and all(latched), "; ".join(warn)
+
+
 def qos_for_publishers(publisher_qos: list[QoSProfile], depth: int = 10) -> QoSProfile:
     """A subscriber QoS compatible with every publisher found (as ``ros2 bag record`` does).
 
     Reliable only if all publishers are reliable, transient local only if all
     are; otherwise best effort / volatile, which matches any publisher.
     """
-    reliable = bool(publisher_qos) and all(
-        q.reliability == ReliabilityPolicy.RELIABLE for q in publisher_qos)
-    latched = bool(publisher_qos) and all(
-        q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in publisher_qos)
+    reliable, latched, _ = _offered(publisher_qos)
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE if reliable
                       else ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
                       else DurabilityPolicy.VOLATILE)
+
+
+def qos_disagreement(publisher_qos: list[QoSProfile]) -> str:
+    """What :func:`qos_for_publishers` gives up because the publishers disagree ("" if nothing)."""
+    return _offered(publisher_qos)[2]
 
 
 @dataclass(frozen=True)

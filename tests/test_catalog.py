@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from msgs_py import convert
-from msgs_py.topics import CATALOG, CLOCK_QOS, CONTROL_MODE, LATCHED_QOS
+from msgs_py.topics import (CATALOG, CLOCK_QOS, CONTROL_MODE, DATA_QOS, LATCHED_QOS,
+                            qos_disagreement, qos_for_publishers)
 
 REPO = Path(__file__).resolve().parents[1]
 # The ICD lives in the shared design folder beside the repository (as in CI).
@@ -50,6 +51,27 @@ def test_no_topic_name_is_spelt_outside_the_catalog():
 
 
 # ------------------------------------------------------------------ conversions
+@pytest.mark.parametrize("offered, reliable, latched, given_up", [
+    ([DATA_QOS, DATA_QOS], True, False, ""),
+    ([LATCHED_QOS], True, True, ""),
+    ([LATCHED_QOS, DATA_QOS], True, False, "transient local"),
+    ([CLOCK_QOS, DATA_QOS], False, False, "reliable"),
+    ([CLOCK_QOS, LATCHED_QOS], False, False, "reliable: best effort; some but not all "
+                                             "publishers are transient local"),
+    ([], False, False, ""),
+])
+def test_a_subscriber_qos_matches_every_publisher(offered, reliable, latched, given_up):
+    """rosbag2's rule (``adapt_request_to_offers``), used by the recorder, echo and replay:
+    reliable / transient local only if every publisher is; what a mix gives up is said."""
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+    qos = qos_for_publishers(offered, depth=7)
+    assert qos.depth == 7
+    assert (qos.reliability == ReliabilityPolicy.RELIABLE) == reliable
+    assert (qos.durability == DurabilityPolicy.TRANSIENT_LOCAL) == latched
+    assert (given_up in qos_disagreement(offered)) and bool(qos_disagreement(offered)) == \
+        bool(given_up)
+
+
 def test_quaternion_order_round_trip_matches_pinocchio_storage():
     import pinocchio as pin
     rng = np.random.default_rng(3)
