@@ -408,7 +408,7 @@ def run_graph(scenario: Path, *, composed: bool = False, bag: Path | None = None
 # ============================================================ bag analysis
 def stage_times(bag_path: Path) -> dict[str, dict[int, int]]:
     """stage -> {header stamp [ns]: latest publish time [ns wall] of its outputs}."""
-    from tools import bag as B
+    from msgs_py import bag as B
 
     stage_of = {t.name: name for name, topics in STAGES for t in topics}
     times: dict[str, dict[int, int]] = {name: {} for name, _ in STAGES}

@@ -11,8 +11,9 @@ once the recorder has taken the last message; the bag gives the message
 count. Printed: CPU us per message, messages/s, and how many were lost.
 For comparison each paced stream is also recorded by a baseline: the same
 writer fed by rclpy's executor, one raw callback per message. The writer
-alone (``tools.bag.BagWriter.write`` with chunk compression, no DDS) is timed
-too. Figures go to ``bench/results/recorder.json``.
+alone (``msgs_py.bag.BagWriter.write`` with chunk compression, no DDS) is timed
+too, beside the mcap library's ``Writer`` on the same stream. Figures go to
+``bench/results/recorder.json``.
 
 "us CPU/msg" counts every thread of the recorder (DDS's included), "Python
 thread" its main thread only. A late publisher slips rather than catching up
@@ -48,7 +49,9 @@ import sys, json
 from nodes.runtime import main
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from tools import bag
+from msgs_py import bag
+from msgs_py.cdr import leading_stamp_ns
+from msgs_py.introspect import message_class
 
 class ExecutorRecorder(Node):
     def __init__(self):
@@ -56,7 +59,7 @@ class ExecutorRecorder(Node):
         self.writer = bag.BagWriter(sys.argv[1])
         self.finished = False
         for name, type_name, reliability in json.loads(sys.argv[2]):
-            cls = bag.message_class(type_name)
+            cls = message_class(type_name)
             ch = self.writer.add_topic(name, type_name)
             qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy[reliability])
             self.create_subscription(cls, name, self._cb(ch), qos, raw=True)
@@ -65,7 +68,7 @@ class ExecutorRecorder(Node):
     def _cb(self, ch):
         write = self.writer.write
         def callback(data):
-            write(ch, bag.cdr_stamp_ns(data), data)
+            write(ch, leading_stamp_ns(data), data)
             self.writer.flush_if_due()
         return callback
 
@@ -138,7 +141,7 @@ def run_stream(rate: float, seconds: float, workdir: Path, label: str,
     from rclpy.node import Node
 
     from nodes.runtime import ensure_localhost_discovery
-    from tools import bag
+    from msgs_py import bag
     env = dict(os.environ)
     ensure_localhost_discovery(env)
     bag_path = workdir / f"{label}.mcap"
@@ -210,8 +213,11 @@ def run_stream(rate: float, seconds: float, workdir: Path, label: str,
 
 
 def writer_only(n_ticks: int, workdir: Path) -> dict:
-    """BagWriter.write + chunking + zstd, no DDS: the writer's share of the cost."""
-    from tools import bag
+    """BagWriter.write + chunking + zstd, no DDS: the writer's share of the cost; and the
+    mcap library's own ``Writer`` on the same stream (what the hot path would cost on it)."""
+    from mcap.writer import Writer
+
+    from msgs_py import bag
     stream = plant_stream()
     w = bag.BagWriter(workdir / "writer_only.mcap")
     channels = [(w.add_topic(t.name, t.type_name), bytes(d)) for t, d in stream]
@@ -222,9 +228,22 @@ def writer_only(n_ticks: int, workdir: Path) -> dict:
             w.write(ch, ns, data, ns)
     summary = w.close()
     cpu = time.process_time() - t0
+    with open(workdir / "mcap_writer_only.mcap", "wb") as f:
+        lib = Writer(f, chunk_size=bag.DEFAULT_CHUNK_SIZE)
+        lib.start("ros2", "bench")
+        schema = lib.register_schema("x", "ros2msg", b"")
+        lib_channels = [(lib.register_channel(t.name, "cdr", schema), bytes(d)) for t, d in stream]
+        t0 = time.process_time()
+        for k in range(n_ticks):
+            ns = k * 5_000_000
+            for ch, data in lib_channels:
+                lib.add_message(ch, ns, data, ns)
+        lib.finish()
+        lib_cpu = time.process_time() - t0
     return {"messages": summary.message_count, "cpu_us_per_message":
             cpu / summary.message_count * 1e6, "chunks": summary.chunk_count,
-            "bytes": summary.bytes}
+            "bytes": summary.bytes,
+            "mcap_writer_cpu_us_per_message": lib_cpu / summary.message_count * 1e6}
 
 
 def main() -> None:
@@ -257,7 +276,8 @@ def main() -> None:
     print(f"recorder benchmark on {results['machine']} ({results['cpus']} CPUs)")
     w = results["writer_only"]
     print(f"writer alone (no DDS): {w['cpu_us_per_message']:.2f} us/message "
-          f"({w['messages']} messages, {w['chunks']} zstd chunks)")
+          f"({w['messages']} messages, {w['chunks']} zstd chunks); the mcap library's "
+          f"Writer: {w['mcap_writer_cpu_us_per_message']:.2f} us/message")
     print(f"{'recorder':<12} {'stream':<26} {'msg/s':>8} {'us CPU/msg':>11} "
           f"{'(Python thread)':>15} {'CPU load':>9} {'lost':>6}")
     for r in results["streams"]:

@@ -1,13 +1,14 @@
 """Recorder node (``freeflyer-recorder``): every topic it discovers, into a rosbag2 MCAP bag.
 
-What it does, as ``ros2 bag record`` does (the bag format is ``tools.bag``'s):
+What it does, as ``ros2 bag record`` does (the bag format is :mod:`msgs_py.bag`'s):
 
 * Discovery: polls the graph every ``recorder.discovery_period`` wall seconds
   and subscribes to each new topic that has a publisher, passes the topic
   patterns and is not hidden (``/_...``) or a service-event topic.
-* QoS adapted to the publishers found: reliable only if every publisher is
-  reliable, transient local only if every one is (so a late recorder still
-  gets ``/control/mode``), keep last ``recorder.queue_depth`` (rosbag2 uses
+* QoS adapted to the publishers found (``msgs_py.topics.qos_for_publishers``):
+  reliable only if every publisher is reliable, transient local only if every
+  one is (so a late recorder still gets ``/control/mode``), keep last
+  ``recorder.queue_depth`` (rosbag2 uses
   10; ours is deeper so that a burst of a lockstep run flat out is queued
   rather than dropped); the clock topic always best effort. The publishers'
   own profiles and the type hash they report go into the channel metadata.
@@ -55,16 +56,18 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from rclpy.type_support import check_is_valid_msg_type
 from rclpy.waitable import NumberOfEntities, Waitable
 
+from msgs_py import bag
 from msgs_py import topics as T
+from msgs_py.cdr import leading_stamp, leading_stamp_ns
+from msgs_py.introspect import message_class
 from nodes.health import WARN, Health
 from nodes.runtime import main as run_main, stop_requested
 from sim_bridge.config import ConfigError
-from tools import bag
 
 BURST = 1.0           # [s wall] longest lean-loop run before the executor gets the hand back
 IDLE = 0.1            # [s wall] no message this long: back to the executor's blocking wait
@@ -140,25 +143,14 @@ def read_options(node: Node) -> RecorderOptions:
     return opts
 
 
-def adapted_qos(topic: str, publishers, depth: int) -> tuple[QoSProfile, str]:
-    """The subscription QoS for ``publishers`` (rosbag2's ``adapt_request_to_offers``),
-    and a warning ("" if none) when the publishers disagree."""
-    reliable = sum(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
-    latched = sum(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                  for p in publishers)
-    n = len(publishers)
-    warn = []
-    if 0 < reliable < n:
-        warn.append("some but not all publishers are reliable: best effort")
-    if 0 < latched < n:
-        warn.append("some but not all publishers are transient local: volatile")
-    qos = QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable == n and topic != T.CLOCK.name
-        else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched == n
-        else DurabilityPolicy.VOLATILE)
-    return qos, "; ".join(warn)
+def subscription_qos(topic: str, publishers, depth: int) -> tuple[QoSProfile, str]:
+    """The subscription QoS for ``publishers`` (rosbag2's ``adapt_request_to_offers``;
+    the clock always best effort), and a warning ("" if none) when they disagree."""
+    offered = [p.qos_profile for p in publishers]
+    qos = T.qos_for_publishers(offered, depth)
+    if topic == T.CLOCK.name:
+        qos.reliability = ReliabilityPolicy.BEST_EFFORT
+    return qos, T.qos_disagreement(offered)
 
 
 @dataclass
@@ -212,7 +204,7 @@ class RawStream(Waitable):
             handle = _rclpy.Subscription(self.node.handle, msg_class, topic,
                                          qos.get_c_qos_profile())
         self.subs.append(_Sub(topic, handle, msg_class, channel,
-                              bag.leading_stamp(msg_class) is not None))
+                              leading_stamp(msg_class) is not None))
 
     def close(self) -> None:
         for s in self.subs:
@@ -275,7 +267,7 @@ class RawStream(Waitable):
             data, info = got
             n += 1
             if stamped:
-                t = bag.cdr_stamp_ns(data)
+                t = leading_stamp_ns(data)
                 if t > sim_ns:
                     sim_ns = t
                 elif t < 0:
@@ -380,8 +372,8 @@ class RecorderNode(Node):
                 self._skip(topic, f"several types {types}")
                 continue
             try:
-                msg_class = bag.message_class(types[0])
-                qos, warning = adapted_qos(topic, publishers, self.opts.queue_depth)
+                msg_class = message_class(types[0])
+                qos, warning = subscription_qos(topic, publishers, self.opts.queue_depth)
                 channel = 0
                 if record:
                     hashes = [str(p.topic_type_hash) for p in publishers]
@@ -389,7 +381,7 @@ class RecorderNode(Node):
                         topic, types[0], [p.qos_profile for p in publishers],
                         next((h for h in hashes if h.startswith("RIHS")), None))
                 self.stream.add(topic, msg_class, qos, channel)
-            except bag.BagError as exc:
+            except (ValueError, bag.BagError) as exc:     # type or definition not installed
                 self._skip(topic, str(exc))
                 continue
             if warning:

@@ -1,6 +1,6 @@
 """``freeflyer analyze`` (tools/analyze.py) on a synthetic bag of known content (no DDS).
 
-The bag is written with ``tools.bag.BagWriter`` from messages built here: three
+The bag is written with ``msgs_py.bag.BagWriter`` from messages built here: three
 contact episodes (two on link 5 separated by one contact-free tick, one on
 link 6), an observer that detects 2 ticks after the first contact, isolates
 one tick later with a known point and a force 10 % short, a WARN false alarm,
@@ -26,10 +26,10 @@ from scipy.integrate import trapezoid
 from scipy.spatial.transform import Rotation
 from std_msgs.msg import String
 
-from msgs_py import convert
+from msgs_py import bag, convert
 from msgs_py import topics as T
 from sim_bridge.config import CONFIG_DIR
-from tools import analyze, bag, cli
+from tools import analyze, cli
 
 TICK = 5_000_000                     # [ns]
 DT = TICK * 1e-9

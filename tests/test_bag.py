@@ -1,4 +1,4 @@
-"""The bag writer and readers (tools.bag) against two independent readers (no DDS).
+"""The bag writer and readers (msgs_py.bag) against two independent readers (no DDS).
 
 A bag written from known messages is read back by ``rosbags`` (its rosbag2
 reader and AnyReader) and by ``mcap`` + ``mcap-ros2-support`` (its own
@@ -9,21 +9,24 @@ command's errors are checked on files cut on purpose.
 """
 from __future__ import annotations
 
-import io
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from mcap.reader import make_reader
+from mcap.records import Message
+from mcap.stream_reader import StreamReader, breakup_chunk
 from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
-from rcl_interfaces.msg import Log
 from std_msgs.msg import String
 
-from msgs_py import convert
+from msgs_py import bag, convert
 from msgs_py import topics as T
-from tools import bag, cli
+from tools import cli
+from tools.bag import recover
 
 N = 60                    # ticks written
 TICK = 5_000_000          # [ns]
@@ -199,13 +202,13 @@ def test_schema_is_rosbag2_text_and_means_rosbags_definition(type_name, sections
     # rosbag2's layout: the root .msg verbatim, then each dependency once, depth first in
     # sorted order, after 80 '=' and 'MSG: pkg/Type'.
     pkg, _, name = type_name.split("/")
-    root_text = (bag._interface_file(pkg, f"{name}.msg")).read_text()
+    root_text = (bag.interface_file(pkg, f"{name}.msg")).read_text()
     parts = d.text.split("\n" + "=" * 80 + "\n")
     assert parts[0] == root_text
     assert [p.split("\n", 1)[0] for p in parts[1:]] == [f"MSG: {s}" for s in sections]
     for part, dep in zip(parts[1:], sections):
         dpkg, dname = dep.split("/")
-        assert part.split("\n", 1)[1] == bag._interface_file(dpkg, f"{dname}.msg").read_text()
+        assert part.split("\n", 1)[1] == bag.interface_file(dpkg, f"{dname}.msg").read_text()
     # What it means: parsed by rosbags, it regenerates exactly rosbags' own definition
     # (generate_msgdef) and hashes to the installed RIHS01 type hash.
     store = get_typestore(Stores.EMPTY)
@@ -218,20 +221,20 @@ def test_schema_is_rosbag2_text_and_means_rosbags_definition(type_name, sections
 
 def test_channel_metadata_is_rosbag2s(written):
     root, _ = written
-    with bag.McapFile(bag.layout_for_writing(root).mcap) as mf:
-        assert mf.has_summary and mf.problem is None
-        channels = {c.topic: c for c in mf.channels.values()}
-        assert len({s.name for s in mf.schemas.values()}) == len(mf.schemas)   # one per type
+    with open(bag.layout_for_writing(root).mcap, "rb") as f:
+        summary = make_reader(f).get_summary()
+    channels = {c.topic: c for c in summary.channels.values()}
+    assert len({s.name for s in summary.schemas.values()}) == len(summary.schemas)  # one a type
     odom = channels[T.TRUTH_BASE_ODOM.name]
     assert set(odom.metadata) == {"offered_qos_profiles", "topic_type_hash"}
     assert odom.metadata["topic_type_hash"].startswith("RIHS01_")
-    # yaml-cpp's layout of rosbag2 (metadata version 9): policies as names, durations sec/nsec.
-    assert odom.metadata["offered_qos_profiles"] == "\n".join([
-        "- history: keep_last", "  depth: 10", "  reliability: reliable",
-        "  durability: volatile", "  deadline:", "    sec: 0", "    nsec: 0", "  lifespan:",
-        "    sec: 0", "    nsec: 0", "  liveliness: system_default",
-        "  liveliness_lease_duration:", "    sec: 0", "    nsec: 0",
-        "  avoid_ros_namespace_conventions: false"])
+    # rosbag2's (metadata version 9): policies as names, durations sec/nsec.
+    assert yaml.safe_load(odom.metadata["offered_qos_profiles"]) == [{
+        "history": "keep_last", "depth": 10, "reliability": "reliable",
+        "durability": "volatile", "deadline": {"sec": 0, "nsec": 0},
+        "lifespan": {"sec": 0, "nsec": 0}, "liveliness": "system_default",
+        "liveliness_lease_duration": {"sec": 0, "nsec": 0},
+        "avoid_ros_namespace_conventions": False}]
     meta = yaml.safe_load((root / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["relative_file_paths"] == [f"{root.name}_0.mcap"]
     assert meta["duration"]["nanoseconds"] == (N - 1) * TICK + 7
@@ -246,32 +249,61 @@ def test_infinite_qos_durations_are_rmws():
     assert bag.qos_dict(q)["deadline"] == {"sec": 9223372036, "nsec": 854775807}
 
 
-def test_the_stamp_is_read_from_the_cdr_bytes_without_decoding():
-    odom = convert.odometry_msg(3_123_456_789, np.zeros(3), np.array([0, 0, 0, 1.0]),
-                                np.zeros(3), np.zeros(3))
-    assert bag.cdr_stamp_ns(serialize_message(odom)) == 3_123_456_789
-    assert bag.cdr_stamp_ns(serialize_message(convert.clock_msg(42))) == 42
-    assert bag.leading_stamp(type(odom)) == "header"
-    assert bag.leading_stamp(T.CLOCK.type) == "clock"
-    assert bag.leading_stamp(String) is None
-    assert bag.leading_stamp(Log) is None          # its stamp is the node's (wall) clock
-
-
 # ------------------------------------------------------ truncation, recovery
 def chunk_ends(path: Path) -> list[int]:
     """End offset of every chunk record (its message indexes follow), from the summary."""
-    with bag.McapFile(path) as mf:
-        return [c.end for c in mf.chunk_index]
+    with open(path, "rb") as f:
+        return [c.chunk_start_offset + c.chunk_length
+                for c in make_reader(f).get_summary().chunk_indexes]
 
 
 def messages_up_to(path: Path, end: int) -> int:
-    """Messages of the complete file's chunks that end at or before byte ``end``."""
-    with bag.McapFile(path) as mf:
-        return sum(len(mf.messages(c)) for c in mf.chunk_index if c.end <= end)
+    """Messages of the complete file's chunks that end at or before byte ``end`` (read by
+    the mcap library)."""
+    n = 0
+    with open(path, "rb") as f:
+        for c in make_reader(f).get_summary().chunk_indexes:
+            if c.chunk_start_offset + c.chunk_length <= end:
+                f.seek(c.chunk_start_offset)
+                chunk = next(StreamReader(f, skip_magic=True, emit_chunks=True).records)
+                n += sum(isinstance(r, Message) for r in breakup_chunk(chunk))
+    return n
+
+
+def test_a_killed_writer_loses_only_its_open_chunk(tmp_path):
+    """The file as a SIGKILL leaves it, copied while the writer is open: the topics from
+    the start, then every message of the closed chunks; ``flush_if_due`` closes the open
+    chunk once its first message is ``chunk_period`` old (an hour here: the test decides)."""
+    path = tmp_path / "open.mcap"
+    w = bag.BagWriter(path, chunk_period=3600.0)
+
+    def killed_now() -> tuple[bag.BagInfo, list]:
+        snapshot = tmp_path / "snapshot.mcap"
+        snapshot.write_bytes(path.read_bytes())
+        return bag.read_info(snapshot), list(bag.iter_raw(snapshot))
+
+    channels = {t.name: w.add_topic(t.name, t.type_name, [t.qos]) for t in TOPICS}
+    info, _ = killed_now()
+    assert [t.name for t in info.topics] == [t.name for t in TOPICS]
+    assert info.message_count == 0 and "truncated" in info.problem
+    stream = []
+    for k in range(N):
+        for topic, msg in messages(k).items():
+            stream.append((topic, k * TICK, serialize_message(msg)))
+    for topic, log_time, data in stream[:100]:
+        w.write(channels[topic], log_time, data)
+    assert not w.flush_if_due(time.monotonic()) and killed_now()[0].message_count == 0
+    assert w.flush_if_due(time.monotonic() + 3600.0) and w.chunk_count == 1
+    for topic, log_time, data in stream[100:]:
+        w.write(channels[topic], log_time, data)
+    info, raw = killed_now()
+    assert [(m.topic, m.log_time, m.data) for m in raw] == stream[:100]
+    assert info.message_count == w.message_count == 100
+    w.close()
+    assert len(list(bag.iter_raw(path))) == len(stream)
 
 
 def test_a_truncated_file_is_read_up_to_its_last_complete_chunk(tmp_path):
-    from mcap.stream_reader import StreamReader
     full = tmp_path / "full.mcap"
     write_bag(full)
     ends = chunk_ends(full)
@@ -298,7 +330,6 @@ def test_a_truncated_file_is_read_up_to_its_last_complete_chunk(tmp_path):
 
 
 def test_recover_restores_a_file_with_summary_and_indexes(tmp_path):
-    from mcap.reader import make_reader
     from rosbags.highlevel import AnyReader
     full = tmp_path / "full.mcap"
     write_bag(full)
@@ -306,7 +337,7 @@ def test_recover_restores_a_file_with_summary_and_indexes(tmp_path):
     killed = tmp_path / "killed.mcap"
     killed.write_bytes(full.read_bytes()[:ends[6]])   # ends right after a chunk (SIGKILL)
     expected = messages_up_to(full, ends[6])
-    report = bag.recover(killed)
+    report = recover(killed)
     assert report.message_count == expected and report.output == killed
     assert "no summary" in report.problem
     with open(killed, "rb") as f:
@@ -329,13 +360,13 @@ def test_recover_a_killed_directory_bag_writes_its_metadata_yaml(tmp_path):
     expected = messages_up_to(mcap_path, ends[3])
     mcap_path.write_bytes(mcap_path.read_bytes()[:ends[3] + 100])   # into the next record
     (root / "metadata.yaml").unlink()
-    report = bag.recover(root, tmp_path / "out")
+    report = recover(root, tmp_path / "out")
     assert report.message_count == expected
     out = tmp_path / "out"
     assert (out / "metadata.yaml").is_file() and (out / "out_0.mcap").is_file()
     with Reader(out) as reader:
         assert reader.message_count == report.message_count > 0
-    bag.recover(root)                                   # in place, too
+    recover(root)                                   # in place, too
     with Reader(root) as reader:
         assert reader.message_count == report.message_count
 
@@ -393,13 +424,3 @@ def test_a_bag_is_never_overwritten(tmp_path):
     write_bag(tmp_path / "once")
     with pytest.raises(bag.BagError, match="already exists"):
         bag.BagWriter(tmp_path / "once")
-
-
-def test_yaml_layout_is_yaml_cpps():
-    text = bag.to_yaml({"a": {"b": 1, "c": ""}, "l": [{"x": True}, {"y": None}], "e": [],
-                        "s": "needs: quoting"})
-    assert text == ('a:\n  b: 1\n  c: ""\nl:\n  - x: true\n  - y: ~\ne: []\n'
-                    's: "needs: quoting"')
-    assert yaml.safe_load(io.StringIO(text)) == {"a": {"b": 1, "c": ""},
-                                                 "l": [{"x": True}, {"y": None}], "e": [],
-                                                 "s": "needs: quoting"}

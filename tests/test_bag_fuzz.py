@@ -1,9 +1,9 @@
 """The bag readers against random bytes, truncations and corruption (issue 8, no DDS).
 
-Every reader of tools.bag (``read_info``, ``iter_raw``, ``iter_messages``,
-``read_topics``, ``recover``) is fed files that are not bags, bags cut at
-many offsets and bags with bytes flipped: each call either succeeds or
-raises :class:`tools.bag.BagError`, never anything else; what a damaged bag
+Every reader of msgs_py.bag (``read_info``, ``iter_raw``, ``iter_messages``,
+``read_topics``) and ``freeflyer bag recover`` are fed files that are not bags,
+bags cut at many offsets and bags with bytes flipped: each call either succeeds
+or raises :class:`msgs_py.bag.BagError`, never anything else; what a damaged bag
 still holds is read (a truncated bag gives a subset of the original messages,
 growing with the cut offset), and the CLI commands that read bags (``info``,
 ``analyze``, ``replay``) answer a bad file with one line and no traceback.
@@ -16,10 +16,12 @@ import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 
-from msgs_py import convert
+from msgs_py import bag, convert
 from msgs_py import topics as T
-from tools import bag, cli
+from tools import cli
+from tools.bag import recover
 
+MAGIC = b"\x89MCAP0\r\n"                 # the MCAP specification's
 JOINTS = [f"joint_{i}" for i in range(1, 8)]
 TOPICS = (T.CLOCK, T.TRUTH_JOINT_STATES, T.TRUTH_CONTACT, T.CONTROL_MODE, T.DIAGNOSTICS)
 
@@ -71,7 +73,7 @@ def read_everything(path: Path, tmp: Path) -> tuple[list | None, list[str]]:
         pass
     out = tmp / f"recovered_{abs(hash((str(path), len(problems)))) % 10**8}.mcap"
     try:
-        bag.recover(path, out)
+        recover(path, out)
     except bag.BagError:
         pass
     if info is not None:
@@ -79,7 +81,7 @@ def read_everything(path: Path, tmp: Path) -> tuple[list | None, list[str]]:
     return raw, problems
 
 
-@pytest.mark.parametrize("prefix", [b"", bag.MAGIC, bag.MAGIC + b"\x01"],
+@pytest.mark.parametrize("prefix", [b"", MAGIC, MAGIC + b"\x01"],
                          ids=["random", "magic then random", "magic, header opcode, random"])
 def test_random_bytes_give_bag_errors_only(tmp_path, prefix):
     rng = np.random.default_rng(len(prefix))
@@ -111,7 +113,7 @@ def test_a_bag_cut_anywhere_reads_up_to_its_last_complete_chunk(tmp_path, compre
         got = set(raw or ())
         assert got <= everything, cut                     # never a message that was not written
         counts.append(len(got))
-        if cut >= len(bag.MAGIC):
+        if cut >= len(MAGIC):
             assert problems or not got, cut              # a cut file says it is cut
     assert counts == sorted(counts)                      # a longer file never reads less
     assert counts[-1] >= 0.8 * len(written)               # the last chunks are there

@@ -16,10 +16,10 @@ import pytest
 from rclpy.serialization import serialize_message
 
 from flight.observer import load_observer
-from msgs_py import convert
+from msgs_py import bag, convert
 from msgs_py import topics as T
 from sim_bridge.config import CONFIG_DIR
-from tools import bag, calibrate, cli
+from tools import calibrate, cli
 
 TICK = 5_000_000
 DT = TICK * 1e-9

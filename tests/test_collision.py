@@ -17,7 +17,7 @@ from graph_harness import BIN
 from msgs_py import topics as T
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.rotations import attitude_error, quat_to_rotvec
-from tools.bag import read_topics
+from msgs_py.bag import read_topics
 
 pytestmark = pytest.mark.graph
 DT = 0.005     # [s] control tick

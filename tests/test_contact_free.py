@@ -16,7 +16,7 @@ from msgs_py import topics as T
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.rotations import attitude_error, quat_to_matrix, quat_to_rotvec
 from sim_bridge.schema import load_sensors
-from tools.bag import read_topics
+from msgs_py.bag import read_topics
 
 pytestmark = pytest.mark.graph
 SCENARIO = CONFIG_DIR / "scenarios" / "contact_free_long.yaml"

@@ -87,8 +87,8 @@ def test_composed_mode_sets_localhost_before_init(monkeypatch):
 
 def test_replay_sets_localhost_before_init(monkeypatch, tmp_path):
     from rclpy.serialization import serialize_message
-    from msgs_py import convert, topics as T
-    from tools import bag, cli
+    from msgs_py import bag, convert, topics as T
+    from tools import cli
     path = tmp_path / "one.mcap"
     with bag.BagWriter(path) as w:
         ch = w.add_topic(T.TRUTH_COM.name, T.TRUTH_COM.type_name, [T.TRUTH_COM.qos])

@@ -38,7 +38,7 @@ from sim_bridge.config import CONFIG_DIR
 from sim_bridge.rotations import attitude_error, quat_to_rotvec
 from sim_bridge.schema import load_actuators
 from test_node_inputs import floats
-from tools.bag import read_info, read_topics
+from msgs_py.bag import read_info, read_topics
 from tools.graph import GRAPH, RECORDER
 from tools.launch import LaunchOptions, command
 

@@ -20,7 +20,7 @@ from msgs_py import topics as T
 from msgs_py.cdr import decode, encode
 from msgs_py.convert import stamp_ns
 from sim_bridge.config import CONFIG_DIR
-from tools.bag import iter_raw, read_topics
+from msgs_py.bag import iter_raw, read_topics
 
 pytestmark = pytest.mark.graph
 SCENARIO = CONFIG_DIR / "scenarios" / "observer_validation.yaml"

@@ -18,11 +18,12 @@ import pytest
 import yaml
 
 from graph_harness import BIN, finish, node_process
+from msgs_py import bag
 from msgs_py import topics as T
 from msgs_py.convert import stamp_ns
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import JOINT_NAMES
-from tools import bag
+from tools.bag import recover
 
 pytestmark = pytest.mark.graph
 DURATION = 6.0                     # [s] simulated, in real time
@@ -197,7 +198,7 @@ def test_sigint_finalizes_the_bag(run):
     assert run["full_code"] == 0, run["full_log"]
     assert "bag closed:" in run["full_log"]
     with bag.McapFile(bag.layout_for_writing(run["full"]).mcap) as mf:
-        assert mf.has_summary and mf.problem is None and mf.chunk_index
+        assert mf.summary is not None and mf.problem is None and mf.summary.chunk_indexes
         assert "rosbag2" in mf.metadata()
     with Reader(run["full"]) as reader:                    # metadata.yaml, rosbags' reader
         info = bag.read_info(run["full"])
@@ -217,7 +218,7 @@ def test_sigkill_leaves_a_bag_readable_up_to_its_last_chunk(run):
     stamps = stamps_by_topic(killed)
     for topic, ticks in stamps.items():
         assert_contiguous(ticks, topic)
-    report = bag.recover(killed, run["tmp"] / "recovered.mcap")
+    report = recover(killed, run["tmp"] / "recovered.mcap")
     assert report.message_count == info.message_count
     assert bag.read_info(report.output).problem is None
     with AnyReader([report.output]) as reader:

@@ -27,10 +27,11 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 
 from graph_harness import BIN, Harness, finish
+from msgs_py import bag
 from msgs_py import topics as T
 from msgs_py.convert import clock_msg, joint_state_msg, vector_msg
 from sim_bridge.config import CONFIG_DIR
-from tools import bag, cli
+from tools import cli
 from tools.replay import (Player, ReplayError, ReplayOptions, make_plan, node_command,
                           parse_rate, parse_remaps, qos_from_offers, select_topics, tick_groups)
 

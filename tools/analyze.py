@@ -98,10 +98,11 @@ from typing import Callable, Sequence
 import numpy as np
 
 from msgs_py import topics as T
+from msgs_py.bag import BagError, iter_messages
+from msgs_py.convert import stamp_ns
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.rotations import attitude_error, quat_to_euler_xyz
 from sim_bridge.schema import JOINT_NAMES
-from tools.bag import BagError, iter_messages
 
 ROSOUT = "/rosout"                     # rcl's log topic (the plant logs the scenario name there)
 _SCENARIO_LOG = re.compile(r"scenario '([^']+)'")
@@ -192,10 +193,6 @@ class Run:
         return (np.asarray(ns, dtype=np.int64) - self.t0_ns) * 1e-9
 
 
-def _stamp_ns(stamp) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
 class _Collector:
     """Accumulates one topic's samples keyed by stamp (first copy's values)."""
 
@@ -273,14 +270,14 @@ def load_run(bag: str | Path, progress: Callable[[str], None] = lambda s: None) 
                 scenario = hit.group(1)
             continue
         if topic == T.CLOCK.name:
-            ns = _stamp_ns(msg.clock)
+            ns = stamp_ns(msg.clock)
             c[topic].add(ns, (ns * 1e-9,), None, pub)
             continue
         if topic == T.CONTROL_MODE.name:
             if not modes or modes[-1][1] != msg.data:
                 modes.append((m.log_time, msg.data))
             continue
-        ns = _stamp_ns(msg.header.stamp)
+        ns = stamp_ns(msg.header.stamp)
         frame = msg.header.frame_id
         if topic in (T.TRUTH_CONTACT.name, T.OBSERVER_CONTACT.name):
             c[topic].add(ns, _xyz(msg.wrench.force), frame, pub)

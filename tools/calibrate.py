@@ -34,9 +34,9 @@ from pathlib import Path
 import numpy as np
 
 from msgs_py import topics as T
+from msgs_py.bag import BagError, iter_messages
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import JOINT_NAMES
-from tools.bag import BagError, iter_messages
 
 DEFAULT_SCENARIO = CONFIG_DIR / "scenarios" / "calibration_nominal.yaml"
 DEFAULT_MARGIN = 2.0

@@ -97,7 +97,8 @@ def _record(args) -> int:
 
 
 def _info(args) -> int:
-    from tools.bag import BagError, format_info, read_info
+    from msgs_py.bag import BagError, read_info
+    from tools.bag import format_info
     try:
         info = read_info(args.bag)
     except BagError as exc:
@@ -112,7 +113,8 @@ def _info(args) -> int:
 
 
 def _bag_recover(args) -> int:
-    from tools.bag import BagError, recover
+    from msgs_py.bag import BagError
+    from tools.bag import recover
     try:
         r = recover(args.bag, args.output)
     except (BagError, OSError) as exc:
@@ -137,7 +139,7 @@ def _calibrate(args) -> int:
 
 
 def _replay(args) -> int:
-    from tools.bag import BagError
+    from msgs_py.bag import BagError
     from tools.replay import ReplayError, ReplayOptions, parse_rate, replay
     try:
         opts = ReplayOptions(

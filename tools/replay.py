@@ -64,8 +64,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, Sequence
 
+from msgs_py import bag
+from msgs_py.cdr import leading_stamp, leading_stamp_ns
+from msgs_py.introspect import message_class
 from msgs_py.topics import CLOCK
-from tools import bag
 
 CLOCK_TOPIC = CLOCK.name
 #: Not replayed unless asked for by name (rosbag2's player skips the same ones by default).
@@ -230,7 +232,7 @@ def tick_groups(messages: Iterable[bag.RawMessage], start_ns: int = 0
                 ) -> Iterator[tuple[int, list[bag.RawMessage]]]:
     """(log time, messages of that log time) in log-time order, from ``start_ns`` on.
 
-    ``messages`` must be in log-time order (:func:`tools.bag.iter_raw`'s
+    ``messages`` must be in log-time order (:func:`msgs_py.bag.iter_raw`'s
     default); within a group the bag's order is kept.
     """
     group: list[bag.RawMessage] = []
@@ -378,8 +380,8 @@ def make_plan(opts: ReplayOptions) -> ReplayPlan:
             raise ReplayError(f"{name}: serialization {t.serialization!r}, only cdr is "
                               f"replayed")
         try:
-            cls = bag.message_class(t.type_name)
-        except bag.BagError as exc:
+            cls = message_class(t.type_name)
+        except ValueError as exc:
             raise ReplayError(f"{name}: {exc}") from None
         cat = CATALOG.get(name)
         qos = qos_from_offers(t.offered_qos, cat.qos if cat else None)
@@ -407,12 +409,15 @@ def _sync_type(topic: str, bag_path: Path):
     info = bag.read_info(bag_path)
     recorded = next((t.type_name for t in info.topics if t.name == topic), None)
     if recorded:
-        cls = bag.message_class(recorded)
+        try:
+            cls = message_class(recorded)
+        except ValueError as exc:
+            raise ReplayError(f"--sync {topic}: {exc}") from None
     elif topic in CATALOG:
         cls = CATALOG[topic].type
     else:
         return None
-    if bag.leading_stamp(cls) is None:
+    if leading_stamp(cls) is None:
         raise ReplayError(f"--sync {topic}: its type {cls.__name__} has no header stamp")
     return cls
 
@@ -556,7 +561,7 @@ def _wait_for_graph(node, executor, opts: ReplayOptions, pubs: dict, sync_types:
         return
 
     def on_sync(data, topic):
-        ns = bag.cdr_stamp_ns(data)
+        ns = leading_stamp_ns(data)
         if ns > latest[topic]:
             latest[topic] = ns
 
@@ -569,8 +574,11 @@ def _wait_for_graph(node, executor, opts: ReplayOptions, pubs: dict, sync_types:
                 if infos:
                     cls = sync_types[s]
                     if cls is None:
-                        cls = bag.message_class(infos[0].topic_type)
-                        if bag.leading_stamp(cls) is None:
+                        try:
+                            cls = message_class(infos[0].topic_type)
+                        except ValueError as exc:
+                            raise ReplayError(f"--sync {s}: {exc}") from None
+                        if leading_stamp(cls) is None:
                             raise ReplayError(f"--sync {s}: its type {infos[0].topic_type} "
                                               f"has no header stamp")
                     qos: QoSProfile = qos_for_publishers([i.qos_profile for i in infos])
