@@ -12,10 +12,10 @@ import pytest
 from rclpy.serialization import serialize_message
 
 from analysis_bag import K_M, N, TICK, WALL0, write_bag
-from msgs_py import convert
+from msgs_py import bag, convert
 from msgs_py import topics as T
 from sim_bridge.config import CONFIG_DIR
-from tools import bag, cli
+from tools import cli
 from tools.analysis import command, figures, load
 
 

@@ -18,9 +18,8 @@ from analysis_bag import (DETECT, DT, EP_A, EP_B, EP_C, ISO_5, ISO_6, MODES, STA
                           V_COM, WALL_TICK, WARN, N, contact_ticks, euler_err, force_norms,
                           joints, observer, point_error, residuals, t_of, thruster_part,
                           true_force, write_bag)
-from msgs_py import convert
+from msgs_py import bag, convert
 from msgs_py import topics as T
-from tools import bag
 from tools.analysis import load, thrusters
 from tools.analysis import metrics as M
 

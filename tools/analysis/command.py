@@ -26,12 +26,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from msgs_py.bag import BagError
 from sim_bridge.config import CONFIG_DIR
 from tools.analysis.figures import FigureFile, Inputs, make_figures
 from tools.analysis.load import AnalysisError, load_run, observer_params, thruster_geometry
 from tools.analysis.metrics import CompareMetrics, Metrics, compute_metrics
 from tools.analysis.report import summary_lines, write_report
-from tools.bag import BagError
 
 
 @dataclass

@@ -25,11 +25,11 @@ from typing import Callable, Sequence
 import numpy as np
 
 from msgs_py import topics as T
+from msgs_py.bag import iter_messages
 from msgs_py.convert import stamp_ns
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import JOINT_NAMES, load_actuators
 from sim_bridge.thrusters import ThrusterCluster
-from tools.bag import iter_messages
 
 ROSOUT = "/rosout"                     # rcl's log topic (the plant logs the scenario name there)
 _SCENARIO_LOG = re.compile(r"scenario '([^']+)'")
@@ -281,7 +281,7 @@ def load_run(bag: str | Path, progress: Callable[[str], None] = lambda s: None,
     """Read the topics of the analysis from ``bag`` (what is readable of a damaged one).
 
     ``thruster_names``: the columns of ``Run.thrust`` (default: config/actuators.yaml's).
-    Raises :class:`tools.bag.BagError` if ``bag`` is not a bag, :class:`AnalysisError`
+    Raises :class:`msgs_py.bag.BagError` if ``bag`` is not a bag, :class:`AnalysisError`
     if no simulation time can be read from it.
     """
     bag = Path(bag)
