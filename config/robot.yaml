@@ -28,3 +28,6 @@
           link_6: {length: 0.12, mass: 1.57, inertia: [0.003, 0.003, 0.003], com: [0.0, 0.0, 0.06],  joint_axis: [0.0, 1.0, 0.0], radius: 0.05}
           link_7: {length: 0.0,  mass: 0.2,  inertia: [0.003, 0.003, 0.003], com: [0.0, 0.0, 0.0],   joint_axis: [0.0, 0.0, 1.0], radius: 0.04}
         ee_offset: [0.0, 0.0, 0.06]         # [m] end-effector frame E in link_7 (ours: a short tool flange)
+      visual:                               # colours of the visual geometry, RGBA in [0, 1] (ours)
+        base_color: [0.80, 0.66, 0.30, 1.0] # the base box (gold foil)
+        link_color: [0.62, 0.66, 0.72, 1.0] # the arm's capsules

@@ -177,7 +177,7 @@ class Fields:
         return value
 
     def vector(self, key: str, size: int | None = None, default: Any = None, *,
-               gt: float | None = None, ge: float | None = None,
+               gt: float | None = None, ge: float | None = None, le: float | None = None,
                unit: bool = False) -> np.ndarray:
         value = self._get(key, _REQUIRED if default is None else default)
         if not isinstance(value, (list, tuple, np.ndarray)):
@@ -190,7 +190,7 @@ class Fields:
         if not np.all(np.isfinite(arr)):
             raise self.error(key, f"must be finite, got {list(value)}")
         for v in arr:
-            _check_range(self, key, float(v), gt, ge, None, None)
+            _check_range(self, key, float(v), gt, ge, le, None)
         if unit:
             norm = np.linalg.norm(arr)
             if norm < 1e-9:

@@ -75,6 +75,8 @@ class RobotConfig:
     mount_position: np.ndarray   # [m] joint 1 in base
     links: tuple[LinkConfig, ...]
     ee_offset: np.ndarray        # [m] frame ee in link_7
+    base_color: np.ndarray       # RGBA in [0, 1] of the visual geometry (URDF, scene)
+    link_color: np.ndarray
 
     @property
     def shapes(self) -> dict[str, Shape]:
@@ -108,6 +110,9 @@ class RobotConfig:
             lf.done()
         ee = arm.vector("ee_offset", 3)
         arm.done()
+        visual = f.sub("visual")
+        colors = [visual.vector(key, 4, ge=0, le=1) for key in ("base_color", "link_color")]
+        visual.done()
         f.done()
         # A zero-length last link carries the tool: its capsule reaches the end-effector frame,
         # so it sticks out of the previous link's end cap (else it could never be touched alone).
@@ -115,7 +120,7 @@ class RobotConfig:
         if last.length == 0 and np.linalg.norm(ee) > 0:
             links[-1] = dataclasses.replace(last, shape=Shape(
                 "capsule", radius=last.shape.radius, p0=np.zeros(3), p1=ee.copy()))
-        return RobotConfig(base_mass, base_inertia, base_shape, mount, tuple(links), ee)
+        return RobotConfig(base_mass, base_inertia, base_shape, mount, tuple(links), ee, *colors)
 
 
 # ------------------------------------------------------------------ actuators
