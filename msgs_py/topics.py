@@ -160,6 +160,11 @@ OBSERVER_CONTACT_POINT = _t("/observer/contact_point", PointStamped, "observer",
                             "isolated contact point (Eq. 29-30) in the link's frame, or none")
 CONTROL_MODE = _t("/control/mode", String, "controller", None,
                   "NOMINAL, REACTION, HOLD or SAFE; on change", qos=LATCHED_QOS)
+ROBOT_DESCRIPTION = _t(
+    "/robot_description", String, "plant", None,
+    "URDF of the robot generated from config/robot.yaml (links base, link_1..link_7, joints "
+    "joint_1..joint_7, contact shapes as collision geometry); once, transient local",
+    qos=LATCHED_QOS)
 
 # ------------------------------------------------------------- internal (ours)
 TRUTH_VSCMG = _t(

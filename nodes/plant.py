@@ -1,7 +1,8 @@
 """Plant simulator node (``freeflyer-plant``): owns simulation time.
 
-Publishes ``/clock`` and every ``/truth/*`` topic once per tick and takes the
-actuator commands of the allocator. Time model (BRIEF.md, "Time"):
+Publishes ``/clock`` and every ``/truth/*`` topic once per tick, the robot's
+URDF once on ``/robot_description`` (transient local), and takes the actuator
+commands of the allocator. Time model (BRIEF.md, "Time"):
 
 * lockstep (default): the plant integrates the next tick only once it holds
   the commands stamped with the current tick, or after ``lockstep_timeout``
@@ -29,6 +30,7 @@ import time
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from std_msgs.msg import String
 
 from msgs_py import topics as T
 from msgs_py.cdr import DecodeError
@@ -40,7 +42,8 @@ from nodes.transport import LocalBus, TickOutputs, subscribe_raw
 from nodes.wiring import WIRING
 from sim_bridge.clock import Deadlines
 from sim_bridge.health import InputError
-from sim_bridge.schema import ActuatorsConfig, PlantConfig, ScenarioConfig
+from sim_bridge.robot_description import robot_urdf
+from sim_bridge.schema import ActuatorsConfig, PlantConfig, RobotConfig, ScenarioConfig
 from sim_bridge.stages import PlantStage
 
 STARTUP_RESEND_PERIOD = 0.25   # [s wall] re-send tick 0 until the graph answers it
@@ -60,6 +63,10 @@ class PlantNode(Node):
         self.cfg = PlantConfig.from_fields(section("plant"))
         self.scenario = ScenarioConfig.from_fields(section("scenario"))
         codecs = topic_codecs(ActuatorsConfig.from_fields(section("actuators")))
+        # The robot's URDF, once, kept for late joiners (transient local)
+        description = T.ROBOT_DESCRIPTION
+        self.create_publisher(description.type, description.name, description.qos).publish(
+            String(data=robot_urdf(RobotConfig.from_fields(section("robot")))))
         self.ended = False      # scenario end reached
         self.finished = False   # tells the spin loop to return (ended and exit_at_end)
 
