@@ -109,11 +109,26 @@ def leading_stamp(cls: type) -> str | None:
     return None
 
 
-def leading_stamp_ns(data) -> int:
-    """The leading builtin_interfaces/Time of a serialized message (CDR, either byte
-    order) in ns, without decoding it (for a type with a :func:`leading_stamp`)."""
+def stamp_offset(cls: type) -> int | None:
+    """The byte offset of a type's simulation time in its CDR payload: 4 for a type with a
+    :func:`leading_stamp`; 8 for a sequence of header-first messages alone
+    (``visualization_msgs/MarkerArray``: the first element's stamp, there when the
+    sequence is not empty, i.e. the payload has 16 bytes or more); None otherwise."""
+    if leading_stamp(cls) is not None:
+        return 4
+    fields = list(cls.get_fields_and_field_types().values())
+    element = _SEQUENCE.match(fields[0]) if len(fields) == 1 else None
+    if element and "/" in element.group(1) and \
+            leading_stamp(message_class(element.group(1))) == "header":
+        return 8
+    return None
+
+
+def leading_stamp_ns(data, offset: int = 4) -> int:
+    """The builtin_interfaces/Time at ``offset`` of a serialized message (CDR, either byte
+    order) in ns, without decoding it (:func:`leading_stamp`, :func:`stamp_offset`)."""
     unpack = _TIME_LE.unpack_from if data[1] & 1 else _TIME_BE.unpack_from
-    sec, nanosec = unpack(data, 4)
+    sec, nanosec = unpack(data, offset)
     return sec * 1_000_000_000 + nanosec
 
 

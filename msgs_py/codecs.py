@@ -28,14 +28,16 @@ from geometry_msgs.msg import (AccelStamped, PointStamped, QuaternionStamped,
 from nav_msgs.msg import Odometry as OdometryMsg
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
+from visualization_msgs.msg import Marker as MarkerMsg
+from visualization_msgs.msg import MarkerArray
 
 from msgs_py import cdr, wire
 from msgs_py import topics as T
 from msgs_py.convert import (GENERALIZED_FORCE_NAMES, SETPOINT_NAMES, MessageError,
                              joint_state_arrays, stamp, stamp_ns)
 from sim_bridge.schema import JOINT_NAMES, ActuatorsConfig
-from sim_bridge.signals import (Accel, ImuSample, Joints, Located, ObserverStatus, Odometry,
-                                TwistEstimate, Wrench)
+from sim_bridge.signals import (Accel, ImuSample, Joints, Located, Marker, ObserverStatus,
+                                Odometry, TwistEstimate, Wrench)
 
 _U32 = Struct("<I")
 _FRAME_AT = 12        # offset of a Header's frame_id length (encapsulation 4, stamp 8)
@@ -425,6 +427,68 @@ class StatusCodec(Codec):
                                f"{s.components}") from None
 
 
+class MarkersCodec(Codec):
+    """/scene/markers (visualization_msgs/MarkerArray in one frame): payload a tuple of
+    :class:`~sim_bridge.signals.Marker`. Each message is the whole scene: a DELETEALL
+    marker first (what the last message drew goes), then every marker added, each stamped
+    with the tick. Encoded by a :func:`msgs_py.wire.marker_array` layout per set of markers
+    (their names, kinds, colours and point counts: a scene has a few such sets, by which
+    contacts it shows); decoded by the general decoder (no node takes the markers)."""
+
+    type = MarkerArray
+    KINDS = {"arrow": MarkerMsg.ARROW, "cube": MarkerMsg.CUBE, "sphere": MarkerMsg.SPHERE,
+             "cylinder": MarkerMsg.CYLINDER}
+    _NAMES = {v: k for k, v in KINDS.items()}
+    _DELETE_ALL: wire.MarkerSpec = ("", 0, MarkerMsg.ARROW, MarkerMsg.DELETEALL,
+                                    (0.0, 0.0, 0.0, 0.0), 0)
+    _NO_POSE = np.array([0.0] * 6 + [1.0] + [0.0] * 3)    # a Marker's defaults: identity
+
+    def __init__(self, frame: str = "world"):
+        self.frame = frame
+        self._layouts: dict[tuple[wire.MarkerSpec, ...], wire.Layout] = {}
+
+    def encode(self, ns: int, markers: tuple[Marker, ...]) -> bytes:
+        specs = (self._DELETE_ALL,) + tuple(
+            (k.ns, k.id, self.KINDS[k.kind], MarkerMsg.ADD, k.color,
+             0 if k.points is None else len(k.points)) for k in markers)
+        layout = self._layouts.get(specs)
+        if layout is None:
+            layout = self._layouts[specs] = wire.marker_array(self.frame, specs)
+        values = [self._NO_POSE]
+        for k in markers:
+            values.append(np.concatenate((k.position, k.orientation, k.scale)))
+            if k.points is not None:
+                values.append(k.points.ravel())
+        return layout.encode(ns, *values)
+
+    def parse(self, data, topic: str = "") -> tuple[int, tuple[Marker, ...]]:
+        msg = cdr.decode(data, MarkerArray)
+        if not msg.markers:
+            raise MessageError(f"{topic}: empty marker array")
+        out = []
+        for m in msg.markers:
+            if m.action != MarkerMsg.ADD:
+                continue
+            if m.type not in self._NAMES:
+                raise MessageError(f"{topic}: marker {m.ns}/{m.id}: type {m.type} is not one of "
+                                   f"{sorted(self.KINDS)}")
+            o, c = m.pose.orientation, m.color
+            out.append(Marker(m.ns, m.id, self._NAMES[m.type], _xyz(m.pose.position),
+                              np.array((o.x, o.y, o.z, o.w)), _xyz(m.scale),
+                              (c.r, c.g, c.b, c.a),
+                              np.array([_xyz(p) for p in m.points]) if m.points else None))
+        return stamp_ns(msg.markers[0].header.stamp), tuple(out)
+
+    def check(self, markers: tuple[Marker, ...], topic: str) -> tuple[Marker, ...]:
+        for k in markers:
+            what = f"{topic}: marker {k.ns}/{k.id}"
+            _finite(np.concatenate([k.position, k.scale, k.color]), what)
+            _unit(_finite(k.orientation, what), what)
+            if k.points is not None:
+                _finite(k.points.ravel(), what)
+        return markers
+
+
 #: The tick topics whose entry names come from the actuators' config.
 NEEDS_ACTUATORS = frozenset({T.TRUTH_VSCMG.name, T.TRUTH_THRUSTERS.name, T.SENSORS_VSCMG.name,
                              T.ACTUATORS_THRUSTERS.name, T.ACTUATORS_VSCMG.name})
@@ -460,6 +524,7 @@ def topic_codecs(actuators: ActuatorsConfig | None) -> dict[str, Codec]:
         T.CONTROL_SETPOINT.name: JointsCodec(SETPOINT_NAMES, "position"),
         T.ACTUATORS_JOINT_TORQUES.name: JointsCodec(JOINT_NAMES, "effort"),
         T.ACTUATORS_BASE_WRENCH.name: WrenchCodec("base"),
+        T.SCENE_MARKERS.name: MarkersCodec(),
     }
     if actuators is not None:
         th, vs = actuators.thrusters.names, actuators.vscmg

@@ -34,6 +34,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
 
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -165,6 +166,11 @@ ROBOT_DESCRIPTION = _t(
     "URDF of the robot generated from config/robot.yaml (links base, link_1..link_7, joints "
     "joint_1..joint_7, contact shapes as collision geometry); once, transient local",
     qos=LATCHED_QOS)
+SCENE_MARKERS = _t(
+    "/scene/markers", MarkerArray, "scene", 25.0,
+    "frame world: base box and link capsules at the true pose, obstacles, true and estimated "
+    "contact point and force arrows, CoM and its set point; 20-50 Hz simulated "
+    "(config/scene.yaml)")
 
 # ------------------------------------------------------------- internal (ours)
 TRUTH_VSCMG = _t(

@@ -3,14 +3,14 @@
 Every message a node sends on the tick path is a header, a few strings fixed
 by the topic (frame ids, joint names) and blocks of float64 values. A
 :class:`Layout` holds the serialized bytes of such a message with its strings
-and every number zero (a template), with the byte offsets of the stamp and of
-each block:
+and every number zero (a template), with the byte offsets of the stamp (of
+each header: a marker array has one per marker) and of each block:
 
-* :meth:`Layout.encode` copies the template and writes the stamp and the
+* :meth:`Layout.encode` copies the template and writes the stamps and the
   values in (the bytes equal :func:`msgs_py.cdr.encode` of the same message);
-* :meth:`Layout.decode` reads the stamp and the values out of bytes that have
-  this layout (:meth:`Layout.matches`: same size, same strings), as one
-  float64 array per block.
+* :meth:`Layout.decode` reads the (first) stamp and the values out of bytes
+  that have this layout (:meth:`Layout.matches`: same size, same strings), as
+  one float64 array per block.
 
 Bytes that do not match (another publisher's joint order, another frame)
 are read by the general decoder, :func:`msgs_py.cdr.decode`, and the readers
@@ -38,7 +38,7 @@ class Layout:
     """A message's bytes with its strings and zero values, and where its numbers go."""
 
     template: bytes
-    stamp: int                              # offset of the stamp (sec, nanosec)
+    stamps: tuple[int, ...]                 # offsets of the stamps (sec, nanosec)
     blocks: tuple[tuple[int, int], ...]     # (offset, count) of each float64 block
     fixed: tuple[tuple[int, int], ...]      # [start, end) of the strings and sequence counts
 
@@ -49,7 +49,9 @@ class Layout:
     def encode(self, ns: int, *values) -> bytes:
         """The message of tick ``ns`` [ns] with each block's values (sequences of floats)."""
         b = bytearray(self.template)
-        _TIME.pack_into(b, self.stamp, ns // NS_PER_S, ns % NS_PER_S)
+        sec, nanosec = divmod(ns, NS_PER_S)
+        for offset in self.stamps:
+            _TIME.pack_into(b, offset, sec, nanosec)
         for (offset, n), v in zip(self.blocks, values, strict=True):
             if n:
                 np.frombuffer(b, "<f8", n, offset)[:] = v
@@ -64,7 +66,7 @@ class Layout:
 
     def decode(self, data) -> tuple[int, list[np.ndarray]]:
         """(stamp [ns], one array per block) of bytes that :meth:`matches` this layout."""
-        sec, nanosec = _TIME.unpack_from(data, self.stamp)
+        sec, nanosec = _TIME.unpack_from(data, self.stamps[0])
         return (sec * NS_PER_S + nanosec,
                 [np.frombuffer(data, "<f8", n, offset).copy() for offset, n in self.blocks])
 
@@ -74,7 +76,7 @@ class _Writer:
 
     def __init__(self) -> None:
         self.b = bytearray(ENCAPSULATION)
-        self.stamp = -1
+        self.stamps: list[int] = []
         self.blocks: list[tuple[int, int]] = []
         self.fixed: list[tuple[int, int]] = []
 
@@ -82,9 +84,19 @@ class _Writer:
         self.b += bytes(-(len(self.b) - 4) % size)
 
     def time(self) -> None:
+        """A header's stamp, written by :meth:`Layout.encode`."""
         self._align(4)
-        self.stamp = len(self.b)
+        self.stamps.append(len(self.b))
         self.b += bytes(8)
+
+    def pack(self, codes: str, *values) -> None:
+        """Primitives of one size (struct ``codes``) that every message of the layout has."""
+        self._align(Struct("<" + codes[0]).size)
+        self._fixed(Struct("<" + codes).pack(*values))
+
+    def count(self, n: int) -> None:
+        """A sequence's length (its elements follow)."""
+        self.pack("I", n)
 
     def _fixed(self, data: bytes) -> None:
         """Bytes every message of the layout has (strings, counts); alignment already done."""
@@ -97,8 +109,7 @@ class _Writer:
         self._fixed(_U32.pack(len(data) + 1) + data + b"\x00")
 
     def strings(self, items: Sequence[str]) -> None:
-        self._align(4)
-        self._fixed(_U32.pack(len(items)))
+        self.count(len(items))
         for s in items:
             self.string(s)
 
@@ -110,15 +121,14 @@ class _Writer:
 
     def double_sequence(self, n: int) -> None:
         """sequence<double>: the uint32 count, then (if any) the aligned elements."""
-        self._align(4)
-        self._fixed(_U32.pack(n))
+        self.count(n)
         if n:
             self.doubles(n)
         else:
             self.blocks.append((len(self.b), 0))
 
     def layout(self) -> Layout:
-        return Layout(bytes(self.b), self.stamp, tuple(self.blocks), tuple(self.fixed))
+        return Layout(bytes(self.b), tuple(self.stamps), tuple(self.blocks), tuple(self.fixed))
 
 
 def _stamped(frame: str, *blocks: int) -> Layout:
@@ -186,4 +196,46 @@ def joint_state(names: Sequence[str], position: bool, velocity: bool, effort: bo
     w.strings(names)
     for present in (position, velocity, effort):
         w.double_sequence(len(names) if present else 0)
+    return w.layout()
+
+
+#: A marker of :func:`marker_array`: namespace, id, type and action (visualization_msgs/Marker
+#: constants), colour (r, g, b, a) and how many points it has.
+MarkerSpec = tuple[str, int, int, int, tuple[float, float, float, float], int]
+
+
+def _marker(w: _Writer, frame: str, spec: MarkerSpec) -> None:
+    ns, marker_id, kind, action, rgba, n_points = spec
+    w.time()
+    w.string(frame)
+    w.string(ns)
+    w.pack("iii", marker_id, kind, action)
+    w.doubles(10)                  # pose: position (3), orientation (x, y, z, w); scale (3)
+    w.pack("ffff", *rgba)
+    w.pack("iI", 0, 0)             # lifetime 0: until replaced
+    w.pack("?", False)             # frame_locked
+    w.count(n_points)
+    if n_points:
+        w.doubles(3 * n_points)    # points: x, y, z each
+    w.count(0)                     # colors
+    w.string("")                   # texture_resource
+    w.pack("iI", 0, 0)             # texture (sensor_msgs/CompressedImage): header stamp,
+    w.string("")                   # frame_id,
+    w.string("")                   # format,
+    w.count(0)                     # data
+    w.count(0)                     # uv_coordinates
+    w.string("")                   # text
+    w.string("")                   # mesh_resource
+    w.string("")                   # mesh_file: filename,
+    w.count(0)                     # data
+    w.pack("?", False)             # mesh_use_embedded_materials
+
+
+def marker_array(frame: str, specs: Sequence[MarkerSpec]) -> Layout:
+    """visualization_msgs/MarkerArray of these markers, each in ``frame`` and stamped: per
+    marker a block of its pose and scale (10), then, if it has points, a block of them."""
+    w = _Writer()
+    w.count(len(specs))
+    for spec in specs:
+        _marker(w, frame, spec)
     return w.layout()

@@ -18,7 +18,8 @@ What it does, as ``ros2 bag record`` does (the bag format is :mod:`msgs_py.bag`'
   shared spin loop of ``nodes.process``. No executor work per message.
 * Log time = simulation time. A message with a ``std_msgs/Header`` first
   (every data topic of the ICD) gets its ``header.stamp``, a clock message its
-  time, both read from 8 bytes of the CDR payload: deterministic for a
+  time, a marker array its first marker's stamp (``/scene/markers``), each read
+  from 8 bytes of the CDR payload (``msgs_py.cdr.stamp_offset``): deterministic for a
   lockstep run, independent of the recorder's lag and of dropped clock
   messages. Any other message (``std_msgs/String``, ``/rosout``'s Log ...)
   gets the latest simulation time seen so far on the clock or in a header (0
@@ -61,7 +62,7 @@ from rclpy.waitable import NumberOfEntities, Waitable
 
 from msgs_py import bag
 from msgs_py import topics as T
-from msgs_py.cdr import leading_stamp, leading_stamp_ns
+from msgs_py.cdr import leading_stamp_ns, stamp_offset
 from msgs_py.introspect import message_class
 from nodes.health import WARN, Health
 from nodes.executor import raw_subscription
@@ -158,7 +159,7 @@ class _Sub:
     handle: object         # nodes.executor.raw_subscription (not a Node subscription)
     msg_class: type
     channel: int           # 0: taken for the simulation time only, not written
-    stamped: bool          # header.stamp or clock time leads the payload
+    stamp_at: int          # offset of the simulation time in the payload (0: none, msgs_py.cdr)
 
 
 class RawStream(Waitable):
@@ -200,7 +201,7 @@ class RawStream(Waitable):
     def add(self, topic: str, msg_class, qos: QoSProfile, channel: int) -> None:
         handle = raw_subscription(self.node, msg_class, topic, qos)
         self.subs.append(_Sub(topic, handle, msg_class, channel,
-                              leading_stamp(msg_class) is not None))
+                              stamp_offset(msg_class) or 0))
 
     def close(self) -> None:
         for s in self.subs:
@@ -252,7 +253,7 @@ class RawStream(Waitable):
     def _drain(self, s: _Sub) -> int:
         """Take every queued message of one subscription; per message: one take,
         an 8-byte stamp read, one record append. Returns how many."""
-        take, cls, channel, stamped = s.handle.take_message, s.msg_class, s.channel, s.stamped
+        take, cls, channel, at = s.handle.take_message, s.msg_class, s.channel, s.stamp_at
         write = self.writer.write
         sim_ns = self.sim_ns
         n = 0
@@ -262,8 +263,8 @@ class RawStream(Waitable):
                 break
             data, info = got
             n += 1
-            if stamped:
-                t = leading_stamp_ns(data)
+            if at and len(data) >= at + 8:
+                t = leading_stamp_ns(data, at)
                 if t > sim_ns:
                     sim_ns = t
                 elif t < 0:

@@ -6,7 +6,8 @@ stamped with the tick: IMU, encoders/joint velocity/torque sensors and VSCMG
 tachometers at 200 Hz, star tracker and camera at 3 Hz
 (:class:`sim_bridge.stages.SensorsStage`: Table 3's noise, the scenario's
 sensor faults, the NaN markers when the truth is unusable). Part of the
-simulated world: the only consumer of ``/truth/*`` besides the recorder.
+simulated world: with the scene (nodes/scene.py), the only consumer of
+``/truth/*`` besides the recorder.
 
 Parameters: ``sensors.*`` (config/sensors.yaml), ``plant.*`` (the tick rate),
 ``actuators.*`` (the VSCMG count) and ``scenario.*`` (the seed, mandatory).

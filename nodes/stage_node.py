@@ -10,7 +10,9 @@ maths and the fault policy):
 * a :class:`~nodes.tick_sync.TickSync` over the stage's inputs: a tick is
   handled once every input expected at its stamp is in (a 3 Hz input only on
   its ticks: the stage's ``slow_inputs``; a ``previous`` input from the second
-  tick on), an unusable one counted as a rejection and handed over as None;
+  tick on), an unusable one counted as a rejection and handed over as None; a
+  stage that runs on some ticks only (the scene: its ``runs_at``) gets no input
+  of the others, and its watchdog counts in its own periods (``period_ticks``);
 * the outputs published in field order, each by its topic's codec (the next
   stage's inputs first), and sent again when the tick is repeated;
 * the watchdog (``stale_ticks``, nodes/health.py): stale inputs reported, or
@@ -53,11 +55,13 @@ class StageNode(Node):
         ticked = [p.topic for p in self.wiring.outputs if p.topic.name in codecs]
         self.out = TickOutputs(self, ticked, codecs, bus)
         self.sync = TickSync(self.required, self._on_tick, self.out.repeat)
+        runs_at = getattr(self.stage, "runs_at", None)     # a stage that skips ticks
         for p in self.wiring.inputs:
             subscribe_payloads(self, p.topic, codecs[p.topic.name], self.sync, bus,
-                               delay_ns=self.tick if p.previous else 0)
+                               delay_ns=self.tick if p.previous else 0, accept=runs_at)
         self.health.add_source(tick_sync_counters(self.sync))
-        self.watchdog = Watchdog(self, self.health, self.sync, self.tick, stale_ticks)
+        self.watchdog = Watchdog(self, self.health, self.sync, self.tick,
+                                 stale_ticks * getattr(self.stage, "period_ticks", 1))
         self.answered_ns = -1            # last tick the node answered itself (inputs stale)
         if answers_stale:
             watch_clock(self, self._on_clock)

@@ -147,16 +147,19 @@ class Rejected:
 
 
 def subscribe_payloads(node: Node, topic, codec, sync: TickSync, bus: LocalBus | None = None,
-                       delay_ns: int = 0) -> None:
+                       delay_ns: int = 0, accept: Callable[[int], bool] | None = None) -> None:
     """Feed a catalog topic's payloads, decoded by ``codec``, into ``sync`` under the topic's
     name, by stamp (plus ``delay_ns``: an input a node takes one tick later, e.g. the command
     held over the step). An unusable payload goes in as :class:`Rejected` (the tick still
-    completes; the node counts it); bytes that do not decode are logged and dropped. On
-    ``bus`` if it carries the topic, else over DDS, where only the input that completes the
-    ticks wakes the spin loop (:meth:`TickSync.wakes`)."""
+    completes; the node counts it); bytes that do not decode are logged and dropped. With
+    ``accept``, a message is dropped undecoded unless ``accept(stamp + delay_ns)`` (a stage
+    that runs on some ticks only). On ``bus`` if it carries the topic, else over DDS, where
+    only the input that completes the ticks wakes the spin loop (:meth:`TickSync.wakes`)."""
     name, logger = topic.name, node.get_logger()
 
     def receive(data: bytes) -> None:
+        if accept is not None and not accept(_stamp_of(data) + delay_ns):
+            return
         try:
             ns, payload = codec.parse(data, name)
         except DecodeError as exc:

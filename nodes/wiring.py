@@ -22,6 +22,7 @@ from flight.stages.estimators import (AttitudeEKFInputs, AttitudeEKFStage, Veloc
 from flight.stages.observer import ObserverStage, ObserverStageInputs
 from msgs_py import topics as T
 from sim_bridge.health import HealthLog, InputError
+from sim_bridge.scene import SceneInputs, SceneStage
 from sim_bridge.stages import PlantStage, SensorsInputs, SensorsStage
 
 
@@ -123,6 +124,16 @@ WIRING: dict[str, Wiring] = {
         ("twist", T.ESTIMATION_BASE_TWIST), ("vscmg", T.SENSORS_VSCMG)), _ports(
         ("thrusters", T.ACTUATORS_THRUSTERS), ("vscmg", T.ACTUATORS_VSCMG),
         ("joint_torques", T.ACTUATORS_JOINT_TORQUES), ("base_wrench", T.ACTUATORS_BASE_WRENCH))),
+    # The flight software's outputs as of the tick before: the scene of tick k is drawn
+    # once the plant's truth of k is in, while the flight software computes k (never waited
+    # for: no stage takes the markers).
+    "scene": Wiring(SceneStage, SceneInputs, _ports(
+        ("base_odom", T.TRUTH_BASE_ODOM), ("joint_states", T.TRUTH_JOINT_STATES),
+        ("com", T.TRUTH_COM), ("contact", T.TRUTH_CONTACT),
+        ("contact_point", T.TRUTH_CONTACT_POINT), ("estimated_contact", T.OBSERVER_CONTACT),
+        ("estimated_point", T.OBSERVER_CONTACT_POINT), ("setpoint", T.CONTROL_SETPOINT),
+        previous=("estimated_contact", "estimated_point", "setpoint")), _ports(
+        ("markers", T.SCENE_MARKERS))),
 }
 
 

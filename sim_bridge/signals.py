@@ -89,3 +89,19 @@ class ObserverStatus:
     components: tuple[tuple[str, float], ...] = ()
     sensor_fault: str | None = None
     suppressed: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Marker:
+    """One visualization_msgs/Marker of the 3D scene, in world: a solid at a pose, or an
+    arrow from ``points[0]`` to ``points[1]``."""
+
+    ns: str                     # the group it belongs to (base, link_3, contact_true ...)
+    id: int                     # unique within ``ns``
+    kind: str                   # cube, sphere, cylinder or arrow
+    position: np.ndarray        # [m] in world (an arrow: zero, it is drawn by its points)
+    orientation: np.ndarray     # (x, y, z, w) in world
+    scale: np.ndarray           # [m] cube: edges; sphere, cylinder: diameters then length;
+                                # arrow: shaft diameter, head diameter, head length
+    color: tuple[float, float, float, float]    # RGBA in [0, 1]
+    points: np.ndarray | None = None    # arrow: (2, 3) tail and head in world

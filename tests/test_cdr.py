@@ -35,6 +35,10 @@ def random_message(cls, rng: np.random.Generator):
     for name, typ in cls.get_fields_and_field_types().items():
         if typ == "double":
             value = float(rng.normal())
+        elif typ == "float":
+            value = float(np.float32(rng.normal()))
+        elif typ == "boolean":
+            value = bool(rng.integers(0, 2))
         elif typ in ("int32", "uint32"):
             value = int(rng.integers(0 if typ == "uint32" else -2**31, 2**31))
         elif typ == "octet":
@@ -45,6 +49,8 @@ def random_message(cls, rng: np.random.Generator):
             value = rng.normal(size=int(typ[7:-1]))
         elif typ == "sequence<double>":
             value = array("d", rng.normal(size=int(rng.integers(0, 5))).tolist())
+        elif typ == "sequence<uint8>":
+            value = array("B", rng.integers(0, 256, int(rng.integers(0, 7))).tolist())
         elif typ == "sequence<string>":
             value = ["".join(rng.choice(list("jointab"), int(rng.integers(0, 7))))
                      for _ in range(int(rng.integers(0, 5)))]
@@ -120,3 +126,17 @@ def test_the_leading_stamp_is_read_from_the_bytes_without_decoding():
     assert cdr.leading_stamp(T.CLOCK.type) == "clock"
     assert cdr.leading_stamp(String) is None
     assert cdr.leading_stamp(Log) is None
+
+
+def test_a_marker_arrays_stamp_is_its_first_markers():
+    """/scene/markers: the recorder's log time is the first marker's header stamp, 8 bytes in
+    (after the sequence length); the header-first types keep theirs at 4."""
+    from std_msgs.msg import String
+    from visualization_msgs.msg import Marker, MarkerArray
+    first, second = Marker(), Marker()
+    first.header.stamp, second.header.stamp = convert.stamp(7_005_000_000), convert.stamp(1)
+    data = serialize_message(MarkerArray(markers=[first, second]))
+    assert cdr.stamp_offset(MarkerArray) == 8
+    assert cdr.leading_stamp_ns(data, cdr.stamp_offset(MarkerArray)) == 7_005_000_000
+    assert cdr.stamp_offset(T.TRUTH_BASE_ODOM.type) == cdr.stamp_offset(T.CLOCK.type) == 4
+    assert cdr.stamp_offset(String) is None

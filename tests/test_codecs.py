@@ -18,13 +18,14 @@ from sensor_msgs.msg import Imu
 
 from msgs_py import cdr
 from msgs_py.codecs import (AccelCodec, ClockCodec, ImuCodec, JointsCodec, LocatedCodec,
-                            OdometryCodec, StatusCodec, TwistCodec, VectorCodec, WrenchCodec)
+                            MarkersCodec, OdometryCodec, StatusCodec, TwistCodec, VectorCodec,
+                            WrenchCodec)
 from msgs_py.convert import (MessageError, accel_msg, clock_msg, joint_state_msg, odometry_msg,
                              point_msg, quaternion_msg, stamp, vector_msg, wrench_msg)
 from sim_bridge.health import reason
 from sim_bridge.schema import JOINT_NAMES
-from sim_bridge.signals import (Accel, ImuSample, Joints, Located, ObserverStatus, Odometry,
-                                TwistEstimate, Wrench)
+from sim_bridge.signals import (Accel, ImuSample, Joints, Located, Marker, ObserverStatus,
+                                Odometry, TwistEstimate, Wrench)
 
 NS = 4_235_000_001
 RNG = np.random.default_rng(5)
@@ -59,6 +60,34 @@ def _twist_msg(t: TwistEstimate):
     return msg
 
 
+def _markers_msg(markers: tuple[Marker, ...]):
+    """The scene as a rosidl MarkerArray: DELETEALL, then each marker added, all stamped."""
+    from geometry_msgs.msg import Point
+    from visualization_msgs.msg import Marker as MarkerMsg
+    from visualization_msgs.msg import MarkerArray
+    kinds = {"cube": MarkerMsg.CUBE, "sphere": MarkerMsg.SPHERE, "arrow": MarkerMsg.ARROW}
+    out = [MarkerMsg(action=MarkerMsg.DELETEALL)]
+    for k in markers:
+        m = MarkerMsg(ns=k.ns, id=k.id, type=kinds[k.kind], action=MarkerMsg.ADD)
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = k.position.tolist()
+        o = m.pose.orientation
+        o.x, o.y, o.z, o.w = k.orientation.tolist()
+        m.scale.x, m.scale.y, m.scale.z = k.scale.tolist()
+        m.color.r, m.color.g, m.color.b, m.color.a = k.color
+        if k.points is not None:
+            m.points = [Point(x=x, y=y, z=z) for x, y, z in k.points.tolist()]
+        out.append(m)
+    for m in out:
+        m.header.stamp, m.header.frame_id = stamp(NS), "world"
+    return MarkerArray(markers=out)
+
+
+#: colours exact in float32 (the wire's), so that they decode back equal
+MARKERS = (Marker("base", 0, "cube", V, Q, np.array([1.2, 1.2, 1.2]), (0.75, 0.5, 0.25, 1.0)),
+           Marker("link_5", 2, "sphere", W, Q, np.full(3, 0.1), (0.5, 0.5, 0.5, 1.0)),
+           Marker("contact_true", 1, "arrow", np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]),
+                  np.array([0.01, 0.02, 0.03]), (1.0, 0.0, 0.0, 1.0), np.stack([V, W])))
+
 #: (name, codec, payload, the same message as the nodes build it with rosidl)
 CASES = [
     ("clock", ClockCodec(), NS, clock_msg(NS)),
@@ -82,12 +111,16 @@ CASES = [
      joint_state_msg(NS, JOINT_NAMES, effort=J[2])),
     ("joints 2", JointsCodec(("a", "bb", "ccc"), "position", "velocity"),
      Joints(J[0, :3], J[1, :3]), joint_state_msg(NS, ("a", "bb", "ccc"), J[0, :3], J[1, :3])),
+    ("markers", MarkersCodec(), MARKERS, _markers_msg(MARKERS)),
+    ("markers none", MarkersCodec(), (), _markers_msg(())),
 ]
 
 
 def _equal(a, b) -> bool:
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         return np.array_equal(a, b)
+    if isinstance(a, tuple) and isinstance(b, tuple):
+        return len(a) == len(b) and all(_equal(x, y) for x, y in zip(a, b))
     if hasattr(a, "__slots__") and type(a) is type(b):
         return all(_equal(getattr(a, f), getattr(b, f)) for f in a.__slots__)
     return a == b

@@ -35,7 +35,7 @@ def test_every_deployment_runs_each_node_of_the_graph_once(name):
 def test_sim_flight_is_the_default_and_splits_the_simulator_from_the_flight_computer():
     assert DEFAULT_DEPLOYMENT == "sim-flight" == LaunchOptions(scenario=SCENARIO).processes
     sim, flight = DEPLOYMENTS["sim-flight"]
-    assert [s.name for s in sim.nodes] == ["plant", "sensors"]
+    assert [s.name for s in sim.nodes] == ["plant", "sensors", "scene"]
     assert [s.name for s in flight.nodes] == ["attitude_ekf", "velocity_kf", "observer",
                                               "controller", "allocator"]
     assert all(not p.container for p in DEPLOYMENTS["per-node"])
@@ -162,6 +162,11 @@ def test_in_the_sim_container_the_truth_comes_on_the_bus_and_the_commands_over_d
     nodes, bus = built
     assert not _dds_topics(nodes["sensors"]) - {T.CLOCK.name}
     assert T.TRUTH_BASE_ODOM.name in bus.subscribers
+    # the scene: the truth on the bus (no DDS reader of /truth/contact in the graph's
+    # processes but the recorder's), the flight computer's outputs over DDS
+    assert not any(T.TRUTH_CONTACT.name in _dds_topics(n) for n in nodes.values())
+    assert _dds_topics(nodes["scene"]) - {T.CLOCK.name} == {
+        T.OBSERVER_CONTACT.name, T.OBSERVER_CONTACT_POINT.name, T.CONTROL_SETPOINT.name}
     assert {t.name for t in COMMAND_TOPICS} <= _dds_topics(nodes["plant"])
     assert not nodes["plant"].get_parameter("use_sim_time").value
     assert nodes["sensors"].get_parameter("use_sim_time").value

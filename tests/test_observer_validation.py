@@ -22,6 +22,8 @@ from msgs_py import topics as T
 from msgs_py.cdr import decode, encode
 from msgs_py.convert import stamp_ns
 from sim_bridge.config import CONFIG_DIR
+from sim_bridge.robot_description import robot_urdf
+from sim_bridge.schema import load_robot
 from msgs_py.bag import iter_raw, read_topics
 
 pytestmark = pytest.mark.graph
@@ -136,6 +138,32 @@ def test_isolated_on_link_5_within_the_papers_1_4_cm(run):
     assert len(on_link5) >= 0.95 * len(window)
     assert errors.max() <= 0.014                      # the paper's figure (Sect. VI.C.1)
     assert forces.max() <= 0.10                        # 10 % of |f| after the transient
+
+
+def test_the_bag_holds_the_robot_and_its_scene(run):
+    """/robot_description: the URDF of config/robot.yaml, once (transient local: the recorder
+    subscribes before or after the plant published it). /scene/markers: every 8th tick
+    (25 Hz) from MATCHED on, each the whole scene in world; while the force acts, the true
+    contact's arrow ends at the true contact point, on link 5."""
+    bag = run[3]
+    (description,) = read_topics(bag, [T.ROBOT_DESCRIPTION.name])[T.ROBOT_DESCRIPTION.name]
+    assert description.msg.data == robot_urdf(load_robot())
+    scenes = {m.log_time: m.msg for m in
+              read_topics(bag, [T.SCENE_MARKERS.name])[T.SCENE_MARKERS.name]}
+    ticks = sorted(t // 5_000_000 for t in scenes)
+    assert all(k % 8 == 0 for k in ticks) and set(range(40, 801, 8)) <= set(ticks), ticks[:5]
+    truth = run[2][T.TRUTH_CONTACT_POINT.name]
+    for ns, msg in scenes.items():
+        assert all(m.header.frame_id == "world" and stamp_ns(m.header.stamp) == ns
+                   for m in msg.markers)
+        by = {(m.ns, m.id): m for m in msg.markers}
+        assert {("base", 0), ("link_5", 0), ("com", 0)} <= set(by)
+        assert (("com_setpoint", 0) in by) == (ns > 0)      # the controller's, of the tick before
+        if ON + 0.01 <= ns * 1e-9 < OFF:
+            assert truth[ns * 1e-9].header.frame_id == "link_5"
+            arrow = by[("contact_true", 1)]
+            np.testing.assert_allclose(_vec(arrow.points[1]), _vec(by[("contact_true", 0)].pose
+                                                                   .position), atol=1e-12)
 
 
 def test_sim_flight_gives_the_per_node_messages_on_every_tick_topic(run, per_node):

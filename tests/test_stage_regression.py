@@ -14,8 +14,9 @@ left out (wall-clock dependent counters).
 Here the stages run the same scenarios in one loop (tools/loop.py) with the
 Python reference numerics; each tick's payloads, encoded by the topics'
 codecs (byte for byte what ``msgs_py.cdr`` gives, tests/test_codecs.py), must
-hash the same. The graph's nodes run these very stages
-(tests/test_observer_validation.py compares a graph's bag with the loop).
+hash the same (``/scene/markers``, which came later, aside). The graph's nodes
+run these very stages (tests/test_observer_validation.py compares a graph's bag
+with the loop).
 """
 from __future__ import annotations
 
@@ -73,6 +74,8 @@ def test_stages_give_the_graphs_messages(name, tmp_path):
     missing = {t: set(d["missing_ns"]) for t, d in ref["topics"].items()}
     got, modes = _digests(_scenario(name, ref["duration"], tmp_path), missing)
     expected = {t: (d["ticks"], d["sha256"]) for t, d in ref["topics"].items()}
+    assert set(got) - set(expected) == {T.SCENE_MARKERS.name}     # new since the reference
+    got.pop(T.SCENE_MARKERS.name)
     assert sorted(got) == sorted(expected)
     differ = [t for t in expected if got[t] != expected[t]]
     assert not differ, f"{name}: {differ}"

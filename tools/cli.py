@@ -174,10 +174,12 @@ def _check_config(args) -> int:
     from flight.controller import load_controller
     from flight.observer import load_observer
     from sim_bridge import schema
+    from sim_bridge.scene import load_scene
     loaders = {"robot.yaml": schema.load_robot, "actuators.yaml": schema.load_actuators,
                "sensors.yaml": schema.load_sensors, "plant.yaml": schema.load_plant,
                "observer.yaml": load_observer, "allocator.yaml": load_steering,
-               "controller.yaml": lambda p: load_controller(schema.HOLD_POSE, p)}
+               "controller.yaml": lambda p: load_controller(schema.HOLD_POSE, p),
+               "scene.yaml": load_scene}
     files = [Path(f) for f in args.files] or (
         [CONFIG_DIR / n for n in loaders] + sorted((CONFIG_DIR / "scenarios").glob("*.yaml")))
     failed = 0

@@ -52,9 +52,12 @@ CONTROLLER = NodeSpec("controller", "freeflyer-controller", "nodes.controller:Co
                       ("controller.yaml", "robot.yaml", "actuators.yaml", "plant.yaml"))
 ALLOCATOR = NodeSpec("allocator", "freeflyer-allocator", "nodes.allocator:AllocatorNode",
                      ("allocator.yaml", "robot.yaml", "actuators.yaml", "plant.yaml"))
+#: The 3D scene for a viewer (/scene/markers): part of the simulator, read by no other node.
+SCENE = NodeSpec("scene", "freeflyer-scene", "nodes.scene:SceneNode",
+                 ("scene.yaml", "robot.yaml", "plant.yaml"))
 
 GRAPH: tuple[NodeSpec, ...] = (PLANT, SENSORS, ATTITUDE_EKF, VELOCITY_KF, OBSERVER, CONTROLLER,
-                               ALLOCATOR)
+                               ALLOCATOR, SCENE)
 
 #: The node whose clean exit ends a run (it stops at the scenario's end time).
 TIMEKEEPER = "plant"
@@ -77,12 +80,13 @@ class Process:
 
 #: ``freeflyer launch --processes NAME``: the graph's nodes grouped into processes.
 #: * ``per-node``: every node its own process (its entry script).
-#: * ``sim-flight``: a simulator (plant, sensors) and a flight computer (the estimators,
-#:   observer, controller, allocator), DDS between them as between hardware in the loop.
+#: * ``sim-flight``: a simulator (plant, sensors, scene) and a flight computer (the
+#:   estimators, observer, controller, allocator), DDS between them as between hardware in
+#:   the loop.
 #: * ``one``: every node in one process.
 DEPLOYMENTS: dict[str, tuple[Process, ...]] = {
     "per-node": tuple(Process(spec.name, (spec,), container=False) for spec in GRAPH),
-    "sim-flight": (Process("sim", (PLANT, SENSORS)),
+    "sim-flight": (Process("sim", (PLANT, SENSORS, SCENE)),
                    Process("flight", (ATTITUDE_EKF, VELOCITY_KF, OBSERVER, CONTROLLER,
                                       ALLOCATOR))),
     "one": (Process("graph", GRAPH),),

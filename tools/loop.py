@@ -29,7 +29,8 @@ from sim_bridge.schema import ActuatorsConfig
 from tools.graph import GRAPH
 
 #: The order a lockstep tick runs the stages in (the plant apart: it steps the tick).
-ORDER = ("sensors", "attitude_ekf", "velocity_kf", "observer", "controller", "allocator")
+ORDER = ("sensors", "attitude_ekf", "velocity_kf", "observer", "controller", "allocator",
+         "scene")
 
 
 def _ros_parameters(path: Path) -> list[tuple[str, dict]]:
@@ -89,6 +90,9 @@ class Loop:
             self.stages[name] = wiring.stage.from_config(node_sections(name, files),
                                                          self.health[name], numerics)
         self.plant = self.stages["plant"]
+        #: the stages that run on some ticks only (the scene), by their ``runs_at``
+        self.runs_at = {name: stage.runs_at for name, stage in self.stages.items()
+                      if hasattr(stage, "runs_at")}
         self.codecs = topic_codecs(ActuatorsConfig.from_fields(
             node_sections("plant", [config_dir / f for f in specs["plant"].params])("actuators")))
 
@@ -106,6 +110,8 @@ class Loop:
         while True:
             ns = sim.stamp_ns
             for name in ORDER:
+                if name in self.runs_at and not self.runs_at[name](ns):
+                    continue                  # not one of its ticks: its node takes nothing
                 wiring, t0 = WIRING[name], clock() if timed else 0.0
                 inputs = wiring.make_inputs(current, previous, self.codecs, self.health[name])
                 current.update(wiring.by_topic(self.stages[name].step(ns, inputs)))
