@@ -73,6 +73,8 @@ IDLE = 0.1            # [s wall] no message this long: back to the executor's bl
 POLL = 0.01           # [s wall] sleep between drains while messages come
 BATCH = 64            # a drain that found this many polls again at once
 SERVICE_EVENT_SUFFIX = "/_service_event"
+GATE = T.TRUTH_CONTACT   # the plant's plant.wait_for_recorder waits for a subscriber of it
+GATE_POLL = 0.01      # [s wall] the expected publishers' match is checked this often
 
 
 @dataclass(frozen=True)
@@ -86,6 +88,8 @@ class RecorderOptions:
     discovery_period: float    # [s wall]
     queue_depth: int
     catalog: bool              # subscribe to the catalog's topics at once (see RecorderNode)
+    expect: tuple[str, ...]    # producers whose topics are matched before the gate opens
+    expect_timeout: float      # [s wall]
 
     def selects(self, topic: str) -> bool:
         if topic_or_service_is_hidden(topic) or topic.endswith(SERVICE_EVENT_SUFFIX):
@@ -107,7 +111,7 @@ def read_options(node: Node) -> RecorderOptions:
              "chunk_size": (bag.DEFAULT_CHUNK_SIZE, int),
              "chunk_period": (bag.DEFAULT_CHUNK_PERIOD, float),
              "discovery_period": (0.1, float), "queue_depth": (1000, int),
-             "catalog": (False, bool)}
+             "catalog": (False, bool), "expect_timeout": (10.0, float)}
     values = {}
     for name, (default, kind) in specs.items():
         value = node.declare_parameter(f"recorder.{name}", default, any_type).value
@@ -119,14 +123,16 @@ def read_options(node: Node) -> RecorderOptions:
                 or kind is int and value != int(value)):
             raise ConfigError(f"{where}.{name}: must be {kind.__name__}, got {value!r}")
         values[name] = kind(value)
-    for name in ("include", "exclude"):
+    for name in ("include", "exclude", "expect"):
         value = node.declare_parameter(f"recorder.{name}", None, any_type).value
         if isinstance(value, str):
             value = [value]
         if value is None:
             value = []
         if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
-            raise ConfigError(f"{where}.{name}: must be a list of glob patterns, got {value!r}")
+            raise ConfigError(f"{where}.{name}: must be a list of "
+                              f"{'producers' if name == 'expect' else 'glob patterns'}, "
+                              f"got {value!r}")
         values[name] = tuple(value)
     opts = RecorderOptions(**{**values, "bag": values["bag"] or default_bag_name()})
     if opts.compression not in ("zstd", "lz4", "none"):
@@ -134,9 +140,14 @@ def read_options(node: Node) -> RecorderOptions:
                           f"{opts.compression!r}")
     if opts.chunk_size < 1024:
         raise ConfigError(f"{where}.chunk_size: must be >= 1024 bytes, got {opts.chunk_size}")
-    for name in ("chunk_period", "discovery_period"):
+    for name in ("chunk_period", "discovery_period", "expect_timeout"):
         if not getattr(opts, name) > 0:
             raise ConfigError(f"{where}.{name}: must be > 0, got {getattr(opts, name)}")
+    producers = {t.producer for t in T.CATALOG.values()}
+    unknown = sorted(set(opts.expect) - producers)
+    if unknown:
+        raise ConfigError(f"{where}.expect: unknown producers {unknown} "
+                          f"(the catalog's: {', '.join(sorted(producers))})")
     if opts.queue_depth < 1:
         raise ConfigError(f"{where}.queue_depth: must be >= 1, got {opts.queue_depth}")
     return opts
@@ -319,22 +330,55 @@ class RecorderNode(Node):
         A subscription that exists before the publisher matches it during DDS
         discovery, with no graph-poll lag, so a launched graph is recorded from
         its first tick. The catalog's QoS is the publishers' own (they take it
-        from the same catalog); it goes into the channel metadata.
+        from the same catalog); it goes into the channel metadata. The gate
+        topic waits for the expected publishers (:meth:`_open_gate_when_matched`).
         """
+        expected = set(self.opts.expect)
+        self._waiting: dict[str, object] = {}   # expected topic -> its subscription handle
+        if expected:
+            self.known.add(GATE.name)             # not the graph poll's either
         for topic in T.CATALOG.values():
+            if topic is GATE and expected:
+                continue
             if not self.opts.selects(topic.name) and topic is not T.CLOCK:
                 continue
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.opts.queue_depth,
-                             reliability=topic.qos.reliability, durability=topic.qos.durability)
-            record = self.opts.selects(topic.name)
-            channel = self.writer.add_topic(topic.name, topic.type_name, [topic.qos]) if record \
-                else 0
-            self.stream.add(topic.name, topic.type, qos, channel)
-            self.known.add(topic.name)
-            if record:
-                self.get_logger().info(
-                    f"recording {topic.name} [{topic.type_name}] {qos.reliability.name.lower()}/"
-                    f"{qos.durability.name.lower()}")
+            self._subscribe_known(topic)
+            if topic.producer in expected:
+                self._waiting[topic.name] = self.stream.subs[-1].handle
+        if expected:
+            self.get_logger().info(f"waiting for the publishers of {len(self._waiting)} topics "
+                                   f"before subscribing to {GATE.name}")
+            self._gate_deadline = time.monotonic() + self.opts.expect_timeout
+            self._gate_timer = self.create_timer(GATE_POLL, self._open_gate_when_matched,
+                                                 clock=self._steady)
+
+    def _subscribe_known(self, topic: T.Topic) -> None:
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.opts.queue_depth,
+                         reliability=topic.qos.reliability, durability=topic.qos.durability)
+        record = self.opts.selects(topic.name)
+        channel = self.writer.add_topic(topic.name, topic.type_name, [topic.qos]) if record else 0
+        self.stream.add(topic.name, topic.type, qos, channel)
+        self.known.add(topic.name)
+        if record:
+            self.get_logger().info(
+                f"recording {topic.name} [{topic.type_name}] {qos.reliability.name.lower()}/"
+                f"{qos.durability.name.lower()}")
+
+    def _open_gate_when_matched(self) -> None:
+        """Subscribe to the gate topic once every expected topic has a matched publisher
+        (or at ``expect_timeout``, with a warning naming those that have none)."""
+        unmatched = sorted(t for t, h in self._waiting.items() if h.get_publisher_count() == 0)
+        late = time.monotonic() >= self._gate_deadline
+        if unmatched and not late:
+            return
+        self.destroy_timer(self._gate_timer)
+        if unmatched:
+            self.get_logger().warning(
+                f"no publisher matched after {self.opts.expect_timeout:g} s on "
+                f"{', '.join(unmatched)}; recording starts without them")
+        else:
+            self.get_logger().info(f"all {len(self._waiting)} expected topics matched")
+        self._subscribe_known(GATE)
 
     def _housekeeping(self, now: float) -> None:
         """Between drains of the lean loop: the graph poll when it is due, the health report

@@ -223,3 +223,45 @@ def test_sigkill_leaves_a_bag_readable_up_to_its_last_chunk(run):
     assert bag.read_info(report.output).problem is None
     with AnyReader([report.output]) as reader:
         assert reader.message_count == info.message_count
+
+
+def test_the_gate_waits_for_every_expected_publisher(tmp_path):
+    """With ``recorder.expect`` the recorder subscribes to the plant's gate topic only once the
+    expected producers' topics are matched (a late-discovered process loses no tick), and at
+    ``expect_timeout`` anyway, naming what never matched."""
+    from graph_harness import Harness
+    ekf_topics = [t for t in T.CATALOG.values() if t.producer == "attitude-ekf"]
+    log_ekf, log_sensors = tmp_path / "ekf.log", tmp_path / "sensors.log"
+    ekf = start_recorder(tmp_path / "ekf", log_ekf, "-p", "recorder.catalog:=true",
+                         "-p", "recorder.expect:=[attitude-ekf]")
+    sensors = start_recorder(tmp_path / "sensors", log_sensors, "-r", "__node:=recorder_s",
+                             "-p", "recorder.catalog:=true", "-p", "recorder.expect:=[sensors]",
+                             "-p", "recorder.expect_timeout:=3.0")
+    h = Harness()
+    gate = lambda: h.node.count_subscribers(T.TRUTH_CONTACT.name)   # noqa: E731
+    try:
+        wait_for(lambda: "waiting for the publishers" in log_ekf.read_text(), 20.0,
+                 "the recorder to start")
+        h.spin_until(lambda: False, 1.0)
+        assert gate() == 0                                # nothing published yet: shut
+        pubs = [h.node.create_publisher(t.type, t.name, t.qos) for t in ekf_topics]
+        assert h.spin_until(lambda: "all 2 expected topics matched" in log_ekf.read_text(), 20.0)
+        assert h.spin_until(lambda: gate() >= 1, 10.0)
+        # The other recorder expects the sensors, which never come: open at its timeout.
+        assert h.spin_until(lambda: gate() == 2, 20.0)
+        text = log_sensors.read_text()
+        assert "no publisher matched after 3 s on /sensors/camera" in text
+        del pubs
+    finally:
+        h.close()
+        for p in (ekf, sensors):
+            p.send_signal(signal.SIGINT)
+            p.wait(timeout=20.0)
+
+
+def test_an_unknown_expected_producer_is_named(tmp_path):
+    res = subprocess.run([str(BIN / "freeflyer-recorder"), "--ros-args", "-p",
+                          f"recorder.bag:={tmp_path / 'b'}", "-p", "recorder.expect:=[plantt]"],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode != 0
+    assert "recorder.expect: unknown producers ['plantt']" in res.stdout + res.stderr

@@ -140,13 +140,16 @@ def ros_args(specs: Sequence[NodeSpec], opts: LaunchOptions) -> list[str]:
 
 def node_command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
     """The command line of one node run alone by its entry script (the recorder: no config
-    file of its own nor the scenario; the launch's bag and the whole catalog, if a bag)."""
+    file of its own nor the scenario; the launch's bag, the whole catalog and the graph's
+    nodes as the producers it waits for, if a bag)."""
     if spec is RECORDER:
         args = ["--ros-args"]
         for path in opts.params_files:
             args += ["--params-file", str(path)]
         if opts.bag is not None:
-            args += ["-p", f"recorder.bag:={opts.bag}", "-p", "recorder.catalog:=true"]
+            expect = ",".join(spec.producer for spec in GRAPH)
+            args += ["-p", f"recorder.bag:={opts.bag}", "-p", "recorder.catalog:=true",
+                     "-p", f"recorder.expect:=[{expect}]"]
     else:
         args = ros_args((spec,), opts)
     return [spec.script] + args + opts.extra_args.get(spec.name, [])
