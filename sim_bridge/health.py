@@ -18,6 +18,7 @@ an input by its own field name is given the mapping (``names``).
 """
 from __future__ import annotations
 
+import math
 from typing import Callable, Mapping, TypeVar
 
 import numpy as np
@@ -51,8 +52,10 @@ def reason(exc: Exception | str) -> str:
 def bounded(values, what: str, limit: float = MAX_ABS) -> np.ndarray:
     """``values`` as an array if every entry is finite and within ±limit, else InputError."""
     arr = np.asarray(values, dtype=float)
-    # One reduction on the good path: the largest |value| is NaN or infinite if any value is.
-    if arr.size and not np.abs(arr).max() <= limit:
+    # The good path in plain Python (a few values: cheaper than numpy's reductions): the sum
+    # is finite only if every value is, and then the extremes compare as numbers.
+    v = arr.ravel().tolist()
+    if v and not (math.isfinite(sum(v)) and max(v) <= limit and min(v) >= -limit):
         if not np.isfinite(arr).all():
             raise InputError(f"{what}: non-finite value {arr.tolist()}")
         raise InputError(f"{what}: out of range (|value| {np.abs(arr).max():.3g} > {limit:g})")

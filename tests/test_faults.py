@@ -312,7 +312,11 @@ def test_safe_damping_is_stable_in_discrete_time():
 # ------------------------------------------------------------------ guards
 @pytest.mark.parametrize("values,why", [
     ([1.0, float("nan")], "nonfinite"), ([float("inf")], "nonfinite"), ([1e300], "out_of_range"),
-    ([-2e6, 0.0], "out_of_range")])
+    ([-2e6, 0.0], "out_of_range"),
+    # NaN between numbers (max() of a list skips it), infinities that sum to NaN, finite
+    # values whose sum overflows: the fast path must send each to the slow one.
+    ([1.0, float("nan"), 2.0], "nonfinite"), ([float("inf"), float("-inf")], "nonfinite"),
+    ([1e308, 1e308], "out_of_range")])
 def test_bounded_rejects_with_a_reason(values, why):
     with pytest.raises(MessageError) as err:
         bounded(values, "/t")
