@@ -38,6 +38,8 @@ from msgs_py.codecs import topic_codecs
 from nodes.health import WARN, Health
 from nodes.parameters import config_section
 from nodes.process import main as run_main
+from nodes.recorder import GATE as RECORDER_GATE
+from nodes.recorder import NODE_NAME as RECORDER_NODE
 from nodes.transport import LocalBus, TickOutputs, subscribe_raw
 from nodes.wiring import WIRING
 from sim_bridge.clock import Deadlines
@@ -142,9 +144,17 @@ class PlantNode(Node):
         return callback
 
     def _recorder_ready(self) -> bool:
-        """With ``wait_for_recorder``: a recorder (the only subscriber of /truth/contact) is in."""
-        return (self._answered_first or not self.cfg.wait_for_recorder
-                or self.out.pub[T.TRUTH_CONTACT.name].get_subscription_count() > 0)
+        """With ``wait_for_recorder``: the recorder's subscription of its gate topic (the one
+        it takes last, nodes/recorder.py) is matched. Other nodes may read that topic before
+        (the scene in its own process, a live view's client, ``freeflyer echo``): only the
+        recorder's counts, so it must be in the graph and our publisher must match more
+        subscriptions than the others have."""
+        if self._answered_first or not self.cfg.wait_for_recorder:
+            return True
+        subs = self.get_subscriptions_info_by_topic(RECORDER_GATE.name)
+        others = sum(s.node_name != RECORDER_NODE for s in subs)
+        return (len(subs) > others
+                and self.out.pub[RECORDER_GATE.name].get_subscription_count() > others)
 
     def _all_commands_in(self) -> bool:
         now = self.sim.stamp_ns

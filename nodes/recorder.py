@@ -74,7 +74,8 @@ IDLE = 0.1            # [s wall] no message this long: back to the executor's bl
 POLL = 0.01           # [s wall] sleep between drains while messages come
 BATCH = 64            # a drain that found this many polls again at once
 SERVICE_EVENT_SUFFIX = "/_service_event"
-GATE = T.TRUTH_CONTACT   # the plant's plant.wait_for_recorder waits for a subscriber of it
+NODE_NAME = "recorder"
+GATE = T.TRUTH_CONTACT   # the plant's plant.wait_for_recorder waits for our subscription of it
 GATE_POLL = 0.01      # [s wall] the expected publishers' match is checked this often
 
 
@@ -292,7 +293,7 @@ class RawStream(Waitable):
 
 class RecorderNode(Node):
     def __init__(self, **node_options):
-        super().__init__("recorder", **node_options)
+        super().__init__(NODE_NAME, **node_options)
         self.opts = read_options(self)
         try:
             self.writer = bag.BagWriter(

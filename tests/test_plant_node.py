@@ -6,7 +6,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rclpy.node import Node
+
 from graph_harness import FakeAllocator, Harness, finish, node_process
+from nodes.recorder import GATE, NODE_NAME as RECORDER_NODE
 from sim_bridge.config import CONFIG_DIR
 
 pytestmark = pytest.mark.graph
@@ -55,3 +58,25 @@ def test_open_loop_plant_runs_to_the_end_alone():
     code, out = finish(proc, timeout=60.0)
     assert code == 0, out
     assert "scenario end at t=3.000 s: 600 ticks" in out
+
+
+def test_the_plant_waits_for_the_recorder_not_for_any_reader_of_the_gate_topic():
+    """With ``plant.wait_for_recorder`` tick 0 repeats while only other nodes read the gate
+    topic (here the stand-in allocator's /truth/contact reader, as the scene in its own
+    process or a live view's client would); the recorder's subscription starts the run."""
+    h = Harness()
+    try:
+        alloc = FakeAllocator(h)
+        proc = node_process("plant", LOCKSTEP, "-p", "plant.wait_for_recorder:=true")
+        assert h.spin_until(lambda: 0 in alloc.odom and 0 in alloc.contact, 30.0)
+        h.spin_until(lambda: False, 1.5)          # tick 0 answered, re-sent: no recorder yet
+        assert sorted(alloc.odom) == [0]
+        recorder = Node(RECORDER_NODE, context=h.context)
+        recorder.create_subscription(GATE.type, GATE.name, lambda msg: None, GATE.qos)
+        h.executor.add_node(recorder)
+        h.spin_until(lambda: proc.poll() is not None, timeout=60.0)
+        code, out = finish(proc, timeout=5.0)
+        assert code == 0, out
+        assert sorted(alloc.odom) == [k * 5_000_000 for k in range(round(0.5 * 200) + 1)]
+    finally:
+        h.close()
