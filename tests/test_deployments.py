@@ -179,4 +179,6 @@ def test_run_gives_the_recorder_only_the_users_arguments(tmp_path):
     assert cmd[1:] == ["--ros-args", "--params-file", str(extra), "-p", "recorder.bag:=x"]
     launched = launch.node_command(RECORDER, LaunchOptions(scenario=SCENARIO, bag=tmp_path))
     assert launched[1:] == ["--ros-args", "-p", f"recorder.bag:={tmp_path}",
-                            "-p", "recorder.catalog:=true"]
+                            "-p", "recorder.catalog:=true", "-p", "recorder.expect:=[plant,"
+                            "sensors,attitude-ekf,velocity-kf,observer,controller,allocator,"
+                            "scene]"]          # every node of the graph: the bag from tick 0
