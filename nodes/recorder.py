@@ -215,6 +215,12 @@ class RawStream(Waitable):
         self.subs.append(_Sub(topic, handle, msg_class, channel,
                               stamp_offset(msg_class) or 0))
 
+    def remove(self, topic: str) -> None:
+        """Unsubscribe from ``topic`` (a live viewer's client unsubscribed)."""
+        for s in [s for s in self.subs if s.topic == topic]:
+            s.handle.destroy_when_not_in_use()
+            self.subs.remove(s)
+
     def close(self) -> None:
         for s in self.subs:
             s.handle.destroy_when_not_in_use()

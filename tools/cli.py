@@ -3,9 +3,11 @@
 Subcommands:
 
 * ``launch SCENARIO.yaml [--processes per-node|sim-flight|one] [--realtime [--rate R]]
-  [--record-in-process]``: run the node graph (``--composed``: ``--processes one``).
+  [--record-in-process] [--foxglove [--foxglove-port N] [--foxglove-host ADDR]]``: run the
+  node graph (``--composed``: ``--processes one``).
 * ``catalog [--internal]``: the topic catalog (name, type, rate, producer, QoS).
 * ``topics``, ``echo TOPIC [--once] [--field a.b] [--csv]``, ``hz TOPIC``: the live graph.
+* ``foxglove [--port N] [--host ADDR]``: the live graph to Foxglove (``launch --foxglove``).
 * ``check-config [FILE ...]``: validate the parameter files and scenarios.
 * ``record [--bag PATH] [--include GLOB ...] [--exclude GLOB ...]``: run the recorder node.
 * ``info BAG``: duration, start, end, messages per topic of a bag (like ``ros2 bag info``).
@@ -36,7 +38,10 @@ def _launch(args) -> int:
             f"{scenario.stem}_{time.strftime('%Y%m%d-%H%M%S')}")
     opts = LaunchOptions(scenario=scenario, realtime=args.realtime, rate=args.rate,
                          processes=args.processes, bag=bag,
-                         record_in_process=args.record_in_process)
+                         record_in_process=args.record_in_process,
+                         foxglove=args.foxglove or args.foxglove_port is not None
+                         or args.foxglove_host is not None,
+                         foxglove_port=args.foxglove_port, foxglove_host=args.foxglove_host)
     try:
         opts.check()
     except LaunchError as exc:
@@ -95,6 +100,14 @@ def _record(args) -> int:
         if getattr(args, name):
             ros_args += ["-p", f"recorder.{name}:={json.dumps(getattr(args, name))}"]
     return recorder_main(ros_args)
+
+
+def _foxglove(args) -> int:
+    from nodes.foxglove_bridge import main as bridge_main
+    from tools.launch import LaunchOptions, node_command
+    from tools.graph import FOXGLOVE
+    opts = LaunchOptions(scenario=None, foxglove_port=args.port, foxglove_host=args.host)
+    return bridge_main(node_command(FOXGLOVE, opts))
 
 
 def _info(args) -> int:
@@ -174,12 +187,13 @@ def _check_config(args) -> int:
     from flight.controller import load_controller
     from flight.observer import load_observer
     from sim_bridge import schema
+    from nodes.foxglove_bridge import load_options
     from sim_bridge.scene import load_scene
     loaders = {"robot.yaml": schema.load_robot, "actuators.yaml": schema.load_actuators,
                "sensors.yaml": schema.load_sensors, "plant.yaml": schema.load_plant,
                "observer.yaml": load_observer, "allocator.yaml": load_steering,
                "controller.yaml": lambda p: load_controller(schema.HOLD_POSE, p),
-               "scene.yaml": load_scene}
+               "scene.yaml": load_scene, "foxglove.yaml": load_options}
     files = [Path(f) for f in args.files] or (
         [CONFIG_DIR / n for n in loaders] + sorted((CONFIG_DIR / "scenarios").glob("*.yaml")))
     failed = 0
@@ -216,7 +230,14 @@ def _add_graph_commands(sub) -> None:
     p.add_argument("--record-in-process", action="store_true",
                    help="with --processes one: record in that process (faster; a crash of "
                         "it also loses the bag's open chunk)")
+    _add_foxglove_options(p, "--foxglove-port", "--foxglove-host")
+    p.add_argument("--foxglove", action="store_true",
+                   help="serve the live topics to Foxglove (ws://127.0.0.1:8765)")
     p.set_defaults(func=_launch)
+    p = sub.add_parser("foxglove", help="serve the live topics of a running graph to Foxglove "
+                                        "(WebSocket, foxglove.websocket.v1)")
+    _add_foxglove_options(p, "--port", "--host")
+    p.set_defaults(func=_foxglove)
     p = sub.add_parser("catalog", help="list the topics (public ICD ones by default)")
     p.add_argument("--internal", action="store_true", help="include the internal topics")
     p.set_defaults(func=_catalog)
@@ -238,6 +259,14 @@ def _add_graph_commands(sub) -> None:
     p.add_argument("--duration", type=float, help="stop after this many wall seconds")
     p.add_argument("--timeout", type=float, default=10.0)
     p.set_defaults(func=_hz)
+
+
+def _add_foxglove_options(p, port: str, host: str) -> None:
+    p.add_argument(port, type=int, metavar="PORT",
+                   help="the live view's port (default config/foxglove.yaml: 8765; 0: any free)")
+    p.add_argument(host, metavar="ADDR",
+                   help="serve on this address instead of 127.0.0.1 (loopback): other "
+                        "machines can then connect, on purpose only")
 
 
 def _add_bag_commands(sub) -> None:

@@ -37,6 +37,11 @@ class NodeSpec:
 RECORDER = NodeSpec("recorder", "freeflyer-recorder", "nodes.recorder:RecorderNode", (),
                     sim_time=False)
 
+#: The live view: a Foxglove WebSocket server of every topic (nodes/foxglove_bridge.py), a
+#: process of its own with ``freeflyer launch --foxglove``; wall time, as the recorder.
+FOXGLOVE = NodeSpec("foxglove", "freeflyer-foxglove", "nodes.foxglove_bridge:FoxgloveBridge",
+                    ("foxglove.yaml",), sim_time=False)
+
 PLANT = NodeSpec("plant", "freeflyer-plant", "nodes.plant:PlantNode",
                  ("plant.yaml", "robot.yaml", "actuators.yaml"), sim_time=False)
 SENSORS = NodeSpec("sensors", "freeflyer-sensors", "nodes.sensors:SensorsNode",

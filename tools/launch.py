@@ -42,8 +42,8 @@ from nodes.process import STACK_DUMP_SIGNAL, ensure_localhost_discovery
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import (ScenarioConfig, check_fault_targets, load_actuators, load_plant,
                                load_robot, load_scenario, load_sensors)
-from tools.graph import (DEFAULT_DEPLOYMENT, DEPLOYMENTS, GRAPH, RECORDER, TIMEKEEPER, NodeSpec,
-                         Process)
+from tools.graph import (DEFAULT_DEPLOYMENT, DEPLOYMENTS, FOXGLOVE, GRAPH, RECORDER, TIMEKEEPER,
+                         NodeSpec, Process)
 
 STOP_GRACE = 5.0   # [s] per escalation step (SIGINT -> SIGTERM -> SIGKILL)
 STACK_DUMP_WAIT = 0.5   # [s] for a hung node's stacks to reach its log before the SIGKILL
@@ -55,6 +55,8 @@ REALTIME_STALE_TICKS = 200
 CLEAN_STOP_CODES = (-signal.SIGINT, 130, -signal.SIGTERM)   # a node we stopped, stopping
 #: The recorder's own process (every deployment but ``one --record-in-process``).
 RECORDER_PROCESS = Process(RECORDER.name, (RECORDER,), container=False)
+#: The live view's process (``--foxglove``).
+FOXGLOVE_PROCESS = Process(FOXGLOVE.name, (FOXGLOVE,), container=False)
 
 
 class LaunchError(Exception):
@@ -81,6 +83,9 @@ class LaunchOptions:
     config_dir: Path = CONFIG_DIR
     params_files: tuple[Path, ...] = ()   # more parameter files, after the scenario
     extra_args: dict[str, list[str]] = field(default_factory=dict)   # node -> extra ros args
+    foxglove: bool = False        # start the live view's server (nodes/foxglove_bridge.py)
+    foxglove_port: int | None = None      # None: config/foxglove.yaml's
+    foxglove_host: str | None = None      # None: config/foxglove.yaml's (loopback)
 
     @property
     def records_in_process(self) -> bool:
@@ -141,17 +146,22 @@ def ros_args(specs: Sequence[NodeSpec], opts: LaunchOptions) -> list[str]:
 def node_command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
     """The command line of one node run alone by its entry script (the recorder: no config
     file of its own nor the scenario; the launch's bag, the whole catalog and the graph's
-    nodes as the producers it waits for, if a bag)."""
-    if spec is RECORDER:
+    nodes as the producers it waits for, if a bag; the live view: its config file, the
+    launch's port and address if given, no scenario)."""
+    if spec in (RECORDER, FOXGLOVE):
         args = ["--ros-args"]
-        for path in opts.params_files:
+        for path in [opts.config_dir / f for f in spec.params] + list(opts.params_files):
             args += ["--params-file", str(path)]
-        if opts.bag is not None:
-            expect = ",".join(spec.producer for spec in GRAPH)
-            args += ["-p", f"recorder.bag:={opts.bag}", "-p", "recorder.catalog:=true",
-                     "-p", f"recorder.expect:=[{expect}]"]
     else:
         args = ros_args((spec,), opts)
+    if spec is RECORDER and opts.bag is not None:
+        expect = ",".join(spec.producer for spec in GRAPH)
+        args += ["-p", f"recorder.bag:={opts.bag}", "-p", "recorder.catalog:=true",
+                 "-p", f"recorder.expect:=[{expect}]"]
+    if spec is FOXGLOVE:
+        for name, value in (("port", opts.foxglove_port), ("host", opts.foxglove_host)):
+            if value is not None:
+                args += ["-p", f"foxglove.{name}:={value}"]
     return [spec.script] + args + opts.extra_args.get(spec.name, [])
 
 
@@ -191,7 +201,7 @@ def run_command(name: str, params_files: Sequence[str | Path] = (),
 _ROS_LOG = re.compile(r"\[[A-Z]+\] \[[0-9.]+\] \[([A-Za-z0-9_]+)[.\]]")
 #: A line a node prints itself (``[attitude_ekf] node_crash fault ...``): the node's name.
 _OWN_LINE = re.compile(r"\[([a-z_]+)\] ")
-_NODE_NAMES = frozenset(spec.name for spec in GRAPH + (RECORDER,))
+_NODE_NAMES = frozenset(spec.name for spec in GRAPH + (RECORDER, FOXGLOVE))
 
 
 def line_prefix(process: Process, line: str) -> str:
@@ -281,7 +291,8 @@ def launch(opts: LaunchOptions, out=sys.stdout) -> int:
     try:
         recorder = ((RECORDER_PROCESS,) if opts.bag is not None and not opts.records_in_process
                     else ())
-        for process in recorder + processes:
+        viewer = (FOXGLOVE_PROCESS,) if opts.foxglove else ()
+        for process in recorder + viewer + processes:
             running.append(start(process, opts, env, out))
         while not interrupted:
             ended = [r for r in running if r.proc.poll() is not None]
