@@ -7,10 +7,12 @@ schema as the bags have it, cdr), subscribes to ``/clock`` and
 ``/observer/status`` and decodes what it receives from the advertised schema
 text alone. The run must still complete in lockstep without a time-out. A
 client that stops reading loses messages in the server, which the bridge
-counts, while it goes on taking them.
+counts, while it goes on taking them. The shipped layout
+(docs/foxglove_layout.json) is the one tools/foxglove_layout.py builds.
 """
 from __future__ import annotations
 
+import json
 import signal
 import socket
 import subprocess
@@ -27,8 +29,10 @@ from msgs_py import topics as T
 from msgs_py.bag.schema import message_definition
 from msgs_py.codecs import MarkersCodec
 from msgs_py.convert import stamp_ns
+from flight.observer import load_observer
 from nodes.foxglove_bridge import load_options
 from sim_bridge.signals import Marker
+from tools.foxglove_layout import LAYOUT_FILE, layout_text
 from tools.graph import FOXGLOVE
 from tools.launch import LaunchOptions, node_command
 
@@ -62,6 +66,37 @@ def test_a_port_in_use_is_a_one_line_error_naming_the_parameters():
     assert res.returncode == 2, res.stdout + res.stderr
     assert (f"configuration error: foxglove.host, foxglove.port: cannot serve on "
             f"127.0.0.1:{port}") in res.stdout
+
+
+def _values(node):
+    """Every series expression (``value``) of a layout, depth first."""
+    if isinstance(node, dict):
+        for key, child in node.items():
+            if key == "value" and isinstance(child, str):
+                yield child
+            else:
+                yield from _values(child)
+    elif isinstance(node, list):
+        for child in node:
+            yield from _values(child)
+
+
+def test_the_layout_file_is_current_and_draws_catalog_topics_and_the_thresholds():
+    text = LAYOUT_FILE.read_text()
+    assert text == layout_text(), f"{LAYOUT_FILE} is stale: python -m tools.foxglove_layout"
+    doc = json.loads(text)
+    values = list(_values(doc))
+    assert {v.split(".")[0] for v in values} <= set(T.CATALOG)
+    scene = doc["content"]["items"][0]["content"]
+    assert scene["panelType"] == "ThreeDee" and list(scene["config"]["topics"]) == \
+        [T.SCENE_MARKERS.name] and scene["config"]["fixedFrame"] == "world"
+    cfg = load_observer()
+    for eps in set(cfg.threshold_m.tolist()) | set(cfg.threshold_tau.tolist()):
+        assert sum(v.endswith(f".@add({eps:g})") or v.endswith(f".@add({-eps:g})")
+                   for v in values) >= 2, eps
+    for topic in (T.TRUTH_CONTACT, T.OBSERVER_CONTACT):
+        assert {f"{topic.name}.wrench.force.{a}" for a in "xyz"} <= set(values)
+    assert f"{T.CONTROL_MODE.name}.data" in values
 
 
 @pytest.mark.graph
