@@ -166,6 +166,44 @@ def test_the_bag_holds_the_robot_and_its_scene(run):
                                                                    .position), atol=1e-12)
 
 
+def _scene_summary(msgs) -> list[tuple]:
+    """(log time, the URDF or each marker's ns, id, type, stamp, frame), by attribute access
+    only: the same for every reader's objects."""
+    out = []
+    for log_time, m in msgs:
+        if hasattr(m, "data"):
+            out.append((log_time, m.data))
+        else:
+            out.append((log_time, [(k.ns, int(k.id), int(k.type), int(k.header.stamp.sec),
+                                    int(k.header.stamp.nanosec), k.header.frame_id,
+                                    float(k.pose.position.z)) for k in m.markers]))
+    return out
+
+
+def test_rosbags_and_mcap_ros2_decode_the_new_topics_as_we_do(run):
+    """The bag's /robot_description and /scene/markers read by rosbags and by
+    mcap-ros2-support (the decoders of other tools) give what our reader gives."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+    bag, names = run[3], [T.ROBOT_DESCRIPTION.name, T.SCENE_MARKERS.name]
+    ours = {t: _scene_summary((m.log_time, m.msg) for m in msgs)
+            for t, msgs in read_topics(bag, names).items()}
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic in names]
+        by_rosbags = {t: _scene_summary(
+            (log_time, reader.deserialize(raw, c.msgtype))
+            for c, log_time, raw in reader.messages(connections=conns) if c.topic == t)
+            for t in names}
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        decoded = list(make_reader(f, decoder_factories=[DecoderFactory()])
+                       .iter_decoded_messages(topics=names, log_time_order=True))
+    by_mcap = {t: _scene_summary((m.log_time, d) for _, c, m, d in decoded if c.topic == t)
+               for t in names}
+    assert len(ours[T.SCENE_MARKERS.name]) > 90
+    assert by_rosbags == ours == by_mcap
+
+
 def test_sim_flight_gives_the_per_node_messages_on_every_tick_topic(run, per_node):
     """Lockstep is deterministic (seeded noise, stamps decide): the two containers' buses must
     deliver what DDS delivers, in an order that changes nothing (compared decoded)."""
