@@ -134,9 +134,8 @@ class SceneStage:
     """The scene's markers from one tick's payloads (module docstring)."""
 
     def __init__(self, cfg: SceneConfig, robot: RobotConfig, scenario: ScenarioConfig,
-                 plant: PlantConfig, health: HealthLog | None = None):
+                 plant: PlantConfig):
         self.cfg, self.tick = cfg, plant.tick_ns
-        self.health = health or HealthLog()
         self.rm = build_model(robot)
         self.data = self.rm.model.createData()
         self.geometry = pin.buildGeomFromUrdfString(self.rm.model, robot_urdf(robot),
@@ -155,11 +154,13 @@ class SceneStage:
     @classmethod
     def from_config(cls, section: Callable[[str], Fields], health: HealthLog | None = None,
                     numerics: str | None = None) -> "SceneStage":
-        """Built from the config sections ``scene``, ``robot``, ``scenario`` and ``plant``."""
+        """Built from the config sections ``scene``, ``robot``, ``scenario`` and ``plant``
+        (a stage's interface: the scene logs nothing of its own, its node counts the
+        unusable inputs; no numerics choice, it runs no dynamics)."""
         return cls(SceneConfig.from_fields(section("scene")),
                    RobotConfig.from_fields(section("robot")),
                    ScenarioConfig.from_fields(section("scenario")),
-                   PlantConfig.from_fields(section("plant")), health)
+                   PlantConfig.from_fields(section("plant")))
 
     def runs_at(self, ns: int) -> bool:
         """Is tick ``ns`` one of the scene's (the node takes no input of the others)?"""
