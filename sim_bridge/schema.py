@@ -421,7 +421,7 @@ FAULT_TYPES = ("sensor_dropout", "encoder_stuck", "encoder_bias", "thruster_fail
 DROPOUT_SENSORS = ("imu", "star_tracker", "camera", "joint_states", "vscmg")
 #: Nodes that ``node_crash`` can kill (the graph of tools/graph.py; a test keeps them equal).
 GRAPH_NODES = ("plant", "sensors", "attitude_ekf", "velocity_kf", "observer", "controller",
-               "allocator")
+               "allocator", "scene")
 _FAULT_TARGET = {"sensor_dropout": "sensor", "encoder_stuck": "joint", "encoder_bias": "joint",
                  "thruster_failed_off": "thruster", "thruster_failed_on": "thruster",
                  "gimbal_lock": "vscmg", "node_crash": "node"}

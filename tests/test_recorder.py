@@ -28,7 +28,8 @@ from tools.bag import recover
 pytestmark = pytest.mark.graph
 DURATION = 6.0                     # [s] simulated, in real time
 TICK = 5_000_000                   # [ns]
-PLANT_TOPICS = [t for t in T.CATALOG.values() if t.producer == "plant"]
+#: The plant's tick topics (not /robot_description, published once, transient local).
+PLANT_TOPICS = [t for t in T.CATALOG.values() if t.producer == "plant" and t.rate_hz]
 #: [ns] A volatile reader is matched on both sides of DDS at instants it cannot observe: the
 #: first sample can arrive before the plant's writer has matched the recorder, and the writer
 #: sends nothing to it until then (seen once in ~15 runs: a 35 ms hole after the first
@@ -128,6 +129,7 @@ def test_every_plant_topic_is_recorded_with_sensible_counts_and_values(run):
     assert info.problem is None
     counts = {t.name: t.count for t in info.topics}
     assert set(counts) >= {t.name for t in PLANT_TOPICS}
+    assert counts[T.ROBOT_DESCRIPTION.name] == 1      # latched: subscribed before or after
     n_ticks = round(DURATION * T.TICK_RATE) + 1
     plant_counts = [counts[t.name] for t in PLANT_TOPICS if t is not T.CLOCK]
     # At least the last second of the run (DDS matching permitting), at most every tick;
@@ -214,7 +216,8 @@ def test_sigkill_leaves_a_bag_readable_up_to_its_last_chunk(run):
     info = bag.read_info(killed)
     assert info.problem and "truncated" in info.problem
     assert info.chunk_count >= 3 and info.message_count > 0
-    assert {t.name for t in info.topics} == {t.name for t in PLANT_TOPICS}   # excluded: logs
+    assert {t.name for t in info.topics} == \
+        {t.name for t in PLANT_TOPICS} | {T.ROBOT_DESCRIPTION.name}        # excluded: logs
     stamps = stamps_by_topic(killed)
     for topic, ticks in stamps.items():
         assert_contiguous(ticks, topic)
