@@ -6,7 +6,7 @@ and ``ee_joint`` (fixed), each link's mass and inertia about its CoM (Table
 1), its contact shape as collision geometry and the same solids, coloured, as
 visual geometry. :func:`sim_bridge.model.build_model` builds the Pinocchio
 models from it, the plant publishes it on ``/robot_description``, and the 3D
-scene (:mod:`sim_bridge.scene`) draws the same solids (:func:`solids`).
+scene (:mod:`sim_bridge.scene`) draws its visual geometry as Pinocchio reads it.
 
 URDF has no capsule: a capsule is a cylinder between its two end points and a
 sphere at each end (:func:`solids`). URDF's unlimited revolute joint
