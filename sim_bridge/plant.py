@@ -120,9 +120,9 @@ class PlantSim:
         self.faults = ActuatorFaults(scenario, actuators)   # injected (sim_bridge/faults.py)
         self.scenario = scenario
         self._begin_substep(0.0)     # the scripted forces acting from t = 0 (_forces_now)
-        self.dt = 1.0 / plant.control_rate
+        self.dt = plant.dt
         self._contact_margin = CONTACT_MAX_SPEED * self.dt
-        self.tick_ns = round(1e9 / plant.control_rate)
+        self.tick_ns = plant.tick_ns
         self.substeps = plant.substeps
         self.pwm_ticks = max(1, round(actuators.thrusters.pwm_period * plant.control_rate))
         self.commands = Commands()

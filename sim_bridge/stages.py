@@ -143,7 +143,7 @@ class SensorsStage:
         self.suite = SensorSuite(cfg, scenario.seed, plant.control_rate)
         self.faults = SensorFaults(scenario)
         self.health = health or HealthLog()
-        dt = 1.0 / plant.control_rate
+        dt = plant.dt
         self.gyro_var = (cfg.gyro["sigma_noise"] ** 2) / dt        # per-sample variances
         self.accel_var = (cfg.accelerometer["sigma_noise"] ** 2) / dt
 
