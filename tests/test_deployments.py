@@ -173,5 +173,6 @@ def test_run_gives_the_recorder_only_the_users_arguments(tmp_path):
     cmd = launch.run_command("freeflyer-recorder", [extra], extra=["-p", "recorder.bag:=x"])
     assert cmd[1:] == ["--ros-args", "--params-file", str(extra), "-p", "recorder.bag:=x"]
     launched = launch.node_command(RECORDER, LaunchOptions(scenario=SCENARIO, bag=tmp_path))
+    graph = ",".join(spec.producer for spec in GRAPH)     # the topics it waits for
     assert launched[1:] == ["--ros-args", "-p", f"recorder.bag:={tmp_path}",
-                            "-p", "recorder.catalog:=true"]
+                            "-p", "recorder.catalog:=true", "-p", f"recorder.expect:=[{graph}]"]
