@@ -65,6 +65,10 @@ class FlightDynamics:
     ``M_star`` (10, 10) Eq. 33; VSCMG (k units, paper's column layout):
     ``U_s``, ``U_t``, ``U_g`` (3, k) at the gimbal angles, ``I_c_Omega`` (3, 3)
     Eq. 65/73 (I_c plus the gimbal-wheel structures).
+
+    With the compiled model (:attr:`compiled`) these arrays are read-only views of
+    its terms: they show the last update of that model, also one made by a
+    compiled kernel that shares it (the observer's), so copy one to keep it.
     """
 
     def __init__(self, robot: RobotConfig, vscmg: VscmgConfig,
@@ -87,6 +91,11 @@ class FlightDynamics:
                 body_joints=np.array(self._body_joints, np.int32), U_s0=self._U_s0,
                 U_t0=self._U_t0, U_g=np.ascontiguousarray(U_g), I_c_vscmg=np.array(vscmg.I_c))
         self.update(np.zeros(N_JOINTS), np.zeros(vscmg.count))
+
+    @property
+    def compiled(self):
+        """The compiled model (flight._native.FlightModel) the compiled kernels share, or None."""
+        return self._core
 
     # ----------------------------------------------------- configuration terms
     def update(self, q_arm: np.ndarray, gamma: np.ndarray) -> None:

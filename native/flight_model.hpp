@@ -1,0 +1,70 @@
+// The flight software's model (flight/dynamics.py FlightDynamics) as the compiled kernels share
+// it: one object per FlightDynamics, updated by whichever kernel is given the sample's angles.
+// Pinocchio stays inside flight_dynamics.cpp; the kernels that use the terms include this only.
+#pragma once
+
+#include <memory>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "linalg.hpp"
+
+namespace ff {
+
+// FlightDynamics' configuration terms after update (B axes). Allocated once: update writes
+// them in place, so Python's views of them (flight_dynamics.cpp) always show the last update.
+struct ConfigurationTerms {
+  Eigen::MatrixXd M;        // (6 + n, 6 + n) Eq. 2
+  Vec3 p_bc_b;              // [m] CoM of the robot
+  Eigen::MatrixXd J_v_bar;  // (3, n) Eq. 10
+  Eigen::MatrixXd M_star;   // (3 + n, 3 + n) Eq. 33: [[I_c, I_c J_w_bar], [.., M_m_tilde]]
+  Eigen::MatrixXd J_w_bar;  // (3, n) Eq. 14
+  Eigen::MatrixXd U_s, U_t; // (3, k) VSCMG spin and transverse axes at the gimbal angles
+  Mat3 I_c_Omega;           // Eq. 65/73
+};
+
+// FlightDynamics.body_kinematics: per body, R_bi, p_bi_b and the fixed-base Jacobian
+// [linear; angular] (6, n), in B.
+struct BodyKinematics {
+  std::vector<Mat3> R;
+  std::vector<Vec3> p;
+  std::vector<Eigen::Matrix<double, 6, Eigen::Dynamic>> J;
+};
+
+class FlightModel {
+ public:
+  FlightModel(const Eigen::Ref<const Eigen::VectorXi>& kinds,
+              const Eigen::Ref<const Eigen::VectorXi>& parents,
+              const Eigen::Ref<const RowMatrixXd>& placements,
+              const Eigen::Ref<const RowMatrixXd>& axes,
+              const Eigen::Ref<const RowMatrixXd>& inertias,
+              const Eigen::Ref<const Eigen::VectorXi>& body_joints,
+              const Eigen::Ref<const RowMatrixXd>& U_s0, const Eigen::Ref<const RowMatrixXd>& U_t0,
+              const Eigen::Ref<const RowMatrixXd>& U_g, const Vec3& I_c_vscmg);
+  ~FlightModel();
+
+  // Everything that depends on the joint angles q_arm and the gimbal angles gamma [rad].
+  void update(const Eigen::Ref<const Eigen::VectorXd>& q_arm,
+              const Eigen::Ref<const Eigen::VectorXd>& gamma);
+  // dT/dq of T = 1/2 omega_breve^T M* omega_breve (Eq. A.8) at the last update's configuration.
+  Eigen::VectorXd dT_dq(const Vec3& omega_b, const Eigen::Ref<const Eigen::VectorXd>& qd);
+  void body_kinematics(BodyKinematics& out) const;
+
+  const ConfigurationTerms& terms() const { return terms_; }
+  const Eigen::MatrixXd& U_g() const { return U_g_; }
+  const Vec3& I_c_vscmg() const { return I_c_vscmg_; }   // I_cs, I_ct, I_cg
+  Eigen::Index n_arm() const { return n_arm_; }
+  Eigen::Index n_bodies() const { return body_joints_.size(); }
+
+ private:
+  struct Pinocchio;                 // model, data and configuration (flight_dynamics.cpp)
+  std::unique_ptr<Pinocchio> pin_;
+  Eigen::VectorXi body_joints_;
+  Eigen::MatrixXd U_s0_, U_t0_, U_g_;   // (3, k) VSCMG axes at gamma = 0
+  Vec3 I_c_vscmg_;
+  Eigen::Index n_arm_;
+  ConfigurationTerms terms_;
+};
+
+}  // namespace ff
