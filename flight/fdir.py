@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_bridge import numerics
 from sim_bridge.config import Fields
 
 
@@ -57,22 +58,49 @@ class SensorFaultConfig:
 
 
 class EncoderCheck:
-    """Encoder increments against the integrated joint-velocity sensor, per joint."""
+    """Encoder increments against the integrated joint-velocity sensor, per joint.
 
-    def __init__(self, cfg: SensorFaultConfig, n_joints: int):
+    With compiled numerics (``numerics_choice``, as FlightDynamics) each sample is
+    one call of native/flight_fdir.cpp, which then holds the state below.
+    """
+
+    def __init__(self, cfg: SensorFaultConfig, n_joints: int, numerics_choice: str | None = None):
         self.cfg = cfg
         self.n = n_joints
+        self._core = None       # the compiled check, if selected
+        if numerics.use_native(numerics_choice):
+            self._core = numerics.native_module("flight._native").EncoderCheck(
+                cfg.encoder_window, cfg.encoder_threshold, cfg.hold_time, n_joints)
         self.reset()
-        self.last_bad = np.full(n_joints, -np.inf)   # [s] last inconsistent sample per joint
-        self.misfit = np.zeros(n_joints)             # [rad] |Δq - ∫qd| of the last full window
-        self.peak = np.zeros(n_joints)               # [rad] largest misfit while flagged
+        self._last_bad = np.full(n_joints, -np.inf)   # [s] last inconsistent sample per joint
+        self._misfit = np.zeros(n_joints)             # [rad] |Δq - ∫qd| of the last full window
+        self._peak = np.zeros(n_joints)               # [rad] largest misfit while flagged
+
+    @property
+    def last_bad(self) -> np.ndarray:
+        """[s] last inconsistent sample per joint (-inf: none)."""
+        return self._core.last_bad if self._core is not None else self._last_bad
+
+    @property
+    def misfit(self) -> np.ndarray:
+        """[rad] |Δq - ∫qd| of the last full window, per joint."""
+        return self._core.misfit if self._core is not None else self._misfit
+
+    @property
+    def peak(self) -> np.ndarray:
+        """[rad] largest misfit while flagged, per joint (0 when not flagged)."""
+        return self._core.peak if self._core is not None else self._peak
 
     def reset(self) -> None:
         """Forget the window (after a gap in the samples: NaN, a skipped tick)."""
         self._samples: deque = deque()   # (t, q, qd, cumulative ∫qd up to t)
+        if self._core is not None:
+            self._core.reset()
 
     def update(self, t: float, q_m: np.ndarray, qd_m: np.ndarray) -> np.ndarray:
         """Add a valid sample at time t [s]; returns the joints flagged now (bool, (n,))."""
+        if self._core is not None:
+            return self._core.update(t, q_m, qd_m)
         s = self._samples
         if s:
             t0, _, qd0, integral0 = s[-1]
@@ -85,11 +113,14 @@ class EncoderCheck:
             s.popleft()
         t_a, q_a, _, integral_a = s[0]
         if t - t_a >= self.cfg.encoder_window - 1e-9:
-            self.misfit = np.abs((q_m - q_a) - (integral - integral_a))
-            self.last_bad[self.misfit > self.cfg.encoder_threshold] = t
+            self._misfit = np.abs((q_m - q_a) - (integral - integral_a))
+            self._last_bad[self._misfit > self.cfg.encoder_threshold] = t
         flagged = self.flagged(t)
-        self.peak = np.where(flagged, np.maximum(self.peak, self.misfit), 0.0)
+        self._peak = np.where(flagged, np.maximum(self._peak, self._misfit), 0.0)
         return flagged
 
     def flagged(self, t: float) -> np.ndarray:
-        return t - self.last_bad <= self.cfg.hold_time + 1e-9
+        """The joints flagged at time t [s]: inconsistent within the last hold_time."""
+        if self._core is not None:
+            return self._core.flagged(t)
+        return t - self._last_bad <= self.cfg.hold_time + 1e-9

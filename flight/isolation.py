@@ -37,6 +37,10 @@ point (Eq. 30). Our additions, parameters in ``config/observer.yaml``:
   candidates, points buried deeper than ``OCCLUSION_DEPTH`` in another body are
   dropped (not on the robot's outer surface), then the most normal incidence
   wins: contacts are frictionless (Sect. VI.A), the force is along the normal.
+
+With compiled numerics (``numerics_choice``, as FlightDynamics) the isolation
+and the tracker's tick are one call each of native/flight_isolation.cpp, on
+the compiled model of the FlightDynamics they are given.
 """
 from __future__ import annotations
 
@@ -45,6 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flight.dynamics import FlightDynamics
+from sim_bridge import numerics
 from sim_bridge.config import Fields
 from sim_bridge.schema import BODY_NAMES, RobotConfig
 
@@ -196,10 +201,26 @@ def _onto_capsule(x, p0, p1, radius):
 
 
 # -------------------------------------------------------------- isolation
+def _compiled_model(dyn: FlightDynamics):
+    """dyn's compiled model, which the compiled isolation works on."""
+    if dyn.compiled is None:
+        raise ValueError("the compiled isolation needs a FlightDynamics with compiled numerics "
+                         "(build both with the same numerics_choice)")
+    return dyn.compiled
+
+
+def _isolation(body: int, point_i: np.ndarray, f_ext_t: np.ndarray, delta: np.ndarray
+               ) -> Isolation:
+    """An Isolation from the compiled kernels' answer (body index, -1 for none)."""
+    return Isolation(BODY_NAMES[body] if body >= 0 else "none", point_i, f_ext_t,
+                     dict(zip(BODY_NAMES, delta.tolist())))
+
+
 class Isolator:
     """Isolation of Eq. 26-30 over the base and the 7 links, vectorised over the bodies."""
 
-    def __init__(self, robot: RobotConfig, cfg: IsolationConfig):
+    def __init__(self, robot: RobotConfig, cfg: IsolationConfig,
+                 numerics_choice: str | None = None):
         self.cfg = cfg
         shapes = [robot.shapes[b] for b in BODY_NAMES]
         # capsules and spheres (a sphere is a capsule with p0 = p1 = centre), then boxes
@@ -212,6 +233,15 @@ class Isolator:
         self._box = np.array([k for k, _ in boxes], int)
         self._center = np.array([s.center for _, s in boxes]).reshape(-1, 3)
         self._half = np.array([s.half_extents for _, s in boxes]).reshape(-1, 3)
+        self._core = None       # the compiled isolation (native/flight_isolation.cpp), if selected
+        if numerics.use_native(numerics_choice):
+            self._core = numerics.native_module("flight._native").Isolator(
+                round_bodies=self._round.astype(np.int32), p0=self._p0, p1=self._p1,
+                radius=self._radius, box_bodies=self._box.astype(np.int32), center=self._center,
+                half=self._half, min_force=cfg.min_force, surface_margin=cfg.surface_margin,
+                max_relative_delta=cfg.max_relative_delta, tie_tolerance=cfg.tie_tolerance,
+                parallel_eps=PARALLEL_EPS, line_force_floor=LINE_FORCE_FLOOR,
+                occlusion_depth=OCCLUSION_DEPTH)
 
     def _entry_t(self, o_i: np.ndarray, u_i: np.ndarray, margin: float) -> np.ndarray:
         """Entry parameter of each body's line into its shape inflated by margin, nan if none."""
@@ -273,6 +303,9 @@ class Isolator:
         The force is the body's Eq. 27 fit, which is also Eq. 25's force at any
         point of that body (moving the reference point does not change the fit).
         """
+        if self._core is not None:
+            return _isolation(*self._core.isolate(_compiled_model(dyn), R_tb, m_ext_c_hat,
+                                                  tau_ext_star_hat))
         cfg = self.cfg
         r = np.concatenate([m_ext_c_hat, tau_ext_star_hat])
         r_norm = float(np.linalg.norm(r))
@@ -325,10 +358,17 @@ class ContactTracker:
 
     def __init__(self, isolator: Isolator):
         self.isolator = isolator
+        self._core = None       # the compiled tracker, on the isolator's compiled isolation
+        if isolator._core is not None:
+            self._core = numerics.native_module("flight._native").ContactTracker(
+                isolator._core, isolator.cfg.switch_ticks)
         self.reset()
 
     def reset(self) -> None:
         self.body = "none"
+        if self._core is not None:
+            self._core.reset()
+            return
         self._sum, self._count = np.zeros(3), 0
         self._challenger, self._wins = "none", 0
 
@@ -337,6 +377,11 @@ class ContactTracker:
         if not detected:
             self.reset()
             return Isolation("none", np.zeros(3), np.zeros(3), {})
+        if self._core is not None:
+            iso = _isolation(*self._core.update(_compiled_model(dyn), R_tb, m_ext_c_hat,
+                                                tau_ext_star_hat))
+            self.body = iso.body
+            return iso
         iso = self.isolator.isolate(dyn, R_tb, m_ext_c_hat, tau_ext_star_hat)
         if iso.body == "none":
             self._challenger, self._wins = "none", 0

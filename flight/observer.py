@@ -29,6 +29,10 @@ response to a step force is exactly 1 - exp(-K t) of Eq. 21 with the paper's K.
 The inputs are those applied over (t_{k-1}, t_k]: the plant holds each command
 for a tick, so pass the torque-sensor reading at t_k and the base force
 commanded at t_{k-1}. The first sample initialises (r = 0).
+
+The observer computes with its FlightDynamics' numerics: with the compiled
+model, one call of the compiled observer (native/flight_observer.cpp) per
+sample updates the model, the residuals and the detection.
 """
 from __future__ import annotations
 
@@ -40,6 +44,7 @@ import numpy as np
 from flight.dynamics import FlightDynamics, decoupled_forces
 from flight.fdir import SensorFaultConfig
 from flight.isolation import IsolationConfig
+from sim_bridge import numerics
 from sim_bridge.config import CONFIG_DIR, Fields, load_section
 from sim_bridge.rotations import skew
 from sim_bridge.schema import N_JOINTS
@@ -133,7 +138,8 @@ class MomentumObserver:
     """The residuals of Eq. 20a, 72, 20c at the samples given to :meth:`update`.
 
     ``dyn`` is the flight software's :class:`FlightDynamics`; after ``update`` it
-    holds this sample's configuration (the isolator uses it).
+    holds this sample's configuration (the isolator uses it). With compiled
+    numerics the compiled observer updates ``dyn``'s compiled model itself.
     """
 
     def __init__(self, dyn: FlightDynamics, cfg: ObserverConfig):
@@ -141,12 +147,20 @@ class MomentumObserver:
         self.cfg = cfg
         self._K = np.concatenate([np.full(3, cfg.K_f), np.full(3, cfg.K_m),
                                   np.full(N_JOINTS, cfg.K_tau)])
+        self._core = None       # the compiled observer on dyn's compiled model, if it has one
+        if dyn.compiled is not None:
+            self._core = numerics.native_module("flight._native").MomentumObserver(
+                dyn.compiled, self._K, np.concatenate([cfg.threshold_m, cfg.threshold_tau]),
+                dyn.I_ws)
         self.reset()
 
     def reset(self) -> None:
         """Forget the history: the next sample initialises, residuals zero."""
         self._prev: _Sample | None = None
         self.r = np.zeros(6 + N_JOINTS)
+        self._detected = np.zeros(3 + N_JOINTS, dtype=bool)   # Eq. 22 of the compiled update
+        if self._core is not None:
+            self._core.reset()
 
     @property
     def f_ext_t_hat(self) -> np.ndarray:
@@ -166,20 +180,29 @@ class MomentumObserver:
     @property
     def h_t_t(self) -> np.ndarray:
         """[N s] translational momentum m v_c of the last sample, world (Eq. 20a)."""
-        return self._prev.p[F_]
+        return self._momenta()[F_]
 
     @property
     def h_c_Omega_r(self) -> np.ndarray:
         """[N m s] rotational momentum about C with the VSCMGs, B axes (Eq. 73)."""
-        return self._prev.p[M_]
+        return self._momenta()[M_]
 
     @property
     def h_j(self) -> np.ndarray:
         """[N m s] joint momentum (Eq. 20c)."""
-        return self._prev.p[TAU]
+        return self._momenta()[TAU]
+
+    def _momenta(self) -> np.ndarray:
+        """[h_t_t, h_c_Omega_r, h_j] of the last sample."""
+        return self._core.p if self._core is not None else self._prev.p
 
     def update(self, t: float, u: ObserverInputs) -> None:
         """Advance the residuals to the sample at time t [s] (see the module docstring)."""
+        if self._core is not None:
+            self.r, self._detected = self._core.update(
+                t, u.q_arm, u.qd_arm, u.omega_b, u.R_tb, u.v_b, u.tau, u.f_b, u.m_b, u.gamma,
+                u.gamma_dot, u.omega_w)
+            return
         dyn = self.dyn
         dyn.update(u.q_arm, u.gamma)
         h_r = dyn.h_c_Omega_r(u.omega_b, u.qd_arm, u.gamma_dot, u.omega_w)
@@ -200,5 +223,7 @@ class MomentumObserver:
 
     def detect(self) -> Detection:
         """Eq. 22 on m_ext_c_hat and tau_ext_star_hat: |r_k| >= epsilon_k."""
+        if self._core is not None:
+            return Detection(self._detected[0:3], self._detected[3:])
         return Detection(np.abs(self.m_ext_c_hat) >= self.cfg.threshold_m,
                          np.abs(self.tau_ext_star_hat) >= self.cfg.threshold_tau)

@@ -5,4 +5,7 @@
 
 namespace ff {
 void bind_flight_dynamics(nanobind::module_& m);
+void bind_flight_observer(nanobind::module_& m);
+void bind_flight_isolation(nanobind::module_& m);
+void bind_flight_fdir(nanobind::module_& m);
 }  // namespace ff

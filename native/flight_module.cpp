@@ -7,4 +7,7 @@ NB_MODULE(_native, m) {
   // instances are still alive when the interpreter unloads the module: not a leak to report.
   nanobind::set_leak_warnings(false);
   ff::bind_flight_dynamics(m);
+  ff::bind_flight_observer(m);
+  ff::bind_flight_isolation(m);
+  ff::bind_flight_fdir(m);
 }

@@ -1,0 +1,148 @@
+// The momentum observer of Eq. 20-22, 72-73 in C++ (flight/observer.py is the reference, and
+// its module docstring the discretisation): one call per sample updates the shared flight
+// model, the momenta, the residuals and the detection.
+#include <cmath>
+#include <stdexcept>
+#include <tuple>
+#include <utility>
+
+#include <nanobind/nanobind.h>
+#include <nanobind/eigen/dense.h>
+#include <nanobind/stl/tuple.h>
+
+#include "flight.hpp"
+#include "flight_model.hpp"
+
+namespace nb = nanobind;
+using Eigen::Index;
+using Eigen::MatrixXd;
+using Eigen::Ref;
+using Eigen::VectorXd;
+using BoolVector = Eigen::Array<bool, Eigen::Dynamic, 1>;
+
+namespace ff {
+namespace {
+
+// observer.py _Sample: what the next step needs of this one.
+struct Sample {
+  double t = 0.0;
+  VectorXd p, beta_x;   // (6 + n) [h_t_t, h_c_Omega_r, h_j]; [0, -[omega_b]^ h_c_Omega_r, dT/dq]
+  Mat3 R_tb;
+  Vec3 p_bc_b;
+  MatrixXd J_v_bar;
+
+  // Integrand of Eq. 20a/72/20c at this state under the inputs: beta_x + Gamma^-T (f_b, m_b,
+  // tau), Eq. 11 inverted: f_t = R_tb f_b, m_c = m_b - [p_bc]^ f_b,
+  // tau_star = tau - J_v_bar^T f_b.
+  VectorXd beta(const Vec3& f_b, const Vec3& m_b, const Ref<const VectorXd>& tau) const {
+    const Index n = tau.size();
+    VectorXd b(6 + n);
+    b.head<3>() = beta_x.head<3>() + R_tb * f_b;
+    b.segment<3>(3) = beta_x.segment<3>(3) + (m_b - skew(p_bc_b) * f_b);
+    b.tail(n) = beta_x.tail(n) + (tau - J_v_bar.transpose() * f_b);
+    return b;
+  }
+};
+
+class MomentumObserver {
+ public:
+  // K (6 + n) [1/s] gains of the stacked residual; threshold (3 + n) Eq. 22 epsilon of
+  // [m_ext_c_hat, tau_ext_star_hat]; I_ws [kg m^2] wheel spin inertia (Eq. 64).
+  MomentumObserver(FlightModel& dyn, const Ref<const VectorXd>& K,
+                   const Ref<const VectorXd>& threshold, double I_ws)
+      : dyn_(dyn), K_(K), threshold_(threshold), I_ws_(I_ws), r_(VectorXd::Zero(K.size())) {
+    if (K_.size() != 6 + dyn.n_arm() || threshold_.size() != 3 + dyn.n_arm())
+      throw std::invalid_argument(
+          "MomentumObserver: K must have 6 + n_arm, threshold 3 + n_arm elements");
+  }
+
+  void reset() {
+    has_prev_ = false;
+    r_.setZero();
+  }
+
+  // MomentumObserver.update, then detect: the residual r and which of its m_ext_c and
+  // tau_ext_star components reach their thresholds (Eq. 22).
+  std::tuple<VectorXd, BoolVector> update(
+      double t, const Ref<const VectorXd>& q_arm, const Ref<const VectorXd>& qd_arm,
+      const Vec3& omega_b, const Mat3& R_tb, const Vec3& v_b, const Ref<const VectorXd>& tau,
+      const Vec3& f_b, const Vec3& m_b, const Ref<const VectorXd>& gamma,
+      const Ref<const VectorXd>& gamma_dot, const Ref<const VectorXd>& omega_w) {
+    const Index n = dyn_.n_arm(), k = dyn_.U_g().cols();
+    if (qd_arm.size() != n || tau.size() != n || gamma_dot.size() != k || omega_w.size() != k)
+      throw std::invalid_argument("MomentumObserver.update: qd_arm and tau need n_arm, "
+                                  "gamma_dot and omega_w one element per VSCMG");
+    dyn_.update(q_arm, gamma);
+    Sample prev = std::exchange(prev_, sample(t, qd_arm, omega_b, R_tb, v_b, gamma_dot, omega_w));
+    const Sample& now = prev_;
+    const bool first = !has_prev_;
+    has_prev_ = true;
+    if (!first) {
+      const double dt = t - prev.t;
+      if (!(dt > 0.0))
+        throw nb::value_error(nb::str("observer samples must advance in time: t={} after {}")
+                                  .format(t, prev.t).c_str());
+      // e_k = (p_k - p_{k-1}) / dt - beta_k (trapezoid in the state, inputs held);
+      // r_k = a r_{k-1} + (1 - a) e_k, a = exp(-K dt)
+      const VectorXd e = (now.p - prev.p) / dt -
+                         0.5 * (prev.beta(f_b, m_b, tau) + now.beta(f_b, m_b, tau));
+      const Eigen::ArrayXd a = (-K_ * dt).array().exp();
+      r_ = (a * r_.array() + (1.0 - a) * e.array()).matrix();
+    }
+    // Eq. 22: |r_k| >= epsilon_k on m_ext_c_hat and tau_ext_star_hat
+    const BoolVector detected = r_.tail(3 + n).array().abs() >= threshold_.array();
+    return {r_, detected};
+  }
+
+  // [h_t_t, h_c_Omega_r, h_j] of the last sample.
+  VectorXd p() const {
+    if (!has_prev_) throw std::logic_error("MomentumObserver: no sample since the last reset");
+    return prev_.p;
+  }
+
+ private:
+  // The momenta and the state part of the integrand at the model's configuration.
+  Sample sample(double t, const Ref<const VectorXd>& qd, const Vec3& omega_b, const Mat3& R_tb,
+                const Vec3& v_b, const Ref<const VectorXd>& gamma_dot,
+                const Ref<const VectorXd>& omega_w) {
+    const ConfigurationTerms& d = dyn_.terms();
+    const Index n = dyn_.n_arm();
+    const auto I_c_J_w_bar = d.M_star.topRightCorner(3, n);
+    const auto M_m_tilde = d.M_star.bottomRightCorner(n, n);
+    // Eq. 64: h_Omega = U_g I_cg gamma_dot + U_s I_ws omega_w; Eq. 73: h_c_Omega_r
+    const Vec3 h_Omega = dyn_.U_g() * (dyn_.I_c_vscmg()[2] * gamma_dot) + d.U_s * (I_ws_ * omega_w);
+    const Vec3 h_r = d.I_c_Omega * omega_b + I_c_J_w_bar * qd + h_Omega;
+    Sample s{t, VectorXd(6 + n), VectorXd(6 + n), R_tb, d.p_bc_b, d.J_v_bar};
+    // Eq. 20a: h_t_t = m v_c, v_c = R_tb (v_b - [p_bc]^ omega_b + J_v_bar qd) (Eq. 9)
+    s.p.head<3>() = d.M(0, 0) * (R_tb * (v_b - skew(d.p_bc_b) * omega_b + d.J_v_bar * qd));
+    s.p.segment<3>(3) = h_r;
+    s.p.tail(n) = I_c_J_w_bar.transpose() * omega_b + M_m_tilde * qd;   // Eq. 20c: h_j
+    s.beta_x.head<3>().setZero();
+    s.beta_x.segment<3>(3) = -skew(omega_b) * h_r;
+    s.beta_x.tail(n) = dyn_.dT_dq(omega_b, qd);
+    return s;
+  }
+
+  FlightModel& dyn_;
+  VectorXd K_, threshold_;
+  double I_ws_;
+  VectorXd r_;
+  bool has_prev_ = false;
+  Sample prev_;
+};
+
+}  // namespace
+
+void bind_flight_observer(nb::module_& m) {
+  nb::class_<MomentumObserver>(m, "MomentumObserver")
+      .def(nb::init<FlightModel&, const Ref<const VectorXd>&, const Ref<const VectorXd>&, double>(),
+           nb::arg("dyn"), nb::arg("K"), nb::arg("threshold"), nb::arg("I_ws"),
+           nb::keep_alive<1, 2>())   // the model outlives the observer
+      .def("reset", &MomentumObserver::reset)
+      .def("update", &MomentumObserver::update, nb::arg("t"), nb::arg("q_arm"), nb::arg("qd_arm"),
+           nb::arg("omega_b"), nb::arg("R_tb"), nb::arg("v_b"), nb::arg("tau"), nb::arg("f_b"),
+           nb::arg("m_b"), nb::arg("gamma"), nb::arg("gamma_dot"), nb::arg("omega_w"))
+      .def_prop_ro("p", &MomentumObserver::p);
+}
+
+}  // namespace ff
