@@ -1,10 +1,13 @@
-"""Benchmark: cost of the collision observer's residual update and of one isolation (no DDS).
+"""Benchmark: cost of the collision observer's calls per tick (no DDS), reference and compiled.
 
 Records the true states of a short PlantSim run with the arm, the VSCMGs and
 the thrusters moving, then replays them through MomentumObserver.update and
-times it (with its parts: FlightDynamics.update, dT_dq). Times
-Isolator.isolate on the residuals of the paper's force on link 5 (Sect.
-VI.C.1). Prints microseconds per call and writes ``bench/results/observer.json``.
+detect and through EncoderCheck.update, and times them (with the parts the
+reference observer calls: FlightDynamics.update, dT_dq). Times
+Isolator.isolate and ContactTracker.update on the residuals of the paper's
+force on link 5 (Sect. VI.C.1). Each is timed with the Python reference and
+the compiled numerics side by side in one run. Prints microseconds per call
+and writes ``bench/results/observer.json``.
 
     python bench/observer.py [--repeat N]
 """
@@ -19,14 +22,26 @@ import numpy as np
 
 from common import per_call_us, write_results
 from flight.dynamics import FlightDynamics
-from flight.isolation import Isolator, wrench_map
+from flight.fdir import EncoderCheck
+from flight.isolation import ContactTracker, Isolator, wrench_map
 from flight.observer import MomentumObserver, ObserverInputs, load_observer
 from sim_bridge.config import CONFIG_DIR
+from sim_bridge.numerics import CHOICES
 from sim_bridge.plant import PlantSim
 from sim_bridge.rotations import quat_to_matrix
-from sim_bridge.schema import BODY_NAMES, load_actuators, load_plant, load_robot, load_scenario
+from sim_bridge.schema import (BODY_NAMES, JOINT_NAMES, load_actuators, load_plant, load_robot,
+                               load_scenario)
 
 TICKS = 200            # 1 s of plant at 200 Hz
+CALLS = {              # what is timed: label of the printout
+    "observer_update_us": "residual update + detection (Eq. 20a, 72, 20c, 22)",
+    "flight_dynamics_update_us": "  FlightDynamics.update (reference's part)",
+    "dT_dq_us": "  dT_dq (reference's part)",
+    "encoder_check_us": "encoder check (flight/fdir.py)",
+    "isolation_us": "isolation, 8 bodies (Eq. 26-30)",
+    "tracker_detected_us": "tracker tick, contact (Eq. 26-30, 25)",
+    "tracker_clear_us": "tracker tick, no contact",
+}
 
 
 def recorded_inputs(robot, actuators) -> list[tuple[float, ObserverInputs]]:
@@ -49,25 +64,29 @@ def recorded_inputs(robot, actuators) -> list[tuple[float, ObserverInputs]]:
     return samples
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--repeat", type=int, default=5, help="replays of the recorded run")
-    args = parser.parse_args()
-    robot, actuators, cfg = load_robot(), load_actuators(), load_observer()
-    samples = recorded_inputs(robot, actuators)
-    dyn = FlightDynamics(robot, actuators.vscmg)
-    obs = MomentumObserver(dyn, cfg)
-    n = args.repeat * len(samples)
-
+def replay_us(samples, repeat: int, reset, call) -> float:
+    """Mean cost [us] of call(t, u) over ``repeat`` replays of the samples, reset before each."""
     start = time.perf_counter()
-    for rep in range(args.repeat):
-        obs.reset()
+    for _ in range(repeat):
+        reset()
         for t, u in samples:
-            obs.update(t, u)
-    update_us = (time.perf_counter() - start) / n * 1e6
+            call(t, u)
+    return (time.perf_counter() - start) / (repeat * len(samples)) * 1e6
+
+
+def measure(numerics: str, robot, actuators, cfg, samples, repeat: int) -> dict:
+    """Per-call costs [us] of one numerics, and the body isolated in the link-5 case."""
+    dyn = FlightDynamics(robot, actuators.vscmg, numerics)
+    obs = MomentumObserver(dyn, cfg)
+    enc = EncoderCheck(cfg.sensor_faults, len(JOINT_NAMES), numerics)
+    n = repeat * len(samples)
+    out = {"observer_update_us": replay_us(samples, repeat, obs.reset,
+                                           lambda t, u: (obs.update(t, u), obs.detect())),
+           "encoder_check_us": replay_us(samples, repeat, enc.reset,
+                                         lambda t, u: enc.update(t, u.q_arm, u.qd_arm))}
     u0 = samples[0][1]
-    dyn_us = per_call_us(lambda: dyn.update(u0.q_arm, u0.gamma), n)
-    dT_us = per_call_us(lambda: dyn.dT_dq(u0.omega_b, u0.qd_arm), n)
+    out["flight_dynamics_update_us"] = per_call_us(lambda: dyn.update(u0.q_arm, u0.gamma), n)
+    out["dT_dq_us"] = per_call_us(lambda: dyn.dT_dq(u0.omega_b, u0.qd_arm), n)
 
     # isolation: residuals of [-4, -10, -6] N at link 5's surface at mid-length
     dyn.update(u0.q_arm, u0.gamma)
@@ -76,18 +95,43 @@ def main() -> None:
     point_b = p[k] + R[k] @ np.array([-0.05, 0.0, 0.095])
     f_b = u0.R_tb.T @ np.array([-4.0, -10.0, -6.0])
     r = wrench_map(point_b[None], p[k:k + 1], J[k:k + 1], dyn.p_bc_b, dyn.J_v_bar)[0, :, 0:3] @ f_b
-    iso = Isolator(robot, cfg.isolation)
-    result = iso.isolate(dyn, u0.R_tb, r[0:3], r[3:])
-    iso_us = per_call_us(lambda: iso.isolate(dyn, u0.R_tb, r[0:3], r[3:]), max(200, n // 5))
+    iso = Isolator(robot, cfg.isolation, numerics)
+    tracker = ContactTracker(iso)
+    calls = max(200, n // 5)
+    out["isolation_us"] = per_call_us(lambda: iso.isolate(dyn, u0.R_tb, r[0:3], r[3:]), calls)
+    out["tracker_detected_us"] = per_call_us(
+        lambda: tracker.update(dyn, u0.R_tb, r[0:3], r[3:], True), calls)
+    out["tracker_clear_us"] = per_call_us(
+        lambda: tracker.update(dyn, u0.R_tb, r[0:3], r[3:], False), calls)
+    out["isolated_body"] = iso.isolate(dyn, u0.R_tb, r[0:3], r[3:]).body
+    return out
 
-    results = {"observer_update_us": update_us, "flight_dynamics_update_us": dyn_us,
-               "dT_dq_us": dT_us, "isolation_us": iso_us, "isolated_body": result.body,
-               "observer_share_of_5ms_tick": update_us / 5000.0, "samples": n}
-    print(f"collision observer alone, {n} residual updates, {platform.processor() or platform.machine()}")
-    print(f"{'residual update (Eq. 20a, 72, 20c)':<40} {update_us:8.1f} us/step")
-    print(f"{'  of which FlightDynamics.update':<40} {dyn_us:8.1f} us")
-    print(f"{'  of which dT_dq (RNEA derivatives)':<40} {dT_us:8.1f} us")
-    print(f"{'isolation, 8 bodies (Eq. 26-30)':<40} {iso_us:8.1f} us/call  -> {result.body}")
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--repeat", type=int, default=5, help="replays of the recorded run")
+    args = parser.parse_args()
+    robot, actuators, cfg = load_robot(), load_actuators(), load_observer()
+    samples = recorded_inputs(robot, actuators)
+    results = {numerics: measure(numerics, robot, actuators, cfg, samples, args.repeat)
+               for numerics in CHOICES}
+    ref, nat = results["python"], results["native"]
+    results["speedup"] = {key: ref[key] / nat[key] for key in CALLS}
+    results["samples"] = args.repeat * len(samples)
+    for numerics in CHOICES:
+        tick = sum(results[numerics][k] for k in ("observer_update_us", "encoder_check_us",
+                                                  "tracker_detected_us"))
+        results[numerics]["tick_in_contact_us"] = tick
+        results[numerics]["share_of_5ms_tick"] = tick / 5000.0
+    print(f"collision observer alone, {results['samples']} residual updates, "
+          f"{platform.processor() or platform.machine()}, {time.strftime('%Y-%m-%d %H:%M')}")
+    print(f"{'us per call':<52} {'python':>9} {'native':>9} {'ratio':>7}")
+    for key, label in CALLS.items():
+        print(f"{label:<52} {ref[key]:9.1f} {nat[key]:9.1f} {results['speedup'][key]:6.1f}x")
+    label = "per tick in contact (sum of update, check, tracker)"
+    print(f"{label:<52} {ref['tick_in_contact_us']:9.1f} {nat['tick_in_contact_us']:9.1f} "
+          f"{ref['tick_in_contact_us'] / nat['tick_in_contact_us']:6.1f}x")
+    print(f"isolated body (link-5 case): python {ref['isolated_body']}, native {nat['isolated_body']}")
     write_results("observer", results)
 
 
