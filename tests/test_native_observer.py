@@ -2,39 +2,39 @@
 flight_isolation.cpp, flight_fdir.cpp) against the Python reference (flight/observer.py,
 isolation.py, fdir.py).
 
-The stateful run: the reference plant runs 6 s (1200 ticks) with the arm, the gimbals, the
-wheels and the thrusters driven by seeded random commands and scripted forces on link 5, the
-base and link 3, then link 5 again straight after link 3 (the tracker's hand-over). Its
-truth with Table 3's sensor noise (SensorSuite) and noisy estimates feeds two observer stacks,
-reference and compiled, called as nodes/observer.py calls them: the encoder check, the
-observer, its detection and the tracker, with a joint sample invalid for a few ticks (the
-observer suspended and reset), a VSCMG sample invalid (m_ext_c masked, no isolation), a stuck
-encoder that the check flags, and a restart (the node's reset on a non-finite output).
+The stateful run: the reference plant runs 6 s (1200 ticks) with the arm, the gimbals and the
+wheels driven by seeded random commands and scripted forces on link 5, the base and link 3,
+then link 5 again straight after link 3. Its truth with Table 3's sensor noise (SensorSuite),
+noisy estimates and a commanded base force feed two observer stages
+(flight/stages/observer.py, what the observer node runs), reference and compiled: encoder
+check, observer, detection, tracker. Faults as the stage meets them: a joint sample with a NaN
+for a few ticks (every residual suspended, then restarted), a VSCMG sample with a NaN
+(m_ext_c masked, no isolation), a stuck encoder that the check flags; and a restart (the
+stage's answer to a non-finite output).
 
 Both run free over the whole run: the residual filter is stable (|exp(-K dt)| < 1), so
 rounding does not grow. Every output must agree to 1e-9 of its own scale over the run (the
 largest |value| of that output); both compute the same equations in the same order, so what
-differs is rounding (Eigen's products and SVD against numpy's and LAPACK's), measured below
-1e-12. The discrete decisions (detected components, isolated body, flagged joints) must be
-equal tick by tick.
+differs is rounding (Eigen's products and SVD against numpy's and LAPACK's), measured at
+most 1e-13. The discrete decisions (detected components, isolated body, flagged joints, the
+status) must be equal tick by tick.
 """
 from __future__ import annotations
-
-import dataclasses
 
 import numpy as np
 import pytest
 
 from flight.dynamics import FlightDynamics
-from flight.fdir import EncoderCheck
-from flight.isolation import ContactTracker, Isolator
-from flight.observer import Detection, MomentumObserver, ObserverInputs
+from flight.isolation import Isolator
+from flight.observer import MomentumObserver, ObserverInputs
+from flight.stages.observer import ObserverStage, ObserverStageInputs
 from sim_bridge.numerics import NumericsError, native_module
-from sim_bridge.rotations import quat_to_matrix, rotvec_to_quat
-from sim_bridge.schema import BODY_NAMES, JOINT_NAMES, ScriptedForce, load_sensors
+from sim_bridge.rotations import quat_multiply, rotvec_to_quat
+from sim_bridge.schema import BODY_NAMES, ScriptedForce, load_sensors
 from sim_bridge.sensors import SensorSuite, TrueSignals
+from sim_bridge.signals import Joints, TwistEstimate, Wrench
 from test_isolation import Q_NOMINAL, residuals, state, surface_contact
-from test_observer import ACT, CFG, PAPER_FORCE, ROBOT, K_Q, D_Q, link5_pushing_point, thruster_average
+from test_observer import ACT, CFG, D_Q, K_Q, PAPER_FORCE, ROBOT, link5_pushing_point
 from test_plant_physics import make_sim
 
 try:
@@ -43,14 +43,18 @@ except NumericsError as exc:            # the suite must not pass silently witho
     pytest.fail(str(exc), pytrace=False)
 
 REL_TOL = 1e-9
-DURATION = 6.0                  # [s] 1200 ticks
-JOINTS_INVALID = range(180, 186)    # ticks of an invalid joint sample (during the link-5 contact)
-VSCMG_INVALID = range(260, 290)     # ticks of an invalid VSCMG sample (the same contact)
-RESTART = 900                       # tick of a restart (after a non-finite output, in the node)
+DURATION = 6.0                      # [s] 1200 ticks
+JOINTS_INVALID = range(180, 186)    # ticks of a joint sample with a NaN (the link-5 contact)
+VSCMG_INVALID = range(260, 290)     # ticks of a VSCMG sample with a NaN (the same contact)
+RESTART = 900                       # tick of a restart (the stage's, after a non-finite output)
 STUCK = (1040, 2)                   # encoder of joint 3 stuck from this tick (arm moving)
 RESIDUALS = ("f_ext_t_hat", "m_ext_c_hat", "tau_ext_star_hat")
 MOMENTA = ("h_t_t", "h_c_Omega_r", "h_j")
 TERMS = ("p_bc_b", "J_v_bar", "M_star", "I_c_Omega")
+ENCODER = ("misfit", "peak", "last_bad")
+COMPONENTS = [f"m_ext_c.{a}" for a in "xyz"] + [f"tau_ext_star.joint_{i}" for i in range(1, 8)]
+OUTPUTS = ("force", "point", "residual_joints", "residual_momentum", "residual_force",
+           "components")
 
 
 def _forces() -> list[ScriptedForce]:
@@ -67,115 +71,83 @@ def _forces() -> list[ScriptedForce]:
             ScriptedForce("link5_again", "link_5", link5, 1.5 * PAPER_FORCE, 4.3, 0.6)]
 
 
-class Stack:
-    """FlightDynamics, MomentumObserver, ContactTracker and EncoderCheck of one numerics, called
-    each tick as the observer node calls them (nodes/observer.py ``_on_tick``)."""
-
-    def __init__(self, numerics: str):
-        self.dyn = FlightDynamics(ROBOT, ACT.vscmg, numerics)
-        self.obs = MomentumObserver(self.dyn, CFG)
-        self.tracker = ContactTracker(Isolator(ROBOT, CFG.isolation, numerics))
-        self.encoders = EncoderCheck(CFG.sensor_faults, len(JOINT_NAMES), numerics)
-        self.suspended = self.m_masked = False
-
-    def tick(self, t: float, u: ObserverInputs, joints_valid: bool, masked: bool) -> dict:
-        obs, enc, out = self.obs, self.encoders, {}
-        fault = not joints_valid
-        if joints_valid:
-            out["flagged"] = enc.update(t, u.q_arm, u.qd_arm)
-            for name in ("misfit", "peak", "last_bad"):      # (the reference's change in place)
-                out[name] = getattr(enc, name).copy()
-            fault = bool(out["flagged"].any())
-        else:
-            enc.reset()
-        detection = None
-        if fault:
-            if not self.suspended:
-                obs.reset()
-                self.tracker.reset()
-            self.suspended = True
-        else:
-            if self.m_masked and not masked:
-                obs.reset()
-                self.tracker.reset()
-            self.suspended, self.m_masked = False, masked
-            obs.update(t, u)
-            detection = obs.detect()
-            for name in MOMENTA:
-                out[name] = getattr(obs, name).copy()
-            if masked:
-                detection = Detection(np.zeros(3, dtype=bool), detection.tau_ext_star)
-            out["detected"] = np.concatenate([detection.m_ext_c, detection.tau_ext_star])
-        if detection is not None and detection.collision:
-            if not masked:
-                self._track(out, u.R_tb, True)
-        elif detection is not None:
-            self._track(out, u.R_tb, False)
-        for name in RESIDUALS:
-            out[name] = getattr(obs, name).copy()
-        for name in TERMS:                  # what the isolator reads of the observer's sample
-            out[name] = getattr(self.dyn, name).copy()
-        return out
-
-    def _track(self, out: dict, R_tb: np.ndarray, detected: bool) -> None:
-        obs = self.obs
-        iso = self.tracker.update(self.dyn, R_tb, obs.m_ext_c_hat, obs.tau_ext_star_hat, detected)
-        out["body"], out["point"], out["force"] = iso.body, iso.point_i, iso.f_ext_t
-        out["delta"] = np.array([iso.delta.get(b, -1.0) for b in BODY_NAMES])
-
-    def restart(self) -> None:
-        self.obs.reset()
-        self.tracker.reset()
+def _stage_inputs(tick: int, tr, m, f_b: np.ndarray | None, rng) -> ObserverStageInputs:
+    """The stage's inputs: sensor readings, estimates as noisy as the graph's, the command."""
+    q = m.q_m.copy()
+    if tick in JOINTS_INVALID:
+        q[4] = np.nan
+    gimbal = m.gimbal_angles_m.copy()
+    if tick in VSCMG_INVALID:
+        gimbal[1] = np.nan
+    return ObserverStageInputs(
+        joints=Joints(position=q, velocity=m.qd_m, effort=m.tau_m),
+        vscmg=Joints(position=np.concatenate([gimbal, m.wheel_angles_m]),
+                     velocity=np.concatenate([m.gimbal_rates_m, m.wheel_speeds_m])),
+        attitude=quat_multiply(tr.q[3:7], rotvec_to_quat(rng.normal(0.0, 1e-4, 3))),
+        twist=TwistEstimate(v_b=tr.v[0:3] + rng.normal(0.0, 1e-3, 3),
+                            omega_b=tr.v[3:6] + rng.normal(0.0, 1e-4, 3),
+                            covariance=np.eye(6) * 1e-8),
+        base_wrench=None if f_b is None else Wrench("base", f_b, np.zeros(3)))
 
 
-def _inputs(tr, m, f_b, m_b, rng) -> ObserverInputs:
-    """The node's inputs: sensor readings, and estimates as noisy as the graph's."""
-    k = ACT.vscmg.count
-    R_tb = quat_to_matrix(tr.q[3:7]) @ quat_to_matrix(rotvec_to_quat(rng.normal(0.0, 1e-4, 3)))
-    return ObserverInputs(q_arm=m.q_m, qd_arm=m.qd_m, omega_b=tr.v[3:6] + rng.normal(0.0, 1e-4, 3),
-                          R_tb=R_tb, v_b=tr.v[0:3] + rng.normal(0.0, 1e-3, 3), tau=m.tau_m,
-                          f_b=f_b, gamma=m.gimbal_angles_m[:k], gamma_dot=m.gimbal_rates_m,
-                          omega_w=m.wheel_speeds_m, m_b=m_b)
+def _record(stage: ObserverStage, out) -> dict:
+    """What the stage gives and what it holds: outputs, residuals, momenta, the model's terms
+    the isolator reads, the encoder check (copies: the reference changes some in place)."""
+    st = out.status
+    row = {"decisions": (st.contact, st.message, tuple(k for k, _ in st.components),
+                         st.sensor_fault, st.suppressed, out.contact.frame,
+                         out.contact_point.frame),
+           "force": out.contact.force, "point": out.contact_point.v,
+           "residual_joints": out.residual_joints.effort,
+           "residual_momentum": out.residual_momentum, "residual_force": out.residual_force,
+           "components": np.array([dict(st.components).get(k, 0.0) for k in COMPONENTS])}
+    obs = stage.observer
+    row.update({name: getattr(obs, name).copy() for name in RESIDUALS})
+    if not stage.suspended:
+        row.update({name: getattr(obs, name).copy() for name in MOMENTA})
+    row.update({name: getattr(stage.dyn, name).copy() for name in TERMS})
+    row.update({name: getattr(stage.encoders, name).copy() for name in ENCODER})
+    return row
 
 
 @pytest.fixture(scope="module")
 def run() -> list[tuple[dict, dict]]:
-    """(reference, compiled) outputs of every tick of the run of the module docstring."""
+    """(reference, compiled) records of every tick of the run of the module docstring."""
     sim = make_sim(duration=DURATION, forces=_forces(), joint_velocities=np.zeros(7),
                    numerics="python")
     suite = SensorSuite(load_sensors(), 17, 1.0 / sim.dt)
     rng = np.random.default_rng(23)
-    ref, nat = Stack("python"), Stack("native")
-    q_hold = Q_NOMINAL.copy()
-    rows, f_b, m_b, q_stuck = [], np.zeros(3), np.zeros(3), None
+    stages = [ObserverStage(CFG, ROBOT, ACT.vscmg, numerics=n) for n in ("python", "native")]
+    q_hold, f_b, q_stuck, rows = Q_NOMINAL.copy(), None, None, []
     tr = sim.truth()
     while True:
-        tick = sim.tick
         m = suite.sample(sim.stamp_ns, TrueSignals(
             q_tb=tr.q[3:7], p_tb_t=tr.q[0:3], omega_b=tr.v[3:6],
             specific_force_b=tr.specific_force_b, q=tr.q[7:14], qd=tr.v[6:13],
             tau=tr.joint_torques, gimbal_angles=tr.gimbal_angles, gimbal_rates=tr.gimbal_rates,
             wheel_angles=tr.wheel_angles, wheel_speeds=tr.wheel_speeds))
-        if tick >= STUCK[0]:
+        if sim.tick >= STUCK[0]:
             q_stuck = m.q_m[STUCK[1]] if q_stuck is None else q_stuck
             m.q_m[STUCK[1]] = q_stuck
-        u = _inputs(tr, m, f_b, m_b, rng)
-        if tick == RESTART:
-            ref.restart()
-            nat.restart()
-        args = (sim.t, u, tick not in JOINTS_INVALID, tick in VSCMG_INVALID)
-        rows.append((ref.tick(*args), nat.tick(*args)))
+        u = _stage_inputs(sim.tick, tr, m, f_b, rng)
+        row = []
+        for stage in stages:
+            if sim.tick == RESTART:
+                stage.observer.reset()
+                stage.tracker.reset()
+            row.append(_record(stage, stage.step(sim.stamp_ns, u)))
+        rows.append(tuple(row))
         if sim.finished:
             return rows
-        # the arm held near its pose under random torques, slewing gimbals, random thrusters
+        # the arm held near a drifting pose under random torques, slewing gimbals; a base
+        # force commanded below the thrusters' minimum impulse (none applied)
         q_hold += rng.normal(0.0, 0.01, 7)
         c = sim.commands
         c.joint_torques = (-K_Q * (tr.q[7:14] - q_hold) - D_Q * tr.v[6:13]
                            + rng.normal(0.0, 0.5, 7))
         c.gimbal_rates = rng.uniform(-0.5, 0.5, 4)
         c.wheel_accelerations = rng.normal(0.0, 2.0, 4)
-        c.thruster_on_times = np.where(rng.uniform(size=12) < 0.3, rng.uniform(0.0, 0.02, 12), 0.0)
-        f_b, m_b = thruster_average(sim)
+        f_b = rng.normal(0.0, 0.05, 3)
         sim.step()
         tr = sim.truth()
 
@@ -197,33 +169,29 @@ def _close(rows, key: str) -> float:
 
 
 def test_the_run_exercises_every_branch(run):
-    """Detection, isolation of the three bodies, the hand-over, masking, suspension, the check."""
-    ref = [a for a, _ in run]
-    bodies = [a.get("body") for a in ref]
+    """Isolation of the three bodies, a body replaced within an episode, suspension, masking
+    with a contact detected (not isolated), the encoder check flagging."""
+    decisions = [a["decisions"] for a, _ in run]
+    bodies = [d[5] for d in decisions]
     assert {"link_5", "base", "link_3"} <= set(bodies)
-    tracked = [b for b in bodies if b not in (None, "none")]
-    assert any(a != b for a, b in zip(tracked, tracked[1:]))         # a body replaced in an episode
-    assert sum("detected" not in a for a in ref) > 100               # suspended ticks
-    assert any(a["flagged"].any() for a in ref if "flagged" in a)
-    masked = [a for k, a in enumerate(ref) if k in VSCMG_INVALID]
-    assert any(a["detected"].any() and "body" not in a for a in masked)   # detected, not isolated
+    assert any(a != b and "none" not in (a, b) for a, b in zip(bodies, bodies[1:]))
+    assert sum(d[4] == "m_ext_c,tau_ext_star" for d in decisions) > 100
+    assert any(d[0] and d[4] == "m_ext_c" and d[5] == "none" for d in decisions)
+    assert any(d[3] and d[3].startswith("encoder.") for d in decisions)
 
 
-@pytest.mark.parametrize("key", RESIDUALS + MOMENTA + TERMS + (
-    "point", "force", "delta", "misfit", "peak", "last_bad"))
+@pytest.mark.parametrize("key", OUTPUTS + RESIDUALS + MOMENTA + TERMS + ENCODER)
 def test_outputs_match_the_reference(run, key):
     worst = _close(run, key)
     print(f"{key}: largest difference {worst:.2e} of its scale")
 
 
 def test_decisions_match_the_reference(run):
-    """Detected components, isolated body, flagged joints: equal at every tick."""
+    """Contact and its components, isolated body, sensor faults and the status text: equal at
+    every tick."""
     for k, (a, b) in enumerate(run):
         assert a.keys() == b.keys(), f"tick {k}: different paths {a.keys() ^ b.keys()}"
-        for key in ("detected", "flagged"):
-            if key in a:
-                assert np.array_equal(a[key], b[key]), f"tick {k}: {key} {a[key]} != {b[key]}"
-        assert a.get("body") == b.get("body"), f"tick {k}: isolated {a.get('body')} != {b.get('body')}"
+        assert a["decisions"] == b["decisions"], f"tick {k}: {a['decisions']} != {b['decisions']}"
 
 
 def test_isolation_matches_the_reference_at_random_configurations():

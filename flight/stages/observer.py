@@ -74,8 +74,8 @@ class ObserverStage:
         self.cfg, self.vscmg = cfg, vscmg
         self.dyn = FlightDynamics(robot, vscmg, numerics)
         self.observer = MomentumObserver(self.dyn, cfg)
-        self.tracker = ContactTracker(Isolator(robot, cfg.isolation))
-        self.encoders = EncoderCheck(cfg.sensor_faults, len(JOINT_NAMES))
+        self.tracker = ContactTracker(Isolator(robot, cfg.isolation, numerics))
+        self.encoders = EncoderCheck(cfg.sensor_faults, len(JOINT_NAMES), numerics)
         self.health = health or HealthLog()
         self.suspended = False          # a sensor fault holds every residual at zero
         self.m_masked = False           # the VSCMG sample is unusable: m_ext_c not detected
