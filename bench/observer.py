@@ -7,9 +7,10 @@ reference observer calls: FlightDynamics.update, dT_dq). Times
 Isolator.isolate and ContactTracker.update on the residuals of the paper's
 force on link 5 (Sect. VI.C.1). Each is timed with the Python reference and
 the compiled numerics side by side in one run. Prints microseconds per call
-and writes ``bench/results/observer.json``.
+and writes ``bench/results/observer.json``. ``--cpu`` times with the process's
+CPU time instead of the wall clock (on a shared, loaded machine).
 
-    python bench/observer.py [--repeat N]
+    python bench/observer.py [--repeat N] [--cpu]
 """
 from __future__ import annotations
 
@@ -64,29 +65,30 @@ def recorded_inputs(robot, actuators) -> list[tuple[float, ObserverInputs]]:
     return samples
 
 
-def replay_us(samples, repeat: int, reset, call) -> float:
+def replay_us(samples, repeat: int, reset, call, clock) -> float:
     """Mean cost [us] of call(t, u) over ``repeat`` replays of the samples, reset before each."""
-    start = time.perf_counter()
+    start = clock()
     for _ in range(repeat):
         reset()
         for t, u in samples:
             call(t, u)
-    return (time.perf_counter() - start) / (repeat * len(samples)) * 1e6
+    return (clock() - start) / (repeat * len(samples)) * 1e6
 
 
-def measure(numerics: str, robot, actuators, cfg, samples, repeat: int) -> dict:
+def measure(numerics: str, robot, actuators, cfg, samples, repeat: int, clock) -> dict:
     """Per-call costs [us] of one numerics, and the body isolated in the link-5 case."""
     dyn = FlightDynamics(robot, actuators.vscmg, numerics)
     obs = MomentumObserver(dyn, cfg)
     enc = EncoderCheck(cfg.sensor_faults, len(JOINT_NAMES), numerics)
     n = repeat * len(samples)
     out = {"observer_update_us": replay_us(samples, repeat, obs.reset,
-                                           lambda t, u: (obs.update(t, u), obs.detect())),
+                                           lambda t, u: (obs.update(t, u), obs.detect()), clock),
            "encoder_check_us": replay_us(samples, repeat, enc.reset,
-                                         lambda t, u: enc.update(t, u.q_arm, u.qd_arm))}
+                                         lambda t, u: enc.update(t, u.q_arm, u.qd_arm), clock)}
     u0 = samples[0][1]
-    out["flight_dynamics_update_us"] = per_call_us(lambda: dyn.update(u0.q_arm, u0.gamma), n)
-    out["dT_dq_us"] = per_call_us(lambda: dyn.dT_dq(u0.omega_b, u0.qd_arm), n)
+    out["flight_dynamics_update_us"] = per_call_us(lambda: dyn.update(u0.q_arm, u0.gamma), n,
+                                                   clock)
+    out["dT_dq_us"] = per_call_us(lambda: dyn.dT_dq(u0.omega_b, u0.qd_arm), n, clock)
 
     # isolation: residuals of [-4, -10, -6] N at link 5's surface at mid-length
     dyn.update(u0.q_arm, u0.gamma)
@@ -98,11 +100,12 @@ def measure(numerics: str, robot, actuators, cfg, samples, repeat: int) -> dict:
     iso = Isolator(robot, cfg.isolation, numerics)
     tracker = ContactTracker(iso)
     calls = max(200, n // 5)
-    out["isolation_us"] = per_call_us(lambda: iso.isolate(dyn, u0.R_tb, r[0:3], r[3:]), calls)
+    out["isolation_us"] = per_call_us(lambda: iso.isolate(dyn, u0.R_tb, r[0:3], r[3:]), calls,
+                                      clock)
     out["tracker_detected_us"] = per_call_us(
-        lambda: tracker.update(dyn, u0.R_tb, r[0:3], r[3:], True), calls)
+        lambda: tracker.update(dyn, u0.R_tb, r[0:3], r[3:], True), calls, clock)
     out["tracker_clear_us"] = per_call_us(
-        lambda: tracker.update(dyn, u0.R_tb, r[0:3], r[3:], False), calls)
+        lambda: tracker.update(dyn, u0.R_tb, r[0:3], r[3:], False), calls, clock)
     out["isolated_body"] = iso.isolate(dyn, u0.R_tb, r[0:3], r[3:]).body
     return out
 
@@ -110,21 +113,26 @@ def measure(numerics: str, robot, actuators, cfg, samples, repeat: int) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeat", type=int, default=5, help="replays of the recorded run")
+    parser.add_argument("--cpu", action="store_true",
+                        help="the process's CPU time instead of the wall clock")
     args = parser.parse_args()
+    clock = time.process_time if args.cpu else time.perf_counter
     robot, actuators, cfg = load_robot(), load_actuators(), load_observer()
     samples = recorded_inputs(robot, actuators)
-    results = {numerics: measure(numerics, robot, actuators, cfg, samples, args.repeat)
+    results = {numerics: measure(numerics, robot, actuators, cfg, samples, args.repeat, clock)
                for numerics in CHOICES}
     ref, nat = results["python"], results["native"]
     results["speedup"] = {key: ref[key] / nat[key] for key in CALLS}
     results["samples"] = args.repeat * len(samples)
+    results["clock"] = "cpu" if args.cpu else "wall"
     for numerics in CHOICES:
         tick = sum(results[numerics][k] for k in ("observer_update_us", "encoder_check_us",
                                                   "tracker_detected_us"))
         results[numerics]["tick_in_contact_us"] = tick
         results[numerics]["share_of_5ms_tick"] = tick / 5000.0
     print(f"collision observer alone, {results['samples']} residual updates, "
-          f"{platform.processor() or platform.machine()}, {time.strftime('%Y-%m-%d %H:%M')}")
+          f"{platform.processor() or platform.machine()}, {time.strftime('%Y-%m-%d %H:%M')}, "
+          f"{results['clock']} time")
     print(f"{'us per call':<52} {'python':>9} {'native':>9} {'ratio':>7}")
     for key, label in CALLS.items():
         print(f"{label:<52} {ref[key]:9.1f} {nat[key]:9.1f} {results['speedup'][key]:6.1f}x")
