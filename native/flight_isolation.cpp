@@ -36,8 +36,10 @@ constexpr double LSTSQ_RCOND = 10 * std::numeric_limits<double>::epsilon();
 
 // The minimum-norm least-squares solution of A x = b with the singular values at or below
 // rcond times the largest taken as zero: pinv(A) b (rcond 1e-15) and lstsq(A, b) (eps
-// max(m, n)) of numpy. It is unique (the Moore-Penrose pseudo-inverse); with A of full
-// column rank, as Eq. 24's map is, it is the least-squares solution.
+// max(m, n)) of numpy. It is unique (the Moore-Penrose pseudo-inverse), whichever SVD
+// algorithm gives the singular values. Eq. 24's map has full column rank except at singular
+// poses (the arm stretched out: every body's map loses rank there), where the cutoff drops
+// the vanishing singular values as numpy's does.
 VectorXd min_norm_solve(const MatrixXd& A, const VectorXd& b, double rcond) {
   Eigen::JacobiSVD<MatrixXd> svd(A, Eigen::ComputeThinU | Eigen::ComputeThinV);
   svd.setThreshold(rcond);

@@ -57,7 +57,7 @@ class MomentumObserver {
   }
 
   void reset() {
-    has_prev_ = false;
+    has_last_ = false;
     r_.setZero();
   }
 
@@ -73,10 +73,10 @@ class MomentumObserver {
       throw std::invalid_argument("MomentumObserver.update: qd_arm and tau need n_arm, "
                                   "gamma_dot and omega_w one element per VSCMG");
     dyn_.update(q_arm, gamma);
-    Sample prev = std::exchange(prev_, sample(t, qd_arm, omega_b, R_tb, v_b, gamma_dot, omega_w));
-    const Sample& now = prev_;
-    const bool first = !has_prev_;
-    has_prev_ = true;
+    Sample prev = std::exchange(last_, sample(t, qd_arm, omega_b, R_tb, v_b, gamma_dot, omega_w));
+    const Sample& now = last_;
+    const bool first = !has_last_;
+    has_last_ = true;
     if (!first) {
       const double dt = t - prev.t;
       if (!(dt > 0.0))
@@ -96,8 +96,8 @@ class MomentumObserver {
 
   // [h_t_t, h_c_Omega_r, h_j] of the last sample.
   VectorXd p() const {
-    if (!has_prev_) throw std::logic_error("MomentumObserver: no sample since the last reset");
-    return prev_.p;
+    if (!has_last_) throw std::logic_error("MomentumObserver: no sample since the last reset");
+    return last_.p;
   }
 
  private:
@@ -127,8 +127,8 @@ class MomentumObserver {
   VectorXd K_, threshold_;
   double I_ws_;
   VectorXd r_;
-  bool has_prev_ = false;
-  Sample prev_;
+  bool has_last_ = false;
+  Sample last_;   // the last sample, the next one's previous
 };
 
 }  // namespace

@@ -196,13 +196,15 @@ def test_decisions_match_the_reference(run):
 
 def test_isolation_matches_the_reference_at_random_configurations():
     """Isolator.isolate alone, 200 seeded cases: a normal push on a random body's surface at
-    a random configuration, with residual noise from none to larger than the contact's (so
-    misses, grazes, ties and rejections occur); body and every output as above."""
+    a random configuration (one in ten the arm stretched out, q = 0, where every body's
+    Eq. 24 map loses rank and the pseudo-inverse's cutoff acts), with residual noise from
+    none to larger than the contact's (so misses, grazes, ties and rejections occur); body
+    and every output as above."""
     rng = np.random.default_rng(31)
     ref_iso, nat_iso = Isolator(ROBOT, CFG.isolation, "python"), Isolator(ROBOT, CFG.isolation, "native")
     outcomes = set()
     for case in range(200):
-        q_arm = Q_NOMINAL + rng.normal(0.0, 0.5, 7)
+        q_arm = np.zeros(7) if case % 10 == 0 else Q_NOMINAL + rng.normal(0.0, 0.5, 7)
         _, q, R_tb = state(q_arm, rng.normal(0.0, 1.0, 3))
         ref_dyn, nat_dyn = (FlightDynamics(ROBOT, ACT.vscmg, n) for n in ("python", "native"))
         ref_dyn.update(q_arm, np.zeros(4))
