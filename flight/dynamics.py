@@ -88,6 +88,12 @@ class FlightDynamics:
                 U_t0=self._U_t0, U_g=np.ascontiguousarray(U_g), I_c_vscmg=np.array(vscmg.I_c))
         self.update(np.zeros(N_JOINTS), np.zeros(vscmg.count))
 
+    @property
+    def compiled(self):
+        """The compiled model (``flight._native.FlightModel``), or None with Python numerics;
+        the controller's and the allocator's compiled kernels evaluate on it."""
+        return self._core
+
     # ----------------------------------------------------- configuration terms
     def update(self, q_arm: np.ndarray, gamma: np.ndarray) -> None:
         """Evaluate everything that depends on joint angles q_arm and gimbal angles gamma [rad]."""

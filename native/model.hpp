@@ -9,11 +9,9 @@
 #include <Eigen/Core>
 #include <pinocchio/multibody/model.hpp>
 
-namespace ff {
+#include "linalg.hpp"
 
-using RowMatrixXd = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-using Vec3 = Eigen::Vector3d;
-using Mat3 = Eigen::Matrix3d;
+namespace ff {
 
 //: Joint kinds of model_arrays (the only ones our models use).
 enum JointKind : int { FREE_FLYER = 0, REVOLUTE_UNALIGNED = 1 };
