@@ -15,6 +15,10 @@
       G# = Wt G^T (G Wt G^T + lambda E)^-1,  lambda = lambda_0 exp(-mu det(G Wt G^T))
 
   with Wt = diag(w_gimbal E_k, w_wheel E_k).
+
+:meth:`Allocator.allocate` runs compiled (native/flight_allocation.cpp, the NNLS
+ported from scipy's) when its :class:`FlightDynamics` is; the Python code below
+is the reference.
 """
 from __future__ import annotations
 
@@ -24,6 +28,7 @@ import numpy as np
 from scipy.optimize import nnls
 
 from flight.dynamics import FlightDynamics
+from sim_bridge import numerics
 from sim_bridge.config import CONFIG_DIR, Fields, load_section
 from sim_bridge.rotations import skew
 from sim_bridge.schema import ActuatorsConfig, ThrusterConfig, VscmgConfig
@@ -156,6 +161,10 @@ class Allocator:
         self.steering = VscmgSteering(actuators.vscmg, steering)
         self.dyn = dyn
         self._held_on_times = np.zeros(len(actuators.thrusters.names))
+        self._core = None       # the compiled allocation, if the dynamics are compiled
+        if dyn.compiled is not None:
+            self._core = numerics.native_module("flight._native").AllocatorCore(
+                dyn.compiled, thrusters=self.thrusters, steering=self.steering)
 
     def allocate(self, R_tb: np.ndarray, f_t: np.ndarray, m_star: np.ndarray,
                  omega_b: np.ndarray, gamma: np.ndarray, omega_w: np.ndarray,
@@ -165,6 +174,10 @@ class Allocator:
         ``period_start``: this tick starts a PWM period, the only ticks whose on-times
         the plant latches; in between the period's on-times are repeated.
         """
+        if self._core is not None:      # the thrusters' carry and held on-times change in place
+            return ActuatorCommands(*self._core.allocate(
+                R_tb, f_t, m_star, omega_b, gamma, omega_w, period_start, self.thrusters.carry,
+                self._held_on_times))
         f_b, m_b, tau = self.dyn.forces_from_decoupled(R_tb, f_t, m_star[:3], m_star[3:])
         forces = self.thrusters.forces(f_b)
         f_b_alloc = self.thrusters.A[:3] @ forces

@@ -14,6 +14,10 @@ Modes (:class:`flight.reaction.ModeLogic`):
 Inputs are estimates and measurements only (:class:`ControllerInputs`);
 outputs are the decoupled control inputs (f_t in world, m* = [m_c; τ*]),
 which the allocator maps back with Γ^T (Eq. 11).
+
+The numerics of a tick run compiled (native/flight_controller.cpp) when the
+controller's :class:`FlightDynamics` is (its ``numerics_choice``); the mode
+logic stays here, and the Python code below is the reference.
 """
 from __future__ import annotations
 
@@ -28,6 +32,7 @@ from flight.nominal import (NominalGains, circumcentroidal_jacobian, nominal_con
                            orientation_error)
 from flight.reaction import (Mode, ModeConfig, ModeLogic, ReactionGains, TrapezoidProfile,
                              escape_setpoints, reaction_control, tau_ext_hat)
+from sim_bridge import numerics
 from sim_bridge.config import CONFIG_DIR, Fields, load_section
 from sim_bridge.rotations import attitude_error, quat_to_matrix
 from sim_bridge.schema import ControllerScenario, N_JOINTS
@@ -98,7 +103,11 @@ class ControllerOutput:
 
 
 class Controller:
-    """State of the mode-switching controller; :meth:`step` once per tick."""
+    """State of the mode-switching controller; :meth:`step` once per tick.
+
+    With compiled dynamics, :meth:`step` updates the compiled model only (not the
+    attributes of ``dyn``); an allocator sharing ``dyn`` reads that model too.
+    """
 
     def __init__(self, cfg: ControllerConfig, dyn: FlightDynamics, scenario: ControllerScenario):
         self.cfg, self.dyn, self.scenario = cfg, dyn, scenario
@@ -108,6 +117,13 @@ class Controller:
                                          man.acceleration) if man else None)
         self._ee = dyn.model.getFrameId("ee")
         self._ee_data = dyn.model.createData()
+        self._core = None       # the compiled tick (native/flight_controller.cpp), if selected
+        if dyn.compiled is not None:
+            ee = dyn.model.frames[self._ee]
+            self._core = numerics.native_module("flight._native").ControllerCore(
+                dyn.compiled, ee_joint=ee.parentJoint, R_je=ee.placement.rotation,
+                p_je=ee.placement.translation, cfg=cfg,
+                axis=man.axis if self.profile else np.zeros(3))
         self.initialised = False
         self.p_tc_d = np.zeros(3)
         self.q_d = np.zeros(N_JOINTS)
@@ -141,6 +157,8 @@ class Controller:
 
     # ------------------------------------------------------------------ step
     def step(self, u: ControllerInputs) -> ControllerOutput:
+        if self._core is not None:
+            return self._step_compiled(u)
         R_tb, p_tb_t, p_tc_t, v_c_t = self._state(u)
         if not self.initialised:                          # set points of the first tick
             self.p_tc_d, self.q_d, self.q_tb_d = p_tc_t.copy(), u.q.copy(), u.q_tb.copy()
@@ -150,13 +168,7 @@ class Controller:
         settled = (np.linalg.norm(x_c_err) < self.cfg.modes.settle_position
                    and np.abs(u.q - self.q_d).max() < self.cfg.modes.settle_joints
                    and np.linalg.norm(v_c_t) < self.cfg.modes.settle_speed)
-        mode, changed = self.logic.step(u.t, u.contact, u.inputs_ok, settled)
-        if changed and mode is Mode.REACTION:
-            self._detected(u, p_tc_t)
-        if mode is Mode.REACTION and self._escape_pending and u.contact_isolated:
-            self._freeze_escape(u, R_tb)
-        elif changed and mode is Mode.HOLD and self.detection_time is None:
-            self.p_tc_d, self.q_d = p_tc_t.copy(), u.q.copy()
+        mode, changed = self._mode(u, p_tc_t, settled)
         q_err = attitude_error(self.q_tb_d, u.q_tb)
 
         if mode is Mode.NOMINAL:
@@ -169,6 +181,33 @@ class Controller:
             f_t, m_star = reaction_control(self.cfg.reaction, x_c_err, v_c_t, q_err, u.omega_b,
                                            u.q - self.q_d, u.qd)
         return ControllerOutput(f_t, m_star, mode, changed, self.p_tc_d.copy(), self.q_d.copy())
+
+    def _step_compiled(self, u: ControllerInputs) -> ControllerOutput:
+        """:meth:`step` on the compiled core: the same sequence, two native calls a tick."""
+        core = self._core
+        if not self.initialised:                          # set points of the first tick
+            self.p_tc_d, self.p_te_0, self.R_te_0 = core.initial_setpoints(u.q_tb, u.p_bt_b, u.q)
+            self.q_d, self.q_tb_d = u.q.copy(), u.q_tb.copy()
+            self.initialised = True
+        p_tc_t, settled = core.state(u.q_tb, u.p_bt_b, u.v_b, u.omega_b, u.q, u.qd,
+                                     self.p_tc_d, self.q_d)
+        mode, changed = self._mode(u, p_tc_t, settled)
+        s, s_dot = (self.profile(u.t) if self.profile and mode is Mode.NOMINAL
+                    else (0.0, 0.0))
+        f_t, m_star = core.control(mode.value, self.q_d, self.q_tb_d, self.p_te_0, self.R_te_0,
+                                   s, s_dot)
+        return ControllerOutput(f_t, m_star, mode, changed, self.p_tc_d.copy(), self.q_d.copy())
+
+    def _mode(self, u: ControllerInputs, p_tc_t: np.ndarray, settled: bool) -> tuple[Mode, bool]:
+        """The mode of this tick and whether it changed; the set points follow the change."""
+        mode, changed = self.logic.step(u.t, u.contact, u.inputs_ok, settled)
+        if changed and mode is Mode.REACTION:
+            self._detected(u, p_tc_t)
+        if mode is Mode.REACTION and self._escape_pending and u.contact_isolated:
+            self._freeze_escape(u)
+        elif changed and mode is Mode.HOLD and self.detection_time is None:
+            self.p_tc_d, self.q_d = p_tc_t.copy(), u.q.copy()
+        return mode, changed
 
     def request(self, wanted: str, inputs_ok: bool = True) -> bool:
         """An explicit mode request (``NOMINAL``, ``HOLD``, ``SAFE``)."""
@@ -187,16 +226,22 @@ class Controller:
         self.p_tc_d, self.q_d = self._p_tc_td.copy(), self._q_td.copy()
         self._escape_pending = True
 
-    def _freeze_escape(self, u: ControllerInputs, R_tb) -> None:
+    def _freeze_escape(self, u: ControllerInputs) -> None:
         """Eq. 59-61 with the positions at detection and the first isolated force estimate.
 
         The first detected ticks may not be isolated yet (the residuals are still
         rising); the translational residual f_ext_t (Eq. 20a) is too slow and noisy
         to give the escape direction (Sect. IV), so the controller waits for Eq. 25.
         """
-        tau_ext = tau_ext_hat(u.tau_ext_star_hat, self.dyn.J_v_bar, R_tb, u.f_ext_t_hat)
-        self.p_tc_d, self.q_d = escape_setpoints(self._p_tc_td, self._q_td, u.f_ext_t_hat,
-                                                 tau_ext, self.cfg.delta_p, self.cfg.delta_q)
+        if self._core is not None:
+            self.p_tc_d, self.q_d = self._core.escape_setpoints(
+                self._p_tc_td, self._q_td, u.f_ext_t_hat, u.tau_ext_star_hat, self.cfg.delta_p,
+                self.cfg.delta_q)
+        else:
+            tau_ext = tau_ext_hat(u.tau_ext_star_hat, self.dyn.J_v_bar, quat_to_matrix(u.q_tb),
+                                  u.f_ext_t_hat)
+            self.p_tc_d, self.q_d = escape_setpoints(self._p_tc_td, self._q_td, u.f_ext_t_hat,
+                                                     tau_ext, self.cfg.delta_p, self.cfg.delta_q)
         self._escape_pending = False
 
     def _nominal(self, u, R_tb, p_tb_t, x_c_err, v_c_t, q_err):

@@ -5,4 +5,6 @@
 
 namespace ff {
 void bind_flight_dynamics(nanobind::module_& m);
+void bind_flight_controller(nanobind::module_& m);
+void bind_flight_allocation(nanobind::module_& m);
 }  // namespace ff
