@@ -63,7 +63,7 @@ class ControllerCore {
   ControllerCore(FlightModel& model, int ee_joint, const RowMat3& R_je, const Vec3& p_je,
                  nb::handle cfg, const Vec3& axis)
       : model_(model), ee_joint_(ee_joint), R_je_(R_je), p_je_(p_je), axis_(axis) {
-    const nb::handle nominal = cfg.attr("nominal"), reaction = cfg.attr("reaction"),
+    const nb::object nominal = cfg.attr("nominal"), reaction = cfg.attr("reaction"),
                      modes = cfg.attr("modes");
     nominal_ = {number(nominal, "k_c"), number(nominal, "d_c"), number(nominal, "k_eps"),
                 number(nominal, "d_omega"), number(nominal, "k_p"), number(nominal, "d_p"),
