@@ -33,14 +33,18 @@ from std_msgs.msg import String
 from graph_harness import BIN, Harness
 from msgs_py import topics as T
 from msgs_py.convert import stamp_ns
-from nodes.health import ERROR, OK, SENSOR_FAULT_KEY, WARN, level_of
+from msgs_py.codecs import SENSOR_FAULT_KEY
+from nodes.health import ERROR, OK, WARN, level_of
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.rotations import attitude_error, quat_to_rotvec
 from sim_bridge.schema import load_actuators
 from test_node_inputs import floats
-from tools.bag import read_info, read_topics
+from msgs_py.bag import read_info, read_topics
 from tools.graph import GRAPH, RECORDER
-from tools.launch import LaunchOptions, command
+from tools.launch import LaunchOptions, node_command
+from nodes.wiring import WIRING
+
+COMMAND_TOPICS = tuple(p.topic for p in WIRING["plant"].inputs)   # what the plant waits for
 
 pytestmark = pytest.mark.graph
 SCENARIOS = CONFIG_DIR / "scenarios"
@@ -244,10 +248,17 @@ def test_a_thruster_stuck_on_reads_as_a_force_on_the_base(actuators_run):
 
 
 # ---------------------------------------------------------------- node crash
-def test_a_killed_node_ends_the_launch_within_seconds_and_the_bag_keeps_every_tick(tmp_path):
+@pytest.mark.parametrize("processes, died", [
+    ("sim-flight", "flight (attitude_ekf: node_crash)"),     # the default
+    ("one", "graph (attitude_ekf: node_crash)"),
+    ("per-node", "attitude_ekf")])
+def test_a_killed_node_ends_the_launch_within_seconds_and_the_bag_keeps_every_tick(
+        tmp_path, processes, died):
+    """Its process dies (a container with it: named with the node the fault kills)."""
     bag = tmp_path / "crash"
     proc = subprocess.Popen([str(BIN / "freeflyer"), "launch",
-                             str(SCENARIOS / "fault_node_crash.yaml"), "--bag", str(bag)],
+                             str(SCENARIOS / "fault_node_crash.yaml"), "--bag", str(bag),
+                             "--processes", processes],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines: list[tuple[float, str]] = []
     reader = threading.Thread(target=lambda: lines.extend(
@@ -261,8 +272,8 @@ def test_a_killed_node_ends_the_launch_within_seconds_and_the_bag_keeps_every_ti
     assert code == 1, log[-3000:]
     assert killed and t_end - killed[0] < 5.0, log[-3000:]
     print(f"launcher exit {t_end - killed[0]:.2f} s after the kill")
-    assert "attitude_ekf   DIED with exit code -9 before the scenario ended" in log
-    assert "[launch] FAILED: attitude_ekf died" in log
+    assert f"{died.split()[0]:<14} DIED with exit code -9 before the scenario ended" in log
+    assert f"[launch] FAILED: {died} died" in log
     info = read_info(bag)
     assert info.problem is None                           # finalized by the recorder on SIGINT
     d = read_topics(bag, [T.CLOCK.name, T.ESTIMATION_ATTITUDE.name, T.TRUTH_BASE_ODOM.name,
@@ -300,7 +311,7 @@ def test_without_the_launcher_the_graph_degrades_safely_around_a_dead_node(tmp_p
                                lambda m: clock.__setitem__(0, stamp_ns(m.clock)), T.CLOCK.qos)
     try:
         for spec in (RECORDER,) + GRAPH:
-            cmd = command(spec, opts)
+            cmd = node_command(spec, opts)
             cmd[0] = str(BIN / cmd[0])
             if spec.name == "plant":
                 cmd += ["-p", "plant.lockstep_timeout:=1.0"]
@@ -338,7 +349,7 @@ def test_without_the_launcher_the_graph_degrades_safely_around_a_dead_node(tmp_p
     gf = r.by_stamp(T.CONTROL_GENERALIZED_FORCES.name)
     assert _hole_free(sorted(gf), 2_000_000_000, skip=(1_000_000_000, 1_005_000_000))
     assert all(not any(gf[ns].effort) for ns in gf if ns >= 1_010_000_000)
-    for topic in T.COMMAND_TOPICS:
+    for topic in COMMAND_TOPICS:
         cmds = r.by_stamp(topic.name)
         assert _hole_free(sorted(cmds), 2_000_000_000,
                           skip=(1_000_000_000, 1_005_000_000, 1_010_000_000)), topic.name

@@ -2,8 +2,8 @@
 
 Subcommands:
 
-* ``launch SCENARIO.yaml [--realtime [--rate R]] [--composed [--record-in-process]]``: run
-  the node graph.
+* ``launch SCENARIO.yaml [--processes per-node|sim-flight|one] [--realtime [--rate R]]
+  [--record-in-process]``: run the node graph (``--composed``: ``--processes one``).
 * ``catalog [--internal]``: the topic catalog (name, type, rate, producer, QoS).
 * ``topics``, ``echo TOPIC [--once] [--field a.b] [--csv]``, ``hz TOPIC``: the live graph.
 * ``check-config [FILE ...]``: validate the parameter files and scenarios.
@@ -28,18 +28,19 @@ from sim_bridge.config import CONFIG_DIR, ConfigError
 
 
 def _launch(args) -> int:
-    from tools.launch import LaunchOptions, launch
+    from tools.launch import LaunchError, LaunchOptions, launch
     scenario = Path(args.scenario)
     bag = None
     if not args.no_record:
         bag = Path(args.bag) if args.bag else Path("bags") / (
             f"{scenario.stem}_{time.strftime('%Y%m%d-%H%M%S')}")
     opts = LaunchOptions(scenario=scenario, realtime=args.realtime, rate=args.rate,
-                         composed=args.composed, bag=bag,
+                         processes=args.processes, bag=bag,
                          record_in_process=args.record_in_process)
-    if opts.record_in_process and not opts.records_in_process:
-        print("freeflyer launch: --record-in-process needs --composed and a bag (not "
-              "--no-record)", file=sys.stderr)
+    try:
+        opts.check()
+    except LaunchError as exc:
+        print(f"freeflyer launch: {exc}", file=sys.stderr)
         return 2
     return launch(opts)
 
@@ -97,7 +98,8 @@ def _record(args) -> int:
 
 
 def _info(args) -> int:
-    from tools.bag import BagError, format_info, read_info
+    from msgs_py.bag import BagError, read_info
+    from tools.bag import format_info
     try:
         info = read_info(args.bag)
     except BagError as exc:
@@ -112,7 +114,8 @@ def _info(args) -> int:
 
 
 def _bag_recover(args) -> int:
-    from tools.bag import BagError, recover
+    from msgs_py.bag import BagError
+    from tools.bag import recover
     try:
         r = recover(args.bag, args.output)
     except (BagError, OSError) as exc:
@@ -127,7 +130,7 @@ def _bag_recover(args) -> int:
 
 
 def _analyze(args) -> int:
-    from tools.analyze import main as analyze_main
+    from tools.analysis.command import main as analyze_main
     return analyze_main(args)
 
 
@@ -137,7 +140,7 @@ def _calibrate(args) -> int:
 
 
 def _replay(args) -> int:
-    from tools.bag import BagError
+    from msgs_py.bag import BagError
     from tools.replay import ReplayError, ReplayOptions, parse_rate, replay
     try:
         opts = ReplayOptions(
@@ -154,13 +157,13 @@ def _replay(args) -> int:
 
 def _run(args) -> int:
     import os
-    from tools.replay import ReplayError, node_command
+    from tools.launch import LaunchError, run_command
     try:
-        cmd = node_command(args.node, args.params_file or (), args.scenario, args.ros_args)
-    except ReplayError as exc:
+        cmd = run_command(args.node, args.params_file or (), args.scenario, args.ros_args)
+    except LaunchError as exc:
         print(f"freeflyer run: {exc}", file=sys.stderr)
         return 2
-    from nodes.runtime import ensure_localhost_discovery
+    from nodes.process import ensure_localhost_discovery
     ensure_localhost_discovery()
     print("freeflyer run: " + " ".join(cmd), flush=True)
     os.execvp(cmd[0], cmd)
@@ -193,20 +196,24 @@ def _check_config(args) -> int:
     return 1 if failed else 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="freeflyer", description=__doc__.split("\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+def _add_graph_commands(sub) -> None:
+    """launch, catalog, topics, echo, hz: the node graph and its live topics."""
+    from tools.graph import DEFAULT_DEPLOYMENT, DEPLOYMENTS
     p = sub.add_parser("launch", help="run the node graph on a scenario")
     p.add_argument("scenario", help="scenario file, e.g. config/scenarios/plant_free_drift.yaml")
     p.add_argument("--realtime", action="store_true", help="pace the plant to the wall clock")
     p.add_argument("--rate", type=float, default=1.0, help="real-time factor with --realtime")
-    p.add_argument("--composed", action="store_true", help="run all nodes in one process")
+    p.add_argument("--processes", default=DEFAULT_DEPLOYMENT, choices=DEPLOYMENTS,
+                   help="how the nodes are grouped into processes (tools/graph.py; default "
+                        "%(default)s)")
+    p.add_argument("--composed", dest="processes", action="store_const", const="one",
+                   help="the same as --processes one (all nodes in one process)")
     p.add_argument("--bag", help="bag to record (.mcap file or rosbag2 directory); "
                                  "default bags/SCENARIO_DATE")
     p.add_argument("--no-record", action="store_true", help="do not start the recorder")
     p.add_argument("--record-in-process", action="store_true",
-                   help="with --composed: record in that process (faster; a crash of it also "
-                        "loses the bag's open chunk)")
+                   help="with --processes one: record in that process (faster; a crash of "
+                        "it also loses the bag's open chunk)")
     p.set_defaults(func=_launch)
     p = sub.add_parser("catalog", help="list the topics (public ICD ones by default)")
     p.add_argument("--internal", action="store_true", help="include the internal topics")
@@ -229,6 +236,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, help="stop after this many wall seconds")
     p.add_argument("--timeout", type=float, default=10.0)
     p.set_defaults(func=_hz)
+
+
+def _add_bag_commands(sub) -> None:
+    """record, info, bag recover."""
     p = sub.add_parser("record", help="record every topic into a bag (the recorder node)")
     p.add_argument("--bag", help="BAG.mcap (one file) or a rosbag2 directory "
                    "(default bags/freeflyer_<date>-<time>)")
@@ -245,6 +256,10 @@ def main(argv: list[str] | None = None) -> int:
     q.add_argument("bag", help="a .mcap file or a rosbag2 directory")
     q.add_argument("-o", "--output", help="write here (.mcap or directory) instead of in place")
     q.set_defaults(func=_bag_recover)
+
+
+def _add_analysis_commands(sub) -> None:
+    """analyze, calibrate-thresholds."""
     p = sub.add_parser("analyze", help="metrics, report and the paper's figures of a bag")
     p.add_argument("bag", help="a .mcap file or a rosbag2 directory")
     p.add_argument("--out", help="output directory (default <bag>_analysis/)")
@@ -272,6 +287,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--write", action="store_true",
                    help="write the suggested thresholds into the observer parameter file")
     p.set_defaults(func=_calibrate)
+
+
+def _add_replay_commands(sub) -> None:
+    """replay, run: recorded data into a node under test."""
     p = sub.add_parser("replay", help="publish a bag's messages again (like ros2 bag play)")
     p.add_argument("bag", help="a .mcap file or a rosbag2 directory")
     p.add_argument("--topics", nargs="+", metavar="T", help="topic names or globs (default: "
@@ -307,10 +326,23 @@ def main(argv: list[str] | None = None) -> int:
                    help="the rest: more ROS arguments, e.g. --ros-args -p "
                         "observer.gains.k_m:=10.0 -r /observer/status:=/new/status")
     p.set_defaults(func=_run)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="freeflyer", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_graph_commands(sub)
+    _add_bag_commands(sub)
+    _add_analysis_commands(sub)
+    _add_replay_commands(sub)
     p = sub.add_parser("check-config", help="validate parameter files and scenarios")
     p.add_argument("files", nargs="*", help="files to check (default: all of config/)")
     p.set_defaults(func=_check_config)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     try:
         return args.func(args)
     except ConfigError as exc:
