@@ -5,8 +5,10 @@ a short closed-loop PlantSim run (the collision scenario's nominal manoeuvre,
 no obstacle), then times, per call: the controller step in NOMINAL (the
 coordinated controller, Eq. 62-63), in HOLD/REACTION (Eq. 35-37), and the
 allocator (Eq. 11, thruster NNLS and PWM, VSCMG steering Eq. 67-71), with
-FlightDynamics.update on its own for reference. Prints microseconds per call
-(median of repeats) and writes ``bench/results/controller.json``.
+FlightDynamics.update on its own for reference. Each is timed with the Python
+reference numerics and the compiled ones side by side, in one run (the ratio
+is what carries over between days on a shared machine). Prints microseconds
+per call (median of repeats) and writes ``bench/results/controller.json``.
 
     python bench/controller.py [--repeat N]
 """
@@ -73,12 +75,9 @@ def per_call(fn, items, repeat: int) -> float:
     return float(np.median(runs))
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--repeat", type=int, default=5)
-    args = parser.parse_args()
-    robot, act, sc, states = recorded_states()
-    dyn = FlightDynamics(robot, act.vscmg)
+def timings(robot, act, sc, states, numerics: str, repeat: int) -> dict[str, float]:
+    """Per-call cost [us] of each measured call with ``numerics`` (python or native)."""
+    dyn = FlightDynamics(robot, act.vscmg, numerics)
 
     def controller(mode: str):
         scenario = dataclasses.replace(sc.controller, initial_mode=mode) \
@@ -93,17 +92,29 @@ def main() -> None:
         dyn.update(u.q, gamma)
         alloc.allocate(R, out.f_t, out.m_star, u.omega_b, gamma, omega_w)
 
-    results = {
-        "FlightDynamics.update": per_call(lambda s: dyn.update(s[0].q, s[3]), states, args.repeat),
-        "controller NOMINAL (Eq. 62-63)": per_call(controller("NOMINAL"), states, args.repeat),
-        "controller HOLD/REACTION (Eq. 35-37)": per_call(controller("HOLD"), states, args.repeat),
-        "allocator (Eq. 11, PWM, Eq. 67-71)": per_call(allocate, states, args.repeat),
+    return {
+        "FlightDynamics.update": per_call(lambda s: dyn.update(s[0].q, s[3]), states, repeat),
+        "controller NOMINAL (Eq. 62-63)": per_call(controller("NOMINAL"), states, repeat),
+        "controller HOLD/REACTION (Eq. 35-37)": per_call(controller("HOLD"), states, repeat),
+        "allocator (Eq. 11, PWM, Eq. 67-71)": per_call(allocate, states, repeat),
     }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--repeat", type=int, default=5)
+    args = parser.parse_args()
+    robot, act, sc, states = recorded_states()
+    python, native = (timings(robot, act, sc, states, n, args.repeat) for n in ("python", "native"))
     print(f"controller and allocator, {len(states)} recorded ticks, median of {args.repeat} "
           f"repeats, {platform.machine()}")
-    for name, us in results.items():
-        print(f"{name:<40} {us:8.1f} us/call")
-    write_results("controller", {k: {"us_per_call": v} for k, v in results.items()})
+    print(f"{'us per call':<40} {'python':>8} {'native':>8} {'ratio':>7}")
+    for name in python:
+        ratio = python[name] / native[name]
+        print(f"{name:<40} {python[name]:8.1f} {native[name]:8.1f} {ratio:6.1f}x")
+    write_results("controller", {name: {"us_per_call": python[name],
+                                        "us_per_call_native": native[name],
+                                        "ratio": python[name] / native[name]} for name in python})
 
 
 if __name__ == "__main__":
