@@ -4,7 +4,9 @@
 // reference BLAS (ddot, dnrm2). A wide matrix (more columns than rows, as the thrusters' wrench
 // map) has many non-negative least-squares solutions; the active set this algorithm walks picks
 // one of them, so only the same algorithm gives the same thrusts. scipy's BLAS (OpenBLAS) sums in
-// its own order, so results agree to rounding, not to the bit.
+// its own order, so results agree to rounding, not to the bit: where a problem is degenerate
+// (on the thrusters' map, a base force with an exactly zero component), the rounding-level
+// entries (thrusts of 1e-16 N) may come out with another sign pattern than scipy's.
 #include "nnls.hpp"
 
 #include <algorithm>

@@ -44,19 +44,26 @@ def _close_fields(rows_ref: list, rows_nat: list, fields: tuple[str, ...]) -> No
 # ======================================================================== NNLS
 def test_nnls_matches_scipy():
     """scipy 1.17.1's algorithm: the thrusters' wide wrench map (many solutions: the same ones
-    must come out) and random tall and wide problems (columns leaving the active set)."""
+    must come out) and random tall and wide problems (columns leaving the active set).
+
+    A base force with an exactly zero component is the exception: there scipy's answer carries
+    thrusts of ~1e-16 N whose pattern is its BLAS kernels' rounding (SIMD sums), so only their
+    values are compared (a run's f_b = R_tb^T f_t has no exact zero but the all-zero SAFE one)."""
     rng = np.random.default_rng(3)
     A = ThrusterAllocator(ACT.thrusters).A
-    problems = [(A, np.concatenate([rng.normal(0.0, s, 3), np.zeros(3)]))
+    problems = [(A, np.concatenate([rng.normal(0.0, s, 3), np.zeros(3)]), True)
                 for s in (0.05, 2.0, 20.0) for _ in range(700)]
+    problems += [(A, np.concatenate([f_b * (np.arange(3) != k % 3), np.zeros(3)]), False)
+                 for k, f_b in enumerate(rng.normal(0.0, 2.0, (300, 3)))]
     for _ in range(1500):
         m, n = rng.integers(2, 10), rng.integers(2, 16)
-        problems.append((rng.normal(size=(m, n)), rng.normal(size=m)))
-    for k, (A_k, b) in enumerate(problems):
+        problems.append((rng.normal(size=(m, n)), rng.normal(size=m), True))
+    for k, (A_k, b, generic) in enumerate(problems):
         x_ref, r_ref = nnls(A_k, b)
         x, r = native.nnls(A_k, b, 3 * A_k.shape[1])
         scale = max(np.abs(x_ref).max(), np.abs(b).max())
-        assert np.array_equal(x_ref > 0.0, x > 0.0), f"problem {k}: support {x_ref} vs {x}"
+        if generic:
+            assert np.array_equal(x_ref > 0.0, x > 0.0), f"problem {k}: support {x_ref} vs {x}"
         assert np.abs(x - x_ref).max() <= REL_TOL * scale, f"problem {k}: {x_ref} vs {x}"
         assert abs(r - r_ref) <= REL_TOL * scale, f"problem {k}: rnorm {r_ref} vs {r}"
 
