@@ -94,7 +94,8 @@ class FlightDynamics:
 
     @property
     def compiled(self):
-        """The compiled model (flight._native.FlightModel) the compiled kernels share, or None."""
+        """The compiled model (``flight._native.FlightModel``) the compiled kernels share (the
+        observer's, isolation's, controller's and allocator's), or None with Python numerics."""
         return self._core
 
     # ----------------------------------------------------- configuration terms

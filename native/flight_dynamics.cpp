@@ -2,6 +2,7 @@
 // one call per configuration gives everything that depends on the joint and gimbal angles.
 #include <cmath>
 #include <stdexcept>
+#include <string>
 #include <utility>
 
 #include <nanobind/nanobind.h>
@@ -10,6 +11,7 @@
 
 #include <Eigen/LU>
 #include <pinocchio/algorithm/crba.hpp>
+#include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
 #include <pinocchio/algorithm/rnea-derivatives.hpp>
@@ -116,6 +118,20 @@ void FlightModel::body_kinematics(BodyKinematics& out) const {
     pinocchio::getJointJacobian(model, data, body_joints_[i], pinocchio::LOCAL_WORLD_ALIGNED, Jj);
     out.J[i] = Jj.rightCols(n_arm_);
   }
+}
+
+// Controller._ee_pose_jacobian's frame: its placement and Jacobian from the last update's pass.
+void FlightModel::frame_kinematics(int joint, const Mat3& R_jf, const Vec3& p_jf, Mat3& R_bf,
+                                   Vec3& p_bf_b, Jacobian& J) const {
+  auto& [model, data, data_dT, q] = *pin_;   // getFrameJacobian takes data non-const, reads it
+  if (joint <= 0 || joint >= model.njoints)
+    throw std::invalid_argument("FlightModel.frame_kinematics: no joint " + std::to_string(joint));
+  const pinocchio::SE3 placement(R_jf, p_jf);
+  const pinocchio::SE3 oMf = data.oMi[joint] * placement;
+  R_bf = oMf.rotation();
+  p_bf_b = oMf.translation();
+  J.setZero(6, model.nv);
+  pinocchio::getFrameJacobian(model, data, joint, placement, pinocchio::LOCAL_WORLD_ALIGNED, J);
 }
 
 namespace {

@@ -1,6 +1,7 @@
 // The flight software's model (flight/dynamics.py FlightDynamics) as the compiled kernels share
-// it: one object per FlightDynamics, updated by whichever kernel is given the sample's angles.
-// Pinocchio stays inside flight_dynamics.cpp; the kernels that use the terms include this only.
+// it: one object per FlightDynamics, updated by whichever kernel is given the sample's angles,
+// with the Sect. III terms of the last update and the kinematics of its frames. Pinocchio stays
+// inside flight_dynamics.cpp; the kernels that use the model include this only.
 #pragma once
 
 #include <memory>
@@ -24,12 +25,15 @@ struct ConfigurationTerms {
   Mat3 I_c_Omega;           // Eq. 65/73
 };
 
-// FlightDynamics.body_kinematics: per body, R_bi, p_bi_b and the fixed-base Jacobian
-// [linear; angular] (6, n), in B.
+// A frame's velocity Jacobian [linear; angular] (6 rows), in B: per qd of the arm for a body's
+// fixed-base Jacobian, per Pinocchio velocity [v_b, omega_b, qd] for frame_kinematics.
+using Jacobian = Eigen::Matrix<double, 6, Eigen::Dynamic>;
+
+// FlightDynamics.body_kinematics: per body, R_bi, p_bi_b and the fixed-base Jacobian (6, n).
 struct BodyKinematics {
   std::vector<Mat3> R;
   std::vector<Vec3> p;
-  std::vector<Eigen::Matrix<double, 6, Eigen::Dynamic>> J;
+  std::vector<Jacobian> J;
 };
 
 class FlightModel {
@@ -43,6 +47,8 @@ class FlightModel {
               const Eigen::Ref<const RowMatrixXd>& U_s0, const Eigen::Ref<const RowMatrixXd>& U_t0,
               const Eigen::Ref<const RowMatrixXd>& U_g, const Vec3& I_c_vscmg);
   ~FlightModel();
+  FlightModel(const FlightModel&) = delete;   // the kernels and Python's views hold this one
+  FlightModel& operator=(const FlightModel&) = delete;
 
   // Everything that depends on the joint angles q_arm and the gimbal angles gamma [rad].
   void update(const Eigen::Ref<const Eigen::VectorXd>& q_arm,
@@ -50,11 +56,17 @@ class FlightModel {
   // dT/dq of T = 1/2 omega_breve^T M* omega_breve (Eq. A.8) at the last update's configuration.
   Eigen::VectorXd dT_dq(const Vec3& omega_b, const Eigen::Ref<const Eigen::VectorXd>& qd);
   void body_kinematics(BodyKinematics& out) const;
+  // A frame on joint `joint` at placement (R_jf, p_jf), at the last update: its rotation R_bf and
+  // origin p_bf_b in B, and Pinocchio's LOCAL_WORLD_ALIGNED Jacobian J (6, 6 + n) in B, as
+  // pin.computeFrameJacobian with the base at the origin gives them.
+  void frame_kinematics(int joint, const Mat3& R_jf, const Vec3& p_jf, Mat3& R_bf, Vec3& p_bf_b,
+                        Jacobian& J) const;
 
   const ConfigurationTerms& terms() const { return terms_; }
   const Eigen::MatrixXd& U_g() const { return U_g_; }
   const Vec3& I_c_vscmg() const { return I_c_vscmg_; }   // I_cs, I_ct, I_cg
   Eigen::Index n_arm() const { return n_arm_; }
+  Eigen::Index n_gimbals() const { return U_g_.cols(); }
   Eigen::Index n_bodies() const { return body_joints_.size(); }
 
  private:

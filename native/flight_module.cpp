@@ -10,4 +10,6 @@ NB_MODULE(_native, m) {
   ff::bind_flight_observer(m);
   ff::bind_flight_isolation(m);
   ff::bind_flight_fdir(m);
+  ff::bind_flight_controller(m);
+  ff::bind_flight_allocation(m);
 }

@@ -68,7 +68,7 @@ class MomentumObserver {
       const Vec3& omega_b, const Mat3& R_tb, const Vec3& v_b, const Ref<const VectorXd>& tau,
       const Vec3& f_b, const Vec3& m_b, const Ref<const VectorXd>& gamma,
       const Ref<const VectorXd>& gamma_dot, const Ref<const VectorXd>& omega_w) {
-    const Index n = dyn_.n_arm(), k = dyn_.U_g().cols();
+    const Index n = dyn_.n_arm(), k = dyn_.n_gimbals();
     if (qd_arm.size() != n || tau.size() != n || gamma_dot.size() != k || omega_w.size() != k)
       throw std::invalid_argument("MomentumObserver.update: qd_arm and tau need n_arm, "
                                   "gamma_dot and omega_w one element per VSCMG");
