@@ -42,4 +42,4 @@ function(freeflyer_module target package)
 endfunction()
 
 freeflyer_module(plant_native sim_bridge plant.cpp)
-freeflyer_module(flight_native flight flight_module.cpp flight_dynamics.cpp)
+freeflyer_module(flight_native flight flight_module.cpp flight_dynamics.cpp flight_estimators.cpp)

@@ -5,4 +5,5 @@
 
 namespace ff {
 void bind_flight_dynamics(nanobind::module_& m);
+void bind_flight_estimators(nanobind::module_& m);
 }  // namespace ff
