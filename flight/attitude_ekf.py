@@ -54,8 +54,12 @@ After each update the error is folded into the nominal state, q̂ ← q̂ ⊗
 exp(δθ̂), b̂ ← b̂ + δb̂, and the covariance follows the reset Jacobian
 G = blockdiag(I - ½ [δθ̂]^, I, I).
 
-The module also holds the two helpers the velocity filter shares:
-:func:`rotation_integrals` and :func:`chi2_quantile`.
+With the native numerics (:mod:`sim_bridge.numerics`, the default) the
+filter's state and its two steps are compiled (native/flight_estimators.cpp,
+the same equations in the same order); the code here is the reference.
+
+The module also holds the helpers the velocity filter shares:
+:func:`rotation_integrals`, :func:`chi2_quantile` and :class:`CoreState`.
 """
 from __future__ import annotations
 
@@ -65,6 +69,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sim_bridge import numerics
 from sim_bridge.config import CONFIG_DIR, ConfigError, Fields, load_section
 from sim_bridge.rotations import quat_conjugate, quat_multiply, quat_to_rotvec, rotvec_to_quat, skew
 from sim_bridge.schema import SensorsConfig
@@ -162,6 +167,32 @@ def markov_factor(correlation_time: float, rate: float) -> float:
     return math.exp(-1.0 / (rate * correlation_time))
 
 
+class CoreState:
+    """A filter's scalar state, held by its compiled core when it has one (``obj._core``).
+
+    The reference code reads and writes ``self.<name>`` as a plain attribute of
+    the instance; with a core, the same name is the core's attribute of that
+    name without the leading underscore, so outputs, counters and tests see one
+    state whichever numerics run. (The state's arrays need no such help: the
+    core writes the instance's own numpy arrays in place.)
+    """
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name, self.core_name = name, name.lstrip("_")
+
+    def __get__(self, obj, owner: type | None = None):
+        if obj is None:
+            return self
+        core = obj._core
+        return obj.__dict__[self.name] if core is None else getattr(core, self.core_name)
+
+    def __set__(self, obj, value) -> None:
+        if obj._core is None:
+            obj.__dict__[self.name] = value
+        else:
+            setattr(obj._core, self.core_name, value)
+
+
 # ------------------------------------------------------------------- config
 @dataclass(frozen=True)
 class AttitudeEKFConfig:
@@ -201,10 +232,22 @@ class AttitudeEKF:
     previous sample's (0 for the first: the sample is stored, nothing moves),
     and :meth:`update` with a star-tracker sample after the predict of the
     same stamp. Until the first valid star-tracker sample the filter is not
-    :attr:`ready` and its outputs are None.
+    :attr:`ready` and its outputs are None. ``numerics_choice``: native |
+    python (:mod:`sim_bridge.numerics`).
     """
 
-    def __init__(self, cfg: AttitudeEKFConfig, sensors: SensorsConfig):
+    # State beside the arrays: the instance's own with the reference numerics, else the core's
+    ready = CoreState()
+    _omega_m_prev = CoreState()         # last valid gyro sample, None before the first
+    _since_sample = CoreState()         # [s] since the last processed star-tracker epoch
+    _last_dt = CoreState()              # [s] of the last propagation, None before the first
+    rejected = CoreState()              # counts by reason (the node's diagnostics)
+    reinitialised = CoreState()
+    consecutive_rejections = CoreState()
+    last_nis = CoreState()              # normalised innovation squared of the last sample
+
+    def __init__(self, cfg: AttitudeEKFConfig, sensors: SensorsConfig,
+                 numerics_choice: str | None = None):
         g, st = sensors.gyro, sensors.star_tracker
         # Inputs (Table 3 via config/sensors.yaml) --------------------------
         s = cfg.process_noise_scale
@@ -233,23 +276,34 @@ class AttitudeEKF:
         self.H[:, 0:3] = np.eye(3)
         if self.augmented:
             self.H[:, 6:9] = np.eye(3)
-        # State -------------------------------------------------------------
-        self.ready = False
+        # State (and the class attributes) -------------------------------------
         self._q_tb = np.array([0.0, 0.0, 0.0, 1.0])
         self._b = np.zeros(3)                   # b̂_ω [rad/s]
         self._eps = np.zeros(3)                 # ε̂ (augment only) [rad]
         self._P = np.zeros((self.n, self.n))
-        self._omega_m_prev: np.ndarray | None = None   # last valid gyro sample
-        self._since_sample = 0.0                # [s] since the last processed star-tracker epoch
-        self._last_dt: float | None = None      # [s] of the last propagation
-        self._Phi = np.eye(self.n)
+        self._Phi = np.eye(self.n)              # the reference's workspace
         self._q_cache: tuple[float, np.ndarray] | None = None
-        # Diagnostics (the node's) -----------------------------------------
-        self.rejected = {"nonfinite": 0, "bad_shape": 0, "not_unit": 0, "gate": 0,
-                         "predict_nonfinite": 0, "predict_out_of_range": 0, "predict_bad_dt": 0}
-        self.reinitialised = 0
-        self.consecutive_rejections = 0
-        self.last_nis: float | None = None      # normalised innovation squared of the last sample
+        self._core = None                       # compiled: writes the arrays above in place
+        if numerics.use_native(numerics_choice):
+            self._core = numerics.native_module("flight._native").AttitudeEKF(
+                q_tb=self._q_tb, b=self._b, eps=self._eps, P=self._P, omega_m_prev=np.zeros(3),
+                q_omega=self.q_omega, q_bias=self.q_bias, sigma_phi=self.sigma_phi,
+                st_rate=self.st_rate, K_st=self.K_st, sigma_b0=self.sigma_b0,
+                augmented=self.augmented, r=self.R[0, 0], floor=cfg.measurement_noise_floor,
+                gate=self.gate, max_consecutive_rejections=cfg.max_consecutive_rejections,
+                max_angular_rate=cfg.max_angular_rate, series_below=SERIES_BELOW,
+                quat_norm_tolerance=QUAT_NORM_TOLERANCE)
+        else:
+            self.ready = False
+            self._omega_m_prev = None
+            self._since_sample = 0.0
+            self._last_dt = None
+            self.rejected = {"nonfinite": 0, "bad_shape": 0, "not_unit": 0, "gate": 0,
+                             "predict_nonfinite": 0, "predict_out_of_range": 0,
+                             "predict_bad_dt": 0}
+            self.reinitialised = 0
+            self.consecutive_rejections = 0
+            self.last_nis = None
 
     # ----------------------------------------------------------- outputs
     @property
@@ -291,6 +345,9 @@ class AttitudeEKF:
     # -------------------------------------------------------------- steps
     def predict(self, omega_m: np.ndarray, dt: float) -> None:
         """Propagate q̂ and P over dt with the gyro sample ``omega_m`` [rad/s] (Eq. 74)."""
+        if self._core is not None:
+            self._core.predict(omega_m, dt)
+            return
         if not np.isfinite(omega_m).all():
             self.rejected["predict_nonfinite"] += 1
             return
@@ -338,6 +395,8 @@ class AttitudeEKF:
 
     def update(self, q_meas: np.ndarray) -> bool:
         """Star-tracker update with ``q_meas`` = measured R_tb (x, y, z, w); True if used."""
+        if self._core is not None:
+            return self._core.update(q_meas)
         if np.size(q_meas) != 4:
             self.rejected["bad_shape"] += 1
             return False

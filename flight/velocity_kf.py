@@ -60,6 +60,10 @@ attitude EKF: ``augment`` (ε in the state, Gauss-Markov ε ← K^n ε with n
 sensor epochs since the last processed sample, P_εε ← K^{2n} P_εε +
 (1 - K^{2n}) σ²; w a small white floor), ``inflate`` (R = σ² (1+K)/(1-K)) or
 ``white`` (R = σ²).
+
+With the native numerics (:mod:`sim_bridge.numerics`, the default) the state
+and the two steps are compiled (native/flight_estimators.cpp: the arithmetic
+of the filterpy calls below, in the same order); the code here is the reference.
 """
 from __future__ import annotations
 
@@ -70,8 +74,9 @@ from pathlib import Path
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from flight.attitude_ekf import (ESTIMATORS_FILE, NOISE_MODELS, all_finite, chi2_quantile,
-                                 markov_factor, rotation_integrals)
+from flight.attitude_ekf import (ESTIMATORS_FILE, NOISE_MODELS, SERIES_BELOW, CoreState,
+                                 all_finite, chi2_quantile, markov_factor, rotation_integrals)
+from sim_bridge import numerics
 from sim_bridge.config import ConfigError, Fields, load_section
 from sim_bridge.rotations import skew
 from sim_bridge.schema import SensorsConfig
@@ -122,10 +127,21 @@ class VelocityKF:
     ready: its bias, 5e-7 rad/s, is far below anything this filter resolves),
     then :meth:`update` with a camera sample of the same stamp. Until the
     first valid camera sample the filter is not :attr:`ready` and its outputs
-    are None.
+    are None. ``numerics_choice``: native | python (:mod:`sim_bridge.numerics`);
+    :attr:`kf`, the engine holding x and P, is filterpy's ``KalmanFilter`` or
+    the compiled core.
     """
 
-    def __init__(self, cfg: VelocityKFConfig, sensors: SensorsConfig):
+    # State beside kf's x and P: the instance's own with the reference numerics, else the core's
+    ready = CoreState()
+    _since_sample = CoreState()          # [s] since the last processed camera epoch
+    rejected = CoreState()               # counts by reason (the node's diagnostics)
+    reinitialised = CoreState()
+    consecutive_rejections = CoreState()
+    last_nis = CoreState()
+
+    def __init__(self, cfg: VelocityKFConfig, sensors: SensorsConfig,
+                 numerics_choice: str | None = None):
         a, g, cam = sensors.accelerometer, sensors.gyro, sensors.camera
         # Inputs (Table 3 via config/sensors.yaml) --------------------------
         s = cfg.process_noise_scale
@@ -166,23 +182,33 @@ class VelocityKF:
         if self.augmented:
             self.H[:, self.i_e] = np.eye(3)
         self.gate = chi2_quantile(cfg.gate_probability, 3)
-        # The engine ----------------------------------------------------------
-        self.kf = KalmanFilter(dim_x=n, dim_z=3, dim_u=3)
-        self.kf.H, self.kf.R = self.H, self.R
-        self._F = np.eye(n)
+        self._F = np.eye(n)                      # the reference's workspace (transition)
         self._B = np.zeros((n, 3))
         self._Q = np.zeros((n, n))
         self._q_cache: tuple[float, np.ndarray] | None = None
-        # State -------------------------------------------------------------
-        self.ready = False
-        self._prev: tuple[np.ndarray, np.ndarray] | None = None   # last valid (ω_b, a_m)
-        self._since_sample = 0.0                 # [s] since the last processed camera epoch
-        # Diagnostics (the node's) -----------------------------------------
-        self.rejected = {"nonfinite": 0, "bad_shape": 0, "gate": 0, "predict_nonfinite": 0,
-                         "predict_out_of_range": 0, "predict_bad_dt": 0}
-        self.reinitialised = 0
-        self.consecutive_rejections = 0
-        self.last_nis: float | None = None
+        # The engine and the state (and the class attributes) --------------------
+        self._core = None
+        if numerics.use_native(numerics_choice):        # compiled: its x and P written in place
+            self.kf = self._core = numerics.native_module("flight._native").VelocityKF(
+                x=np.zeros((n, 1)), P=np.zeros((n, n)), q_a=self.q_a, q_ba=self.q_ba,
+                q_omega=self.q_omega, sigma_cam=self.sigma_cam, cam_rate=self.cam_rate,
+                K_cam=self.K_cam, sigma_ba0=self.sigma_ba0, with_bias=self.with_bias,
+                augmented=self.augmented, r=R, floor=cfg.measurement_noise_floor,
+                initial_velocity_sigma=cfg.initial_velocity_sigma, gate=self.gate,
+                max_consecutive_rejections=cfg.max_consecutive_rejections,
+                max_angular_rate=cfg.max_angular_rate,
+                max_specific_force=cfg.max_specific_force, series_below=SERIES_BELOW)
+        else:
+            self.kf = KalmanFilter(dim_x=n, dim_z=3, dim_u=3)
+            self.kf.H, self.kf.R = self.H, self.R
+            self.ready = False
+            self._prev: tuple[np.ndarray, np.ndarray] | None = None   # last valid (ω_b, a_m)
+            self._since_sample = 0.0
+            self.rejected = {"nonfinite": 0, "bad_shape": 0, "gate": 0, "predict_nonfinite": 0,
+                             "predict_out_of_range": 0, "predict_bad_dt": 0}
+            self.reinitialised = 0
+            self.consecutive_rejections = 0
+            self.last_nis = None
 
     # ----------------------------------------------------------- outputs
     @property
@@ -267,6 +293,9 @@ class VelocityKF:
     # -------------------------------------------------------------- steps
     def predict(self, omega_b: np.ndarray, accel_b: np.ndarray, dt: float) -> None:
         """Propagate over dt with the rate ``omega_b`` [rad/s] and specific force ``accel_b`` [m/s²]."""
+        if self._core is not None:
+            self._core.predict(omega_b, accel_b, dt)
+            return
         if not (np.isfinite(omega_b).all() and np.isfinite(accel_b).all()):
             self.rejected["predict_nonfinite"] += 1
             return
@@ -298,6 +327,8 @@ class VelocityKF:
 
     def update(self, p_bt_meas: np.ndarray) -> bool:
         """Camera update with the measured p_bt_b [m] (Eq. 76); True if the sample was used."""
+        if self._core is not None:
+            return self._core.update(p_bt_meas)
         if np.size(p_bt_meas) != 3:
             self.rejected["bad_shape"] += 1
             return False
