@@ -3,9 +3,13 @@
 Drives the attitude MEKF and the base-velocity KF (config/estimators.yaml,
 config/sensors.yaml) as their nodes would, on a synthetic spin-and-drift
 trajectory sampled by the SensorSuite's own IMU, star-tracker and camera
-models: a predict per 200 Hz IMU sample, an update per 3 Hz sample. Every
-call is timed on its own; the script prints the median and mean cost [µs]
-of each kind and the CPU share at 200 Hz, and writes them to
+models: a predict per 200 Hz IMU sample, an update per 3 Hz sample, the KF's
+rate through the RateCorrector, and the outputs the nodes read each tick.
+Every call is timed on its own, with the Python reference and the compiled
+numerics (native/flight_estimators.cpp) in the same run; the script prints
+the median, mean and 99th percentile cost [µs] of each kind, the ratio of
+the medians (python / native: the median is what a loaded machine disturbs
+least) and the CPU share at 200 Hz (from the means), and writes them to
 ``bench/results/estimators.json``. The paper's 6-state KF with white camera
 noise is timed too, for the cost of the augmentation.
 
@@ -22,26 +26,35 @@ import numpy as np
 
 from common import write_results
 from flight.attitude_ekf import AttitudeEKF, load_attitude_ekf
-from flight.velocity_kf import VelocityKF, load_velocity_kf
+from flight.velocity_kf import RateCorrector, VelocityKF, load_velocity_kf
 from sim_bridge.clock import due, tick_ns
 from sim_bridge.rotations import euler_xyz_to_quat, quat_multiply, quat_to_matrix, rotvec_to_quat
 from sim_bridge.schema import load_sensors
 from sim_bridge.sensors import SensorSuite
 
 RATE = 200.0   # [Hz]
+CALLS = ("ekf_predict", "ekf_update", "kf_predict", "kf_update", "rates", "outputs")
+NUMERICS = ("python", "native")
 
 
-def run(seconds: float, kf_cfg, label: str) -> dict:
+def read_outputs(ekf: AttitudeEKF, kf: VelocityKF) -> tuple:
+    """What the nodes read from their filters each tick (nodes/attitude_ekf.py, velocity_kf.py)."""
+    return ((ekf.omega, ekf.q) if ekf.ready else (),
+            (kf.v_b, kf.p_bt, kf.P) if kf.ready else ())
+
+
+def run(seconds: float, kf_cfg, label: str, numerics: str) -> dict:
     sensors = load_sensors()
     suite = SensorSuite(sensors, seed=1, control_rate=RATE)
-    ekf, kf = AttitudeEKF(load_attitude_ekf(), sensors), VelocityKF(kf_cfg, sensors)
+    ekf = AttitudeEKF(load_attitude_ekf(), sensors, numerics)
+    kf, rates = VelocityKF(kf_cfg, sensors, numerics), RateCorrector()
     tick, dt = tick_ns(RATE), 1.0 / RATE
     omega_b = np.array([0.01, -0.02, 0.015])                 # [rad/s]
     v_t = np.array([0.01, -0.005, 0.003])                    # [m/s] drift in world
     q_tb = np.array([0.0, 0.0, 0.0, 1.0])
     p_tb_t = np.array([-1.8, 0.9, -0.6])
     dq = rotvec_to_quat(omega_b * dt)
-    cost = {k: [] for k in ("ekf_predict", "ekf_update", "kf_predict", "kf_update")}
+    cost = {k: [] for k in CALLS}
     clock = time.perf_counter
     for k in range(int(seconds * RATE) + 1):
         stamp = k * tick
@@ -62,10 +75,13 @@ def run(seconds: float, kf_cfg, label: str) -> dict:
             if k:
                 cost["ekf_update"].append(t1 - t0)
         t0 = clock()
-        kf.predict(ekf.omega, accel_m, step)
+        omega = rates.correct(omega_m)              # the EKF's bias as of the previous tick
         t1 = clock()
+        kf.predict(omega, accel_m, step)
+        t2 = clock()
         if k:
-            cost["kf_predict"].append(t1 - t0)
+            cost["rates"].append(t1 - t0)
+            cost["kf_predict"].append(t2 - t1)
         if due(stamp, sensors.camera["rate"], tick):
             z = R_tb.T @ (-p_tb_t) + suite.camera.sample()
             t0 = clock()
@@ -73,9 +89,17 @@ def run(seconds: float, kf_cfg, label: str) -> dict:
             t1 = clock()
             if k:
                 cost["kf_update"].append(t1 - t0)
+        t0 = clock()
+        read_outputs(ekf, kf)
+        t1 = clock()
+        rates.file_ekf_rate(ekf.omega if ekf.ready else omega_m)   # for the next tick
+        t2 = clock()
+        if k:
+            cost["outputs"].append(t1 - t0)
+            cost["rates"][-1] += t2 - t1
         q_tb = quat_multiply(q_tb, dq)
         p_tb_t = p_tb_t + v_t * dt
-    out = {"label": label, "kf_states": kf.n, "ekf_states": ekf.n,
+    out = {"label": label, "numerics": numerics, "kf_states": kf.n, "ekf_states": ekf.n,
            "rejected": {"ekf": ekf.rejected, "kf": kf.rejected}}
     for name, c in cost.items():
         us = np.array(c) * 1e6
@@ -92,17 +116,23 @@ def main() -> None:
     args = parser.parse_args()
     shipped = load_velocity_kf()
     paper = dataclasses.replace(shipped, estimate_accel_bias=False, camera_noise="white")
-    results = {"shipped (KF 12 states, MEKF 9)": run(args.seconds, shipped, "shipped"),
-               "paper-like KF (6 states, white camera)": run(args.seconds, paper, "paper")}
-    print(f"estimators alone, {args.seconds:g} simulated s per case, "
-          f"{platform.processor() or platform.machine()}")
-    print(f"{'case':<40} {'call':<12} {'calls':>6} {'median us':>10} {'mean us':>9} {'p99 us':>8}")
+    cases = {"shipped (KF 12 states, MEKF 9)": (shipped, "shipped"),
+             "paper-like KF (6 states, white camera)": (paper, "paper")}
+    results = {name: {n: run(args.seconds, cfg, label, n) for n in NUMERICS}
+               for name, (cfg, label) in cases.items()}
+    print(f"estimators alone, {args.seconds:g} simulated s per case and numerics, "
+          f"{platform.processor() or platform.machine()}; python | native, cost per call [us]")
+    print(f"{'case':<40} {'call':<12} {'calls':>6} {'median':>15} {'mean':>15} {'p99':>15} "
+          f"{'ratio':>6}")
     for name, r in results.items():
-        for call in ("ekf_predict", "ekf_update", "kf_predict", "kf_update"):
-            c = r[call]
-            print(f"{name:<40} {call:<12} {c['calls']:6d} {c['median_us']:10.1f} "
-                  f"{c['mean_us']:9.1f} {c['p99_us']:8.1f}")
-        print(f"{name:<40} CPU share at 200 Hz: {100 * r['cpu_share_at_200Hz']:.1f} %")
+        py, nat = r["python"], r["native"]
+        for call in CALLS:
+            cells = " ".join(f"{py[call][s]:7.1f}|{nat[call][s]:<7.1f}"
+                             for s in ("median_us", "mean_us", "p99_us"))
+            ratio = py[call]["median_us"] / nat[call]["median_us"]
+            print(f"{name:<40} {call:<12} {py[call]['calls']:6d} {cells} {ratio:6.1f}")
+        print(f"{name:<40} CPU share at 200 Hz: {100 * py['cpu_share_at_200Hz']:.1f} % | "
+              f"{100 * nat['cpu_share_at_200Hz']:.2f} %")
     write_results("estimators", results)
 
 
