@@ -240,7 +240,6 @@ class AttitudeEKF:
     ready = CoreState()
     _omega_m_prev = CoreState()         # last valid gyro sample, None before the first
     _since_sample = CoreState()         # [s] since the last processed star-tracker epoch
-    _last_dt = CoreState()              # [s] of the last propagation, None before the first
     rejected = CoreState()              # counts by reason (the node's diagnostics)
     reinitialised = CoreState()
     consecutive_rejections = CoreState()
@@ -297,7 +296,6 @@ class AttitudeEKF:
             self.ready = False
             self._omega_m_prev = None
             self._since_sample = 0.0
-            self._last_dt = None
             self.rejected = {"nonfinite": 0, "bad_shape": 0, "not_unit": 0, "gate": 0,
                              "predict_nonfinite": 0, "predict_out_of_range": 0,
                              "predict_bad_dt": 0}
@@ -324,13 +322,6 @@ class AttitudeEKF:
         if not self.ready or self._omega_m_prev is None:
             return None
         return self._omega_m_prev - self._b
-
-    @property
-    def omega_cov(self) -> np.ndarray | None:
-        """Covariance of :attr:`omega` [rad²/s²]: gyro white noise per sample + P_bb (needs dt)."""
-        if not self.ready or self._last_dt is None:
-            return None
-        return self.q_omega / self._last_dt * np.eye(3) + self._P[3:6, 3:6]
 
     @property
     def P(self) -> np.ndarray | None:
@@ -362,7 +353,6 @@ class AttitudeEKF:
         self._omega_m_prev = omega_m
         if not self.ready or dt == 0.0:
             return
-        self._last_dt = dt
         self._since_sample += dt
         # ω̄ = ½ (ω̂_{k-1} + ω̂_k),  ω̂ = ω_m - b̂
         omega_bar = 0.5 * (prev + omega_m) - self._b

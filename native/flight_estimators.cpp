@@ -195,7 +195,6 @@ class AttitudeEKF {
     omega_m_prev_value = omega_m;
     has_omega_m_prev = true;
     if (!g_.ready || dt == 0.0) return;
-    last_dt = dt;
     g_.since_sample += dt;
     // ω̄ = ½ (ω̂_{k-1} + ω̂_k),  ω̂ = ω_m - b̂;  q̂ ← q̂ ⊗ exp(ω̄ dt)
     const Vec3 omega_bar = 0.5 * (prev + omega_m) - b;
@@ -268,7 +267,6 @@ class AttitudeEKF {
   Eigen::Map<Vec3> omega_m_prev_value;   // last valid gyro sample, once there is one
   bool has_omega_m_prev = false;
   nb::object omega_m_prev_array, arrays;   // the arrays, kept alive
-  std::optional<double> last_dt;         // [s] of the last propagation
   Rejections rejected{"nonfinite", "bad_shape", "not_unit", "gate", "predict_nonfinite",
                       "predict_out_of_range", "predict_bad_dt"};
 
@@ -532,8 +530,7 @@ void bind_attitude(nb::module_& m) {
            nb::arg("q_meas"))
       .def_prop_ro("omega_m_prev", [](AttitudeEKF& f) -> nb::object {
         return f.has_omega_m_prev ? f.omega_m_prev_array : nb::none();
-      })
-      .def_prop_ro("last_dt", [](AttitudeEKF& f) { return f.last_dt; });
+      });
   bind_gating(cls);
 }
 

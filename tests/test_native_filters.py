@@ -140,7 +140,7 @@ def _record(pairs: Pairs, ekfs, kfs, k: int) -> None:
     (e_ref, e_nat), (v_ref, v_nat) = ekfs, kfs
     assert _books(e_ref) == _books(e_nat), f"tick {k}: attitude EKF books differ"
     assert _books(v_ref) == _books(v_nat), f"tick {k}: velocity KF books differ"
-    for name in ("q", "bias", "omega", "P_full", "omega_cov"):
+    for name in ("q", "bias", "omega", "P_full"):
         pairs.add(f"ekf.{name}", getattr(e_ref, name), getattr(e_nat, name), k)
     for name in ("x", "p_bt", "v_b", "accel_bias", "P_full"):
         pairs.add(f"kf.{name}", getattr(v_ref, name), getattr(v_nat, name), k)
@@ -203,7 +203,7 @@ def test_native_filters_match_the_reference(case):
         [d for d in decisions if d[2][0] != d[2][1]][:3])
     for name in ("ekf.q", "ekf.bias", "ekf.omega", "kf.x", "kf.p_bt", "kf.v_b", "kf.accel_bias"):
         pairs.check_state(name)
-    for name in ("ekf.P_full", "ekf.omega_cov", "kf.P_full"):
+    for name in ("ekf.P_full", "kf.P_full"):
         pairs.check_covariance(name)
     pairs.check_nis("ekf.last_nis", ekfs[0].gate)
     pairs.check_nis("kf.last_nis", kfs[0].gate)
@@ -232,7 +232,7 @@ def test_state_names_are_the_compiled_state():
     kf._since_sample = 0.7
     assert kf._core.since_sample == 0.7
     ekf = AttitudeEKF(EKF_CFG, SENSORS, "native")
-    assert ekf._omega_m_prev is None and ekf._last_dt is None
+    assert ekf._omega_m_prev is None
     ekf.predict(np.array([1e-3, 0.0, 0.0]), 0.0)
     np.testing.assert_array_equal(ekf._omega_m_prev, [1e-3, 0.0, 0.0])
     assert ekf.update(np.array([0.0, 0.0, 0.0, 1.0])) and ekf._P.shape == (9, 9)

@@ -1,0 +1,192 @@
+"""How nodes send and take catalog topics: CDR bytes over DDS, or a container's in-process bus.
+
+* :func:`subscribe_payloads` and :class:`TickOutputs` carry a topic's
+  payloads (:mod:`sim_bridge.signals`) as bytes through its codec
+  (:mod:`msgs_py.codecs`: raw subscriptions, ``publish(bytes)``): no rosidl
+  message object on the tick path.
+* A node built for a container (several nodes in one process,
+  ``tools/container.py``) is handed the container's :class:`LocalBus`: the
+  topics produced inside the container pass between its nodes on the bus;
+  the others (produced in another process, or by a user) come over DDS. A
+  node run alone from its entry script has no bus (``bus=None``): all DDS.
+"""
+from __future__ import annotations
+
+from collections import deque
+from struct import Struct
+from typing import Callable, Iterable
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy
+
+from msgs_py.cdr import DecodeError
+from nodes.executor import wake_only_when
+from nodes.tick_sync import TickSync
+from sim_bridge.health import InputError
+
+_TIME = Struct("<iI")       # builtin_interfaces/Time after the 4-byte encapsulation
+
+
+class LocalBus:
+    """In-process delivery of the topics produced inside one container (rclcpp's intra-process
+    communication, which rclpy lacks).
+
+    ``local``: the names of the topics whose producer is one of the container's
+    nodes (from the catalog's ``Topic.producer``, ``tools/graph.py``). Only
+    those go on the bus; a subscription to any other topic is a DDS one.
+
+    :class:`TickOutputs` puts each message's CDR bytes on the bus for every
+    :func:`subscribe` callback of its topic in the container, in publication
+    order; DDS still carries it when a subscriber outside the bus is matched
+    (the other container, the recorder, ``freeflyer echo``, rclpy's own
+    ``/clock`` subscriptions) and, for late joiners, always on a
+    transient-local topic. Each subscriber decodes its own copy, as from DDS.
+
+    The container's executor calls :meth:`deliver` after each wait
+    (:class:`nodes.executor.LeanExecutor`): it hands over the queued messages,
+    and those their callbacks publish, in order, until the queue is empty or
+    ``limit`` messages went (a lockstep graph would otherwise run to its end in
+    one call); the executor then waits again (without blocking while messages
+    are queued) and serves DDS and timers. One wait per hop would cost more
+    than the hop's deliveries. A node's sim-time clock (``/clock`` over DDS)
+    thus lags the stamps of the messages it handles by up to a batch; the tick
+    path uses the stamps only.
+    """
+
+    def __init__(self, local: Iterable[str]) -> None:
+        self.local = frozenset(local)
+        self.subscribers: dict[str, list[Callable[[bytes], None]]] = {}
+        self.offered: set[str] = set()    # local topics a TickOutputs publishes
+        self.queue: deque[tuple[Callable[[bytes], None], bytes]] = deque()
+
+    def carries(self, name: str) -> bool:
+        """Is topic ``name`` produced inside the container (so delivered on the bus)?"""
+        return name in self.local
+
+    def subscribe(self, name: str, receive: Callable[[bytes], None]) -> None:
+        self.subscribers.setdefault(name, []).append(receive)
+
+    def offer(self, name: str) -> None:
+        """A node of the container publishes ``name`` on the bus (:class:`TickOutputs`)."""
+        self.offered.add(name)
+
+    def check(self) -> None:
+        """Once the container's nodes are built: every topic taken from the bus is published
+        on it (a producer that publishes it without :class:`TickOutputs` would starve its
+        readers); ValueError naming the topics otherwise."""
+        unfed = sorted(set(self.subscribers) - self.offered)
+        if unfed:
+            raise ValueError(f"local bus: {', '.join(unfed)} subscribed on the bus but not "
+                             "published on it by a node of the container (use TickOutputs)")
+
+    def publish(self, name: str, data: bytes) -> None:
+        for receive in self.subscribers.get(name, ()):
+            self.queue.append((receive, data))
+
+    def deliver(self, limit: int) -> int:
+        """Hand over queued messages (those published meanwhile included) until the queue is
+        empty or ``limit`` went; returns how many."""
+        queue, n = self.queue, 0
+        while queue and n < limit:
+            receive, data = queue.popleft()
+            n += 1
+            receive(data)
+        return n
+
+
+class TickOutputs:
+    """Publishes a node's outputs for a tick (payloads encoded by their topics' codecs) and
+    can send the same messages again; those the container's ``bus`` carries go on it too."""
+
+    def __init__(self, node: Node, topics, codecs: dict, bus: LocalBus | None = None) -> None:
+        self.pub = {t.name: node.create_publisher(t.type, t.name, t.qos) for t in topics}
+        self.codecs = {t.name: codecs[t.name] for t in topics}
+        self._latched = {t.name for t in topics
+                         if t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL}
+        self._bus = bus
+        self._on_bus = {t.name for t in topics if bus is not None and bus.carries(t.name)}
+        for name in self._on_bus:
+            bus.offer(name)
+        self.sent: list[tuple[str, bytes]] = []
+        self.sent_ns = -1
+
+    def publish(self, ns: int, name: str, payload, send: bool = True) -> None:
+        """Publish ``payload`` on topic ``name`` as one of tick ``ns``'s outputs (``send=False``:
+        only encode and keep it, for :meth:`repeat` to send)."""
+        if ns != self.sent_ns:
+            self.sent, self.sent_ns = [], ns
+        data = self.codecs[name].encode(ns, payload)
+        self.sent.append((name, data))
+        if send:
+            self._send(name, data)
+
+    def repeat(self, ns: int) -> None:
+        """Send the tick's outputs (again, if they went already), only if they are those of
+        tick ``ns``."""
+        if ns == self.sent_ns:
+            for name, data in self.sent:
+                self._send(name, data)
+
+    def _send(self, name: str, data: bytes) -> None:
+        pub = self.pub[name]
+        if name not in self._on_bus:
+            pub.publish(data)
+            return
+        self._bus.publish(name, data)
+        if name in self._latched or pub.get_subscription_count():
+            pub.publish(data)
+
+
+class Rejected:
+    """An input that arrived for a tick but is unusable (its :class:`InputError`)."""
+
+    __slots__ = ("error",)
+
+    def __init__(self, error: InputError):
+        self.error = error
+
+
+def subscribe_payloads(node: Node, topic, codec, sync: TickSync, bus: LocalBus | None = None,
+                       delay_ns: int = 0) -> None:
+    """Feed a catalog topic's payloads, decoded by ``codec``, into ``sync`` under the topic's
+    name, by stamp (plus ``delay_ns``: an input a node takes one tick later, e.g. the command
+    held over the step). An unusable payload goes in as :class:`Rejected` (the tick still
+    completes; the node counts it); bytes that do not decode are logged and dropped. On
+    ``bus`` if it carries the topic, else over DDS, where only the input that completes the
+    ticks wakes the spin loop (:meth:`TickSync.wakes`)."""
+    name, logger = topic.name, node.get_logger()
+
+    def receive(data: bytes) -> None:
+        try:
+            ns, payload = codec.parse(data, name)
+        except DecodeError as exc:
+            logger.error(f"{name}: message dropped: {exc}", throttle_duration_sec=1.0)
+            return
+        except InputError as exc:        # readable but unusable (e.g. wrong names)
+            ns, payload = _stamp_of(data), Rejected(exc)
+        else:
+            try:
+                payload = codec.check(payload, name)
+            except InputError as exc:
+                payload = Rejected(exc)
+        sync.add(name, ns + delay_ns, payload)
+
+    sub = subscribe_raw(node, topic, receive, bus)
+    if sub is not None:
+        wake_only_when(sub, lambda: sync.wakes(name))
+
+
+def subscribe_raw(node: Node, topic, receive: Callable[[bytes], None],
+                  bus: LocalBus | None = None):
+    """``receive(bytes)`` for each message of a catalog topic: on ``bus`` if it carries the
+    topic (then no DDS subscription is made: None is returned), else over DDS."""
+    if bus is not None and bus.carries(topic.name):
+        bus.subscribe(topic.name, receive)
+        return None
+    return node.create_subscription(topic.type, topic.name, receive, topic.qos, raw=True)
+
+
+def _stamp_of(data) -> int:
+    """The header stamp [ns] of serialized bytes (the first field of every tick message)."""
+    sec, nanosec = _TIME.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nanosec
