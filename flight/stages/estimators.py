@@ -64,8 +64,8 @@ class _ImuGaps:
 
 class AttitudeEKFStage:
     def __init__(self, cfg: AttitudeEKFConfig, sensors: SensorsConfig,
-                 health: HealthLog | None = None):
-        self.ekf = AttitudeEKF(cfg, sensors)
+                 health: HealthLog | None = None, numerics: str | None = None):
+        self.ekf = AttitudeEKF(cfg, sensors, numerics)
         self.slow_inputs = {"star_tracker": sensors.star_tracker["rate"]}   # [Hz]
         self.max_rate = cfg.max_angular_rate
         self.health = health or HealthLog()
@@ -80,7 +80,7 @@ class AttitudeEKFStage:
                     numerics: str | None = None) -> "AttitudeEKFStage":
         """Built from the config sections ``attitude_ekf`` and ``sensors`` (noise, rates)."""
         return cls(AttitudeEKFConfig.from_fields(section("attitude_ekf")),
-                   SensorsConfig.from_fields(section("sensors")), health)
+                   SensorsConfig.from_fields(section("sensors")), health, numerics)
 
     def step(self, ns: int, u: AttitudeEKFInputs) -> AttitudeEKFOutputs:
         health, ekf = self.health, self.ekf
@@ -115,8 +115,8 @@ class VelocityKFOutputs:
 
 class VelocityKFStage:
     def __init__(self, cfg: VelocityKFConfig, sensors: SensorsConfig,
-                 health: HealthLog | None = None):
-        self.kf = VelocityKF(cfg, sensors)
+                 health: HealthLog | None = None, numerics: str | None = None):
+        self.kf = VelocityKF(cfg, sensors, numerics)
         self.slow_inputs = {"camera": sensors.camera["rate"]}               # [Hz]
         self.max_rate, self.max_accel = cfg.max_angular_rate, cfg.max_specific_force
         self.gyro_var = sensors.gyro["sigma_noise"] ** 2 * sensors.rate   # per-sample variance
@@ -134,7 +134,7 @@ class VelocityKFStage:
                     numerics: str | None = None) -> "VelocityKFStage":
         """Built from the config sections ``velocity_kf`` and ``sensors`` (noise, rates)."""
         return cls(VelocityKFConfig.from_fields(section("velocity_kf")),
-                   SensorsConfig.from_fields(section("sensors")), health)
+                   SensorsConfig.from_fields(section("sensors")), health, numerics)
 
     def _checked(self, key: str, *reads: tuple[np.ndarray | None, float]) -> list:
         """Each value bounded by its limit (None where not); one rejection per input."""
