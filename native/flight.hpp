@@ -10,4 +10,5 @@ void bind_flight_isolation(nanobind::module_& m);
 void bind_flight_fdir(nanobind::module_& m);
 void bind_flight_controller(nanobind::module_& m);
 void bind_flight_allocation(nanobind::module_& m);
+void bind_flight_estimators(nanobind::module_& m);
 }  // namespace ff

@@ -12,4 +12,5 @@ NB_MODULE(_native, m) {
   ff::bind_flight_fdir(m);
   ff::bind_flight_controller(m);
   ff::bind_flight_allocation(m);
+  ff::bind_flight_estimators(m);
 }

@@ -56,6 +56,22 @@ inline Vec4 matrix_to_quat(const Mat3& R) {
   return q[3] >= 0.0 ? q : Vec4(-q);
 }
 
+// rotations.quat_conjugate: the inverse of a unit quaternion.
+inline Vec4 quat_conjugate(const Vec4& q) { return Vec4(-q[0], -q[1], -q[2], q[3]); }
+
+// rotations.rotvec_to_quat: exp map, rotation vector phi [rad] -> unit quaternion.
+inline Vec4 rotvec_to_quat(const Vec3& phi) {
+  const double angle = phi.norm();
+  if (angle < 1e-12) {
+    const Vec4 q(0.5 * phi[0], 0.5 * phi[1], 0.5 * phi[2], 1.0);
+    return q / q.norm();
+  }
+  const Vec3 axis = phi / angle;
+  Vec4 q;
+  q << std::sin(0.5 * angle) * axis, std::cos(0.5 * angle);
+  return q;
+}
+
 // rotations.quat_to_rotvec: log map, angle in [0, pi].
 inline Vec3 quat_to_rotvec(Vec4 q) {
   if (!(q[3] >= 0.0)) q = -q;
@@ -74,7 +90,7 @@ inline Vec4 quat_multiply(const Vec4& a, const Vec4& b) {
 
 // rotations.attitude_error: q_desired^* (x) q with w >= 0 (Eq. 35b).
 inline Vec4 attitude_error(const Vec4& q_desired, const Vec4& q) {
-  const Vec4 qe = quat_multiply(Vec4(-q_desired[0], -q_desired[1], -q_desired[2], q_desired[3]), q);
+  const Vec4 qe = quat_multiply(quat_conjugate(q_desired), q);
   return qe[3] >= 0.0 ? qe : Vec4(-qe);
 }
 
