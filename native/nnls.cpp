@@ -206,45 +206,64 @@ void solve_triangular(int m, const double* a, const int* indices, int indz, doub
   }
 }
 
-}  // namespace
+// One solve's working state, as scipy's nnls keeps it: A and b rotated in place (column-major,
+// a[i + j m] = A(i, j)), the solution x, the dual w, the scratch zz, and the column order
+// `indices` with set P (the columns in the solution, indz of them) first, then set Z.
+struct ActiveSet {
+  int m, n;
+  double *a, *b, *x;
+  std::vector<double> w, zz;
+  std::vector<int> indices;
+  int indz = 0;
 
-NnlsResult nnls(const Eigen::Ref<const Eigen::MatrixXd>& A,
-                const Eigen::Ref<const Eigen::VectorXd>& b_in, int maxiter) {
-  const int m = static_cast<int>(A.rows()), n = static_cast<int>(A.cols());
-  if (m <= 0 || n <= 0 || b_in.size() != m)
-    throw std::invalid_argument("nnls: A must be a non-empty (m, n) matrix and b an m-vector");
-  if (!A.allFinite() || !b_in.allFinite())
-    throw std::invalid_argument("nnls: A and b must not contain infs or NaNs");
-  Eigen::MatrixXd a_store = A;             // column-major: a[i + j m] = A(i, j)
-  Eigen::VectorXd b_store = b_in;
-  double* a = a_store.data();
-  double* b = b_store.data();
-  NnlsResult out{Eigen::VectorXd::Zero(n), 0.0, 1};
-  double* x = out.x.data();
-  std::vector<double> w(n, 0.0), zz(m, 0.0);
-  std::vector<int> indices(n);
-  for (int i = 0; i < n; ++i) indices[i] = i;
-  int indz = 0, iteration = 0, iz = 0, izmax = 0, j = 0;
-  double tau = 0.0, pivot = 1.0;
+  ActiveSet(int m_, int n_, double* a_, double* b_, double* x_)
+      : m(m_), n(n_), a(a_), b(b_), x(x_), w(n_, 0.0), zz(m_, 0.0), indices(n_) {
+    for (int i = 0; i < n; ++i) indices[i] = i;
+  }
 
-  while (indz < std::min(m, n)) {                                   // outer loop
-    // The dual vector w = A^T (b - A x) on set Z, in the rotated coordinates.
+  // Lawson and Hanson's outer loop (a column into set P) and inner loop (the infeasible ones
+  // out); returns scipy's info, 1 (solved) or 3 (maxiter iterations reached).
+  int solve(int maxiter) {
+    int iteration = 0;
+    while (indz < std::min(m, n)) {
+      dual();
+      int iz, j;
+      double tau, pivot;
+      if (!choose(iz, j, tau, pivot)) return 1;                     // KKT: x is optimal
+      enter(iz, j, tau, pivot);
+      while (true) {
+        if (++iteration >= maxiter) return 3;
+        if (!step()) break;                                         // all feasible
+      }
+      for (int k = 0; k < indz; ++k) x[indices[k]] = zz[k];
+    }
+    return 1;
+  }
+
+  // |b - A x| of the rotated b: the entries below set P's triangle.
+  double rnorm() const { return indz < m ? dnrm2(m - indz, &b[indz]) : 0.0; }
+
+  // The dual vector w = A^T (b - A x) on set Z, in the rotated coordinates.
+  void dual() {
     for (int i = indz; i < n; ++i) {
-      j = indices[i];
+      const int j = indices[i];
       w[j] = ddot(m - indz, &a[indz + j * m], &b[indz]);
     }
-    // The next column: the largest dual, linearly independent, with a positive new value.
+  }
+
+  // The next column j (at position iz): the largest dual, linearly independent of set P, whose
+  // new coefficient is positive; zz is b with the reflector (tau, pivot) of column j applied.
+  // False when no dual is positive.
+  bool choose(int& iz, int& j, double& tau, double& pivot) {
     while (true) {
       double wmax = 0.0;
       for (int k = indz; k < n; ++k) {
-        j = indices[k];
-        if (w[j] > wmax) {
-          wmax = w[j];
-          izmax = k;
+        if (w[indices[k]] > wmax) {
+          wmax = w[indices[k]];
+          iz = k;
         }
       }
-      if (wmax <= 0.0) goto end;                                    // KKT: x is optimal
-      iz = izmax;
+      if (wmax <= 0.0) return false;
       j = indices[iz];
       pivot = a[indz + j * m];
       dlarfgp(m - indz, pivot, &a[indz + 1 + j * m], tau);
@@ -255,12 +274,16 @@ NnlsResult nnls(const Eigen::Ref<const Eigen::MatrixXd>& A,
         const double pivot2 = a[indz + j * m];
         a[indz + j * m] = 1.0;
         dlarf_column(m - indz, &a[indz + j * m], tau, &zz[indz]);
-        if (zz[indz] / pivot > 0.0) break;
+        if (zz[indz] / pivot > 0.0) return true;
         a[indz + j * m] = pivot2;
       }
       w[j] = 0.0;                                                   // rejected
     }
-    // Move j from set Z to set P; rotate the remaining columns; zero column j below the pivot.
+  }
+
+  // Move column j from set Z to set P; rotate the remaining columns; zero column j below the
+  // pivot; zz = the solution on set P.
+  void enter(int iz, int j, double tau, double pivot) {
     std::copy(zz.begin(), zz.end(), b);
     indices[iz] = indices[indz];
     indices[indz] = j;
@@ -271,72 +294,92 @@ NnlsResult nnls(const Eigen::Ref<const Eigen::MatrixXd>& A,
     for (int i = indz; i < m; ++i) a[j * m + i] = 0.0;
     w[j] = 0.0;
     solve_triangular(m, a, indices.data(), indz, zz.data());
-
-    while (true) {                                                  // inner loop
-      if (++iteration >= maxiter) {
-        out.info = 3;
-        goto end;
-      }
-      // Step from x towards zz until the first coefficient of set P reaches zero.
-      double alpha = 2.0;
-      int jj = 0;
-      for (int ip = 0; ip < indz; ++ip) {
-        const int k = indices[ip];
-        if (zz[ip] <= 0.0) {
-          const double T = -x[k] / (zz[ip] - x[k]);
-          if (alpha > T) {
-            alpha = T;
-            jj = ip;
-          }
-        }
-      }
-      if (alpha == 2.0) break;                                      // all feasible
-      for (int ip = 0; ip < indz; ++ip) {
-        const int k = indices[ip];
-        x[k] = x[k] + alpha * (zz[ip] - x[k]);
-      }
-      // Move the coefficients at zero from set P to set Z, restoring the triangle by rotations.
-      int i = indices[jj];
-      while (true) {
-        x[i] = 0.0;
-        if (jj != indz - 1) {
-          ++jj;
-          for (int jr = jj; jr < indz; ++jr) {
-            const int ii = indices[jr];
-            indices[jr - 1] = ii;
-            double cc, ss;
-            dlartgp(a[jr - 1 + ii * m], a[jr + ii * m], cc, ss, a[jr - 1 + ii * m]);
-            a[jr + ii * m] = 0.0;
-            for (int k = 0; k < n; ++k) {
-              if (k == ii) continue;
-              const double tmp = a[jr - 1 + k * m];
-              a[jr - 1 + k * m] = cc * tmp + ss * a[jr + k * m];
-              a[jr + k * m] = -ss * tmp + cc * a[jr + k * m];
-            }
-            const double tmp = b[jr - 1];
-            b[jr - 1] = cc * tmp + ss * b[jr];
-            b[jr] = -ss * tmp + cc * b[jr];
-          }
-        }
-        --indz;
-        indices[indz] = i;
-        // Any remaining coefficient of set P that is not positive (rounding) goes too. (scipy
-        // would read indices[-1] had set P emptied; the theory keeps one in, so stop there.)
-        bool feasible = indz == 0;
-        for (jj = 0; jj < indz; ++jj) {
-          i = indices[jj];
-          if (x[i] <= 0.0) break;
-          if (jj == indz - 1) feasible = true;
-        }
-        if (feasible) break;
-      }
-      std::copy(b, b + m, zz.begin());
-      solve_triangular(m, a, indices.data(), indz, zz.data());
-    }
-    for (int k = 0; k < indz; ++k) x[indices[k]] = zz[k];
   }
-end:
-  out.rnorm = indz < m ? dnrm2(m - indz, &b[indz]) : 0.0;
+
+  // One inner iteration: step from x towards zz until the first coefficient of set P reaches
+  // zero, move the coefficients at zero to set Z, solve again on set P. False (nothing done)
+  // when zz is feasible.
+  bool step() {
+    double alpha = 2.0;
+    int jj = 0;
+    for (int ip = 0; ip < indz; ++ip) {
+      const int k = indices[ip];
+      if (zz[ip] <= 0.0) {
+        const double T = -x[k] / (zz[ip] - x[k]);
+        if (alpha > T) {
+          alpha = T;
+          jj = ip;
+        }
+      }
+    }
+    if (alpha == 2.0) return false;
+    for (int ip = 0; ip < indz; ++ip) {
+      const int k = indices[ip];
+      x[k] = x[k] + alpha * (zz[ip] - x[k]);
+    }
+    leave(jj);
+    std::copy(b, b + m, zz.begin());
+    solve_triangular(m, a, indices.data(), indz, zz.data());
+    return true;
+  }
+
+  // Move the coefficient at position jj of set P to set Z, then any other of set P that is not
+  // positive (rounding). (scipy would read indices[-1] had set P emptied; the theory keeps one
+  // in, so stop there.)
+  void leave(int jj) {
+    int i = indices[jj];
+    while (true) {
+      x[i] = 0.0;
+      if (jj != indz - 1) rotate_out(jj);
+      --indz;
+      indices[indz] = i;
+      bool feasible = indz == 0;
+      for (jj = 0; jj < indz; ++jj) {
+        i = indices[jj];
+        if (x[i] <= 0.0) break;
+        if (jj == indz - 1) feasible = true;
+      }
+      if (feasible) return;
+    }
+  }
+
+  // The columns of set P after position jj move up one, their triangle restored by plane
+  // rotations (applied to b too).
+  void rotate_out(int jj) {
+    for (int jr = jj + 1; jr < indz; ++jr) {
+      const int ii = indices[jr];
+      indices[jr - 1] = ii;
+      double cc, ss;
+      dlartgp(a[jr - 1 + ii * m], a[jr + ii * m], cc, ss, a[jr - 1 + ii * m]);
+      a[jr + ii * m] = 0.0;
+      for (int k = 0; k < n; ++k) {
+        if (k == ii) continue;
+        const double tmp = a[jr - 1 + k * m];
+        a[jr - 1 + k * m] = cc * tmp + ss * a[jr + k * m];
+        a[jr + k * m] = -ss * tmp + cc * a[jr + k * m];
+      }
+      const double tmp = b[jr - 1];
+      b[jr - 1] = cc * tmp + ss * b[jr];
+      b[jr] = -ss * tmp + cc * b[jr];
+    }
+  }
+};
+
+}  // namespace
+
+NnlsResult nnls(const Eigen::Ref<const Eigen::MatrixXd>& A,
+                const Eigen::Ref<const Eigen::VectorXd>& b, int maxiter) {
+  const int m = static_cast<int>(A.rows()), n = static_cast<int>(A.cols());
+  if (m <= 0 || n <= 0 || b.size() != m)
+    throw std::invalid_argument("nnls: A must be a non-empty (m, n) matrix and b an m-vector");
+  if (!A.allFinite() || !b.allFinite())
+    throw std::invalid_argument("nnls: A and b must not contain infs or NaNs");
+  Eigen::MatrixXd a = A;                   // column-major: a[i + j m] = A(i, j)
+  Eigen::VectorXd b_rotated = b;
+  NnlsResult out{Eigen::VectorXd::Zero(n), 0.0, 1};
+  ActiveSet set(m, n, a.data(), b_rotated.data(), out.x.data());
+  out.info = set.solve(maxiter);
+  out.rnorm = set.rnorm();
   return out;
 }
 
