@@ -126,11 +126,8 @@ class AllocatorCore {
                                        const Ref<const VectorXd>& gamma,
                                        const Ref<const VectorXd>& omega_w) const {
     const auto k = U_g_.cols();
-    const Eigen::ArrayXd c = gamma.array().cos(), s = gamma.array().sin();
-    const MatrixXd U_s =
-        U_s0_.array().rowwise() * c.transpose() + U_t0_.array().rowwise() * s.transpose();
-    const MatrixXd U_t =
-        U_s0_.array().rowwise() * (-s).transpose() + U_t0_.array().rowwise() * c.transpose();
+    MatrixXd U_s, U_t;
+    gimbal_axes(U_s0_, U_t0_, gamma, U_s, U_t);
     const double dI = I_cs_ - I_ct_;
     const Eigen::ArrayXd s_w = dI * (U_s.transpose() * omega_b).array();
     const Eigen::ArrayXd t_w = dI * (U_t.transpose() * omega_b).array();

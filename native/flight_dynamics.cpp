@@ -82,10 +82,9 @@ void FlightModel::update(const Ref<const VectorXd>& q_arm, const Ref<const Vecto
   const Eigen::PartialPivLU<Mat3> lu(I_c);                        // Eq. 14, as LAPACK dgesv
   if (lu.matrixLU().diagonal().cwiseAbs().minCoeff() == 0.0) throw std::runtime_error("I_c singular");
   t.J_w_bar = lu.solve(t.M_star.topRightCorner(3, n_arm_));
-  // Eq. 65: the spin axes rotated about g by gamma; I_c plus the gimbal-wheel structures.
-  const Eigen::ArrayXd c = gamma.array().cos(), s = gamma.array().sin();
-  t.U_s = U_s0_.array().rowwise() * c.transpose() + U_t0_.array().rowwise() * s.transpose();
-  t.U_t = -(U_s0_.array().rowwise() * s.transpose()) + U_t0_.array().rowwise() * c.transpose();
+  // Eq. 65: the axes at gamma (in place: Python's views stay valid); I_c plus the gimbal-wheel
+  // structures.
+  gimbal_axes(U_s0_, U_t0_, gamma, t.U_s, t.U_t);
   t.I_c_Omega = I_c + (I_c_vscmg_[0] * t.U_s * t.U_s.transpose() +
                        I_c_vscmg_[1] * t.U_t * t.U_t.transpose() +
                        I_c_vscmg_[2] * U_g_ * U_g_.transpose());

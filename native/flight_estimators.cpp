@@ -61,8 +61,7 @@ struct RotationIntegrals {
 RotationIntegrals rotation_integrals(const Vec3& omega, double dt, double series_below) {
   const double wx = omega[0], wy = omega[1], wz = omega[2];
   const double w2 = wx * wx + wy * wy + wz * wz;
-  Mat3 Om;
-  Om << 0.0, -wz, wy, wz, 0.0, -wx, -wy, wx, 0.0;
+  const Mat3 Om = skew(omega);
   const Mat3 I = Mat3::Identity();
   const Mat3 Om2 = omega * omega.transpose() - w2 * I;   // [ω]^² = ω ω' - |ω|² I
   const double w = std::sqrt(w2), th = w * dt, th2 = th * th;

@@ -36,6 +36,16 @@ struct BodyKinematics {
   std::vector<Jacobian> J;
 };
 
+// Eq. 65's axes: the spin and transverse axes (3, k) at gamma = 0 rotated about g by gamma
+// (FlightDynamics.update, VscmgSteering.axes).
+inline void gimbal_axes(const Eigen::MatrixXd& U_s0, const Eigen::MatrixXd& U_t0,
+                        const Eigen::Ref<const Eigen::VectorXd>& gamma, Eigen::MatrixXd& U_s,
+                        Eigen::MatrixXd& U_t) {
+  const Eigen::ArrayXd c = gamma.array().cos(), s = gamma.array().sin();
+  U_s = U_s0.array().rowwise() * c.transpose() + U_t0.array().rowwise() * s.transpose();
+  U_t = -(U_s0.array().rowwise() * s.transpose()) + U_t0.array().rowwise() * c.transpose();
+}
+
 class FlightModel {
  public:
   FlightModel(const Eigen::Ref<const Eigen::VectorXi>& kinds,

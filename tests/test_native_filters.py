@@ -33,15 +33,11 @@ import pytest
 from estimation_data import SENSORS, measure, plant_trajectory
 from flight.attitude_ekf import AttitudeEKF, load_attitude_ekf
 from flight.velocity_kf import RateCorrector, VelocityKF, load_velocity_kf
-from sim_bridge.numerics import NumericsError, native_module
+from native_compare import REL_TOL, require
 from sim_bridge.rotations import quat_multiply, rotvec_to_quat
 
-try:
-    native_module("flight._native")
-except NumericsError as exc:            # the suite must not pass silently without it
-    pytest.fail(str(exc), pytrace=False)
+require("flight._native")
 
-REL_TOL = 1e-9
 EKF_CFG, KF_CFG = load_attitude_ekf(), load_velocity_kf()
 
 #: (attitude noise model, velocity noise model, estimate_accel_bias, max_consecutive_rejections):

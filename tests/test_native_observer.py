@@ -28,7 +28,7 @@ from flight.dynamics import FlightDynamics
 from flight.isolation import Isolator
 from flight.observer import MomentumObserver, ObserverInputs
 from flight.stages.observer import ObserverStage, ObserverStageInputs
-from sim_bridge.numerics import NumericsError, native_module
+from native_compare import REL_TOL, require
 from sim_bridge.rotations import quat_multiply, rotvec_to_quat
 from sim_bridge.schema import BODY_NAMES, ScriptedForce, load_sensors
 from sim_bridge.sensors import SensorSuite, TrueSignals
@@ -37,12 +37,8 @@ from test_isolation import Q_NOMINAL, residuals, state, surface_contact
 from test_observer import ACT, CFG, D_Q, K_Q, PAPER_FORCE, ROBOT, link5_pushing_point
 from test_plant_physics import make_sim
 
-try:
-    native_module("flight._native")
-except NumericsError as exc:            # the suite must not pass silently without it
-    pytest.fail(str(exc), pytrace=False)
+require("flight._native")
 
-REL_TOL = 1e-9
 DURATION = 6.0                      # [s] 1200 ticks
 JOINTS_INVALID = range(180, 186)    # ticks of a joint sample with a NaN (the link-5 contact)
 VSCMG_INVALID = range(260, 290)     # ticks of a VSCMG sample with a NaN (the same contact)
