@@ -68,7 +68,8 @@ class FlightDynamics:
 
     With the compiled model (:attr:`compiled`) these arrays are read-only views of
     its terms: they show the last update of that model, also one made by a
-    compiled kernel that shares it (the observer's), so copy one to keep it.
+    compiled kernel that shares it (the observer's, the controller's), so copy
+    one to keep it.
     """
 
     def __init__(self, robot: RobotConfig, vscmg: VscmgConfig,

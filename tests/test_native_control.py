@@ -155,6 +155,8 @@ def test_native_controller_matches_the_reference():
         assert ref.detection_time == nat.detection_time
         for name in ("q_tb_d", "p_te_0", "R_te_0"):
             close(getattr(ref, name), getattr(nat, name), f"tick {k}: {name}")
+        for name in ("p_bc_b", "J_v_bar", "M_star"):    # views of the model the core updated
+            close(getattr(ref.dyn, name), getattr(nat.dyn, name), f"tick {k}: dyn.{name}")
     modes = [(o.mode, o.mode_changed) for o in rows_ref]
     assert modes == [(o.mode, o.mode_changed) for o in rows_nat]
     assert {m for m, _ in modes} == set(Mode), f"modes visited: {set(m for m, _ in modes)}"
