@@ -44,12 +44,14 @@ class Wiring:
         return {p.field: p.topic.name for p in self.inputs}
 
     def make_inputs(self, current: dict[str, Any], previous: dict[str, Any],
-                    codecs: dict[str, Any], health: HealthLog):
+                    codecs: dict[str, Any], health: HealthLog, cache: dict | None = None):
         """The stage's inputs from this tick's and the last tick's payloads, by topic name,
         each checked as its node would decode it (``Codec.check``: an unusable one is
-        rejected and counted, and None; None too where a topic has none)."""
+        rejected and counted, and None; None too where a topic has none). ``cache``: the
+        checks of this tick so far, shared by the stages that read a topic."""
         return self.inputs_type(**{p.field: checked(p, previous if p.previous else current,
-                                                     codecs, health) for p in self.inputs})
+                                                     codecs, health, cache)
+                                   for p in self.inputs})
 
     def by_topic(self, outputs) -> dict[str, Any]:
         """A stage's outputs by topic name (the ones it gives this tick: not None)."""
@@ -61,17 +63,29 @@ class Wiring:
         return out
 
 
-def checked(port: Port, payloads: dict[str, Any], codecs: dict[str, Any], health: HealthLog):
+def checked(port: Port, payloads: dict[str, Any], codecs: dict[str, Any], health: HealthLog,
+            cache: dict | None = None):
     """``port``'s payload as its node would decode it (``Codec.check``: an unusable one is
-    rejected, counted and None; None too where the topic has none)."""
-    payload = payloads.get(port.topic.name)
+    rejected, counted and None; None too where the topic has none). ``cache`` keeps each
+    check's result (the payload or the InputError) for the other readers of the tick:
+    the check is pure, each reader still counts its own rejection."""
+    name = port.topic.name
+    payload = payloads.get(name)
     if payload is None:
         return None
-    try:
-        return codecs[port.topic.name].check(payload, port.topic.name)
-    except InputError as exc:
-        health.reject(port.field, exc)
+    key = (name, port.previous)
+    result = cache.get(key) if cache is not None else None
+    if result is None:
+        try:
+            result = codecs[name].check(payload, name)
+        except InputError as exc:
+            result = exc
+        if cache is not None:
+            cache[key] = result
+    if isinstance(result, InputError):
+        health.reject(port.field, result)
         return None
+    return result
 
 
 def _ports(*pairs, previous: tuple[str, ...] = ()) -> tuple[Port, ...]:

@@ -64,7 +64,12 @@ def bounded(values, what: str, limit: float = MAX_ABS) -> np.ndarray:
 
 def finite(*arrays) -> bool:
     """True if every value of every array is finite (the check before publishing)."""
-    return all(np.isfinite(np.asarray(a, dtype=float)).all() for a in arrays)
+    for a in arrays:
+        arr = np.asarray(a, dtype=float)
+        # A finite sum says all are finite (as in bounded); an infinite one may be an overflow.
+        if not math.isfinite(sum(arr.ravel().tolist())) and not np.isfinite(arr).all():
+            return False
+    return True
 
 
 class HealthLog:

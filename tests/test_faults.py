@@ -22,7 +22,7 @@ from flight.controller import load_controller
 from flight.dynamics import FlightDynamics
 from flight.fdir import EncoderCheck, SensorFaultConfig
 from msgs_py.convert import MessageError
-from sim_bridge.health import bounded, reason
+from sim_bridge.health import bounded, finite, reason
 from sim_bridge.config import CONFIG_DIR, ConfigError
 from sim_bridge.faults import ActuatorFaults, SensorFaults
 from sim_bridge.schema import (GRAPH_NODES, HOLD_POSE, JOINT_NAMES, load_actuators, load_robot,
@@ -322,3 +322,10 @@ def test_bounded_rejects_with_a_reason(values, why):
         bounded(values, "/t")
     assert reason(err.value) == why and str(err.value).startswith("/t: ")
     assert bounded([1.0, -1e5], "/t").tolist() == [1.0, -1e5]
+
+
+def test_finite_sees_every_non_finite_value_and_no_false_one():
+    """The output check before publishing: its fast path (a finite sum) has the same traps."""
+    assert finite(np.ones(3), np.zeros((3, 3)), 1.0, [1e308, 1e308])   # overflowing sum: finite
+    for bad in ([1.0, float("nan"), 2.0], [float("inf"), float("-inf")], [[0.0], [float("inf")]]):
+        assert not finite(np.ones(3), bad)

@@ -105,9 +105,11 @@ class Loop:
         current = WIRING["plant"].by_topic(plant.outputs())
         while True:
             ns = sim.stamp_ns
+            checks: dict = {}          # this tick's payload checks, for every reader
             for name in ORDER:
                 wiring, t0 = WIRING[name], clock() if timed else 0.0
-                inputs = wiring.make_inputs(current, previous, self.codecs, self.health[name])
+                inputs = wiring.make_inputs(current, previous, self.codecs, self.health[name],
+                                            checks)
                 current.update(wiring.by_topic(self.stages[name].step(ns, inputs)))
                 if timed:
                     cost[name] += clock() - t0
@@ -117,7 +119,8 @@ class Loop:
                 break
             t0 = clock() if timed else 0.0
             for port in commands:
-                plant.command(port.field, checked(port, current, self.codecs, self.health["plant"]))
+                plant.command(port.field, checked(port, current, self.codecs, self.health["plant"],
+                                                  checks))
             plant.step()
             plant.report(sim.stamp_ns)
             previous, current = current, WIRING["plant"].by_topic(plant.outputs())
