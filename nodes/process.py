@@ -5,6 +5,8 @@
   ``rclpy.init``: DDS discovery must never leave the machine.
 * :func:`init_process` handles SIGINT / SIGTERM itself (:func:`stop_requested`).
   A signal is process-wide, so is this flag: it is the one module-level state.
+  Started by ``freeflyer launch`` (:data:`LAUNCHER_VAR`), a process also gets
+  SIGTERM when the launcher dies, however it dies: no node outlives its run.
 * :func:`main` is the one ``main()`` of every node (ros2/demos pattern):
   init, build, spin until the node says it is finished, clean shutdown;
   :func:`run_nodes` the same for the nodes of a container.
@@ -13,10 +15,12 @@
 """
 from __future__ import annotations
 
+import ctypes
 import faulthandler
 import gc
 import os
 import signal
+import sys
 import threading
 from contextlib import contextmanager
 from typing import Callable, Iterator
@@ -32,6 +36,10 @@ from sim_bridge.config import ConfigError
 DISCOVERY_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 #: Makes a node print the stacks of all its threads (:func:`main`; the launcher's last resort).
 STACK_DUMP_SIGNAL = signal.SIGUSR1
+
+#: Set by ``freeflyer launch`` to its pid: a node it starts stops when it dies.
+LAUNCHER_VAR = "FREEFLYER_LAUNCHER_PID"
+_PR_SET_PDEATHSIG = 1          # linux/prctl.h
 
 _STOP = threading.Event()      # SIGINT / SIGTERM received (init_process)
 
@@ -69,6 +77,18 @@ def init_process(args: list[str] | None = None) -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: _STOP.set())
     faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True)
+    _stop_with_launcher()
+
+
+def _stop_with_launcher() -> None:
+    """SIGTERM from the kernel when the launcher that started this process dies (Linux's
+    parent-death signal); stop at once if it is already gone."""
+    launcher = os.environ.get(LAUNCHER_VAR)
+    if not launcher or not sys.platform.startswith("linux"):
+        return
+    ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    if os.getppid() != int(launcher):
+        _STOP.set()
 
 
 def stop_requested() -> bool:

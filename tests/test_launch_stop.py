@@ -107,3 +107,47 @@ def test_every_node_prints_its_stacks_on_the_stack_dump_signal():
     # the dump (from wherever the node is: building itself or spinning), and it lives on
     assert code == 0 and "most recent call first" in out and "nodes/process.py" in out, \
         out[-2000:]
+
+
+@pytest.mark.graph
+def test_the_nodes_and_the_recorder_stop_when_the_launcher_is_killed(tmp_path):
+    """SIGKILL of ``freeflyer launch`` (no chance to stop anything) still stops every process
+    it started within seconds (the kernel's parent-death signal, SIGTERM), and the recorder
+    finalizes its bag: no orphan keeps running, nothing recorded is lost."""
+    import os
+    import signal
+    import time
+
+    from msgs_py.bag import BagError, read_info
+    from sim_bridge.config import CONFIG_DIR
+    bag = tmp_path / "bag"
+    launcher = subprocess.Popen(
+        [sys.executable, "-m", "tools.cli", "launch",
+         str(CONFIG_DIR / "scenarios" / "contact_free_long.yaml"), "--bag", str(bag)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+
+    def chunks() -> int:
+        try:
+            return read_info(bag).chunk_count
+        except (BagError, OSError):
+            return 0
+    deadline = time.monotonic() + 120.0
+    while chunks() < 2:
+        assert time.monotonic() < deadline and launcher.poll() is None, "no bag chunks"
+        time.sleep(0.2)
+    children = [int(p) for p in subprocess.run(["pgrep", "-P", str(launcher.pid)],
+                                               capture_output=True, text=True).stdout.split()]
+    assert len(children) == 3                       # the recorder, sim and flight
+    launcher.send_signal(signal.SIGKILL)
+    launcher.wait()
+    deadline = time.monotonic() + 20.0
+    alive = children
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.2)
+        alive = [p for p in alive if os.path.exists(f"/proc/{p}")
+                 and open(f"/proc/{p}/stat").read().split()[2] != "Z"]
+    for p in alive:
+        os.kill(p, signal.SIGKILL)
+    assert not alive, f"still running 20 s after the launcher died: {alive}"
+    info = read_info(bag)
+    assert info.problem is None and info.message_count > 0     # the recorder closed its bag

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-from nodes.process import STACK_DUMP_SIGNAL, ensure_localhost_discovery
+from nodes.process import LAUNCHER_VAR, STACK_DUMP_SIGNAL, ensure_localhost_discovery
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import (ScenarioConfig, check_fault_targets, load_actuators, load_plant,
                                load_robot, load_scenario, load_sensors)
@@ -264,6 +264,7 @@ def launch(opts: LaunchOptions, out=sys.stdout) -> int:
     processes = DEPLOYMENTS[opts.processes]
     env = dict(os.environ)
     ensure_localhost_discovery(env)
+    env[LAUNCHER_VAR] = str(os.getpid())      # the nodes stop if this process dies
     groups = ", ".join(p.name if not p.container else
                        f"{p.name} ({', '.join(s.name for s in p.nodes)})" for p in processes)
     out.write(f"[launch] scenario {opts.scenario} | processes {opts.processes}: {groups} | "
