@@ -5,4 +5,10 @@
 
 namespace ff {
 void bind_flight_dynamics(nanobind::module_& m);
+void bind_flight_observer(nanobind::module_& m);
+void bind_flight_isolation(nanobind::module_& m);
+void bind_flight_fdir(nanobind::module_& m);
+void bind_flight_controller(nanobind::module_& m);
+void bind_flight_allocation(nanobind::module_& m);
+void bind_flight_estimators(nanobind::module_& m);
 }  // namespace ff
