@@ -34,8 +34,12 @@ demo: $(STAMP)
 	$(BIN)/freeflyer analyze $(DEMO_BAG) --out $(DEMO_BAG)_analysis
 	@echo "report: $(DEMO_BAG)_analysis/report.md"
 
+# Two pytest workers (pytest-xdist), a test file per worker at a time: the module fixtures
+# (a launched run) are made once, each worker claims a ROS domain of its own (conftest.py).
+PYTEST_JOBS ?= 2
+
 test: $(STAMP)
-	$(BIN)/python -m pytest $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -n $(PYTEST_JOBS) --dist loadfile $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(BIN)/python bench/plant.py
