@@ -189,12 +189,11 @@ class RawStream(Waitable):
     (a container: ``freeflyer launch --processes one``), each call is a single drain of
     everything queued, so the other nodes' callbacks are never held up.
 
-    Why: every wake-up of a thread costs about 100 us of CPU on this machine
-    (a 1 ms ``sleep`` as much as an rcl wait over a dozen subscriptions;
-    an executor ``spin_once`` is dearer still), a take 3-5 us, a take that
-    finds nothing 0.6 us. Woken per message, a 200 Hz tick of 9 messages
-    would cost 9 wake-ups; polled at 100 Hz a 1800 messages/s stream costs
-    100 wake-ups per second. A message waits at most ``POLL`` in DDS's queue
+    Why: a thread's wake-up (a ``sleep`` as much as an rcl wait; an executor
+    ``spin_once`` more) costs tens of takes, and a take that finds nothing a
+    fraction of one (``bench/recorder.py``). Woken per message, a 200 Hz tick
+    of 9 messages would cost 9 wake-ups; polled at 100 Hz a 1800 messages/s
+    stream costs 100 wake-ups per second. A message waits at most ``POLL`` in DDS's queue
     (``recorder.queue_depth`` deep), which a recorder can afford.
     """
 
