@@ -35,6 +35,7 @@ from msgs_py import cdr, wire
 from msgs_py import topics as T
 from msgs_py.convert import (GENERALIZED_FORCE_NAMES, SETPOINT_NAMES, MessageError,
                              joint_state_arrays, stamp, stamp_ns)
+from sim_bridge.health import finite
 from sim_bridge.schema import JOINT_NAMES, ActuatorsConfig
 from sim_bridge.signals import (Accel, ImuSample, Joints, Located, Marker, ObserverStatus,
                                 Odometry, TwistEstimate, Wrench)
@@ -50,8 +51,8 @@ RESIDUAL_KEYS = ("m_ext_c.", "tau_ext_star.")
 
 
 def _finite(values: np.ndarray, what: str) -> np.ndarray:
-    """``values`` if all finite, else MessageError (one sum on the good path)."""
-    if not math.isfinite(sum(values.tolist())) and not np.isfinite(values).all():
+    """``values`` if all finite (:func:`sim_bridge.health.finite`), else MessageError."""
+    if not finite(values):
         raise MessageError(f"{what}: non-finite value {values.tolist()}")
     return values
 
