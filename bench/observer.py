@@ -95,18 +95,19 @@ def measure(numerics: str, robot, actuators, cfg, samples, repeat: int, clock) -
     R, p, J = dyn.body_kinematics()
     k = BODY_NAMES.index("link_5")
     point_b = p[k] + R[k] @ np.array([-0.05, 0.0, 0.095])
-    f_b = u0.R_tb.T @ np.array([-4.0, -10.0, -6.0])
+    f_t = np.array([-4.0, -10.0, -6.0])
+    f_b = u0.R_tb.T @ f_t
     r = wrench_map(point_b[None], p[k:k + 1], J[k:k + 1], dyn.p_bc_b, dyn.J_v_bar)[0, :, 0:3] @ f_b
     iso = Isolator(robot, cfg.isolation, numerics)
     tracker = ContactTracker(iso)
     calls = max(200, n // 5)
-    out["isolation_us"] = per_call_us(lambda: iso.isolate(dyn, u0.R_tb, r[0:3], r[3:]), calls,
-                                      clock)
+    out["isolation_us"] = per_call_us(lambda: iso.isolate(dyn, u0.R_tb, r[0:3], r[3:], f_t),
+                                      calls, clock)
     out["tracker_detected_us"] = per_call_us(
-        lambda: tracker.update(dyn, u0.R_tb, r[0:3], r[3:], True), calls, clock)
+        lambda: tracker.update(dyn, u0.R_tb, r[0:3], r[3:], True, f_t), calls, clock)
     out["tracker_clear_us"] = per_call_us(
-        lambda: tracker.update(dyn, u0.R_tb, r[0:3], r[3:], False), calls, clock)
-    out["isolated_body"] = iso.isolate(dyn, u0.R_tb, r[0:3], r[3:]).body
+        lambda: tracker.update(dyn, u0.R_tb, r[0:3], r[3:], False, f_t), calls, clock)
+    out["isolated_body"] = iso.isolate(dyn, u0.R_tb, r[0:3], r[3:], f_t).body
     return out
 
 

@@ -24,6 +24,13 @@ observer:
                                     # a joint axis); then outer surface, most normal incidence
         switch_ticks: 5             # over a contact episode the per-tick points are averaged on the tracked body;
                                     # another body replaces it after winning this many ticks in a row
+        force_residual: true        # fit f_ext_t_hat (Eq. 20a) too, beyond the paper: a weighted least squares
+                                    # over all 13 residuals, which sees the weak directions near the base (ISOLATION.md);
+                                    # false: the paper's fit of m_ext_c_hat and tau_ext_star_hat alone
+        residual_sigma:             # [N, N m, N m] each residual's noise, its rows' weight 1/sigma (with force_residual);
+          f_ext_t: 1.5              # measured contact-free on calibration_nominal: f_ext_t 0.5-1.4 N,
+          m_ext_c: 0.025            # m_ext_c 0.009-0.028 N m, tau* 0.041-0.047 N m (std per component)
+          tau_ext_star: 0.045
       sensor_faults:                # sensor-fault detection before the residuals (flight/fdir.py), all ours
         encoder_window: 0.1         # [s] encoder increment vs the integrated joint-velocity sensor over this window
         encoder_threshold: 2.0e-3   # [rad] their difference above this flags the joint (~30x the noise of Table 3)

@@ -1,7 +1,12 @@
 """Wrench reconstruction and contact isolation from m_ext_c_hat and tau_ext_star_hat (Eq. 24-30).
 
-Only the rotational and joint residuals are used (Sect. IV: f_ext_t_hat carries
-the noise of v_b). Everything is in base axes B at the configuration last given
+The paper's scheme uses the rotational and joint residuals only (Sect. IV:
+f_ext_t_hat carries the noise of v_b). Near the base that leaves one or two
+directions of the wrench seen with a gain near 0.007 (the small J_v_bar,
+docs: ISOLATION.md), so ``force_residual`` (ours, beyond the paper) adds
+f_ext_t_hat of Eq. 20a as three more rows, each row weighted by one over its
+residual's noise (``residual_sigma``): a weighted least squares over all 13
+residuals in every fit below (Eq. 25, 27, 30). Everything is in base axes B at the configuration last given
 to :meth:`FlightDynamics.update`; contact shapes are in their bodies' frames
 (``RobotConfig.shapes``: capsules along the links' z, link 7 a sphere, the
 base a box).
@@ -51,7 +56,7 @@ import numpy as np
 from flight.dynamics import FlightDynamics
 from sim_bridge import numerics
 from sim_bridge.config import Fields
-from sim_bridge.schema import BODY_NAMES, RobotConfig
+from sim_bridge.schema import BODY_NAMES, N_JOINTS, RobotConfig
 
 #: |u_perp|^2 below which a line counts as parallel to a capsule's axis (it then
 #: enters through an end cap): sin^2 of 1e-6 rad.
@@ -67,19 +72,35 @@ OCCLUSION_DEPTH = 1e-3
 class IsolationConfig:
     min_force: float            # [N] smallest force isolated
     surface_margin: float       # [m]
-    max_relative_delta: float   # [-] of |[m_ext_c_hat; tau_ext_star_hat]|
+    max_relative_delta: float   # [-] of |r|, the (weighted) residuals fitted
     tie_tolerance: float        # [-] of the same norm
     switch_ticks: int           # a new body must win this many ticks in a row to replace the tracked one
+    force_residual: bool        # fit f_ext_t_hat (Eq. 20a) too, rows weighted by residual_sigma
+    residual_sigma: tuple[float, float, float]   # [N, N m, N m] noise of f_ext_t, m_ext_c, tau*
 
     @staticmethod
     def from_fields(f: Fields) -> "IsolationConfig":
+        sigma = f.sub("residual_sigma")
         cfg = IsolationConfig(min_force=f.number("min_force", gt=0),
                               surface_margin=f.number("surface_margin", ge=0),
                               max_relative_delta=f.number("max_relative_delta", gt=0),
                               tie_tolerance=f.number("tie_tolerance", ge=0),
-                              switch_ticks=f.integer("switch_ticks", ge=1))
+                              switch_ticks=f.integer("switch_ticks", ge=1),
+                              force_residual=f.flag("force_residual"),
+                              residual_sigma=tuple(sigma.number(k, gt=0) for k in
+                                                   ("f_ext_t", "m_ext_c", "tau_ext_star")))
+        sigma.done()
         f.done()
         return cfg
+
+    def weights(self, n_joints: int) -> np.ndarray | None:
+        """1/sigma of each fitted residual row, [f_ext_t (3); m_ext_c (3); tau* (n)]; None for
+        the paper's unweighted fit of [m_ext_c; tau*]."""
+        if not self.force_residual:
+            return None
+        s_f, s_m, s_tau = self.residual_sigma
+        return np.concatenate([np.full(3, 1.0 / s_f), np.full(3, 1.0 / s_m),
+                               np.full(n_joints, 1.0 / s_tau)])
 
 
 @dataclass(frozen=True)
@@ -119,18 +140,45 @@ def wrench_map(p_b: np.ndarray, p_bi_b: np.ndarray, J_i: np.ndarray, p_bc_b: np.
     return A
 
 
+def fit_map(p_b: np.ndarray, p_bi_b: np.ndarray, J_i: np.ndarray, dyn: FlightDynamics,
+            weights: np.ndarray | None) -> np.ndarray:
+    """The map the fits use: Eq. 24's (n, 10, 6), or with ``weights`` the rows [I 0] of
+    f_ext_t (the force itself, in B) on top and every row times its weight (n, 13, 6)."""
+    A = wrench_map(p_b, p_bi_b, J_i, dyn.p_bc_b, dyn.J_v_bar)
+    if weights is None:
+        return A
+    A13 = np.zeros((len(p_b), 3 + A.shape[1], 6))
+    A13[:, 0:3, 0:3] = np.eye(3)
+    A13[:, 3:] = A
+    return A13 * weights[None, :, None]
+
+
+def fitted_residual(R_tb: np.ndarray, m_ext_c_hat: np.ndarray, tau_ext_star_hat: np.ndarray,
+                    f_ext_t_hat: np.ndarray | None, weights: np.ndarray | None) -> np.ndarray:
+    """r = [m_ext_c_hat; tau_ext_star_hat], or with ``weights`` [R_tb^T f_ext_t_hat; m; tau]
+    weighted (f_ext_t_hat is in world, Eq. 20a)."""
+    if weights is None:
+        return np.concatenate([m_ext_c_hat, tau_ext_star_hat])
+    if f_ext_t_hat is None:
+        raise ValueError("isolation with force_residual needs f_ext_t_hat")
+    return np.concatenate([R_tb.T @ f_ext_t_hat, m_ext_c_hat, tau_ext_star_hat]) * weights
+
+
 def reconstruct_wrench(dyn: FlightDynamics, body: str, point_i: np.ndarray,
-                       m_ext_c_hat: np.ndarray, tau_ext_star_hat: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray]:
-    """Eq. 25: the wrench at a known contact point (body frame), least squares.
+                       m_ext_c_hat: np.ndarray, tau_ext_star_hat: np.ndarray,
+                       R_tb: np.ndarray | None = None, f_ext_t_hat: np.ndarray | None = None,
+                       weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 25: the wrench at a known contact point (body frame), least squares (weighted, with
+    f_ext_t_hat and R_tb, when ``weights`` are given: :meth:`IsolationConfig.weights`).
 
     Returns (f_ext_b, m_ext_b): force and moment about the point, in B.
     """
     R, p, J = dyn.body_kinematics()
     k = BODY_NAMES.index(body)
     p_b = p[k] + R[k] @ point_i
-    A = wrench_map(p_b[None], p[k:k + 1], J[k:k + 1], dyn.p_bc_b, dyn.J_v_bar)[0]
-    F = np.linalg.lstsq(A, np.concatenate([m_ext_c_hat, tau_ext_star_hat]), rcond=None)[0]
+    A = fit_map(p_b[None], p[k:k + 1], J[k:k + 1], dyn, weights)[0]
+    r = fitted_residual(R_tb, m_ext_c_hat, tau_ext_star_hat, f_ext_t_hat, weights)
+    F = np.linalg.lstsq(A, r, rcond=None)[0]
     return F[0:3], F[3:6]
 
 
@@ -222,6 +270,7 @@ class Isolator:
     def __init__(self, robot: RobotConfig, cfg: IsolationConfig,
                  numerics_choice: str | None = None):
         self.cfg = cfg
+        self.weights = cfg.weights(N_JOINTS)      # None: the paper's unweighted fit
         shapes = [robot.shapes[b] for b in BODY_NAMES]
         # capsules and spheres (a sphere is a capsule with p0 = p1 = centre), then boxes
         round_ = [(k, s) for k, s in enumerate(shapes) if s.type != "box"]
@@ -240,8 +289,17 @@ class Isolator:
                 radius=self._radius, box_bodies=self._box.astype(np.int32), center=self._center,
                 half=self._half, min_force=cfg.min_force, surface_margin=cfg.surface_margin,
                 max_relative_delta=cfg.max_relative_delta, tie_tolerance=cfg.tie_tolerance,
+                weights=np.zeros(0) if self.weights is None else self.weights,
                 parallel_eps=PARALLEL_EPS, line_force_floor=LINE_FORCE_FLOOR,
                 occlusion_depth=OCCLUSION_DEPTH)
+
+    def force_input(self, f_ext_t_hat: np.ndarray | None) -> np.ndarray:
+        """f_ext_t_hat for the compiled fit: zeros where it is unused (the paper's fit)."""
+        if self.weights is None:
+            return np.zeros(3)
+        if f_ext_t_hat is None:
+            raise ValueError("isolation with force_residual needs f_ext_t_hat")
+        return f_ext_t_hat
 
     def _entry_t(self, o_i: np.ndarray, u_i: np.ndarray, margin: float) -> np.ndarray:
         """Entry parameter of each body's line into its shape inflated by margin, nan if none."""
@@ -297,21 +355,23 @@ class Isolator:
         return depth.max(axis=1) > OCCLUSION_DEPTH
 
     def isolate(self, dyn: FlightDynamics, R_tb: np.ndarray, m_ext_c_hat: np.ndarray,
-                tau_ext_star_hat: np.ndarray) -> Isolation:
-        """The contact body, point (body frame) and force (world) explaining the residuals.
+                tau_ext_star_hat: np.ndarray, f_ext_t_hat: np.ndarray | None = None
+                ) -> Isolation:
+        """The contact body, point (body frame) and force (world) explaining the residuals
+        (``f_ext_t_hat``, world, Eq. 20a: fitted too with ``force_residual``, else unused).
 
         The force is the body's Eq. 27 fit, which is also Eq. 25's force at any
         point of that body (moving the reference point does not change the fit).
         """
         if self._core is not None:
             return _isolation(*self._core.isolate(_compiled_model(dyn), R_tb, m_ext_c_hat,
-                                                  tau_ext_star_hat))
-        cfg = self.cfg
-        r = np.concatenate([m_ext_c_hat, tau_ext_star_hat])
+                                                  tau_ext_star_hat, self.force_input(f_ext_t_hat)))
+        cfg, w = self.cfg, self.weights
+        r = fitted_residual(R_tb, m_ext_c_hat, tau_ext_star_hat, f_ext_t_hat, w)
         r_norm = float(np.linalg.norm(r))
         R, o, J = dyn.body_kinematics()
         # Eq. 27: wrench at each frame origin; Eq. 29: its line of action from there
-        F = np.einsum("nij,j->ni", np.linalg.pinv(wrench_map(o, o, J, dyn.p_bc_b, dyn.J_v_bar)), r)
+        F = np.einsum("nij,j->ni", np.linalg.pinv(fit_map(o, o, J, dyn, w)), r)
         f, m_o = F[:, 0:3], F[:, 3:6]
         f_norm = np.linalg.norm(f, axis=1)
         has_line = f_norm > LINE_FORCE_FLOOR
@@ -324,7 +384,7 @@ class Isolator:
         hit = np.isfinite(point_i[:, 0])
         point_b = o + np.einsum("nij,nj->ni", R, np.nan_to_num(point_i))
         # Eq. 30: misfit of the pure force f_i at the candidate point
-        A_p = wrench_map(point_b, o, J, dyn.p_bc_b, dyn.J_v_bar)
+        A_p = fit_map(point_b, o, J, dyn, w)
         delta = np.where(hit, np.linalg.norm(np.einsum("nij,nj->ni", A_p[:, :, 0:3], f) - r,
                                              axis=1), np.nan)
         deltas = dict(zip(BODY_NAMES, delta.tolist()))
@@ -373,16 +433,18 @@ class ContactTracker:
         self._challenger, self._wins = "none", 0
 
     def update(self, dyn: FlightDynamics, R_tb: np.ndarray, m_ext_c_hat: np.ndarray,
-               tau_ext_star_hat: np.ndarray, detected: bool) -> Isolation:
+               tau_ext_star_hat: np.ndarray, detected: bool,
+               f_ext_t_hat: np.ndarray | None = None) -> Isolation:
         if not detected:
             self.reset()
             return Isolation("none", np.zeros(3), np.zeros(3), {})
         if self._core is not None:
             iso = _isolation(*self._core.update(_compiled_model(dyn), R_tb, m_ext_c_hat,
-                                                tau_ext_star_hat))
+                                                tau_ext_star_hat,
+                                                self.isolator.force_input(f_ext_t_hat)))
             self.body = iso.body
             return iso
-        iso = self.isolator.isolate(dyn, R_tb, m_ext_c_hat, tau_ext_star_hat)
+        iso = self.isolator.isolate(dyn, R_tb, m_ext_c_hat, tau_ext_star_hat, f_ext_t_hat)
         if iso.body == "none":
             self._challenger, self._wins = "none", 0
         elif iso.body == self.body or self.body == "none":
@@ -398,5 +460,6 @@ class ContactTracker:
         if self.body == "none":
             return iso
         point = self._sum / self._count
-        f_b, _ = reconstruct_wrench(dyn, self.body, point, m_ext_c_hat, tau_ext_star_hat)
+        f_b, _ = reconstruct_wrench(dyn, self.body, point, m_ext_c_hat, tau_ext_star_hat, R_tb,
+                                    f_ext_t_hat, self.isolator.weights)
         return Isolation(self.body, point, R_tb @ f_b, iso.delta)

@@ -168,12 +168,6 @@ struct Shape {
   double parallel_eps;   // isolation.py PARALLEL_EPS
 };
 
-// The residual r = [m_ext_c_hat; tau_ext_star_hat] that isolation explains (Eq. 24).
-VectorXd stacked(const Vec3& m_ext_c_hat, const Ref<const VectorXd>& tau_ext_star_hat) {
-  VectorXd r(3 + tau_ext_star_hat.size());
-  r << m_ext_c_hat, tau_ext_star_hat;
-  return r;
-}
 
 // An isolation (isolation.py Isolation): body index (-1: none), point in the body's frame,
 // force in world, Eq. 30 misfit per body (NaN where no candidate).
@@ -185,9 +179,9 @@ class Isolator {
            const Ref<const RowMatrixXd>& p1, const Ref<const VectorXd>& radius,
            const Ref<const Eigen::VectorXi>& box_bodies, const Ref<const RowMatrixXd>& center,
            const Ref<const RowMatrixXd>& half, double min_force, double surface_margin,
-           double max_relative_delta, double tie_tolerance, double parallel_eps,
-           double line_force_floor, double occlusion_depth)
-      : shapes_(round_bodies.size() + box_bodies.size()), min_force_(min_force),
+           double max_relative_delta, double tie_tolerance, const Ref<const VectorXd>& weights,
+           double parallel_eps, double line_force_floor, double occlusion_depth)
+      : shapes_(round_bodies.size() + box_bodies.size()), weights_(weights), min_force_(min_force),
         surface_margin_(surface_margin), max_relative_delta_(max_relative_delta),
         tie_tolerance_(tie_tolerance), line_force_floor_(line_force_floor),
         occlusion_depth_(occlusion_depth) {
@@ -206,6 +200,35 @@ class Isolator {
 
   Index n_bodies() const { return static_cast<Index>(shapes_.size()); }
 
+  // isolation.py fitted_residual: [m_ext_c_hat; tau_ext_star_hat], or with weights
+  // [R_tb^T f_ext_t_hat; m; tau] weighted (force_residual).
+  VectorXd fitted(const Mat3& R_tb, const Vec3& m_ext_c_hat,
+                  const Ref<const VectorXd>& tau_ext_star_hat, const Vec3& f_ext_t_hat) const {
+    const Index n = tau_ext_star_hat.size();
+    if (weights_.size() == 0) {
+      VectorXd r(3 + n);
+      r << m_ext_c_hat, tau_ext_star_hat;
+      return r;
+    }
+    if (weights_.size() != 6 + n)
+      throw std::invalid_argument("Isolator: weights not 6 + the joint count");
+    VectorXd r(6 + n);
+    r << R_tb.transpose() * f_ext_t_hat, m_ext_c_hat, tau_ext_star_hat;
+    return r.cwiseProduct(weights_);
+  }
+
+  // isolation.py fit_map: Eq. 24's map, or with weights the rows [I 0] of f_ext_t on top and
+  // every row weighted.
+  MatrixXd fit_map(const Vec3& p_b, const BodyKinematics& kin, Index k,
+                   const ConfigurationTerms& d) const {
+    MatrixXd A = wrench_map(p_b, kin, k, d);
+    if (weights_.size() == 0) return A;
+    MatrixXd A13 = MatrixXd::Zero(3 + A.rows(), 6);
+    A13.topLeftCorner<3, 3>().setIdentity();
+    A13.bottomRows(A.rows()) = A;
+    return weights_.asDiagonal() * A13;
+  }
+
   // Isolator.isolate at the model's last configuration, with its body kinematics.
   Result isolate(const FlightModel& dyn, const BodyKinematics& kin, const Mat3& R_tb,
                  const VectorXd& r) const;
@@ -222,6 +245,7 @@ class Isolator {
   }
 
   std::vector<Shape> shapes_;
+  VectorXd weights_;   // 1/sigma per fitted row (IsolationConfig.weights); empty: the paper's fit
   double min_force_, surface_margin_, max_relative_delta_, tie_tolerance_, line_force_floor_,
       occlusion_depth_;
 };
@@ -229,7 +253,8 @@ class Isolator {
 Result Isolator::isolate(const FlightModel& dyn, const BodyKinematics& kin, const Mat3& R_tb,
                          const VectorXd& r) const {
   const Index n = n_bodies();
-  if (static_cast<Index>(kin.R.size()) != n || r.size() != 3 + dyn.n_arm())
+  if (static_cast<Index>(kin.R.size()) != n ||
+      r.size() != (weights_.size() ? 6 : 3) + dyn.n_arm())
     throw std::invalid_argument("Isolator.isolate: residual or body count not the model's");
   const ConfigurationTerms& d = dyn.terms();
   const double r_norm = r.norm();
@@ -240,7 +265,7 @@ Result Isolator::isolate(const FlightModel& dyn, const BodyKinematics& kin, cons
     const Mat3& R = kin.R[k];
     const Vec3& o = kin.p[k];
     // Eq. 27: the wrench at the frame origin; Eq. 29: its line of action from there
-    const VectorXd F = min_norm_solve(wrench_map(o, kin, k, d), r, PINV_RCOND);
+    const VectorXd F = min_norm_solve(fit_map(o, kin, k, d), r, PINV_RCOND);
     f[k] = F.head<3>();
     double f_norm = f[k].norm();
     const bool has_line = f_norm > line_force_floor_;
@@ -253,7 +278,7 @@ Result Isolator::isolate(const FlightModel& dyn, const BodyKinematics& kin, cons
     const bool hit = std::isfinite(point_i[k][0]);
     point_b[k] = o + R * point_i[k].unaryExpr([](double x) { return std::isnan(x) ? 0.0 : x; });
     // Eq. 30: misfit of the pure force f at the candidate point
-    delta[k] = hit ? (wrench_map(point_b[k], kin, k, d).leftCols<3>() * f[k] - r).norm() : NaN;
+    delta[k] = hit ? (fit_map(point_b[k], kin, k, d).leftCols<3>() * f[k] - r).norm() : NaN;
     ok[k] = hit && delta[k] <= max_relative_delta_ * r_norm;
   }
   Index best = -1;
@@ -303,10 +328,10 @@ class ContactTracker {
 
   // ContactTracker.update with the detection set.
   Result update(const FlightModel& dyn, const Mat3& R_tb, const Vec3& m_ext_c_hat,
-                const Ref<const VectorXd>& tau_ext_star_hat) {
+                const Ref<const VectorXd>& tau_ext_star_hat, const Vec3& f_ext_t_hat) {
     BodyKinematics kin;
     dyn.body_kinematics(kin);
-    const VectorXd r = stacked(m_ext_c_hat, tau_ext_star_hat);
+    const VectorXd r = isolator_.fitted(R_tb, m_ext_c_hat, tau_ext_star_hat, f_ext_t_hat);
     Result iso = isolator_.isolate(dyn, kin, R_tb, r);
     const auto& [body, point_i, f_ext_t, delta] = iso;
     if (body < 0) {
@@ -327,7 +352,8 @@ class ContactTracker {
     // Eq. 25 at the mean point: the wrench at a known contact point, least squares
     const Vec3 point = sum_ / static_cast<double>(count_);
     const Vec3 p_b = kin.p[body_] + kin.R[body_] * point;
-    const VectorXd F = min_norm_solve(wrench_map(p_b, kin, body_, dyn.terms()), r, LSTSQ_RCOND);
+    const VectorXd F = min_norm_solve(isolator_.fit_map(p_b, kin, body_, dyn.terms()), r,
+                                      LSTSQ_RCOND);
     return {body_, point, R_tb * F.head<3>(), delta};
   }
 
@@ -338,12 +364,14 @@ class ContactTracker {
   Vec3 sum_ = Vec3::Zero();
 };
 
-// Isolator.isolate from Python: the residuals as isolation.py takes them.
+// Isolator.isolate from Python: the residuals as isolation.py takes them (f_ext_t_hat unused
+// without weights).
 Result isolate(const Isolator& iso, const FlightModel& dyn, const Mat3& R_tb,
-               const Vec3& m_ext_c_hat, const Ref<const VectorXd>& tau_ext_star_hat) {
+               const Vec3& m_ext_c_hat, const Ref<const VectorXd>& tau_ext_star_hat,
+               const Vec3& f_ext_t_hat) {
   BodyKinematics kin;
   dyn.body_kinematics(kin);
-  return iso.isolate(dyn, kin, R_tb, stacked(m_ext_c_hat, tau_ext_star_hat));
+  return iso.isolate(dyn, kin, R_tb, iso.fitted(R_tb, m_ext_c_hat, tau_ext_star_hat, f_ext_t_hat));
 }
 
 }  // namespace
@@ -353,20 +381,21 @@ void bind_flight_isolation(nb::module_& m) {
       .def(nb::init<const Ref<const Eigen::VectorXi>&, const Ref<const RowMatrixXd>&,
                     const Ref<const RowMatrixXd>&, const Ref<const VectorXd>&,
                     const Ref<const Eigen::VectorXi>&, const Ref<const RowMatrixXd>&,
-                    const Ref<const RowMatrixXd>&, double, double, double, double, double,
-                    double, double>(),
+                    const Ref<const RowMatrixXd>&, double, double, double, double,
+                    const Ref<const VectorXd>&, double, double, double>(),
            nb::arg("round_bodies"), nb::arg("p0"), nb::arg("p1"), nb::arg("radius"),
            nb::arg("box_bodies"), nb::arg("center"), nb::arg("half"), nb::arg("min_force"),
            nb::arg("surface_margin"), nb::arg("max_relative_delta"), nb::arg("tie_tolerance"),
-           nb::arg("parallel_eps"), nb::arg("line_force_floor"), nb::arg("occlusion_depth"))
+           nb::arg("weights"), nb::arg("parallel_eps"), nb::arg("line_force_floor"),
+           nb::arg("occlusion_depth"))
       .def("isolate", &isolate, nb::arg("dyn"), nb::arg("R_tb"), nb::arg("m_ext_c_hat"),
-           nb::arg("tau_ext_star_hat"));
+           nb::arg("tau_ext_star_hat"), nb::arg("f_ext_t_hat"));
   nb::class_<ContactTracker>(m, "ContactTracker")
       .def(nb::init<const Isolator&, int>(), nb::arg("isolator"), nb::arg("switch_ticks"),
            nb::keep_alive<1, 2>())   // the isolator outlives the tracker
       .def("reset", &ContactTracker::reset)
       .def("update", &ContactTracker::update, nb::arg("dyn"), nb::arg("R_tb"),
-           nb::arg("m_ext_c_hat"), nb::arg("tau_ext_star_hat"));
+           nb::arg("m_ext_c_hat"), nb::arg("tau_ext_star_hat"), nb::arg("f_ext_t_hat"));
 }
 
 }  // namespace ff

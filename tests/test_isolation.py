@@ -13,6 +13,8 @@ the cases that need a tangential part.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -25,7 +27,10 @@ from test_observer import (ACT, BASE_SCENARIO, CFG, PAPER_FORCE, ROBOT, T_ON, Ex
                            link5_pushing_point, step_run)
 
 Q_NOMINAL = BASE_SCENARIO.initial.joint_positions
-ISO = Isolator(ROBOT, CFG.isolation)
+#: The paper's fit (Eq. 24-30 on m_ext_c_hat and tau_ext_star_hat), and ours with f_ext_t_hat
+#: of Eq. 20a as well (``force_residual``, the default of config/observer.yaml).
+ISO = Isolator(ROBOT, replace(CFG.isolation, force_residual=False))
+ISO_F = Isolator(ROBOT, replace(CFG.isolation, force_residual=True))
 
 
 def state(q_arm: np.ndarray, rotvec=(0.0, 0.0, 0.0)):
@@ -63,9 +68,9 @@ def surface_contact(body: str, rng) -> tuple[np.ndarray, np.ndarray]:
     return p, n
 
 
-def check(dyn, q, R_tb, body, point_i, f_t, expect=None):
+def check(dyn, q, R_tb, body, point_i, f_t, expect=None, iso=ISO):
     m_hat, tau_hat = residuals(q, body, point_i, f_t)
-    res = ISO.isolate(dyn, R_tb, m_hat, tau_hat)
+    res = iso.isolate(dyn, R_tb, m_hat, tau_hat, f_t)
     err_p = np.linalg.norm(res.point_i - point_i)
     err_f = np.linalg.norm(res.f_ext_t - f_t) / np.linalg.norm(f_t)
     print(f"{body}: isolated {res.body}, point error {err_p * 100:.1e} cm, force error {err_f:.1e}")
@@ -83,11 +88,13 @@ def test_paper_case_link5_midsection():
     print("other candidates' delta [N m]:", others)
 
 
+@pytest.mark.parametrize("iso", [ISO, ISO_F], ids=["paper", "force_residual"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("body", ["base", "link_1", "link_2", "link_3", "link_4", "link_5",
                                   "link_6"])
-def test_every_body_normal_contact(body, seed):
-    """Base and links 1-6, nominal (seed 0) and perturbed configurations, random base attitude.
+def test_every_body_normal_contact(body, seed, iso):
+    """Base and links 1-6, nominal (seed 0) and perturbed configurations, random base attitude;
+    the paper's fit and ours with f_ext_t_hat (exact here as well).
 
     On links 1, 3, 5 (joint axis = link axis) a normal force crosses the joint
     axis, so it fits the parent as well (tie in delta); incidence decides.
@@ -97,7 +104,43 @@ def test_every_body_normal_contact(body, seed):
     dyn, q, R_tb = state(q_arm, rng.normal(0, 0.5, 3))
     point, n = surface_contact(body, rng)
     R_bi = dyn.body_kinematics()[0][BODY_NAMES.index(body)]
-    check(dyn, q, R_tb, body, point, R_tb @ R_bi @ (-rng.uniform(5.0, 15.0) * n))
+    check(dyn, q, R_tb, body, point, R_tb @ R_bi @ (-rng.uniform(5.0, 15.0) * n), iso=iso)
+
+
+def test_force_residual_sees_the_weak_directions_near_the_base():
+    """Residuals with their contact-free noise (config residual_sigma: 1.5 N on f_ext_t,
+    0.025 N m on m_ext_c, 0.045 N m on tau*; seeded, 100 draws per body) of 10 N normal
+    pushes on the base and links 1-3, where Eq. 24 sees one or two wrench directions with
+    a gain near 0.007 (ISOLATION.md): fitting f_ext_t_hat too cuts the median force error
+    at least in half on every one of these bodies, and the median point error on the base
+    and link 3. Measured: the paper's fit isolates nothing in most draws on the base and
+    links 1-2 (counted as a 100 % force error, an infinite point error); with f_ext_t_hat
+    the median force errors are 24, 20, 18 and 8 % (link 3: 30 % before), the point errors
+    on the base and link 3 12.9 and 1.7 cm (link 3: 5.8 cm before)."""
+    rng = np.random.default_rng(5)
+    dyn, q, R_tb = state(Q_NOMINAL)
+    s_f, s_m, s_tau = CFG.isolation.residual_sigma
+    for body in ("base", "link_1", "link_2", "link_3"):
+        point, n = surface_contact(body, rng)
+        f_t = R_tb @ dyn.body_kinematics()[0][BODY_NAMES.index(body)] @ (-10.0 * n)
+        m_true, tau_true = residuals(q, body, point, f_t)
+        errors = {"paper": ([], []), "force": ([], [])}
+        for _ in range(100):
+            m_hat, tau_hat = m_true + rng.normal(0, s_m, 3), tau_true + rng.normal(0, s_tau, 7)
+            f_hat = f_t + rng.normal(0, s_f, 3)
+            for key, iso in (("paper", ISO), ("force", ISO_F)):
+                res = iso.isolate(dyn, R_tb, m_hat, tau_hat, f_hat)
+                errors[key][0].append(np.linalg.norm(res.f_ext_t - f_t) / 10.0
+                                      if res.body != "none" else 1.0)
+                errors[key][1].append(np.linalg.norm(res.point_i - point)
+                                      if res.body == body else np.inf)
+        (f_paper, p_paper), (f_force, p_force) = (
+            (np.median(e[0]), np.median(e[1])) for e in errors.values())
+        print(f"{body}: median force error {f_paper:.2f} -> {f_force:.2f}, "
+              f"point {p_paper * 100:.1f} -> {p_force * 100:.1f} cm")
+        assert f_force <= 0.5 * f_paper, body
+        if body in ("base", "link_3"):
+            assert p_force < p_paper, body
 
 
 def test_link7_the_tool_is_touched_on_its_side():

@@ -21,11 +21,13 @@ status) must be equal tick by tick.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from flight.dynamics import FlightDynamics
-from flight.isolation import Isolator
+from flight.isolation import ContactTracker, Isolator
 from flight.observer import MomentumObserver, ObserverInputs
 from flight.stages.observer import ObserverStage, ObserverStageInputs
 from native_compare import REL_TOL, require
@@ -190,14 +192,18 @@ def test_decisions_match_the_reference(run):
         assert a["decisions"] == b["decisions"], f"tick {k}: {a['decisions']} != {b['decisions']}"
 
 
-def test_isolation_matches_the_reference_at_random_configurations():
+@pytest.mark.parametrize("force_residual", [False, True])
+def test_isolation_matches_the_reference_at_random_configurations(force_residual):
     """Isolator.isolate alone, 200 seeded cases: a normal push on a random body's surface at
     a random configuration (one in ten the arm stretched out, q = 0, where every body's
     Eq. 24 map loses rank and the pseudo-inverse's cutoff acts), with residual noise from
     none to larger than the contact's (so misses, grazes, ties and rejections occur); body
-    and every output as above."""
+    and every output as above. Both fits: the paper's, and the weighted one with
+    f_ext_t_hat (``force_residual``), then followed by a ContactTracker over the cases."""
     rng = np.random.default_rng(31)
-    ref_iso, nat_iso = Isolator(ROBOT, CFG.isolation, "python"), Isolator(ROBOT, CFG.isolation, "native")
+    cfg = replace(CFG.isolation, force_residual=force_residual)
+    ref_iso, nat_iso = Isolator(ROBOT, cfg, "python"), Isolator(ROBOT, cfg, "native")
+    ref_track, nat_track = ContactTracker(ref_iso), ContactTracker(nat_iso)
     outcomes = set()
     for case in range(200):
         q_arm = np.zeros(7) if case % 10 == 0 else Q_NOMINAL + rng.normal(0.0, 0.5, 7)
@@ -208,19 +214,29 @@ def test_isolation_matches_the_reference_at_random_configurations():
         body = BODY_NAMES[rng.integers(len(BODY_NAMES))]
         point, n = surface_contact(body, rng)
         R_bi = ref_dyn.body_kinematics()[0][BODY_NAMES.index(body)]
-        m_hat, tau_hat = residuals(q, body, point, R_tb @ R_bi @ (-rng.uniform(1.0, 20.0) * n))
+        f_t = R_tb @ R_bi @ (-rng.uniform(1.0, 20.0) * n)
+        m_hat, tau_hat = residuals(q, body, point, f_t)
         noise = rng.choice([0.0, 0.05, 1.0, 20.0])
         m_hat, tau_hat = m_hat + rng.normal(0.0, noise, 3), tau_hat + rng.normal(0.0, noise, 7)
-        a = ref_iso.isolate(ref_dyn, R_tb, m_hat, tau_hat)
-        b = nat_iso.isolate(nat_dyn, R_tb, m_hat, tau_hat)
+        f_hat = f_t + rng.normal(0.0, 30.0 * noise, 3)
+        a = ref_iso.isolate(ref_dyn, R_tb, m_hat, tau_hat, f_hat)
+        b = nat_iso.isolate(nat_dyn, R_tb, m_hat, tau_hat, f_hat)
         outcomes.add((a.body == body, a.body == "none"))
         assert a.body == b.body, f"case {case}: {a.body} != {b.body}"
         scale = max(np.abs(m_hat).max(), np.abs(tau_hat).max())
+        if force_residual:      # delta is of the weighted residual
+            scale = np.abs(ref_iso.weights).max() * max(scale, np.abs(f_hat).max())
         for x, y, what in ((a.point_i, b.point_i, "point"), (a.f_ext_t, b.f_ext_t, "force")):
             assert np.abs(x - y).max() <= REL_TOL * max(np.abs(x).max(), 1e-300), f"case {case}: {what}"
         da, db = (np.array([d[k] for k in BODY_NAMES]) for d in (a.delta, b.delta))
         assert np.array_equal(np.isnan(da), np.isnan(db)), f"case {case}: delta NaN pattern"
         assert np.nanmax(np.abs(da - db), initial=0.0) <= REL_TOL * scale, f"case {case}: delta"
+        ta = ref_track.update(ref_dyn, R_tb, m_hat, tau_hat, True, f_hat)
+        tb = nat_track.update(nat_dyn, R_tb, m_hat, tau_hat, True, f_hat)
+        assert ta.body == tb.body, f"case {case}: tracked {ta.body} != {tb.body}"
+        for x, y, what in ((ta.point_i, tb.point_i, "point"), (ta.f_ext_t, tb.f_ext_t, "force")):
+            assert np.abs(x - y).max() <= REL_TOL * max(np.abs(x).max(), 1e-300), \
+                f"case {case}: tracked {what}"
     assert outcomes == {(True, False), (False, False), (False, True)}   # right, wrong, none
 
 

@@ -12,7 +12,8 @@ sides; ``/control/mode`` is kept as its values in order; ``/diagnostics`` is
 left out (wall-clock dependent counters).
 
 Here the stages run the same scenarios in one loop (tools/loop.py) with the
-Python reference numerics; each tick's payloads, encoded by the topics'
+Python reference numerics and the isolation that graph had, the paper's
+(``isolation.force_residual: false``; the fit with f_ext_t_hat came later); each tick's payloads, encoded by the topics'
 codecs (byte for byte what ``msgs_py.cdr`` gives, tests/test_codecs.py), must
 hash the same (``/scene/markers``, which came later, aside). The graph's nodes
 run these very stages (tests/test_observer_validation.py compares a graph's bag
@@ -23,6 +24,7 @@ from __future__ import annotations
 import hashlib
 import json
 import re
+import shutil
 from pathlib import Path
 
 import pytest
@@ -48,7 +50,21 @@ def _scenario(name: str, duration: float | None, tmp: Path) -> Path:
     return path
 
 
-def _digests(scenario: Path, missing: dict[str, set[int]]) -> tuple[dict, list[str]]:
+def _paper_isolation_config(tmp: Path) -> Path:
+    """config/ with the isolation of the reference's graph: the paper's fit (Eq. 24-30 on
+    m_ext_c_hat and tau_ext_star_hat only)."""
+    config = tmp / "config"
+    shutil.copytree(CONFIG_DIR, config)
+    observer = config / "observer.yaml"
+    text, n = re.subn(r"^(\s*force_residual:\s*)true", r"\g<1>false", observer.read_text(),
+                      count=1, flags=re.M)
+    assert n == 1, "config/observer.yaml: isolation.force_residual not found"
+    observer.write_text(text)
+    return config
+
+
+def _digests(scenario: Path, missing: dict[str, set[int]], config: Path
+             ) -> tuple[dict, list[str]]:
     codecs = topic_codecs(load_actuators())
     hashes = {name: hashlib.sha256() for name in codecs}
     ticks = dict.fromkeys(codecs, 0)
@@ -64,7 +80,7 @@ def _digests(scenario: Path, missing: dict[str, set[int]]) -> tuple[dict, list[s
                 hashes[name].update(ns.to_bytes(8, "little"))
                 hashes[name].update(codecs[name].encode(ns, payload))
                 ticks[name] += 1
-    Loop(scenario, numerics="python").run(on_tick)
+    Loop(scenario, config, numerics="python").run(on_tick)
     return {n: (ticks[n], h.hexdigest()) for n, h in hashes.items() if ticks[n]}, modes
 
 
@@ -72,7 +88,8 @@ def _digests(scenario: Path, missing: dict[str, set[int]]) -> tuple[dict, list[s
 def test_stages_give_the_graphs_messages(name, tmp_path):
     ref = REFERENCE[name]
     missing = {t: set(d["missing_ns"]) for t, d in ref["topics"].items()}
-    got, modes = _digests(_scenario(name, ref["duration"], tmp_path), missing)
+    got, modes = _digests(_scenario(name, ref["duration"], tmp_path), missing,
+                          _paper_isolation_config(tmp_path))
     expected = {t: (d["ticks"], d["sha256"]) for t, d in ref["topics"].items()}
     assert set(got) - set(expected) == {T.SCENE_MARKERS.name}     # new since the reference
     got.pop(T.SCENE_MARKERS.name)
