@@ -106,6 +106,12 @@ def test_isolation_point_and_force_errors(metrics):
     assert iso["point_error_m"]["samples"] == len(after)
     assert iso["point_error_m"]["max"] == pytest.approx(max(errs))
     assert iso["point_error_m"]["mean"] == pytest.approx(np.mean(errs))
+    assert iso["point_error_m"]["median"] == pytest.approx(np.median(errs))
+    assert iso["point_error_m"]["p95"] == pytest.approx(np.percentile(errs, 95))
+    # contact ticks after the transient: A's 150..199 only (B and C are shorter than it),
+    # all named link_5 by the observer
+    assert iso["contact_ticks_after_transient"] == len([k for k in EP_A if k >= 150])
+    assert iso["correct_link_ticks_after_transient"] == len(after)
     all_errs = [np.linalg.norm(point_error(k)) if k in ISO_5 else 0.01 for k in matched]
     assert iso["point_error_m_all_matched"]["max"] == pytest.approx(max(all_errs))
     assert iso["point_error_m_all_matched"]["mean"] == pytest.approx(np.mean(all_errs))
@@ -230,7 +236,9 @@ JSON_KEYS = {
                   "components_at_detection", "components_during_run", "message_at_detection",
                   "warn_ticks", "false_alarm_ticks", "decay_window_s"],
     "isolation": ["isolated_links", "first_isolation_s", "first_isolated_link", "true_links",
-                  "contact_ticks", "correct_link_ticks", "transient_s", "point_error_m",
+                  "contact_ticks", "correct_link_ticks", "transient_s",
+                  "contact_ticks_after_transient", "correct_link_ticks_after_transient",
+                  "point_error_m",
                   "force_error_rel", "point_error_m_all_matched", "force_error_rel_all_matched",
                   "point_error_m_vs_episode_mean"],
     "com": ["reference", "reference_s", "displacement_m", "displacement_norm_m",
@@ -252,7 +260,8 @@ def test_metrics_json_keeps_its_keys(metrics, computed):
         assert list(metrics[section] if section else metrics) == keys, section
     assert list(metrics["contact"]["episode_list"][0]) == ["start_s", "end_s", "duration_s",
                                                           "peak_force_N", "impulse_Ns", "links"]
-    assert list(metrics["isolation"]["point_error_m"]) == ["max", "mean", "samples"]
+    assert list(metrics["isolation"]["point_error_m"]) == ["max", "mean", "median", "p95",
+                                                           "samples"]
     assert list(metrics["modes"][0]) == ["time_s", "mode"]
     assert list(next(iter(metrics["coverage"].values()))) == ["first_s", "last_s", "samples"]
     assert "compare" not in metrics                           # only with --compare

@@ -38,7 +38,7 @@ FIG8_PWM_PERIODS = 40
 _XYZ = ("x", "y", "z")
 _COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
            "tab:pink")
-_STYLE = {"font.size": 9, "axes.titlesize": 9, "axes.labelsize": 9, "legend.fontsize": 8,
+STYLE = {"font.size": 9, "axes.titlesize": 9, "axes.labelsize": 9, "legend.fontsize": 8,
           "axes.grid": True, "grid.alpha": 0.3, "lines.linewidth": 1.1, "figure.dpi": 100,
           "savefig.dpi": 100, "axes.spines.top": False, "axes.spines.right": False,
           "legend.frameon": False}
@@ -396,7 +396,7 @@ def draw(key: str, x: Inputs) -> Drawing | None:
     """Figure ``key`` of :data:`FIGURES` alone (the caller closes it)."""
     import matplotlib
     plt = pyplot()
-    with matplotlib.rc_context(_STYLE):
+    with matplotlib.rc_context(STYLE):
         return DRAW[key](plt, x)
 
 
@@ -405,7 +405,7 @@ def make_figures(x: Inputs, out: Path) -> dict[str, FigureFile]:
     import matplotlib
     plt = pyplot()
     written: dict[str, FigureFile] = {}
-    with matplotlib.rc_context(_STYLE):
+    with matplotlib.rc_context(STYLE):
         for key, name in FIGURES.items():
             drawing = DRAW[key](plt, x)
             if drawing is None:

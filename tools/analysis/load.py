@@ -20,12 +20,12 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
 from msgs_py import topics as T
-from msgs_py.bag import iter_messages
+from msgs_py.bag import BagMessage, iter_messages
 from msgs_py.convert import stamp_ns
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import JOINT_NAMES, load_actuators
@@ -39,6 +39,8 @@ READ_TOPICS = (T.CLOCK, T.TRUTH_CONTACT, T.TRUTH_CONTACT_POINT, T.TRUTH_COM, T.T
                T.TRUTH_JOINT_STATES, T.TRUTH_THRUSTERS, T.ACTUATORS_BASE_WRENCH,
                T.OBSERVER_STATUS, T.OBSERVER_CONTACT, T.OBSERVER_CONTACT_POINT,
                T.OBSERVER_RESIDUAL_MOMENTUM, T.OBSERVER_RESIDUAL_JOINTS, T.CONTROL_MODE)
+#: every topic name the analysis reads
+ANALYSIS_TOPICS = tuple(t.name for t in READ_TOPICS) + (ROSOUT,)
 
 
 class AnalysisError(Exception):
@@ -285,17 +287,30 @@ def load_run(bag: str | Path, progress: Callable[[str], None] = lambda s: None,
     if no simulation time can be read from it.
     """
     bag = Path(bag)
-    names = thruster_names if thruster_names is not None else thruster_geometry().names
     problems: list[str] = []
+
+    def counted(messages: Iterable[BagMessage]) -> Iterator[BagMessage]:
+        n = 0
+        for n, m in enumerate(messages, 1):
+            if n % 20000 == 0:
+                progress(f"read {n} messages (t = {m.log_time * 1e-9:.2f} s)")
+            yield m
+        progress(f"read {n} messages")
+    return run_from_messages(bag, counted(iter_messages(bag, ANALYSIS_TOPICS, problems=problems)),
+                             thruster_names, problems)
+
+
+def run_from_messages(bag: Path, messages: Iterable[BagMessage],
+                      thruster_names: Sequence[str] | None = None,
+                      problems: list[str] | None = None) -> Run:
+    """The :class:`Run` of messages as a bag gives them (topic, log time, message, publish
+    time; in log-time order): a bag's, or a run's own as it records them. ``bag`` names the
+    run (its scenario when no ``/rosout`` line does)."""
+    names = thruster_names if thruster_names is not None else thruster_geometry().names
     reading = _Reading(_collectors(names))
-    n = 0
-    for m in iter_messages(bag, [t.name for t in READ_TOPICS] + [ROSOUT], problems=problems):
-        n += 1
-        if n % 20000 == 0:
-            progress(f"read {n} messages (t = {m.log_time * 1e-9:.2f} s)")
+    for m in messages:
         reading.take(m)
-    progress(f"read {n} messages")
-    return _run(bag, reading, problems)
+    return _run(Path(bag), reading, problems if problems is not None else [])
 
 
 def _run(bag: Path, reading: _Reading, problems: list[str]) -> Run:

@@ -25,7 +25,9 @@ Definitions
   (the per-episode impulses sum to the total).
 * **isolated links**: the ``frame_id`` values of ``/observer/contact_point``
   other than ``none``, with their tick counts; first isolation time and link;
-  **correct-link ticks**: contact ticks where the observer names the true link.
+  **correct-link ticks**: contact ticks where the observer names the true link; the same
+  counted over the contact ticks at least 5/K_m after the start of their episode
+  (``..._after_transient``).
 * **contact-point error** = |p_obs - p_true| (both in the link frame), and
   **force error** = |f_obs - f_true| / |f_true| (``/observer/contact`` vs
   ``/truth/contact``, world), over the ticks where the observer and the truth
@@ -58,6 +60,7 @@ Definitions
   the bag's publish times, DDS source timestamps; the run starts at the last
   copy of the first recorded tick, so the start-up wait is not counted;
   including it: ``wall_with_startup_s``).
+* **run summary** (:class:`RunSummary`, a campaign's row): the headline figures above, flat.
 * **thruster residual**: RMS of m_ext_c_hat per axis over the contact-free
   ticks (outside every [episode start, episode end + 5/K_m]), and of
   m_ext_c_hat minus the thrusters' part of it (Fig. 8, :mod:`tools.analysis.thrusters`).
@@ -81,6 +84,8 @@ from tools.analysis.thrusters import thruster_residual
 class Stats:
     max: float | None = None
     mean: float | None = None
+    median: float | None = None
+    p95: float | None = None     # 95th percentile (numpy's linear interpolation)
     samples: int = 0
 
     @staticmethod
@@ -88,7 +93,8 @@ class Stats:
         x = np.asarray(x, float)
         if not len(x):
             return Stats()
-        return Stats(float(np.max(x)), float(np.mean(x)), int(len(x)))
+        return Stats(float(np.max(x)), float(np.mean(x)), float(np.median(x)),
+                     float(np.percentile(x, 95)), int(len(x)))
 
 
 @dataclass
@@ -140,6 +146,8 @@ class IsolationMetrics:
     contact_ticks: int
     correct_link_ticks: int
     transient_s: float
+    contact_ticks_after_transient: int
+    correct_link_ticks_after_transient: int
     point_error_m: Stats
     force_error_rel: Stats
     point_error_m_all_matched: Stats
@@ -414,20 +422,25 @@ def detection_metrics(run: Run, params: ObserverParams, merge_gap: float = 0.0
 
 
 def _matched_errors(run: Run, eps: list[Episode], transient_ns: int
-                    ) -> tuple[int, dict[str, Stats]]:
-    """Correct-link ticks, and the point and force errors over the matched ticks (after the
-    transient and all)."""
+                    ) -> tuple[dict[str, int], dict[str, Stats]]:
+    """Contact and correct-link ticks (all, and after the transient), and the point and
+    force errors over the matched ticks (after the transient and all)."""
     start = np.full(len(run.contact), -1, dtype=np.int64)   # stamp of each tick's episode start
     for e in eps:
         start[e.first:e.last + 1] = run.contact.ns[e.first]
     p_err, f_err, p_all, f_all = [], [], [], []
-    correct = 0
+    ticks = dict.fromkeys(("contact_ticks", "correct_link_ticks", "contact_ticks_after_transient",
+                           "correct_link_ticks_after_transient"), 0)
     for j in np.flatnonzero(contact_mask(run)):
         ns, link = run.contact.ns[j], run.contact.frames[j]
+        after = ns >= start[j] + transient_ns
+        ticks["contact_ticks"] += 1
+        ticks["contact_ticks_after_transient"] += int(after)
         a, b = run.obs_point.index(ns), run.contact_point.index(ns)
         if a is None or run.obs_point.frames[a] != link:
             continue
-        correct += 1
+        ticks["correct_link_ticks"] += 1
+        ticks["correct_link_ticks_after_transient"] += int(after)
         if b is None or run.contact_point.frames[b] != link:
             continue
         pe = float(np.linalg.norm(run.obs_point.v[a] - run.contact_point.v[b]))
@@ -435,7 +448,6 @@ def _matched_errors(run: Run, eps: list[Episode], transient_ns: int
         f_true = run.contact.v[j]
         fe = (float(np.linalg.norm(run.obs_contact.v[c] - f_true) / np.linalg.norm(f_true))
               if c is not None and np.linalg.norm(f_true) > 0 else None)
-        after = ns >= start[j] + transient_ns
         p_all.append(pe)
         if after:
             p_err.append(pe)
@@ -443,7 +455,7 @@ def _matched_errors(run: Run, eps: list[Episode], transient_ns: int
             f_all.append(fe)
             if after:
                 f_err.append(fe)
-    return correct, {"point_error_m": Stats.of(p_err), "force_error_rel": Stats.of(f_err),
+    return ticks, {"point_error_m": Stats.of(p_err), "force_error_rel": Stats.of(f_err),
                      "point_error_m_all_matched": Stats.of(p_all),
                      "force_error_rel_all_matched": Stats.of(f_all)}
 
@@ -479,12 +491,11 @@ def isolation_metrics(run: Run, params: ObserverParams, merge_gap: float = 0.0
             first_s, first_link = float(run.t(run.obs_point.ns[k])), str(fr[k])
     eps = episodes(run, merge_gap)
     transient = _decay_ns(params)
-    correct, errors = _matched_errors(run, eps, transient)
+    ticks, errors = _matched_errors(run, eps, transient)
     return IsolationMetrics(
         isolated_links=isolated, first_isolation_s=first_s, first_isolated_link=first_link,
-        true_links=contact_metrics(run, merge_gap).links,
-        contact_ticks=int(contact_mask(run).sum()), correct_link_ticks=correct,
-        transient_s=5.0 / params.K_m, **errors,
+        true_links=contact_metrics(run, merge_gap).links, transient_s=5.0 / params.K_m,
+        **ticks, **errors,
         point_error_m_vs_episode_mean=_episode_mean_errors(run, eps, transient))
 
 
@@ -628,3 +639,42 @@ def compute_metrics(run: Run, params: ObserverParams, geometry: ThrusterGeometry
         modes=[ModeChange(float(run.t(ns)), m) for ns, m in run.modes],
         timing=timing_metrics(run),
         thruster_residual=thruster_residual_metrics(run, params, geometry, merge_gap))
+
+
+# ================================================================ run summary
+@dataclass
+class RunSummary:
+    """A run's headline figures, flat: one row of a campaign's ``runs.csv`` (None: not
+    applicable, e.g. no contact or no tick after the transient)."""
+
+    body: str | None                         # the true contact body at the first contact
+    detected: bool                           # a detection at or after the first contact
+    detection_delay_s: float | None          # t_d - t_c when detected
+    isolated_body: str | None                # the body the observer names in most ticks
+    right_body_fraction: float | None        # correct-link / contact ticks, after the transient
+    isolation_error_median_m: float | None   # contact-point error after the transient
+    isolation_error_p95_m: float | None
+    force_error_median: float | None         # relative force error after the transient
+    false_alarm: bool                        # a detection without contact or outside every
+                                             # [episode start, end + 5/K_m]
+    peak_force_N: float | None
+    impulse_Ns: float
+    episodes: int
+
+
+def run_summary(m: Metrics) -> RunSummary:
+    """The :class:`RunSummary` of a run's metrics."""
+    d, iso, c = m.detection, m.isolation, m.contact
+    detected = d.detection_s is not None and d.delay_s is not None and d.delay_s >= 0
+    after = iso.contact_ticks_after_transient
+    return RunSummary(
+        body=c.first_contact_link, detected=detected,
+        detection_delay_s=d.delay_s if detected else None,
+        isolated_body=(max(iso.isolated_links, key=iso.isolated_links.get)
+                       if iso.isolated_links else None),
+        right_body_fraction=iso.correct_link_ticks_after_transient / after if after else None,
+        isolation_error_median_m=iso.point_error_m.median,
+        isolation_error_p95_m=iso.point_error_m.p95,
+        force_error_median=iso.force_error_rel.median,
+        false_alarm=bool(d.false_alarm or (d.false_alarm_ticks or 0) > 0),
+        peak_force_N=c.peak_force_N, impulse_Ns=c.impulse_Ns, episodes=c.episodes)
