@@ -176,6 +176,13 @@ class Fields:
             raise self.error(key, f"must be one of {sorted(choices)}, got '{value}'")
         return value
 
+    def items(self, key: str) -> list:
+        """A non-empty list of values of any type; the caller checks each (:meth:`error`)."""
+        value = self._get(key, _REQUIRED)
+        if not isinstance(value, list) or not value:
+            raise self.error(key, f"must be a non-empty list, got {_show(value)}")
+        return list(value)
+
     def vector(self, key: str, size: int | None = None, default: Any = None, *,
                gt: float | None = None, ge: float | None = None, le: float | None = None,
                unit: bool = False) -> np.ndarray:

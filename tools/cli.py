@@ -18,6 +18,8 @@ Subcommands:
 * ``analyze BAG [--out DIR] [--compare OTHER_BAG]``: metrics, report and the paper's figures.
 * ``calibrate-thresholds [--scenario PATH | --bag BAG] [--margin M] [--write]``: detection
   thresholds from a contact-free run.
+* ``campaign CAMPAIGN.yaml --out DIR [--runs N] [--workers W] [--scheduler tcp://HOST:PORT]
+  [--keep-bags] [--resume]``: a Monte Carlo campaign on Dask (``tools/campaign/``).
 """
 from __future__ import annotations
 
@@ -147,6 +149,11 @@ def _analyze(args) -> int:
     return analyze_main(args)
 
 
+def _campaign(args) -> int:
+    from tools.campaign.engine import main as campaign_main
+    return campaign_main(args)
+
+
 def _calibrate(args) -> int:
     from tools.calibrate import main as calibrate_main
     return calibrate_main(args)
@@ -194,15 +201,18 @@ def _check_config(args) -> int:
                "observer.yaml": load_observer, "allocator.yaml": load_steering,
                "controller.yaml": lambda p: load_controller(schema.HOLD_POSE, p),
                "scene.yaml": load_scene, "foxglove.yaml": load_options}
+    from tools.campaign.spec import load_campaign
     files = [Path(f) for f in args.files] or (
-        [CONFIG_DIR / n for n in loaders] + sorted((CONFIG_DIR / "scenarios").glob("*.yaml")))
+        [CONFIG_DIR / n for n in loaders] + sorted((CONFIG_DIR / "scenarios").glob("*.yaml"))
+        + sorted((CONFIG_DIR / "campaigns").glob("*.yaml")))
     failed = 0
 
     def load_scenario(path):   # and the thrusters / VSCMGs its faults name exist
         schema.check_fault_targets(schema.load_scenario(path), schema.load_actuators())
 
     for path in files:
-        loader = loaders.get(path.name, load_scenario)
+        loader = (load_campaign if path.parent.name == "campaigns"
+                  else loaders.get(path.name, load_scenario))
         try:
             loader(path)
             print(f"ok      {path}")
@@ -318,6 +328,19 @@ def _add_analysis_commands(sub) -> None:
     p.add_argument("--write", action="store_true",
                    help="write the suggested thresholds into the observer parameter file")
     p.set_defaults(func=_calibrate)
+    p = sub.add_parser("campaign", help="a Monte Carlo campaign of runs on Dask (runs.csv, "
+                                        "report.md)")
+    p.add_argument("campaign", help="campaign file, e.g. config/campaigns/isolation_sweep.yaml")
+    p.add_argument("--out", required=True, help="results directory (runs.csv, report.md ...)")
+    p.add_argument("--runs", type=int, help="run count (default the file's)")
+    p.add_argument("--workers", type=int, default=2,
+                   help="local worker processes (default 2; not with --scheduler)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="a running Dask scheduler instead of the local cluster")
+    p.add_argument("--keep-bags", action="store_true", help="keep each run's bag in DIR/bags/")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the campaign in DIR: run only what is missing")
+    p.set_defaults(func=_campaign)
 
 
 def _add_replay_commands(sub) -> None:
