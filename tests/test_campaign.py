@@ -59,6 +59,15 @@ def wait_for(condition, timeout: float, what: str) -> None:
         time.sleep(0.1)
 
 
+def short_campaign(tmp_path: Path, old: str, new: str) -> Path:
+    """tests/campaigns/short.yaml with one line changed, in ``tmp_path``."""
+    text = SHORT.read_text()
+    assert old in text
+    path = tmp_path / "changed.yaml"
+    path.write_text(text.replace(old, new).replace("../../config", str(HERE.parent / "config")))
+    return path
+
+
 # ------------------------------------------------------------------- inputs
 def test_run_inputs_depend_on_the_seed_and_the_run_alone():
     c = load_campaign(SHORT)
@@ -218,23 +227,20 @@ def test_kept_bag_figures_recomputed_with_rosbags(reference):
              if m.header.frame_id != "none"]
     assert row["isolated_body"] == max(set(named), key=named.count)
     k_m = row.get("k_m_per_s", 20.0)          # short.yaml keeps config/observer.yaml's K_m
+    t_after, t_end = t_c + 5.0 / k_m - 1e-12, t[len(on) - 1 - np.argmax(on[::-1])]
+    assert row["false_alarm"] == any(w < t_c or w > t_end + 5.0 / k_m + 1e-12 for w in warn)
+    observed = {ns(m): m.header.frame_id for m in topics["/observer/contact_point"]}
+    after = [m for m, tk, c in zip(contact, t, on) if c and tk >= t_after]
+    right = [m for m in after if observed.get(ns(m)) == m.header.frame_id]
+    assert row["right_body_fraction"] == pytest.approx(len(right) / len(after), rel=1e-12)
     truth = {ns(m): m for m in topics["/truth/contact_point"]}
     errors = [np.linalg.norm([m.point.x - truth[ns(m)].point.x, m.point.y - truth[ns(m)].point.y,
                               m.point.z - truth[ns(m)].point.z])
               for m in topics["/observer/contact_point"]
-              if ns(m) * 1e-9 >= t_c + 5.0 / k_m - 1e-12 and ns(m) in truth
+              if ns(m) * 1e-9 >= t_after and ns(m) in truth
               and m.header.frame_id == truth[ns(m)].header.frame_id != "none"]
     assert row["isolation_error_median_m"] == pytest.approx(np.median(errors), rel=1e-12)
     assert row["isolation_error_p95_m"] == pytest.approx(np.percentile(errors, 95), rel=1e-12)
-
-
-def short_campaign(tmp_path: Path, old: str, new: str) -> Path:
-    """tests/campaigns/short.yaml with one line changed, in ``tmp_path``."""
-    text = SHORT.read_text()
-    assert old in text
-    path = tmp_path / "changed.yaml"
-    path.write_text(text.replace(old, new).replace("../../config", str(HERE.parent / "config")))
-    return path
 
 
 def test_a_run_past_its_time_limit_fails_and_is_retried_once(cluster, tmp_path):

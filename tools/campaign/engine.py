@@ -25,8 +25,11 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import os
+import signal
 import sys
+import threading
 import time
 import uuid
 from contextlib import contextmanager
@@ -171,10 +174,26 @@ def dask_client(scheduler: str | None, workers: int) -> Iterator:
         with client:
             yield client
         return
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      host="127.0.0.1", protocol="tcp", dashboard_address=None) as cluster, \
-            Client(cluster) as client:
+    with _workers_ignore_ctrl_c():
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", protocol="tcp", dashboard_address=None,
+                               silence_logs=logging.ERROR)
+    with cluster, Client(cluster) as client:
         yield client
+
+
+@contextmanager
+def _workers_ignore_ctrl_c() -> Iterator[None]:
+    """Processes started inside ignore SIGINT (a terminal's Ctrl-C reaches the whole process
+    group): the client alone stops the campaign and closes the cluster."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _prepare(opts: CampaignOptions, c: Campaign) -> None:

@@ -126,8 +126,9 @@ def _right_body(plt, rows):
     ax.bar(x + 0.2, [s.right_body_fraction_median or 0.0 for s in stats], 0.4,
            label="median right-body fraction of the contact ticks after the transient")
     ax.set_xticks(x, [s.body for s in stats])
-    ax.set_ylim(0, 1.05)
-    ax.legend(loc="lower left")
+    ax.set_ylim(0, 1.3)
+    ax.set_yticks(np.linspace(0, 1, 6))
+    ax.legend(loc="upper left")
     return fig, "Right-body rate per body (the true contact body named by the observer)."
 
 
