@@ -1,12 +1,14 @@
 """Benchmark: ``freeflyer campaign`` throughput on Dask with 1 and 2 local workers.
 
 For each worker count, a LocalCluster on 127.0.0.1 (one thread per worker
-process) and the campaign on it (``config/campaigns/example_small.yaml``
-unless told otherwise) into a fresh directory:
+process, as ``freeflyer campaign`` makes it) and the campaign's runs on it
+(``config/campaigns/example_small.yaml`` unless told otherwise), each the
+command's task (:func:`tools.campaign.run.execute`):
 
 * **runs per hour**: runs / wall time from the first submission to the last
-  result (the cluster's start excluded, printed apart), and the **scaling
-  ratio** of 2 workers against 1;
+  result, and the **scaling ratio** of 2 workers against 1. Apart: the
+  cluster's start, which includes the workers' import of the run's modules
+  (pinocchio, the stages: spawned workers import this script's imports);
 * **per run**: the start-up (the stages built from their parameter files,
   ``setup_s``), the run itself (the loop, ``wall_s``) and the analysis (its bag
   read back and the metrics, ``analysis_s``), medians over the runs;
@@ -18,16 +20,16 @@ load (``/proc/loadavg``) is printed with them: other processes share its cores.
 from __future__ import annotations
 
 import argparse
-import json
+import logging
 import statistics
-import tempfile
 import time
 from pathlib import Path
 
 from common import write_results
 
 from sim_bridge.config import CONFIG_DIR
-from tools.campaign.engine import CampaignOptions, run_campaign
+from tools.campaign.run import execute
+from tools.campaign.spec import load_campaign, run_inputs
 
 CAMPAIGN = CONFIG_DIR / "campaigns" / "example_small.yaml"
 
@@ -38,26 +40,25 @@ def _peak_rss_mb() -> float:
 
 
 def measure(campaign: Path, workers: int, runs: int) -> dict:
-    """One campaign on a fresh LocalCluster of ``workers`` processes."""
+    """The campaign's runs on a fresh LocalCluster of ``workers`` processes."""
     from distributed import Client, LocalCluster
-    t0 = time.perf_counter()
+    c = load_campaign(campaign)
+    inputs = [run_inputs(c, run) for run in range(runs)]
+    clock = time.perf_counter
+    t0 = clock()
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      host="127.0.0.1", dashboard_address=None) as cluster, \
-            Client(cluster) as client, tempfile.TemporaryDirectory() as tmp:
-        started = time.perf_counter() - t0
-        out = Path(tmp) / "out"
-        t1 = time.perf_counter()
-        code = run_campaign(CampaignOptions(campaign, out, runs=runs,
-                                            scheduler=cluster.scheduler_address))
-        span = time.perf_counter() - t1
-        rows = [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*.json"))]
+                      host="127.0.0.1", dashboard_address=None,
+                      silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+        t1 = clock()
+        rows = client.gather(client.map(execute, inputs, time_limit=c.time_limit,
+                                        keep_dir=None, pure=False))
+        span = clock() - t1
         rss = sorted(client.run(_peak_rss_mb).values())
-    ok = [r for r in rows if r["status"] == "ok"]
 
     def median(key: str) -> float:
-        return statistics.median(r[key] for r in ok)
-    return {"workers": workers, "runs": runs, "ok": len(ok), "exit_code": code,
-            "cluster_start_s": started, "campaign_s": span, "runs_per_hour": runs / span * 3600,
+        return statistics.median(r[key] for r in rows)
+    return {"workers": workers, "runs": runs, "cluster_start_s": t1 - t0,
+            "campaign_s": span, "runs_per_hour": runs / span * 3600,
             "setup_s_median": median("setup_s"), "run_s_median": median("wall_s"),
             "analysis_s_median": median("analysis_s"), "total_s_median": median("total_s"),
             "peak_rss_mb_per_worker": rss}
@@ -75,8 +76,8 @@ def main() -> None:
     results["scaling_ratio"] = two["runs_per_hour"] / one["runs_per_hour"]
     results["loadavg_after"] = Path("/proc/loadavg").read_text().split()[:3]
     for r in results["by_workers"]:
-        print(f"{r['workers']} worker(s): {r['runs_per_hour']:.0f} runs/h ({r['ok']}/{r['runs']} "
-              f"ok in {r['campaign_s']:.1f} s; cluster start {r['cluster_start_s']:.1f} s); per "
+        print(f"{r['workers']} worker(s): {r['runs_per_hour']:.0f} runs/h ({r['runs']} runs in "
+              f"{r['campaign_s']:.1f} s; cluster start {r['cluster_start_s']:.1f} s); per "
               f"run: start-up {r['setup_s_median']:.2f} s, run {r['run_s_median']:.2f} s, "
               f"analysis {r['analysis_s_median']:.2f} s; peak RSS per worker "
               f"{', '.join(f'{m:.0f}' for m in r['peak_rss_mb_per_worker'])} MB")

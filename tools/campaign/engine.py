@@ -5,7 +5,8 @@ thread, scheduler and workers on 127.0.0.1, no dashboard) or to a running
 cluster (``--scheduler tcp://HOST:PORT``); each run is one task
 (:func:`tools.campaign.run.execute`). Dask reschedules the tasks of a worker
 that dies. A run that raises or passes its time limit is recorded as failed
-with its error and submitted once more; the campaign goes on.
+with its error and submitted once more (a run ok on its retry keeps the first
+attempt's error in its row); the campaign goes on.
 
 The client writes everything, as each result arrives, each file atomically
 (written beside and renamed): ``runs/<run>.json`` (the row, typed) and
@@ -270,7 +271,8 @@ def _run_all(client, c: Campaign, todo: list[int], inputs: dict[int, RunInputs],
     for future in queue:
         run, attempt = attempts.pop(future.key)
         try:
-            row = _row(inputs[run], attempt, future.result())
+            earlier = results.rows.get(run, {}).get("error", "") if attempt > 1 else ""
+            row = _row(inputs[run], attempt, future.result(), earlier)
         except Exception as exc:      # the run's own error, or Dask's (KilledWorker ...)
             row = _row(inputs[run], attempt, None, _one_line(exc))
             if attempt < ATTEMPTS:

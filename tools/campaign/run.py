@@ -25,8 +25,8 @@ from std_msgs.msg import String
 from msgs_py import bag, cdr
 from msgs_py import topics as T
 from msgs_py.bag import BagMessage
-from tools.analysis.load import ANALYSIS_TOPICS, Run, run_from_messages, observer_params, \
-    thruster_geometry
+from tools.analysis.load import (ANALYSIS_TOPICS, Run, observer_params, run_from_messages,
+                                 thruster_geometry)
 from tools.analysis.metrics import compute_metrics, run_summary
 from tools.campaign.spec import RunInputs
 from tools.loop import Loop
