@@ -35,6 +35,7 @@ dispersions: ``--resume`` reruns exactly the same inputs.
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import zlib
 from dataclasses import dataclass, field
@@ -45,7 +46,9 @@ import numpy as np
 import yaml
 
 from sim_bridge.config import CONFIG_DIR, ConfigError, Fields, load_section
-from sim_bridge.schema import BODY_NAMES, N_JOINTS, ScenarioConfig, load_robot, load_scenario
+from sim_bridge.model import RobotModel, build_model
+from sim_bridge.schema import (BODY_NAMES, N_JOINTS, RobotConfig, ScenarioConfig, load_robot,
+                               load_scenario)
 from tools.campaign.surface import RobotSurface
 
 DEFAULT_TIME_LIMIT = 600.0     # [s wall] one run
@@ -235,13 +238,15 @@ def load_campaign(path: str | Path) -> Campaign:
 
 
 def _with_duration(scenario_path: Path, duration: float) -> ScenarioConfig:
-    doc = _read_yaml(scenario_path)
+    doc = copy.deepcopy(_read_yaml(scenario_path))
     _scenario_section(doc)["duration"] = duration
     return ScenarioConfig.from_fields(Fields(_scenario_section(doc), str(scenario_path),
                                              "scenario"))
 
 
+@functools.lru_cache(maxsize=16)
 def _read_yaml(path: Path) -> dict:
+    """A parameter file's document, parsed once (callers copy before changing it)."""
     return yaml.safe_load(path.read_text())
 
 
@@ -317,7 +322,8 @@ def _add_contact(c: Campaign, run: int, s: dict, config_dir: Path) -> dict[str, 
             for k in ("body", "magnitude", "duration", "start")}
     tilt = dc.tilt_deg.draw(_stream(c.seed, run, "contact.tilt_deg"), run) if dc.tilt_deg else 0.0
     initial = ScenarioConfig.from_fields(Fields(s, str(c.source), "scenario")).initial
-    surface = RobotSurface(load_robot(config_dir / "robot.yaml"), initial)
+    robot, model = _robot(config_dir)
+    surface = RobotSurface(robot, initial, model)
     hit = surface.contact(draw["body"], _stream(c.seed, run, "contact.point"), math.radians(tilt))
     force = draw["magnitude"] * hit.direction_w
     s["external_forces"] = {CONTACT_FORCE: {
@@ -328,6 +334,13 @@ def _add_contact(c: Campaign, run: int, s: dict, config_dir: Path) -> dict[str, 
             "tilt_deg": tilt,
             **{f"point_{a}_m": float(x) for a, x in zip("xyz", hit.point_b)},
             **{f"force_{a}_N": float(x) for a, x in zip("xyz", force)}}
+
+
+@functools.lru_cache(maxsize=4)
+def _robot(config_dir: Path) -> tuple[RobotConfig, RobotModel]:
+    """The robot and its model (built once: every run's contact is drawn on it)."""
+    robot = load_robot(config_dir / "robot.yaml")
+    return robot, build_model(robot)
 
 
 def _observer_section(c: Campaign, run: int, values: dict, config_dir: Path) -> dict:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from sim_bridge.model import build_model
+from sim_bridge.model import RobotModel, build_model
 from sim_bridge.schema import InitialState, RobotConfig, Shape
 
 #: draws of :func:`outer_contact` before it gives up on a body buried in the others
@@ -88,10 +88,12 @@ class SurfaceContact:
 
 
 class RobotSurface:
-    """The robot's contact shapes at one configuration (the scenario's initial state)."""
+    """The robot's contact shapes at one configuration (the scenario's initial state);
+    ``rm``: the robot's model if built already."""
 
-    def __init__(self, robot: RobotConfig, initial: InitialState):
-        rm = build_model(robot)
+    def __init__(self, robot: RobotConfig, initial: InitialState,
+                 rm: RobotModel | None = None):
+        rm = rm if rm is not None else build_model(robot)
         data = rm.model.createData()
         q = np.concatenate([initial.base_position, initial.base_orientation,
                             initial.joint_positions])
