@@ -6,8 +6,10 @@ link 6), an observer that detects 2 ticks after the first contact, isolates
 one tick later with a known point and a force 10 % short, a WARN false alarm,
 a CoM that moves at constant velocity after detection, an attitude and joint
 angles given by closed-form functions, thrusts and commanded base forces given
-by closed-form functions, three mode changes and a /clock whose publish times
-give a real-time factor of 0.25 (tick 0 re-sent as the plant does at start-up).
+by closed-form functions, three mode changes, a /clock whose publish times
+give a real-time factor of 0.25 (tick 0 re-sent as the plant does at start-up),
+and a 3D scene every ``SCENE_EVERY`` ticks (the base box, one link, the true
+contact arrow while a contact lasts).
 The tests check every metric and drawn series against values computed here
 independently (scipy's trapezoid, scipy's rotations, the construction).
 """
@@ -26,7 +28,9 @@ from std_msgs.msg import String
 
 from msgs_py import bag, convert
 from msgs_py import topics as T
+from msgs_py.codecs import MarkersCodec
 from sim_bridge.config import CONFIG_DIR
+from sim_bridge.signals import Marker
 
 TICK = 5_000_000                     # [ns]
 DT = TICK * 1e-9
@@ -54,6 +58,7 @@ Q0 = Rotation.from_euler("xyz", [0.3, -0.2, 1.0])   # initial attitude (not iden
 Q_JOINT0 = np.array([0.0, 0.6, 0.0, -1.2, 0.0, 0.6, 0.0])
 AMP_JOINT = np.array([0.26, 0.01, 0.14, 0.0, 0.05, -0.02, 0.03])
 MODES = ((0, "NOMINAL"), (103, "REACTION"), (450, "HOLD"))
+SCENE_EVERY = 8                      # ticks between /scene/markers (25 Hz)
 K_M = 20.0                           # config/observer.yaml (transient 5/K_m = 50 ticks)
 
 _UNITS = yaml.safe_load((CONFIG_DIR / "actuators.yaml").read_text())[
@@ -175,7 +180,8 @@ def write_bag(path: Path, chunk_size: int = bag.DEFAULT_CHUNK_SIZE, scenario: st
     """Ticks ``ticks`` (default 0..N-1) of the construction, tick k stamped k + ``shift``."""
     ticks = range(N) if ticks is None else ticks
     with bag.BagWriter(path, chunk_size=chunk_size) as w:
-        ch = {t.name: w.add_topic(t.name, t.type_name, [t.qos]) for t in TOPICS}
+        ch = {t.name: w.add_topic(t.name, t.type_name, [t.qos])
+              for t in TOPICS + (T.SCENE_MARKERS,)}
         ch["/rosout"] = w.add_topic("/rosout", "rcl_interfaces/msg/Log")
         log = Log(name="plant", msg=f"scenario '{scenario}' (3 s), mode lockstep, 200 Hz ticks")
         w.write(ch["/rosout"], 0, serialize_message(log), WALL0 - STARTUP)
@@ -192,7 +198,28 @@ def write_bag(path: Path, chunk_size: int = bag.DEFAULT_CHUNK_SIZE, scenario: st
             if k in modes:
                 w.write(ch[T.CONTROL_MODE.name], ns, serialize_message(String(data=modes[k])),
                         wall)
+            if k % SCENE_EVERY == 0:
+                w.write(ch[T.SCENE_MARKERS.name], ns, MARKERS.encode(ns, scene(k)), wall)
     return path
+
+
+MARKERS = MarkersCodec()
+
+
+def scene(k: int) -> tuple[Marker, ...]:
+    """Tick k's /scene/markers: the base box, link 5 as a cylinder, and while a contact lasts
+    the true force as an arrow ending at a point above the base."""
+    q = Q0.as_quat()
+    out = [Marker("base", 0, "cube", P_BASE, q, np.array([1.2, 1.2, 1.2]), (0.8, 0.7, 0.3, 1.0)),
+           Marker("link_5", 0, "cylinder", P_BASE + [0.0, 0.0, 1.0], q,
+                  np.array([0.1, 0.1, 0.19]), (0.6, 0.6, 0.7, 1.0))]
+    body, f = true_force(k)
+    if body != "none":
+        head = P_BASE + np.array([0.0, 0.0, 1.0])
+        out.append(Marker("contact_true", 0, "arrow", np.zeros(3), np.array([0, 0, 0, 1.0]),
+                          np.array([0.01, 0.02, 0.02]), (1.0, 0.1, 0.1, 1.0),
+                          np.array([head - 0.05 * f, head])))
+    return tuple(out)
 
 
 # ------------------------------------------------------------ expected values

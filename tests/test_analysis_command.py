@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 
-from analysis_bag import K_M, N, TICK, WALL0, write_bag
+from analysis_bag import EP_A, K_M, N, SCENE_EVERY, TICK, WALL0, write_bag
 from msgs_py import bag, convert
 from msgs_py import topics as T
 from sim_bridge.config import CONFIG_DIR
@@ -46,6 +46,42 @@ def test_outputs_written(result):
     for key, f in result.figures.items():                      # each with what it draws
         assert f"\n{f.caption}\n" in report, key
     assert "| m̂_ext,c RMS without contact" in report
+
+
+def test_the_scene_still_is_the_first_frame_showing_the_contact(synthetic):
+    """The report's scene still: the first /scene/markers frame at or after the first contact
+    that carries a contact arrow (the scene runs at 25 Hz, the contact starts between frames),
+    with the mode and the observer's status of that time."""
+    from tools.analysis.animation import load_scene
+    scene = load_scene(synthetic)
+    assert len(scene.frames) == -(-N // SCENE_EVERY)
+    i = scene.impact(EP_A.start * TICK * 1e-9)
+    first_frame_tick = -(-EP_A.start // SCENE_EVERY) * SCENE_EVERY
+    assert scene.t[i] == pytest.approx(first_frame_tick * TICK * 1e-9, abs=1e-12)
+    assert any(m.ns == "contact_true" for m in scene.frames[i])
+    assert first_frame_tick == 104 and scene.at(scene.mode, scene.t[i]) == "REACTION"  # tick 103
+    assert scene.at(scene.mode, 102 * TICK * 1e-9) == "NOMINAL"
+
+
+def test_animate_writes_a_gif_of_the_run(synthetic, tmp_path):
+    """``freeflyer analyze --animate``: a GIF of the run at the asked frame rate (scene frames
+    from 0 to 2.96 s at 2 per simulated second: t = 0, 0.5 ... 2.5, 6 frames), named in
+    metrics.json."""
+    from PIL import Image
+    assert cli.main(["analyze", str(synthetic), "--out", str(tmp_path / "an"),
+                     "--animate", "run.gif", "--animate-fps", "2"]) == 0
+    gif = Image.open(tmp_path / "an" / "run.gif")
+    assert gif.format == "GIF" and gif.n_frames == 6
+    m = json.loads((tmp_path / "an" / "metrics.json").read_text())
+    assert m["figures"]["animation"] == "run.gif"
+
+
+def test_animate_refuses_an_mp4_without_ffmpeg(synthetic, tmp_path, capsys, monkeypatch):
+    from matplotlib.animation import FFMpegWriter
+    monkeypatch.setattr(FFMpegWriter, "isAvailable", classmethod(lambda cls: False))
+    assert cli.main(["analyze", str(synthetic), "--out", str(tmp_path / "an"),
+                     "--animate", "run.mp4"]) == 2
+    assert "an MP4 needs ffmpeg" in capsys.readouterr().err
 
 
 def test_compare_overlays_a_second_run(synthetic, tmp_path):

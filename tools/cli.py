@@ -311,6 +311,11 @@ def _add_analysis_commands(sub) -> None:
                         "(default 0: any contact-free tick separates)")
     p.add_argument("--observer-config", default=str(CONFIG_DIR / "observer.yaml"),
                    help="observer parameters (K_m, thresholds; default config/observer.yaml)")
+    p.add_argument("--animate", nargs="?", const="scene.gif", metavar="FILE",
+                   help="also animate the recorded 3D scene (default scene.gif in the output "
+                        "directory; an .mp4 name needs ffmpeg)")
+    p.add_argument("--animate-fps", type=float, default=10.0, metavar="N",
+                   help="animation frames per simulated second (default 10)")
     p.set_defaults(func=_analyze)
     p = sub.add_parser("calibrate-thresholds",
                        help="suggest detection thresholds from a contact-free run")

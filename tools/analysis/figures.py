@@ -30,6 +30,7 @@ FIGURES = {
     "fig9": "fig9_com.png",
     "fig10": "fig10_attitude_error.png",
     "fig11": "fig11_joints.png",
+    "scene": "scene_impact.png",
 }
 
 #: Fig. 8 spans this many PWM periods before the first contact (each pulse stays visible).
@@ -379,9 +380,24 @@ def fig11(plt, x: Inputs) -> Drawing | None:
     return Drawing(fig, f"Fig. 11: joint angles (`/truth/joint_states`). Window: {text}.")
 
 
+def scene_impact(plt, x: Inputs) -> Drawing | None:
+    """The recorded 3D scene at the first contact (tools/analysis/animation.py)."""
+    from tools.analysis.animation import load_scene, scene_figure
+    t = x.metrics.contact.first_contact_s
+    scene = None if t is None else load_scene(x.run.bag)
+    if scene is None:
+        return None
+    i = scene.impact(t)
+    return Drawing(scene_figure(plt, scene, i), (
+        f"The scene at t = {scene.t[i]:.3f} s, the first `/scene/markers` frame showing the "
+        f"contact (first contact at {t:.3f} s): the robot at its true pose, the obstacles, "
+        "the true (`/truth/contact`) and estimated (`/observer/contact`) force arrows, the "
+        "CoM and its set point; mode and the observer's status above."))
+
+
 DRAW: dict[str, Callable[..., Drawing | None]] = {
     "fig4": fig4, "fig6": fig6, "fig7a": fig7a, "fig7b": fig7b, "fig8": fig8, "fig9": fig9,
-    "fig10": fig10, "fig11": fig11}
+    "fig10": fig10, "fig11": fig11, "scene": scene_impact}
 
 
 def pyplot():

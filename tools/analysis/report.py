@@ -171,6 +171,9 @@ def _figure_lines(m: Metrics, figures: dict[str, FigureFile]) -> list[str]:
         if key in figures:
             f = figures[key]
             lines += [f"![{f.caption}]({f.path.name})", "", f.caption, ""]
+    if "animation" in figures:                  # --animate
+        f = figures["animation"]
+        lines += [f"Animation: [{f.path.name}]({f.path.name}). {f.caption}", ""]
     return lines
 
 
