@@ -52,6 +52,13 @@ class SteeringConfig:
         f.done()
         return cfg
 
+    @staticmethod
+    def from_allocator(allocator: Fields) -> "SteeringConfig":
+        """From the ``allocator`` section, whose only field is ``steering``."""
+        cfg = SteeringConfig.from_fields(allocator.sub("steering"))
+        allocator.done()
+        return cfg
+
 
 class ThrusterAllocator:
     """f_b [N, base] -> valve on-times [s] for one PWM period.
@@ -193,4 +200,4 @@ class Allocator:
 
 
 def load_steering(path=CONFIG_DIR / "allocator.yaml") -> SteeringConfig:
-    return SteeringConfig.from_fields(load_section(path, "allocator").sub("steering"))
+    return SteeringConfig.from_allocator(load_section(path, "allocator"))

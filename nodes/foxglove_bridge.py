@@ -73,7 +73,7 @@ class BridgeOptions:
         opts = BridgeOptions(f.text("host"), f.integer("port", ge=0),
                              f.integer("backlog", ge=1), f.integer("queue_depth", ge=1))
         if opts.port > 65535:
-            raise f.error("port", f"must be <= 65535, got {opts.port}")
+            f.fail("port", f"must be <= 65535, got {opts.port}")
         f.done()
         return opts
 

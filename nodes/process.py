@@ -125,7 +125,8 @@ def run_nodes(build: Callable[[list[Node]], None], args: list[str] | None = None
             raise
     except ConfigError as exc:
         label = name or (nodes[-1].get_name() if nodes else "node")
-        print(f"[{label}] configuration error: {exc}", flush=True)
+        for line in exc.lines:
+            print(f"[{label}] configuration error: {line}", flush=True)
         return 2
     finally:
         for node in nodes:

@@ -40,7 +40,7 @@ class Shape:
 
     @staticmethod
     def from_fields(f: Fields) -> "Shape":
-        kind = f.text("type", choices=("capsule", "sphere", "box"))
+        kind = f.variant("type", ("capsule", "sphere", "box"))
         if kind == "capsule":
             shape = Shape(kind, radius=f.number("radius", gt=0), p0=f.vector("p0", 3),
                           p1=f.vector("p1", 3))
@@ -93,9 +93,9 @@ class RobotConfig:
         arm = f.sub("arm")
         mount = arm.vector("mount_position", 3)
         entries = arm.subs("links")
-        if tuple(entries) != LINK_NAMES:
-            raise arm.error("links", f"must list exactly {', '.join(LINK_NAMES)} in order, "
-                                     f"got {', '.join(entries) or 'nothing'}")
+        if arm.has("links") and tuple(entries) != LINK_NAMES:
+            arm.fail("links", f"must list exactly {', '.join(LINK_NAMES)} in order, "
+                              f"got {', '.join(entries) or 'nothing'}")
         links = []
         for name, lf in entries.items():
             length = lf.number("length", ge=0)
@@ -116,8 +116,8 @@ class RobotConfig:
         f.done()
         # A zero-length last link carries the tool: its capsule reaches the end-effector frame,
         # so it sticks out of the previous link's end cap (else it could never be touched alone).
-        last = links[-1]
-        if last.length == 0 and np.linalg.norm(ee) > 0:
+        last = links[-1] if links else None
+        if last is not None and last.length == 0 and np.linalg.norm(ee) > 0:
             links[-1] = dataclasses.replace(last, shape=Shape(
                 "capsule", radius=last.shape.radius, p0=np.zeros(3), p1=ee.copy()))
         return RobotConfig(base_mass, base_inertia, base_shape, mount, tuple(links), ee, *colors)
@@ -140,8 +140,8 @@ class ThrusterConfig:
     def from_fields(f: Fields) -> "ThrusterConfig":
         period = f.number("pwm_period", gt=0)
         units = f.subs("units")
-        if not units:
-            raise f.error("units", "must declare at least one thruster")
+        if f.has("units") and not units:
+            f.fail("units", "must declare at least one thruster")
         pos, dirs = [], []
         for uf in units.values():
             pos.append(uf.vector("position", 3))
@@ -207,11 +207,11 @@ class VscmgConfig:
         I_w = f.vector("wheel_inertia", 3, gt=0)
         I_c = f.vector("gimbal_wheel_inertia", 3, gt=0)
         if np.any(I_c <= I_w):
-            raise f.error("gimbal_wheel_inertia", "each gimbal+wheel inertia must exceed the "
-                          f"wheel's own (wheel_inertia {list(I_w)}), got {list(I_c)}")
+            f.fail("gimbal_wheel_inertia", "each gimbal+wheel inertia must exceed the "
+                   f"wheel's own (wheel_inertia {list(I_w)}), got {list(I_c)}")
         if abs(I_w[1] - I_w[2]) > 1e-12:
-            raise f.error("wheel_inertia", "the wheel must be axisymmetric (I_wt = I_wg) for "
-                          f"Eq. 64-66 to hold, got {list(I_w)}")
+            f.fail("wheel_inertia", "the wheel must be axisymmetric (I_wt = I_wg) for "
+                   f"Eq. 64-66 to hold, got {list(I_w)}")
         cfg = VscmgConfig(
             count=f.integer("count", ge=3),
             skew_angle=np.deg2rad(f.number("skew_angle_deg", gt=0, lt=90)),
@@ -275,12 +275,13 @@ class PlantConfig:
             exit_at_end=f.flag("exit_at_end"),
             wait_for_recorder=f.flag("wait_for_recorder", default=False))
         ratio = cfg.integration_rate / cfg.control_rate
-        if ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
-            raise f.error("integration_rate", "must be a whole multiple of control_rate "
-                          f"({cfg.control_rate:g} Hz), got {cfg.integration_rate:g}")
-        if abs(clock.NS_PER_S / cfg.control_rate - cfg.tick_ns) > 1e-6:
-            raise f.error("control_rate", "the tick 1/control_rate must be a whole number of "
-                          f"nanoseconds, got {cfg.control_rate:g} Hz")
+        if ratio < 1 or abs(ratio - np.round(ratio)) > 1e-9:
+            f.fail("integration_rate", "must be a whole multiple of control_rate "
+                   f"({cfg.control_rate:g} Hz), got {cfg.integration_rate:g}")
+        tick = clock.NS_PER_S / cfg.control_rate
+        if abs(tick - np.round(tick)) > 1e-6:
+            f.fail("control_rate", "the tick 1/control_rate must be a whole number of "
+                   f"nanoseconds, got {cfg.control_rate:g} Hz")
         f.done()
         return cfg
 
@@ -478,11 +479,11 @@ class Fault:
 
     @staticmethod
     def from_fields(name: str, f: Fields, duration_of_run: float) -> "Fault":
-        kind = f.text("type", choices=FAULT_TYPES)
+        kind = f.variant("type", FAULT_TYPES)
         start = f.number("start", ge=0)
         if start >= duration_of_run:
-            raise f.error("start", f"must be < the scenario duration ({duration_of_run:g} s), "
-                                   f"got {start:g}")
+            f.fail("start", f"must be < the scenario duration ({duration_of_run:g} s), "
+                            f"got {start:g}")
         args: dict = {}
         if kind == "node_crash":
             args["node"] = f.text("node", choices=GRAPH_NODES)
@@ -497,7 +498,7 @@ class Fault:
                 if kind == "encoder_bias":
                     args["bias"] = f.number("bias")
                     if args["bias"] == 0.0:
-                        raise f.error("bias", "must be non-zero (a zero bias is no fault)")
+                        f.fail("bias", "must be non-zero (a zero bias is no fault)")
             elif target == "thruster":
                 args["thruster"] = f.text("thruster")
             else:
@@ -508,15 +509,19 @@ class Fault:
 
 
 def check_fault_targets(scenario: "ScenarioConfig", actuators: ActuatorsConfig) -> None:
-    """The thrusters and VSCMGs a scenario's faults name exist (ConfigError naming the field)."""
+    """The thrusters and VSCMGs a scenario's faults name exist (ConfigError naming each bad
+    field)."""
+    problems = []
+    names = actuators.thrusters.names
     for fault in scenario.faults:
-        if fault.thruster and fault.thruster not in actuators.thrusters.names:
-            names = actuators.thrusters.names
-            raise ConfigError(f"{fault.where}.thruster: no thruster '{fault.thruster}' in the "
-                              f"actuators (names {names[0]} .. {names[-1]})")
+        if fault.thruster and fault.thruster not in names:
+            problems.append(f"{fault.where}.thruster: no thruster '{fault.thruster}' in the "
+                            f"actuators (names {names[0]} .. {names[-1]})")
         if fault.vscmg and fault.vscmg > actuators.vscmg.count:
-            raise ConfigError(f"{fault.where}.vscmg: must be 1 .. {actuators.vscmg.count} "
-                              f"(the VSCMG count), got {fault.vscmg}")
+            problems.append(f"{fault.where}.vscmg: must be 1 .. {actuators.vscmg.count} "
+                            f"(the VSCMG count), got {fault.vscmg}")
+    if problems:
+        raise ConfigError(*problems)
 
 
 @dataclass(frozen=True)
@@ -537,8 +542,8 @@ class ScenarioConfig:
         ini = f.sub("initial_state")
         quat = ini.vector("base_orientation", 4, default=[0.0, 0.0, 0.0, 1.0])
         if abs(np.linalg.norm(quat) - 1.0) > 1e-6:
-            raise ini.error("base_orientation", f"must be a unit quaternion (x, y, z, w), "
-                            f"norm {np.linalg.norm(quat):.6f}")
+            ini.fail("base_orientation", f"must be a unit quaternion (x, y, z, w), "
+                                         f"norm {np.linalg.norm(quat):.6f}")
         initial = InitialState(
             base_position=ini.vector("base_position", 3, default=[0.0, 0.0, 0.0]),
             base_orientation=quat,
@@ -553,7 +558,7 @@ class ScenarioConfig:
         obstacles = []
         if f.has("obstacles"):
             for name, of in f.subs("obstacles").items():
-                kind = of.text("type", choices=("plane", "sphere"))
+                kind = of.variant("type", ("plane", "sphere"))
                 common = dict(name=name, type=kind, stiffness=of.number("stiffness", gt=0),
                               damping=of.number("damping", ge=0))
                 if kind == "plane":
@@ -606,6 +611,31 @@ def load_plant(path: str | Path = CONFIG_DIR / "plant.yaml") -> PlantConfig:
 def load_scenario(path: str | Path) -> ScenarioConfig:
     return ScenarioConfig.from_fields(load_section(path, "scenario"))
 
+def load_run(scenario: str | Path, config_dir: str | Path = CONFIG_DIR) -> ScenarioConfig:
+    """The scenario, checked with the robot, actuators, sensors and plant files of
+    ``config_dir`` and the fault targets: one ConfigError with every bad field of every
+    file; returns the scenario."""
+    config_dir = Path(config_dir)
+    loaded, errors = {}, []
+    for name, load, path in (("scenario", load_scenario, scenario),
+                             ("robot", load_robot, config_dir / "robot.yaml"),
+                             ("actuators", load_actuators, config_dir / "actuators.yaml"),
+                             ("sensors", load_sensors, config_dir / "sensors.yaml"),
+                             ("plant", load_plant, config_dir / "plant.yaml")):
+        try:
+            loaded[name] = load(path)
+        except ConfigError as exc:
+            errors.append(exc)
+    if not errors:
+        try:
+            check_fault_targets(loaded["scenario"], loaded["actuators"])
+        except ConfigError as exc:
+            errors.append(exc)
+    if errors:
+        raise ConfigError.combine(errors)
+    return loaded["scenario"]
+
+
 __all__ = ["ConfigError", "RobotConfig", "ActuatorsConfig", "SensorsConfig", "PlantConfig",
            "ScenarioConfig", "load_robot", "load_actuators", "load_sensors", "load_plant",
-           "load_scenario", "JOINT_NAMES", "LINK_NAMES", "BODY_NAMES"]
+           "load_scenario", "load_run", "JOINT_NAMES", "LINK_NAMES", "BODY_NAMES"]

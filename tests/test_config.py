@@ -8,8 +8,8 @@ import pytest
 import yaml
 
 from sim_bridge.config import CONFIG_DIR, ConfigError
-from sim_bridge.schema import (load_actuators, load_plant, load_robot, load_scenario,
-                               load_sensors)
+from sim_bridge.schema import (load_actuators, load_plant, load_robot, load_run,
+                               load_scenario, load_sensors)
 
 SCENARIOS = sorted((CONFIG_DIR / "scenarios").glob("*.yaml"))
 
@@ -161,3 +161,64 @@ def test_unreadable_and_malformed_files(tmp_path):
     flat.write_text("robot:\n  base: {}\n")
     with pytest.raises(ConfigError, match="flat.yaml: no 'robot' section"):
         load_robot(flat)
+
+
+# ------------------------------------------------------- every error at once
+def test_a_scenario_reports_every_error_at_once_unknown_fields_first(tmp_path):
+    """The misspelt key comes first with its hint, then each missing or bad value once, in
+    file order (a missing mapping's own fields and a bad type's other fields are not
+    reported again)."""
+    def edit(s):
+        s["duraton"] = s.pop("duration")
+        s.pop("initial_state")
+        s["seed"] = -1
+        s["obstacles"]["wall"].update(stiffness=-5.0, colour=[1.0, 0.0, 0.0, 1.0])
+        s["obstacles"]["blob"] = {"type": "cube", "size": 2.0}
+    path = _write(tmp_path, CONFIG_DIR / "scenarios" / "plant_free_drift.yaml",
+                  lambda p: edit(p["scenario"]))
+    with pytest.raises(ConfigError) as err:
+        load_scenario(path)
+    assert [line.removeprefix(f"{path}: ") for line in err.value.lines] == [
+        "scenario.obstacles.wall.colour: unknown field",
+        "scenario.duraton: unknown field (did you mean 'duration'?)",
+        "scenario.initial_state: missing (required)",
+        "scenario.obstacles.blob.type: must be one of ['plane', 'sphere'], got 'cube'",
+        "scenario.obstacles.wall.stiffness: must be > 0, got -5",
+        "scenario.duration: missing (required)",
+        "scenario.seed: must be >= 0, got -1"]
+    assert str(err.value) == "\n".join(err.value.lines)
+
+
+def test_a_bad_value_read_by_a_check_across_fields_gives_one_line(tmp_path):
+    """pwm_period bad: valve_delay (< pwm_period) and min_on_time are not reported with it;
+    a bad wheel inertia gives no second line from the gimbal+wheel comparison."""
+    def edit(p):
+        p["actuators"]["thrusters"].update(pwm_period=-0.05, tau_rise=0.0)
+        p["actuators"]["vscmg"].update(wheel_inertia=[0.042, -0.024, 0.024])
+    path = _write(tmp_path, CONFIG_DIR / "actuators.yaml", edit)
+    with pytest.raises(ConfigError) as err:
+        load_actuators(path)
+    assert [line.removeprefix(f"{path}: ") for line in err.value.lines] == [
+        "actuators.thrusters.pwm_period: must be > 0, got -0.05",
+        "actuators.thrusters.tau_rise: must be > 0, got 0",
+        "actuators.vscmg.wheel_inertia: must be > 0, got -0.024"]
+
+
+def test_a_launch_reports_the_errors_of_every_file(tmp_path):
+    """sim_bridge.schema.load_run (freeflyer launch's pre-flight): scenario and config files
+    together, unknown fields of all files first."""
+    config = tmp_path / "config"
+    config.mkdir()
+    for name in ("robot.yaml", "actuators.yaml", "sensors.yaml", "plant.yaml"):
+        (config / name).write_text((CONFIG_DIR / name).read_text())
+    _write(config, CONFIG_DIR / "plant.yaml", lambda p: p["plant"].update(mode="fast"))
+    _write(config, CONFIG_DIR / "robot.yaml", lambda p: p["robot"]["base"].update(mas=1.0))
+    scenario = _write(tmp_path, CONFIG_DIR / "scenarios" / "plant_free_drift.yaml",
+                      lambda p: p["scenario"].update(duration=0.0))
+    with pytest.raises(ConfigError) as err:
+        load_run(scenario, config)
+    assert err.value.lines == (
+        f"{config / 'robot.yaml'}: robot.base.mas: unknown field (did you mean 'mass'?)",
+        f"{scenario}: scenario.duration: must be > 0, got 0",
+        f"{config / 'plant.yaml'}: plant.mode: must be one of ['lockstep', 'realtime'], "
+        "got 'fast'")

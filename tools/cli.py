@@ -208,7 +208,8 @@ def _check_config(args) -> int:
             print(f"ok      {path}")
         except ConfigError as exc:
             failed += 1
-            print(f"INVALID {exc}")
+            for line in exc.lines:
+                print(f"INVALID {line}")
     return 1 if failed else 0
 
 
@@ -377,7 +378,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except ConfigError as exc:
-        print(f"freeflyer {args.command}: configuration error: {exc}", file=sys.stderr)
+        for line in exc.lines:
+            print(f"freeflyer {args.command}: configuration error: {line}", file=sys.stderr)
         return 2
 
 

@@ -40,8 +40,7 @@ from typing import Sequence
 
 from nodes.process import LAUNCHER_VAR, STACK_DUMP_SIGNAL, ensure_localhost_discovery
 from sim_bridge.config import CONFIG_DIR
-from sim_bridge.schema import (ScenarioConfig, check_fault_targets, load_actuators, load_plant,
-                               load_robot, load_scenario, load_sensors)
+from sim_bridge.schema import ScenarioConfig, load_run
 from tools.graph import (DEFAULT_DEPLOYMENT, DEPLOYMENTS, FOXGLOVE, GRAPH, RECORDER, TIMEKEEPER,
                          NodeSpec, Process)
 
@@ -104,15 +103,9 @@ class LaunchOptions:
 
 
 def validate_files(opts: LaunchOptions) -> ScenarioConfig:
-    """Fail before starting anything if a parameter file is bad (message names file and field);
-    returns the scenario."""
-    scenario = load_scenario(opts.scenario)
-    cfg = opts.config_dir
-    load_robot(cfg / "robot.yaml")
-    check_fault_targets(scenario, load_actuators(cfg / "actuators.yaml"))
-    load_sensors(cfg / "sensors.yaml")
-    load_plant(cfg / "plant.yaml")
-    return scenario
+    """Fail before starting anything if a parameter file is bad (every bad field of every
+    file at once, :func:`sim_bridge.schema.load_run`); returns the scenario."""
+    return load_run(opts.scenario, opts.config_dir)
 
 
 def ros_args(specs: Sequence[NodeSpec], opts: LaunchOptions) -> list[str]:

@@ -64,9 +64,7 @@ class AllocatorStage:
     def from_config(cls, section: Callable[[str], Fields], health: HealthLog | None = None,
                     numerics: str | None = None) -> "AllocatorStage":
         """Built from the config sections ``allocator``, ``robot``, ``actuators``, ``plant``."""
-        allocator = section("allocator")
-        steering = SteeringConfig.from_fields(allocator.sub("steering"))
-        allocator.done()
+        steering = SteeringConfig.from_allocator(section("allocator"))
         return cls(RobotConfig.from_fields(section("robot")),
                    ActuatorsConfig.from_fields(section("actuators")), steering,
                    PlantConfig.from_fields(section("plant")), health, numerics)
