@@ -171,10 +171,11 @@ TOPICS = (T.CLOCK, T.TRUTH_CONTACT, T.TRUTH_CONTACT_POINT, T.TRUTH_COM, T.TRUTH_
 
 
 def write_bag(path: Path, chunk_size: int = bag.DEFAULT_CHUNK_SIZE, scenario: str = "synthetic",
-              ticks=None, shift: int = 0) -> Path:
-    """Ticks ``ticks`` (default 0..N-1) of the construction, tick k stamped k + ``shift``."""
+              ticks=None, shift: int = 0, **writer_options) -> Path:
+    """Ticks ``ticks`` (default 0..N-1) of the construction, tick k stamped k + ``shift``;
+    ``writer_options`` for the BagWriter (splitting ...)."""
     ticks = range(N) if ticks is None else ticks
-    with bag.BagWriter(path, chunk_size=chunk_size) as w:
+    with bag.BagWriter(path, chunk_size=chunk_size, **writer_options) as w:
         ch = {t.name: w.add_topic(t.name, t.type_name, [t.qos]) for t in TOPICS}
         ch["/rosout"] = w.add_topic("/rosout", "rcl_interfaces/msg/Log")
         log = Log(name="plant", msg=f"scenario '{scenario}' (3 s), mode lockstep, 200 Hz ticks")

@@ -4,13 +4,13 @@ indexes). Bags themselves are :mod:`msgs_py.bag`'s.
 """
 from __future__ import annotations
 
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from msgs_py.bag import (BagError, BagInfo, BagWriter, LIBRARY, McapFile, MessageDefinition,
-                         bag_files, parse_qos_profiles)
-from msgs_py.bag.rosbag2 import write_metadata_yaml
+from msgs_py.bag import (BagInfo, BagWriter, LIBRARY, McapFile, MessageDefinition, bag_files,
+                         parse_qos_profiles)
 
 
 def _fmt_size(n: float) -> str:
@@ -74,36 +74,69 @@ def recover(path: str | Path, out: str | Path | None = None,
             compression: str = "zstd") -> RecoverReport:
     """Rewrite a bag (typically a killed recorder's) with its summary and indexes.
 
-    Every readable chunk is read in file order and its messages written again
-    by :class:`msgs_py.bag.BagWriter`, with the Schemas and Channels (and their
-    QoS and type-hash metadata) as they were; the rosbag2 metadata is regenerated
+    Every readable chunk of each file is read in file order and its messages
+    written again by :class:`msgs_py.bag.BagWriter`, with the Schemas and
+    Channels (and their QoS and type-hash metadata) as they were, file by file
+    (a split bag stays split where it was); the rosbag2 metadata is regenerated
     from the real counts, and a rosbag2 directory gets its ``metadata.yaml``.
-    ``out`` (a ``.mcap`` file or a directory, as for the recorder) defaults to
-    the bag itself, replaced atomically once the new file is complete.
+    ``out`` (a ``.mcap`` file: the files merged into one, or a directory, as for
+    the recorder) defaults to the bag itself, replaced once the new files are
+    complete: they are written under a temporary directory beside it with the
+    bag's own names, then moved over the old ones.
     """
     src_root = Path(path)
     files = bag_files(path)
-    if len(files) != 1:
-        raise BagError(f"{path}: recover handles a bag of one .mcap file, found {len(files)}")
-    src = files[0]
-    in_place = out is None or Path(out).resolve() in (src_root.resolve(), src.resolve())
-    with McapFile(src) as mf:
-        target = src.with_name(src.stem + ".recovering.mcap") if in_place else Path(out)
-        writer = BagWriter(target, compression=compression, overwrite=in_place,
-                           library=mf.library or LIBRARY)
-        if in_place:
-            writer.file_name = src.name
-        skipped = 0
-        try:
-            skipped = _copy(mf, writer)
-        finally:
-            summary = writer.close()
+    in_place = out is None or Path(out).resolve() == src_root.resolve()
+    scratch = src_root.parent / f".{src_root.name}.recovering"
+    target = scratch / src_root.name if in_place else Path(out)
     if in_place:
-        target.replace(src)
-        if src_root.is_dir():
-            write_metadata_yaml(src_root / "metadata.yaml", writer.rosbag2_metadata())
+        shutil.rmtree(scratch, ignore_errors=True)
+    try:
+        writer, summary, skipped, problems = _rewrite(files, target, compression)
+    except BaseException:
+        if in_place:
+            shutil.rmtree(scratch, ignore_errors=True)
+        raise
+    if in_place:
+        _move_over(target, src_root, files)
+        shutil.rmtree(scratch, ignore_errors=True)
     return RecoverReport(src_root, src_root if in_place else Path(out), summary.message_count,
-                         summary.chunk_count, len(writer.topics), mf.orphans + skipped, mf.problem)
+                         summary.chunk_count, len(writer.topics), skipped,
+                         "; ".join(problems) or None)
+
+
+def _rewrite(files: list[Path], target: Path, compression: str):
+    """Every readable message of ``files`` into a new bag at ``target``, a file for each
+    (a directory) or all in one (a .mcap file): (writer, its summary, messages dropped for
+    want of their Schema or Channel, each source file's problem)."""
+    writer, skipped, problems = None, 0, []
+    try:
+        for f in files:
+            with McapFile(f) as mf:
+                if writer is None:
+                    writer = BagWriter(target, compression=compression,
+                                       library=mf.library or LIBRARY)
+                elif writer.layout.is_directory:
+                    writer.split()
+                skipped += _copy(mf, writer) + mf.orphans
+                if mf.problem:
+                    problems.append(f"{f.name}: {mf.problem}")
+    finally:
+        summary = writer.close() if writer is not None else None
+    return writer, summary, skipped, problems
+
+
+def _move_over(new: Path, old: Path, old_files: list[Path]) -> None:
+    """Replace bag ``old`` (its ``old_files``) by bag ``new`` of the same name."""
+    if new.is_file():
+        new.replace(old)
+        return
+    moved = {p.name for p in new.iterdir()}
+    for p in new.iterdir():
+        p.replace(old / p.name)
+    for f in old_files:
+        if f.name not in moved:
+            f.unlink()
 
 
 def _copy(mf: McapFile, writer: BagWriter) -> int:

@@ -27,7 +27,9 @@ What a bag holds (as rosbag2's MCAP storage plugin writes it, Jazzy)
   also gets its ``metadata.yaml``.
 
 Layout: a path ending in ``.mcap`` is one file; any other path ``P`` is a
-rosbag2 directory ``P/`` holding ``P/<basename>_0.mcap`` and ``P/metadata.yaml``.
+rosbag2 directory ``P/`` holding ``P/<basename>_0.mcap`` (and ``_1.mcap`` ...
+when split by size or duration, as ``ros2 bag record`` splits) and
+``P/metadata.yaml``; the readers read a split bag as one.
 
 Reading (:mod:`msgs_py.bag.reader`): :func:`read_info`, :func:`iter_raw`
 (serialized messages), :func:`iter_messages` (deserialized ROS messages with
@@ -36,7 +38,7 @@ file (recorder killed) is read up to its last complete chunk and the problem
 is reported, never raised; a path that is not a bag raises :class:`BagError`
 with a one-line message.
 """
-from msgs_py.bag.layout import BagError, BagLayout, bag_files, layout_for_writing
+from msgs_py.bag.layout import BagError, BagLayout, BagWriteError, bag_files, layout_for_writing
 from msgs_py.bag.reader import (BagInfo, BagMessage, McapFile, RawMessage, TopicInfo,
                                 iter_messages, iter_raw, read_info, read_topics)
 from msgs_py.bag.rosbag2 import INFINITE_NS, parse_qos_profiles, qos_dict
@@ -44,8 +46,8 @@ from msgs_py.bag.schema import MessageDefinition, interface_file, message_defini
 from msgs_py.bag.writer import (DEFAULT_CHUNK_PERIOD, DEFAULT_CHUNK_SIZE, LIBRARY, BagWriter,
                                 WriteSummary)
 
-__all__ = ["BagError", "BagInfo", "BagLayout", "BagMessage", "BagWriter", "DEFAULT_CHUNK_PERIOD",
-           "DEFAULT_CHUNK_SIZE", "INFINITE_NS", "LIBRARY", "McapFile", "MessageDefinition",
+__all__ = ["BagError", "BagInfo", "BagLayout", "BagMessage", "BagWriteError", "BagWriter",
+           "DEFAULT_CHUNK_PERIOD", "DEFAULT_CHUNK_SIZE", "INFINITE_NS", "LIBRARY", "McapFile", "MessageDefinition",
            "RawMessage", "TopicInfo", "WriteSummary", "bag_files", "interface_file",
            "iter_messages", "iter_raw", "layout_for_writing", "message_definition",
            "parse_qos_profiles", "qos_dict", "read_info", "read_topics", "type_hash"]

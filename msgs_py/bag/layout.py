@@ -1,10 +1,12 @@
 """Where a bag's files are, and the one error every bag reader raises.
 
 A path ending in ``.mcap`` is one file; any other path ``P`` is a rosbag2
-directory ``P/`` holding ``P/<basename>_0.mcap`` and ``P/metadata.yaml``.
+directory ``P/`` holding ``P/<basename>_0.mcap`` (``_1.mcap`` ... when split) and
+``P/metadata.yaml``.
 """
 from __future__ import annotations
 
+import errno
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,9 +16,21 @@ class BagError(Exception):
     """The path is not a readable bag (one-line message, no traceback needed)."""
 
 
+class BagWriteError(BagError):
+    """Writing a bag's file failed (disk full, I/O error, file too large): ``path``, the
+    OS error; what the file held before the failed write stays readable."""
+
+    def __init__(self, path: Path, error: OSError):
+        self.path = path
+        self.error = error
+        code = errno.errorcode.get(error.errno, error.errno)
+        super().__init__(f"{path}: {error.strerror or error} ({code})")
+
+
 @dataclass(frozen=True)
 class BagLayout:
-    """Where a bag's files are: one ``.mcap`` file, or a rosbag2 directory."""
+    """Where a bag's files are: one ``.mcap`` file, or a rosbag2 directory whose files are
+    ``<directory name>_0.mcap``, ``_1.mcap`` ... (rosbag2's names, one per split)."""
     root: Path                 # the .mcap file or the directory
     mcap: Path                 # the (first) .mcap file
     metadata_yaml: Path | None # rosbag2 directory only
@@ -24,6 +38,15 @@ class BagLayout:
     @property
     def is_directory(self) -> bool:
         return self.metadata_yaml is not None
+
+    def file(self, index: int) -> Path:
+        """The ``index``-th file (0: :attr:`mcap`; a directory's only)."""
+        if index == 0:
+            return self.mcap
+        if not self.is_directory:
+            raise ValueError(f"{self.root}: a .mcap bag is one file; splitting needs a "
+                             f"rosbag2 directory (a path without .mcap)")
+        return self.root / f"{self.root.resolve().name}_{index}.mcap"
 
 
 def layout_for_writing(path: str | Path) -> BagLayout:
@@ -42,7 +65,7 @@ def prepare(layout: BagLayout, overwrite: bool) -> None:
         if root.exists() and (not root.is_dir() or any(root.iterdir())):
             if not overwrite:
                 raise BagError(f"{root}: already exists (choose another bag name)")
-            for f in (layout.mcap, layout.metadata_yaml):
+            for f in [*root.glob(f"{root.resolve().name}_*.mcap"), layout.metadata_yaml]:
                 if f.exists():
                     f.unlink()
         root.mkdir(parents=True, exist_ok=True)

@@ -308,20 +308,32 @@ class BagMessage:
 def iter_raw(path: str | Path, topics: Iterable[str] | None = None,
              order: str = "log_time", problems: list[str] | None = None) -> Iterator[RawMessage]:
     """Serialized messages of ``topics`` (default: all), in log-time order
-    (``order="log_time"``, ties in file order) or in file order (``"file"``).
+    (``order="log_time"``, ties in file order; the files of a split bag merged) or in
+    file order (``"file"``).
 
     A truncated or damaged file is read up to its last readable chunk; what
     went wrong is appended to ``problems`` (one line per file) when given.
     """
     if order not in ("log_time", "file"):
         raise ValueError(f"order must be 'log_time' or 'file', got {order!r}")
-    for f in bag_files(path):
-        with McapFile(f) as mf:
-            for schema, channel, m in mf.messages(topics, log_time_order=order == "log_time"):
-                yield RawMessage(channel.topic, schema.name if schema else "", m.log_time,
-                                 m.publish_time, m.sequence, m.data)
-            if problems is not None and mf.problem:
-                problems.append(f"{mf.path}: {mf.problem}")
+    files = bag_files(path)
+    topics = None if topics is None else list(topics)     # read once per file
+    per_file = [_file_raw(f, topics, order == "log_time", problems) for f in files]
+    if order == "file" or len(files) == 1:
+        for messages in per_file:
+            yield from messages
+    else:
+        yield from heapq.merge(*per_file, key=lambda m: m.log_time)
+
+
+def _file_raw(path: Path, topics: Iterable[str] | None, log_time_order: bool,
+              problems: list[str] | None) -> Iterator[RawMessage]:
+    with McapFile(path) as mf:
+        for schema, channel, m in mf.messages(topics, log_time_order=log_time_order):
+            yield RawMessage(channel.topic, schema.name if schema else "", m.log_time,
+                             m.publish_time, m.sequence, m.data)
+        if problems is not None and mf.problem:
+            problems.append(f"{mf.path}: {mf.problem}")
 
 
 def iter_messages(path: str | Path, topics: Iterable[str] | None = None,

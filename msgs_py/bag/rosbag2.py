@@ -96,29 +96,36 @@ def parse_ros_distro(serialized_metadata: str) -> str:
     return str(value.get("ros_distro") or "") if isinstance(value, dict) else ""
 
 
-def bag_metadata(file_name: str, topics: list[dict], message_count: int, start_ns: int,
+def file_info(name: str, message_count: int, start_ns: int, end_ns: int) -> dict:
+    """One entry of BagMetadata's ``files``: a file's name, start, duration and count."""
+    return {"path": name, "starting_time": {"nanoseconds_since_epoch":
+                                            start_ns if message_count else 0},
+            "duration": {"nanoseconds": max(0, end_ns - start_ns) if message_count else 0},
+            "message_count": message_count}
+
+
+def bag_metadata(files: list[dict], topics: list[dict], message_count: int, start_ns: int,
                  end_ns: int, custom_data: dict[str, str]) -> dict:
-    """rosbag2 ``BagMetadata`` (version 9) of a bag of one file.
+    """rosbag2 ``BagMetadata`` (version 9) of a bag of ``files`` (:func:`file_info` each,
+    in order).
 
     ``topics``: ``{name, type, serialization_format, offered_qos_profiles,
     type_description_hash, message_count}`` per topic, in channel order.
     """
-    duration = max(0, end_ns - start_ns) if message_count else 0
-    start = start_ns if message_count else 0
+    whole = file_info("", message_count, start_ns, end_ns)
     return {
         "version": METADATA_VERSION,
         "storage_identifier": "mcap",
-        "duration": {"nanoseconds": duration},
-        "starting_time": {"nanoseconds_since_epoch": start},
+        "duration": whole["duration"],
+        "starting_time": whole["starting_time"],
         "message_count": message_count,
         "topics_with_message_count": [
             {"topic_metadata": {k: v for k, v in t.items() if k != "message_count"},
              "message_count": t["message_count"]} for t in topics],
         "compression_format": "",
         "compression_mode": "",
-        "relative_file_paths": [file_name],
-        "files": [{"path": file_name, "starting_time": {"nanoseconds_since_epoch": start},
-                   "duration": {"nanoseconds": duration}, "message_count": message_count}],
+        "relative_file_paths": [f["path"] for f in files],
+        "files": files,
         "custom_data": custom_data or None,
         "ros_distro": ROS_DISTRO,
     }
