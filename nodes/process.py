@@ -3,8 +3,10 @@
 * :func:`ensure_localhost_discovery` sets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
   when it is unset. Every entry point calls it (through :func:`main`) before
   ``rclpy.init``: DDS discovery must never leave the machine.
-* :func:`init_process` handles SIGINT / SIGTERM itself (:func:`stop_requested`).
-  A signal is process-wide, so is this flag: it is the one module-level state.
+* :func:`init_process` handles SIGINT / SIGTERM itself (:func:`stop_requested`,
+  :mod:`nodes.signals`: the one module-level state, since a signal is
+  process-wide); a tool's :func:`ros_session` turns them into
+  :class:`nodes.signals.Interrupted`.
   Started by ``freeflyer launch`` (:data:`LAUNCHER_VAR`), a process also gets
   SIGTERM when the launcher dies, however it dies: no node outlives its run.
 * :func:`main` is the one ``main()`` of every node (ros2/demos pattern):
@@ -21,7 +23,6 @@ import gc
 import os
 import signal
 import sys
-import threading
 from contextlib import contextmanager
 from typing import Callable, Iterator
 
@@ -31,18 +32,20 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from nodes.executor import SHUTDOWN_ERRORS, LeanExecutor
+from nodes.signals import (STOP_SIGNALS, interruptible, note_stop, stop_requested,
+                           stop_with_launcher)
 from sim_bridge.config import ConfigError
 
 DISCOVERY_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 #: Makes a node print the stacks of all its threads (:func:`main`; the launcher's last resort).
 STACK_DUMP_SIGNAL = signal.SIGUSR1
 
+#: [s wall] A tool waiting for a topic's publisher says so after this long (echo, hz, record).
+WAIT_NOTICE = 2.0
+
 #: Set by ``freeflyer launch`` to its pid: a node it starts stops when it dies.
 LAUNCHER_VAR = "FREEFLYER_LAUNCHER_PID"
 _PR_SET_PDEATHSIG = 1          # linux/prctl.h
-
-_STOP = threading.Event()      # SIGINT / SIGTERM received (init_process)
-
 
 def ensure_localhost_discovery(env: dict | None = None) -> None:
     """Keep DDS discovery on loopback unless the user explicitly chose otherwise."""
@@ -53,13 +56,16 @@ def ensure_localhost_discovery(env: dict | None = None) -> None:
 
 @contextmanager
 def ros_session(args: list[str] | None = None) -> Iterator[None]:
-    """rclpy initialised on loopback-only discovery for a tool; shut down on exit."""
+    """rclpy initialised on loopback-only discovery for a tool, SIGINT and SIGTERM as
+    :class:`nodes.signals.Interrupted` (rclpy's own handlers would shut the context
+    down under a call, ``ExternalShutdownException``); shut down on exit."""
     ensure_localhost_discovery()
-    rclpy.init(args=args)
-    try:
-        yield
-    finally:
-        rclpy.try_shutdown()
+    with interruptible():
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            yield
+        finally:
+            rclpy.try_shutdown()
 
 
 def init_process(args: list[str] | None = None) -> None:
@@ -74,8 +80,8 @@ def init_process(args: list[str] | None = None) -> None:
     """
     ensure_localhost_discovery()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: _STOP.set())
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, lambda signum, _frame: note_stop(signum))
     faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True)
     _stop_with_launcher()
 
@@ -88,12 +94,7 @@ def _stop_with_launcher() -> None:
         return
     ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
     if os.getppid() != int(launcher):
-        _STOP.set()
-
-
-def stop_requested() -> bool:
-    """SIGINT or SIGTERM received (:func:`init_process`)."""
-    return _STOP.is_set()
+        stop_with_launcher()
 
 
 def main(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
@@ -108,8 +109,9 @@ def run_nodes(build: Callable[[list[Node]], None], args: list[str] | None = None
     """A process's life: init, ``build(nodes)`` (appends the nodes to the list, so that those
     built before a failure are destroyed too), spin them (:func:`spin_all`, delivering
     ``bus``) until one finishes, Ctrl-C, SIGTERM or an external shutdown, ``finish()`` after
-    a normal end, clean shutdown. Returns the exit code: 0, or 2 on a configuration error
-    (printed with ``name``, default the last node built)."""
+    a normal end, clean shutdown. Returns the exit code: 0, a node's own ``exit_code`` (the
+    recorder's after a failed write), or 2 on a configuration error (printed with ``name``,
+    default the last node built)."""
     init_process(args)
     nodes: list[Node] = []
     try:
@@ -132,7 +134,7 @@ def run_nodes(build: Callable[[list[Node]], None], args: list[str] | None = None
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return max((getattr(node, "exit_code", 0) for node in nodes), default=0)
 
 
 def spin_all(nodes: list[Node], executor=None, bus=None) -> None:

@@ -33,9 +33,24 @@ What it does, as ``ros2 bag record`` does (the bag format is :mod:`msgs_py.bag`'
   :meth:`RecorderNode.destroy_node`. ``freeflyer bag recover`` repairs a
   killed bag.
 * Health on ``/diagnostics`` (``nodes.health``, as every node): at the first
-  message of each simulated second, messages taken and written (in closed
-  chunks), bytes, chunks, topics recorded; WARN while a discovered topic could
-  not be recorded (the reason in the message).
+  message of each simulated second, messages taken, written (in closed
+  chunks), dropped and lost, bytes, files, chunks, topics recorded; WARN while
+  a discovered topic could not be recorded (the reason in the message).
+* A recorder that falls behind (CPU-starved, or ``queue_depth`` too small for
+  a burst) never slows the graph: the lockstep waits for the actuator
+  commands only, so that a slow disk or a dead recorder cannot stall or stop
+  the flight software. DDS then drops the oldest queued messages of a topic;
+  the recorder counts them per topic from the gaps in each publisher's
+  sequence numbers (reliable topics with one publisher: a best-effort topic
+  such as ``/clock`` loses messages by design), reports them on
+  ``/diagnostics`` (``dropped.<topic>``, WARN) and in its closing line
+  (:data:`DROPPED`), which ``freeflyer launch`` repeats at its end.
+* A failed write (disk full, I/O error: ``msgs_py.bag.BagWriteError``) stops
+  the recording: one ERROR line (:data:`FAILED`: the file, the error, the last
+  simulated time written, the messages lost), ``/diagnostics`` ERROR at once;
+  the bag is left cut at its last whole record (readable, recoverable) and
+  closed with its summary if space allows. Alone in its process, the recorder
+  then exits 1; hosted in a container it lets the other nodes run on.
 
 Parameters (``recorder.*``): ``bag`` (``.mcap`` file or rosbag2 directory;
 default ``bags/freeflyer_<date>-<time>``), ``include`` / ``exclude`` (lists of
@@ -44,7 +59,10 @@ default include everything, exclude nothing), ``compression`` (zstd, lz4,
 none), ``chunk_size`` [bytes], ``chunk_period`` [s wall], ``discovery_period``
 [s wall], ``queue_depth``, ``catalog`` (true: subscribe to every topic of the
 catalog at start, before their publishers exist, so a graph started after
-the recorder is recorded from its first message; ``freeflyer launch`` sets it).
+the recorder is recorded from its first message; ``freeflyer launch`` sets it),
+``max_bag_size`` [bytes] and ``max_bag_duration`` [s simulated] (split a
+rosbag2 directory into files of about that size or span, as ``ros2 bag
+record``; 0: one file).
 """
 from __future__ import annotations
 
@@ -64,9 +82,10 @@ from msgs_py import bag
 from msgs_py import topics as T
 from msgs_py.cdr import leading_stamp_ns, stamp_offset
 from msgs_py.introspect import message_class
-from nodes.health import WARN, Health
+from nodes.health import ERROR, WARN, Health
 from nodes.executor import raw_subscription
-from nodes.process import main as run_main, stop_requested
+from nodes.process import WAIT_NOTICE, main as run_main
+from nodes.signals import stop_requested
 from sim_bridge.config import ConfigError
 
 BURST = 1.0           # [s wall] longest lean-loop run before the executor gets the hand back
@@ -74,6 +93,9 @@ IDLE = 0.1            # [s wall] no message this long: back to the executor's bl
 POLL = 0.01           # [s wall] sleep between drains while messages come
 BATCH = 64            # a drain that found this many polls again at once
 SERVICE_EVENT_SUFFIX = "/_service_event"
+#: The recorder's own lines that ``freeflyer launch`` reports at its end (tools/launch.py).
+FAILED = "recording failed: "
+DROPPED = "DROPPED: "
 NODE_NAME = "recorder"
 GATE = T.TRUTH_CONTACT   # the plant's plant.wait_for_recorder waits for our subscription of it
 GATE_POLL = 0.01      # [s wall] the expected publishers' match is checked this often
@@ -92,6 +114,8 @@ class RecorderOptions:
     catalog: bool              # subscribe to the catalog's topics at once (see RecorderNode)
     expect: tuple[str, ...]    # producers whose topics are matched before the gate opens
     expect_timeout: float      # [s wall]
+    max_bag_size: int          # [bytes] per file, then the next (0: one file)
+    max_bag_duration: float    # [s simulated] per file, then the next (0: one file)
 
     def selects(self, topic: str) -> bool:
         if topic_or_service_is_hidden(topic) or topic.endswith(SERVICE_EVENT_SUFFIX):
@@ -99,6 +123,12 @@ class RecorderOptions:
         if self.include and not any(fnmatch.fnmatchcase(topic, p) for p in self.include):
             return False
         return not any(fnmatch.fnmatchcase(topic, p) for p in self.exclude)
+
+
+def drops_text(drops: dict[str, int]) -> str:
+    """What the recorder dropped, per topic, in one line."""
+    return (f"{sum(drops.values())} messages dropped (the recorder fell behind; the bag "
+            f"misses them): " + ", ".join(f"{t} {n}" for t, n in sorted(drops.items())))
 
 
 def default_bag_name() -> str:
@@ -113,7 +143,8 @@ def read_options(node: Node) -> RecorderOptions:
              "chunk_size": (bag.DEFAULT_CHUNK_SIZE, int),
              "chunk_period": (bag.DEFAULT_CHUNK_PERIOD, float),
              "discovery_period": (0.1, float), "queue_depth": (1000, int),
-             "catalog": (False, bool), "expect_timeout": (10.0, float)}
+             "catalog": (False, bool), "expect_timeout": (10.0, float),
+             "max_bag_size": (0, int), "max_bag_duration": (0.0, float)}
     values = {}
     for name, (default, kind) in specs.items():
         value = node.declare_parameter(f"recorder.{name}", default, any_type).value
@@ -152,6 +183,10 @@ def read_options(node: Node) -> RecorderOptions:
                           f"(the catalog's: {', '.join(sorted(producers))})")
     if opts.queue_depth < 1:
         raise ConfigError(f"{where}.queue_depth: must be >= 1, got {opts.queue_depth}")
+    for name in ("max_bag_size", "max_bag_duration"):
+        if getattr(opts, name) < 0:
+            raise ConfigError(f"{where}.{name}: must be >= 0 (0: no split), got "
+                              f"{getattr(opts, name)}")
     return opts
 
 
@@ -172,6 +207,10 @@ class _Sub:
     msg_class: type
     channel: int           # 0: taken for the simulation time only, not written
     stamp_at: int          # offset of the simulation time in the payload (0: none, msgs_py.cdr)
+    reliable: bool         # its drops are counted (best effort loses by design)
+    first_seq: int = 0     # publication sequence number of the first message taken
+    last_seq: int = 0      # and of the last
+    several: bool = False  # several publishers: their numbers interleave, drops not counted
 
 
 class RawStream(Waitable):
@@ -197,22 +236,25 @@ class RawStream(Waitable):
     (``recorder.queue_depth`` deep), which a recorder can afford.
     """
 
-    def __init__(self, node: Node, writer: bag.BagWriter, housekeeping=None):
+    def __init__(self, node: Node, writer: bag.BagWriter, housekeeping=None, failed=None):
         super().__init__(node.default_callback_group)
         self.node = node
         self.writer = writer
         self.housekeeping = housekeeping or (lambda now: None)
+        self.failed = failed or (lambda exc: None)
         self.subs: list[_Sub] = []
         self._indices: list[int] = []
         self.sim_ns = 0                       # latest simulation time seen [ns]
         self.taken = 0
+        self.drops: dict[str, int] = {}       # topic -> messages dropped (_count_drops)
+        self.dropped = 0                      # their sum
         self.bursts = 0
 
     # ------------------------------------------------------------ entities
     def add(self, topic: str, msg_class, qos: QoSProfile, channel: int) -> None:
         handle = raw_subscription(self.node, msg_class, topic, qos)
-        self.subs.append(_Sub(topic, handle, msg_class, channel,
-                              stamp_offset(msg_class) or 0))
+        self.subs.append(_Sub(topic, handle, msg_class, channel, stamp_offset(msg_class) or 0,
+                              qos.reliability == ReliabilityPolicy.RELIABLE))
 
     def remove(self, topic: str) -> None:
         """Unsubscribe from ``topic`` (a live viewer's client unsubscribed)."""
@@ -247,32 +289,43 @@ class RawStream(Waitable):
 
     # ---------------------------------------------------------- lean loop
     def run(self, burst: float = BURST, idle: float = IDLE) -> None:
-        """Take and write messages until ``idle`` s without any, or ``burst`` s in all."""
+        """Take and write messages until ``idle`` s without any, or ``burst`` s in all; a
+        failed write (BagWriteError) is handed to ``failed`` and ends the loop."""
         writer, drain, housekeeping = self.writer, self._drain, self.housekeeping
         context = self.node.context
         self.bursts += 1
         now = time.monotonic()
         end, last_data = now + burst, now
-        while True:
-            got = 0
-            for s in self.subs:               # (re-read: housekeeping may add one)
-                got += drain(s)
-            now = time.monotonic()
-            writer.flush_if_due(now)
-            housekeeping(now)
-            if got:
-                last_data = now
-            if now >= end or now - last_data >= idle or not context.ok() or stop_requested():
-                break
-            if got < BATCH:
-                time.sleep(POLL)
+        try:
+            while True:
+                got = 0
+                for s in self.subs:               # (re-read: housekeeping may add one)
+                    got += drain(s)
+                now = time.monotonic()
+                writer.flush_if_due(now)
+                housekeeping(now)
+                if got:
+                    last_data = now
+                if now >= end or now - last_data >= idle or not context.ok() or stop_requested():
+                    break
+                if got < BATCH:
+                    time.sleep(POLL)
+        except bag.BagWriteError as exc:
+            self.failed(exc)
 
     def _drain(self, s: _Sub) -> int:
         """Take every queued message of one subscription; per message: one take,
-        an 8-byte stamp read, one record append. Returns how many."""
+        an 8-byte stamp read, a sequence-number check, one record append. Returns how many.
+
+        A publisher numbers its messages 1, 2, 3 ...: a jump means the messages between
+        were lost to this subscription (its queue of ``recorder.queue_depth`` overflowed,
+        or the publisher's history moved on before the recorder took them: it fell
+        behind), counted in :meth:`_count_drops`. Not a jump after the first message: DDS
+        matches each side on its own, and a first message can come before the publisher
+        has matched the subscription, which it then sends nothing until it does."""
         take, cls, channel, at = s.handle.take_message, s.msg_class, s.channel, s.stamp_at
         write = self.writer.write
-        sim_ns = self.sim_ns
+        sim_ns, first, last, skipped = self.sim_ns, s.first_seq, s.last_seq, 0
         n = 0
         while True:
             got = take(cls, True)
@@ -280,6 +333,12 @@ class RawStream(Waitable):
                 break
             data, info = got
             n += 1
+            seq = info["publication_sequence_number"] or 0
+            if seq > last + 1 and last > first:
+                skipped += seq - last - 1
+            elif not first:
+                first = seq
+            last = seq
             if at and len(data) >= at + 8:
                 t = leading_stamp_ns(data, at)
                 if t > sim_ns:
@@ -289,11 +348,21 @@ class RawStream(Waitable):
             else:
                 t = sim_ns
             if channel:
-                write(channel, t, data, info["source_timestamp"],
-                      info["publication_sequence_number"] or 0)
-        self.sim_ns = sim_ns
+                write(channel, t, data, info["source_timestamp"], seq)
+        self.sim_ns, s.first_seq, s.last_seq = sim_ns, first, last
         self.taken += n
+        if skipped and s.reliable and not s.several:
+            self._count_drops(s, skipped)
         return n
+
+    def _count_drops(self, s: _Sub, n: int) -> None:
+        """``n`` messages skipped on ``s``: dropped if it has one publisher (several number
+        their messages each: their interleaved numbers say nothing, no longer counted)."""
+        if s.handle.get_publisher_count() > 1:
+            s.several = True
+            return
+        self.drops[s.topic] = self.drops.get(s.topic, 0) + n
+        self.dropped += n
 
 
 class RecorderNode(Node):
@@ -304,22 +373,24 @@ class RecorderNode(Node):
             self.writer = bag.BagWriter(
                 self.opts.bag, compression=self.opts.compression,
                 chunk_size=self.opts.chunk_size, chunk_period=self.opts.chunk_period,
+                max_bag_size=self.opts.max_bag_size,
+                max_bag_duration=self.opts.max_bag_duration,
                 custom_data={"freeflyer_log_time": "simulation time: the message's leading "
                              "stamp, else the latest simulation time seen"})
-        except (bag.BagError, OSError) as exc:
+        except (bag.BagError, OSError, ValueError) as exc:
             raise ConfigError(f"recorder.bag: {exc}") from None
-        self.stream = RawStream(self, self.writer, self._housekeeping)
+        self.stream = RawStream(self, self.writer, self._housekeeping, self._write_failed)
         self.add_waitable(self.stream)
         self.health = Health(self)
-        self.health.add_source(lambda: {"messages_taken": self.stream.taken,
-                                        "messages_written": self.writer.message_count,
-                                        "topics": len(self.writer.topics),
-                                        "chunks": self.writer.chunk_count,
-                                        "bytes": self.writer.bytes_written})
+        self.health.add_source(self._counters)
         self._skipped: dict[str, str] = {}    # topic -> why it is not recorded
         self.known: set[str] = set()          # topics decided on (recorded or skipped)
         self._next_discovery = 0.0
+        self._reported_drops = 0
+        self._notice_at = time.monotonic() + WAIT_NOTICE
+        self.failure: str | None = None       # the failed write's ERROR line
         self.finished = False
+        self.exit_code = 0
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(self.opts.discovery_period, self._discover, clock=self._steady)
         if self.opts.catalog:
@@ -385,15 +456,45 @@ class RecorderNode(Node):
                 f"{', '.join(unmatched)}; recording starts without them")
         else:
             self.get_logger().info(f"all {len(self._waiting)} expected topics matched")
-        self._subscribe_known(GATE)
+        try:
+            self._subscribe_known(GATE)
+        except bag.BagWriteError as exc:
+            self._write_failed(exc)
+
+    def _counters(self) -> dict:
+        stream, w = self.stream, self.writer
+        counts = {"messages_taken": stream.taken, "messages_written": w.message_count,
+                  "messages_dropped": stream.dropped, "messages_lost": w.messages_lost,
+                  "topics": len(w.topics), "files": len(w.files), "chunks": w.chunk_count,
+                  "bytes": w.bytes_written}
+        return counts | {f"dropped.{t}": n for t, n in sorted(stream.drops.items())}
 
     def _housekeeping(self, now: float) -> None:
         """Between drains of the lean loop: the graph poll when it is due, the health report
-        at the simulation time reached."""
+        at the simulation time reached (WARN while messages were dropped)."""
         if now >= self._next_discovery:
             self._discover()
+        if self.stream.dropped != self._reported_drops:
+            self._reported_drops = self.stream.dropped
+            self.health.set("dropped", WARN, drops_text(self.stream.drops))
         if self.stream.sim_ns:
             self.health.tick(self.stream.sim_ns)
+
+    def _write_failed(self, exc: bag.BagWriteError) -> None:
+        """The first failed write stops the recording: one ERROR line (the file, the error,
+        what the bag holds), /diagnostics ERROR at once; a recorder alone in its process
+        then ends it (exit code 1), one hosted with other nodes lets them run on."""
+        w = self.writer
+        held = (f"last simulated time written {w.end_ns * 1e-9:.3f} s ({w.message_count} "
+                f"messages)" if w.message_count else "nothing written")
+        self.failure = f"{FAILED}{exc}; {held}; {w.messages_lost} messages lost; recording stopped"
+        self.get_logger().error(self.failure)
+        self.stream.close()
+        self.health.set("write", ERROR, self.failure)
+        self.health.publish(self.stream.sim_ns)
+        self.exit_code = 1
+        executor = self.executor
+        self.finished = executor is None or len(executor.get_nodes()) <= 1
 
     def _skip(self, topic: str, why: str) -> None:
         self.get_logger().warning(f"not recording {topic}: {why}")
@@ -402,8 +503,20 @@ class RecorderNode(Node):
             f"{t} ({w})" for t, w in sorted(self._skipped.items())))
 
     def _discover(self) -> None:
-        """Subscribe to every new topic that has a publisher (graph poll)."""
-        self._next_discovery = time.monotonic() + self.opts.discovery_period
+        """Subscribe to every new topic that has a publisher (graph poll); close the open
+        chunk when it is due, also when no message comes to run the lean loop."""
+        if self.failure:
+            return
+        now = time.monotonic()
+        self._next_discovery = now + self.opts.discovery_period
+        try:
+            self.writer.flush_if_due(now)
+        except bag.BagWriteError as exc:
+            self._write_failed(exc)
+            return
+        if self._notice_at is not None and now >= self._notice_at:
+            self._notice_at = None
+            self._say_waiting()
         for topic, types in self.get_topic_names_and_types():
             if topic in self.known:
                 continue
@@ -428,6 +541,9 @@ class RecorderNode(Node):
                         topic, types[0], [p.qos_profile for p in publishers],
                         next((h for h in hashes if h.startswith("RIHS")), None))
                 self.stream.add(topic, msg_class, qos, channel)
+            except bag.BagWriteError as exc:
+                self._write_failed(exc)
+                return
             except (ValueError, bag.BagError) as exc:     # type or definition not installed
                 self._skip(topic, str(exc))
                 continue
@@ -437,6 +553,23 @@ class RecorderNode(Node):
                 self.get_logger().info(
                     f"recording {topic} [{types[0]}] {qos.reliability.name.lower()}/"
                     f"{qos.durability.name.lower()}")
+
+    def _say_waiting(self) -> None:
+        """``WAIT_NOTICE`` s after the start of ``freeflyer record`` (not a launch's, whose
+        recorder subscribes before the graph exists): say which patterns no other node
+        publishes yet."""
+        if self.opts.catalog:
+            return
+        me = self.get_fully_qualified_name()
+        others = [t for t, _ in self.get_topic_names_and_types() if self.opts.selects(t) and any(
+            f"{p.node_namespace.rstrip('/')}/{p.node_name}" != me
+            for p in self.get_publishers_info_by_topic(t))]
+        if not self.opts.include and not others:
+            self.get_logger().info("waiting for topics to be published (no other node "
+                                   "publishes any yet)")
+        for pattern in self.opts.include:
+            if not any(fnmatch.fnmatchcase(t, pattern) for t in others):
+                self.get_logger().info(f"waiting for {pattern} to be published")
 
     def drain(self) -> None:
         """Take and write what is queued now (a host process that stops spinning first)."""
@@ -449,10 +582,15 @@ class RecorderNode(Node):
         if stream is not None:
             stream.close()
             s = self.writer.close()
+            files = f" in {len(s.files)} files" if len(s.files) > 1 else ""
             print(f"[recorder] bag closed: {s.path}: {s.message_count} messages on "
-                  f"{len(s.topic_counts)} topics, {s.chunk_count} chunks, "
+                  f"{len(s.topic_counts)} topics{files}, {s.chunk_count} chunks, "
                   f"{s.bytes / 1e6:.2f} MB, sim time {s.start_ns / 1e9:.3f}-"
-                  f"{s.end_ns / 1e9:.3f} s", flush=True)
+                  f"{s.end_ns / 1e9:.3f} s"
+                  + ("" if s.complete else f"; no summary (disk full?): 'freeflyer bag recover "
+                                           f"{s.path}' repairs it"), flush=True)
+            if stream.drops:
+                print(f"[recorder] {DROPPED}{drops_text(stream.drops)}", flush=True)
         return super().destroy_node()
 
 

@@ -1,16 +1,20 @@
-"""The CLI's bag commands: ``freeflyer info`` (text like ``ros2 bag info``) and
+"""The CLI's bag commands: ``freeflyer info`` (text like ``ros2 bag info``),
 ``freeflyer bag recover`` (a killed recorder's bag rewritten with summary and
-indexes). Bags themselves are :mod:`msgs_py.bag`'s.
+indexes) and the launcher's pre-flight check of a bag's path and disk
+(:func:`check_bag_path`). Bags themselves are :mod:`msgs_py.bag`'s.
 """
 from __future__ import annotations
 
 import shutil
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from msgs_py.bag import (BagInfo, BagWriter, LIBRARY, McapFile, MessageDefinition, bag_files,
-                         parse_qos_profiles)
+from msgs_py.bag import (BagError, BagInfo, BagWriter, LIBRARY, McapFile, MessageDefinition,
+                         bag_files, layout_for_writing, parse_qos_profiles)
+from msgs_py.bag.layout import prepare
+from sim_bridge.config import CONFIG_DIR, Fields, load_section
 
 
 def _fmt_size(n: float) -> str:
@@ -56,6 +60,51 @@ def format_info(info: BagInfo) -> str:
     if not info.topics:
         lines.append(f"{head}(none)")
     return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ pre-flight
+@dataclass(frozen=True)
+class BagSizing:
+    """How big a recorded bag grows (``config/bag.yaml``)."""
+    bytes_per_sim_second: float   # [B per simulated second]
+    free_space_margin: float      # warn below this many times the estimate free
+
+    @staticmethod
+    def from_fields(f: Fields) -> "BagSizing":
+        cfg = BagSizing(f.number("bytes_per_sim_second", gt=0),
+                        f.number("free_space_margin", ge=1))
+        f.done()
+        return cfg
+
+
+def load_bag_sizing(path: str | Path = CONFIG_DIR / "bag.yaml") -> BagSizing:
+    return BagSizing.from_fields(load_section(path, "bag"))
+
+
+def check_bag_path(path: str | Path, duration: float, config_dir: Path = CONFIG_DIR
+                   ) -> str | None:
+    """Before a run of ``duration`` simulated seconds records bag ``path``: BagError (one
+    line) if the bag exists or its directory cannot be written (created if need be, a file
+    written and removed there); a warning if the disk has less than ``free_space_margin``
+    times the estimated size free (``bytes_per_sim_second`` x ``duration``), else None."""
+    sizing = load_bag_sizing(Path(config_dir) / "bag.yaml")
+    layout = layout_for_writing(path)
+    try:
+        prepare(layout, overwrite=False)
+        with tempfile.TemporaryFile(dir=layout.mcap.parent, prefix=".freeflyer-probe-") as f:
+            f.write(b"\0")
+            f.flush()
+    except OSError as exc:
+        raise BagError(f"{layout.mcap.parent}: cannot write there "
+                       f"({(exc.strerror or str(exc)).lower()})") from None
+    free = shutil.disk_usage(layout.mcap.parent).free
+    estimate = sizing.bytes_per_sim_second * duration
+    if free >= sizing.free_space_margin * estimate:
+        return None
+    return (f"{layout.root}: {_fmt_size(free)} free on its disk, the bag may need "
+            f"{_fmt_size(estimate)} ({duration:g} s simulated x "
+            f"{_fmt_size(sizing.bytes_per_sim_second)} per s, config/bag.yaml); the recording "
+            f"stops if the disk fills")
 
 
 # -------------------------------------------------------------------- recover

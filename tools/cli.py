@@ -3,13 +3,15 @@
 Subcommands:
 
 * ``launch SCENARIO.yaml [--processes per-node|sim-flight|one] [--realtime [--rate R]]
-  [--record-in-process] [--foxglove [--foxglove-port N] [--foxglove-host ADDR]]``: run the
-  node graph (``--composed``: ``--processes one``).
+  [--record-in-process] [--max-bag-size B] [--max-bag-duration S]
+  [--keep-running-on-record-error] [--foxglove [--foxglove-port N] [--foxglove-host ADDR]]``:
+  run the node graph (``--composed``: ``--processes one``).
 * ``catalog [--internal]``: the topic catalog (name, type, rate, producer, QoS).
 * ``topics``, ``echo TOPIC [--once] [--field a.b] [--csv]``, ``hz TOPIC``: the live graph.
 * ``foxglove [--port N] [--host ADDR]``: the live graph to Foxglove (``launch --foxglove``).
 * ``check-config [FILE ...]``: validate the parameter files and scenarios.
-* ``record [--bag PATH] [--include GLOB ...] [--exclude GLOB ...]``: run the recorder node.
+* ``record [--bag PATH] [--include GLOB ...] [--exclude GLOB ...] [--max-bag-size B]
+  [--max-bag-duration S]``: run the recorder node.
 * ``info BAG``: duration, start, end, messages per topic of a bag (like ``ros2 bag info``).
 * ``bag recover BAG [-o OUT]``: rewrite a killed recorder's bag with its summary and indexes.
 * ``replay BAG [--topics T ...] [--rate R|max] [--start-offset S] [--clock] [--loop]
@@ -18,6 +20,9 @@ Subcommands:
 * ``analyze BAG [--out DIR] [--compare OTHER_BAG]``: metrics, report and the paper's figures.
 * ``calibrate-thresholds [--scenario PATH | --bag BAG] [--margin M] [--write]``: detection
   thresholds from a contact-free run.
+
+Every command's ``--help`` ends with an example. SIGINT (Ctrl-C) or SIGTERM stops a
+command without a traceback: exit code 130 or 143 (:func:`main`).
 """
 from __future__ import annotations
 
@@ -41,13 +46,14 @@ def _launch(args) -> int:
                          record_in_process=args.record_in_process,
                          foxglove=args.foxglove or args.foxglove_port is not None
                          or args.foxglove_host is not None,
-                         foxglove_port=args.foxglove_port, foxglove_host=args.foxglove_host)
+                         foxglove_port=args.foxglove_port, foxglove_host=args.foxglove_host,
+                         max_bag_size=args.max_bag_size, max_bag_duration=args.max_bag_duration,
+                         keep_running_on_record_error=args.keep_running_on_record_error)
     try:
-        opts.check()
+        return launch(opts)
     except LaunchError as exc:
         print(f"freeflyer launch: {exc}", file=sys.stderr)
         return 2
-    return launch(opts)
 
 
 def _catalog(args) -> int:
@@ -96,6 +102,9 @@ def _record(args) -> int:
     ros_args = ["freeflyer-recorder", "--ros-args"]
     if args.bag:
         ros_args += ["-p", f"recorder.bag:={args.bag}"]
+    for name in ("max_bag_size", "max_bag_duration"):
+        if getattr(args, name):
+            ros_args += ["-p", f"recorder.{name}:={getattr(args, name)}"]
     for name in ("include", "exclude"):
         if getattr(args, name):
             ros_args += ["-p", f"recorder.{name}:={json.dumps(getattr(args, name))}"]
@@ -189,11 +198,13 @@ def _check_config(args) -> int:
     from sim_bridge import schema
     from nodes.foxglove_bridge import load_options
     from sim_bridge.scene import load_scene
+    from tools.bag import load_bag_sizing
     loaders = {"robot.yaml": schema.load_robot, "actuators.yaml": schema.load_actuators,
                "sensors.yaml": schema.load_sensors, "plant.yaml": schema.load_plant,
                "observer.yaml": load_observer, "allocator.yaml": load_steering,
                "controller.yaml": lambda p: load_controller(schema.HOLD_POSE, p),
-               "scene.yaml": load_scene, "foxglove.yaml": load_options}
+               "scene.yaml": load_scene, "foxglove.yaml": load_options,
+               "bag.yaml": load_bag_sizing}
     files = [Path(f) for f in args.files] or (
         [CONFIG_DIR / n for n in loaders] + sorted((CONFIG_DIR / "scenarios").glob("*.yaml")))
     failed = 0
@@ -213,10 +224,36 @@ def _check_config(args) -> int:
     return 1 if failed else 0
 
 
+#: One example per command, shown by its --help.
+EXAMPLES = {
+    "launch": "freeflyer launch config/scenarios/collision_reaction.yaml --bag bags/demo",
+    "foxglove": "freeflyer foxglove --port 8765    # then open ws://127.0.0.1:8765 in Foxglove",
+    "catalog": "freeflyer catalog --internal",
+    "topics": "freeflyer topics --no-types",
+    "echo": "freeflyer echo /truth/base_odom --count 3 --field pose.pose.position",
+    "hz": "freeflyer hz /clock --duration 5",
+    "record": "freeflyer record --bag bags/observer_only --include '/observer/*'",
+    "info": "freeflyer info bags/demo",
+    "bag": "freeflyer bag recover bags/demo",
+    "recover": "freeflyer bag recover bags/killed_run -o bags/killed_run_recovered",
+    "analyze": "freeflyer analyze bags/demo --compare bags/demo_no_reaction",
+    "calibrate-thresholds": "freeflyer calibrate-thresholds --margin 2 --write",
+    "replay": "freeflyer replay bags/demo --rate max --clock --topics '/sensors/*'",
+    "run": "freeflyer run observer --params-file config/observer_retuned_example.yaml",
+    "check-config": "freeflyer check-config config/scenarios/collision_reaction.yaml",
+}
+
+
+def _command(sub, name: str, **kwargs) -> argparse.ArgumentParser:
+    """A subcommand whose --help ends with its example."""
+    return sub.add_parser(name, epilog=f"example:\n  {EXAMPLES[name]}",
+                          formatter_class=argparse.RawDescriptionHelpFormatter, **kwargs)
+
+
 def _add_graph_commands(sub) -> None:
     """launch, catalog, topics, echo, hz: the node graph and its live topics."""
     from tools.graph import DEFAULT_DEPLOYMENT, DEPLOYMENTS
-    p = sub.add_parser("launch", help="run the node graph on a scenario")
+    p = _command(sub, "launch", help="run the node graph on a scenario")
     p.add_argument("scenario", help="scenario file, e.g. config/scenarios/plant_free_drift.yaml")
     p.add_argument("--realtime", action="store_true", help="pace the plant to the wall clock")
     p.add_argument("--rate", type=float, default=1.0, help="real-time factor with --realtime")
@@ -231,22 +268,26 @@ def _add_graph_commands(sub) -> None:
     p.add_argument("--record-in-process", action="store_true",
                    help="with --processes one: record in that process (faster; a crash of "
                         "it also loses the bag's open chunk)")
+    _add_split_options(p)
+    p.add_argument("--keep-running-on-record-error", action="store_true",
+                   help="a failed recording (disk full ...) does not stop the run: the graph "
+                        "runs to the scenario's end (the exit code is still 1)")
     _add_foxglove_options(p, "--foxglove-port", "--foxglove-host")
     p.add_argument("--foxglove", action="store_true",
                    help="serve the live topics to Foxglove (ws://127.0.0.1:8765)")
     p.set_defaults(func=_launch)
-    p = sub.add_parser("foxglove", help="serve the live topics of a running graph to Foxglove "
+    p = _command(sub, "foxglove", help="serve the live topics of a running graph to Foxglove "
                                         "(WebSocket, foxglove.websocket.v1)")
     _add_foxglove_options(p, "--port", "--host")
     p.set_defaults(func=_foxglove)
-    p = sub.add_parser("catalog", help="list the topics (public ICD ones by default)")
+    p = _command(sub, "catalog", help="list the topics (public ICD ones by default)")
     p.add_argument("--internal", action="store_true", help="include the internal topics")
     p.set_defaults(func=_catalog)
-    p = sub.add_parser("topics", help="list the live topics (like ros2 topic list -t)")
+    p = _command(sub, "topics", help="list the live topics (like ros2 topic list -t)")
     p.add_argument("--no-types", dest="show_types", action="store_false")
     p.add_argument("--wait", type=float, default=2.0, help="discovery time [s]")
     p.set_defaults(func=_topics)
-    p = sub.add_parser("echo", help="print a live topic (YAML documents, or CSV)")
+    p = _command(sub, "echo", help="print a live topic (YAML documents, or CSV)")
     p.add_argument("topic")
     p.add_argument("--once", action="store_true", help="print one message and exit")
     p.add_argument("--count", type=int, help="exit after this many messages")
@@ -254,12 +295,21 @@ def _add_graph_commands(sub) -> None:
     p.add_argument("--csv", action="store_true", help="one CSV row per message")
     p.add_argument("--timeout", type=float, default=10.0, help="wait for a publisher [s]")
     p.set_defaults(func=_echo)
-    p = sub.add_parser("hz", help="rate of a live topic, wall clock and simulated time")
+    p = _command(sub, "hz", help="rate of a live topic, wall clock and simulated time")
     p.add_argument("topic")
     p.add_argument("--window", type=int, default=200)
     p.add_argument("--duration", type=float, help="stop after this many wall seconds")
     p.add_argument("--timeout", type=float, default=10.0)
     p.set_defaults(func=_hz)
+
+
+def _add_split_options(p) -> None:
+    p.add_argument("--max-bag-size", type=int, default=0, metavar="BYTES",
+                   help="split the bag (a rosbag2 directory) into files of about this size, "
+                        "as ros2 bag record (default 0: one file)")
+    p.add_argument("--max-bag-duration", type=float, default=0.0, metavar="S",
+                   help="split the bag into files of this many simulated seconds (default 0: "
+                        "one file)")
 
 
 def _add_foxglove_options(p, port: str, host: str) -> None:
@@ -272,19 +322,20 @@ def _add_foxglove_options(p, port: str, host: str) -> None:
 
 def _add_bag_commands(sub) -> None:
     """record, info, bag recover."""
-    p = sub.add_parser("record", help="record every topic into a bag (the recorder node)")
+    p = _command(sub, "record", help="record every topic into a bag (the recorder node)")
     p.add_argument("--bag", help="BAG.mcap (one file) or a rosbag2 directory "
                    "(default bags/freeflyer_<date>-<time>)")
     p.add_argument("--include", nargs="+", metavar="GLOB",
                    help="record only topics matching one of these (fnmatch: * also matches /)")
     p.add_argument("--exclude", nargs="+", metavar="GLOB", help="do not record these topics")
+    _add_split_options(p)
     p.set_defaults(func=_record)
-    p = sub.add_parser("info", help="summary of a bag (like ros2 bag info)")
+    p = _command(sub, "info", help="summary of a bag (like ros2 bag info)")
     p.add_argument("bag", help="a .mcap file or a rosbag2 directory")
     p.set_defaults(func=_info)
-    p = sub.add_parser("bag", help="bag maintenance")
+    p = _command(sub, "bag", help="bag maintenance")
     bag_sub = p.add_subparsers(dest="bag_command", required=True)
-    q = bag_sub.add_parser("recover", help="rewrite a truncated bag with its summary and indexes")
+    q = _command(bag_sub, "recover", help="rewrite a truncated bag with its summary and indexes")
     q.add_argument("bag", help="a .mcap file or a rosbag2 directory")
     q.add_argument("-o", "--output", help="write here (.mcap or directory) instead of in place")
     q.set_defaults(func=_bag_recover)
@@ -292,7 +343,7 @@ def _add_bag_commands(sub) -> None:
 
 def _add_analysis_commands(sub) -> None:
     """analyze, calibrate-thresholds."""
-    p = sub.add_parser("analyze", help="metrics, report and the paper's figures of a bag")
+    p = _command(sub, "analyze", help="metrics, report and the paper's figures of a bag")
     p.add_argument("bag", help="a .mcap file or a rosbag2 directory")
     p.add_argument("--out", help="output directory (default <bag>_analysis/)")
     p.add_argument("--compare", metavar="OTHER_BAG",
@@ -303,7 +354,7 @@ def _add_analysis_commands(sub) -> None:
     p.add_argument("--observer-config", default=str(CONFIG_DIR / "observer.yaml"),
                    help="observer parameters (K_m, thresholds; default config/observer.yaml)")
     p.set_defaults(func=_analyze)
-    p = sub.add_parser("calibrate-thresholds",
+    p = _command(sub, "calibrate-thresholds",
                        help="suggest detection thresholds from a contact-free run")
     p.add_argument("--scenario", default=str(CONFIG_DIR / "scenarios" / "calibration_nominal.yaml"),
                    help="contact-free scenario to run (default calibration_nominal.yaml)")
@@ -323,7 +374,7 @@ def _add_analysis_commands(sub) -> None:
 
 def _add_replay_commands(sub) -> None:
     """replay, run: recorded data into a node under test."""
-    p = sub.add_parser("replay", help="publish a bag's messages again (like ros2 bag play)")
+    p = _command(sub, "replay", help="publish a bag's messages again (like ros2 bag play)")
     p.add_argument("bag", help="a .mcap file or a rosbag2 directory")
     p.add_argument("--topics", nargs="+", metavar="T", help="topic names or globs (default: "
                    "all but /clock, /rosout, /parameter_events)")
@@ -348,7 +399,7 @@ def _add_replay_commands(sub) -> None:
     p.add_argument("--progress", type=float, default=1.0, metavar="S",
                    help="a progress line every S simulated seconds (0: none)")
     p.set_defaults(func=_replay)
-    p = sub.add_parser("run", help="start one node of the graph alone (its config files "
+    p = _command(sub, "run", help="start one node of the graph alone (its config files "
                        "plus yours)")
     p.add_argument("node", help="node name (observer, controller ...) or entry script")
     p.add_argument("--params-file", action="append", metavar="F",
@@ -367,20 +418,28 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bag_commands(sub)
     _add_analysis_commands(sub)
     _add_replay_commands(sub)
-    p = sub.add_parser("check-config", help="validate parameter files and scenarios")
+    p = _command(sub, "check-config", help="validate parameter files and scenarios")
     p.add_argument("files", nargs="*", help="files to check (default: all of config/)")
     p.set_defaults(func=_check_config)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run a command. SIGINT (Ctrl-C) or SIGTERM stops it without a traceback, with exit
+    code 130 or 143 (128 + the signal), after it closed what it writes."""
+    from nodes.signals import Interrupted, interruptible, stop_signal
     args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except ConfigError as exc:
-        for line in exc.lines:
-            print(f"freeflyer {args.command}: configuration error: {line}", file=sys.stderr)
-        return 2
+    with interruptible():
+        try:
+            code = args.func(args)
+        except Interrupted as exc:
+            return exc.exit_code
+        except ConfigError as exc:
+            for line in exc.lines:
+                print(f"freeflyer {args.command}: configuration error: {line}", file=sys.stderr)
+            return 2
+    signum = stop_signal()      # a command that ends itself on the signal (record, replay)
+    return 128 + signum if signum is not None and code in (0, 130) else code
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ from rclpy.node import Node
 from msgs_py.convert import stamp_ns
 from msgs_py.introspect import flatten, get_field, message_class, to_data
 from msgs_py.topics import qos_for_publishers
-from nodes.process import ros_session
+from nodes.process import WAIT_NOTICE, ros_session
 
 DISCOVERY_WAIT = 2.0   # [s] graph discovery: at least this, and this long without a new topic
 DISCOVERY_LIMIT = 10.0  # [s] longest discovery of `topics` (an empty graph)
@@ -69,14 +69,18 @@ def topic_list(wait: float = DISCOVERY_WAIT) -> list[tuple[str, str]]:
 
 
 def _subscribe(node: Node, executor, topic: str, callback, timeout: float):
-    """Wait for a publisher of ``topic``, then subscribe with a matching QoS."""
+    """Wait for a publisher of ``topic`` (saying so after ``WAIT_NOTICE`` s), then subscribe
+    with a matching QoS."""
     infos: list = []
 
     def found() -> bool:
         infos[:] = node.get_publishers_info_by_topic(topic)
         return bool(infos)
 
-    _spin_for(executor, timeout, found)
+    _spin_for(executor, min(timeout, WAIT_NOTICE), found)
+    if not infos and timeout > WAIT_NOTICE:
+        print(f"waiting for {topic} to be published", file=sys.stderr, flush=True)
+        _spin_for(executor, timeout - WAIT_NOTICE, found)
     if not infos:
         raise ToolError(f"no publisher on {topic} after {timeout:g} s")
     msg_type = message_class(infos[0].topic_type)

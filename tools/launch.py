@@ -38,9 +38,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
+from msgs_py.bag import BagError
 from nodes.process import LAUNCHER_VAR, STACK_DUMP_SIGNAL, ensure_localhost_discovery
+from nodes.recorder import DROPPED, FAILED
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import ScenarioConfig, load_run
+from tools.bag import check_bag_path
 from tools.graph import (DEFAULT_DEPLOYMENT, DEPLOYMENTS, FOXGLOVE, GRAPH, RECORDER, TIMEKEEPER,
                          NodeSpec, Process)
 
@@ -85,6 +88,9 @@ class LaunchOptions:
     foxglove: bool = False        # start the live view's server (nodes/foxglove_bridge.py)
     foxglove_port: int | None = None      # None: config/foxglove.yaml's
     foxglove_host: str | None = None      # None: config/foxglove.yaml's (loopback)
+    max_bag_size: int = 0             # [bytes] split the bag's files (0: one file)
+    max_bag_duration: float = 0.0     # [s simulated] split the bag's files (0: one file)
+    keep_running_on_record_error: bool = False   # a failed recording does not stop the run
 
     @property
     def records_in_process(self) -> bool:
@@ -150,7 +156,7 @@ def node_command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
     if spec is RECORDER and opts.bag is not None:
         expect = ",".join(spec.producer for spec in GRAPH)
         args += ["-p", f"recorder.bag:={opts.bag}", "-p", "recorder.catalog:=true",
-                 "-p", f"recorder.expect:=[{expect}]"]
+                 "-p", f"recorder.expect:=[{expect}]"] + split_args(opts)
     if spec is FOXGLOVE:
         for name, value in (("port", opts.foxglove_port), ("host", opts.foxglove_host)):
             if value is not None:
@@ -164,7 +170,13 @@ def command(process: Process, opts: LaunchOptions) -> list[str]:
         return node_command(process.nodes[0], opts)
     record = ["--record", str(opts.bag)] if opts.records_in_process else []
     return ([sys.executable, "-m", "tools.container", process.name] + record
-            + ros_args(process.nodes, opts))
+            + ros_args(process.nodes, opts) + (split_args(opts) if record else []))
+
+
+def split_args(opts: LaunchOptions) -> list[str]:
+    """The recorder's splitting parameters, if the launch splits the bag."""
+    return [arg for name in ("max_bag_size", "max_bag_duration") if getattr(opts, name)
+            for arg in ("-p", f"recorder.{name}:={getattr(opts, name)}")]
 
 
 def run_command(name: str, params_files: Sequence[str | Path] = (),
@@ -209,10 +221,28 @@ def line_prefix(process: Process, line: str) -> str:
     return f"[{process.name}]"
 
 
-def _pump(process: Process, stream, out) -> None:
+@dataclass
+class RecorderReports:
+    """The recorder's lines that the launch repeats at its end (nodes/recorder.py):
+    its failed write, what it dropped."""
+    failure: str | None = None
+    drops: str | None = None
+
+    def read(self, line: str) -> None:
+        if "[recorder]" not in line:
+            return
+        if FAILED in line and self.failure is None:
+            self.failure = line[line.index(FAILED):].strip()
+        elif DROPPED in line:
+            self.drops = line[line.index(DROPPED) + len(DROPPED):].strip()
+
+
+def _pump(process: Process, stream, out, reports: RecorderReports | None) -> None:
     for line in iter(stream.readline, ""):
         out.write(f"{line_prefix(process, line)} {line}")
         out.flush()
+        if reports is not None:
+            reports.read(line)
     stream.close()
 
 
@@ -222,11 +252,14 @@ def resolve(cmd: list[str]) -> list[str]:
     return [str(script) if script.exists() else cmd[0]] + cmd[1:]
 
 
-def start(process: Process, opts: LaunchOptions, env: dict, out) -> Running:
+def start(process: Process, opts: LaunchOptions, env: dict, out,
+          reports: RecorderReports | None = None) -> Running:
+    """Start ``process``; its output is printed, and read for ``reports`` if given."""
     proc = subprocess.Popen(resolve(command(process, opts)), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, env=env,
                             start_new_session=True, bufsize=1)
-    reader = threading.Thread(target=_pump, args=(process, proc.stdout, out), daemon=True)
+    reader = threading.Thread(target=_pump, args=(process, proc.stdout, out, reports),
+                              daemon=True)
     reader.start()
     return Running(process, proc, reader)
 
@@ -263,6 +296,13 @@ def _signal(r: Running, sig: int) -> None:
 def launch(opts: LaunchOptions, out=sys.stdout) -> int:
     opts.check()
     scenario = validate_files(opts)
+    if opts.bag is not None:
+        try:
+            warning = check_bag_path(opts.bag, scenario.duration, opts.config_dir)
+        except BagError as exc:
+            raise LaunchError(f"--bag: {exc}") from None
+        if warning:
+            out.write(f"[launch] WARNING: {warning}\n")
     crashes = {f.node: f.name for f in scenario.faults if f.type == "node_crash"}
     processes = DEPLOYMENTS[opts.processes]
     env = dict(os.environ)
@@ -282,16 +322,24 @@ def launch(opts: LaunchOptions, out=sys.stdout) -> int:
     t0 = time.monotonic()
     running: list[Running] = []
     died: list[Running] = []
+    reports = RecorderReports()
     try:
         recorder = ((RECORDER_PROCESS,) if opts.bag is not None and not opts.records_in_process
                     else ())
         viewer = (FOXGLOVE_PROCESS,) if opts.foxglove else ()
         for process in recorder + viewer + processes:
-            running.append(start(process, opts, env, out))
+            records = process in recorder or opts.records_in_process
+            running.append(start(process, opts, env, out, reports if records else None))
         while not interrupted:
             ended = [r for r in running if r.proc.poll() is not None]
+            for r in ended:
+                r.reader.join(timeout=2.0)        # its last lines read (a recording failure)
+            run_on = opts.keep_running_on_record_error and reports.failure is not None
+            if reports.failure is not None and not run_on:
+                break
             keeper_done = any(_keeps_time(r) and r.proc.returncode == 0 for r in ended)
-            died = [r for r in ended if not (_keeps_time(r) and r.proc.returncode == 0)]
+            died = [r for r in ended if not (_keeps_time(r) and r.proc.returncode == 0)
+                    and not (run_on and _records(r))]
             if keeper_done or died:
                 break
             time.sleep(0.05)
@@ -302,7 +350,8 @@ def launch(opts: LaunchOptions, out=sys.stdout) -> int:
         for s, handler in old.items():
             signal.signal(s, handler)
     wall = time.monotonic() - t0
-    code = _summary(running, died, interrupted, wall, out, crashes)
+    code = _summary(running, died, interrupted, wall, out, crashes, reports,
+                    opts.keep_running_on_record_error)
     if opts.bag is not None:
         out.write(f"[launch] bag: {opts.bag}\n")
     return code
@@ -326,9 +375,13 @@ def _died_as(r: Running, crashes: dict[str, str]) -> str:
 
 
 def _summary(running: list[Running], died: list[Running], interrupted: list, wall: float,
-             out, crashes: dict[str, str] | None = None) -> int:
+             out, crashes: dict[str, str] | None = None,
+             reports: RecorderReports | None = None, ran_on: bool = False) -> int:
     """Print each process's end and the verdict; returns the launch's exit code.
-    ``crashes``: node -> name of the scenario's ``node_crash`` fault that kills it."""
+    ``crashes``: node -> name of the scenario's ``node_crash`` fault that kills it;
+    ``reports``: the recorder's failure (exit 1) and drops (a WARNING); ``ran_on``: the
+    graph ran on after a failed recording."""
+    reports = reports or RecorderReports()
     out.write(f"[launch] run ended after {wall:.1f} s wall"
               f"{' (interrupted)' if interrupted else ''}\n")
     failed = False
@@ -338,6 +391,8 @@ def _summary(running: list[Running], died: list[Running], interrupted: list, wal
     for r in running:
         if r in died:
             status, failed = f"DIED with exit code {r.returncode} before the scenario ended", True
+        elif reports.failure and _records(r) and r.returncode == 1:
+            status, failed = "recording failed (exit code 1)", True
         elif r.returncode == 0:
             status = "ok"
         elif r.stopped_by_us and r.returncode in CLEAN_STOP_CODES:
@@ -355,6 +410,12 @@ def _summary(running: list[Running], died: list[Running], interrupted: list, wal
     if died:
         out.write(f"[launch] FAILED: {', '.join(_died_as(r, crashes or {}) for r in died)} "
                   "died\n")
+    if reports.drops:
+        out.write(f"[launch] WARNING: the bag is incomplete: {reports.drops}\n")
+    if reports.failure:
+        out.write(f"[launch] FAILED: {reports.failure}"
+                  f"{' (the graph ran on: --keep-running-on-record-error)' if ran_on else ''}\n")
+        return 1
     if failed:
         return 1
-    return 130 if interrupted else 0
+    return 128 + interrupted[0] if interrupted else 0

@@ -521,18 +521,13 @@ class _Session:
 
 @contextmanager
 def _replay_node() -> Iterator[tuple[object, object]]:
-    """rclpy with a node and its executor, SIGINT/SIGTERM as KeyboardInterrupt, shut down
-    on exit."""
-    import rclpy
+    """rclpy with a node and its executor, SIGINT/SIGTERM as KeyboardInterrupt
+    (:func:`nodes.process.ros_session`), shut down on exit."""
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-    from rclpy.signals import SignalHandlerOptions
-    # No command-line arguments for rcl (``--remap A:=B`` would read as a remap rule), and
-    # Ctrl-C is a plain KeyboardInterrupt (rclpy's handler would invalidate the context
-    # under a publish).
-    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
-    old = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    from nodes.process import ros_session
+    # No command-line arguments for rcl (``--remap A:=B`` would read as a remap rule).
+    with ros_session(args=[]):
         node = Node(f"freeflyer_replay_{os.getpid()}")
         executor = SingleThreadedExecutor()
         executor.add_node(node)
@@ -541,20 +536,18 @@ def _replay_node() -> Iterator[tuple[object, object]]:
         finally:
             executor.remove_node(node)
             node.destroy_node()
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
-        rclpy.try_shutdown()
 
 
 def replay(opts: ReplayOptions, out=sys.stdout) -> int:
-    """Run a replay; returns the exit code (0 done, 1 sync time-outs, 130 interrupted).
+    """Run a replay; returns the exit code (0 done, 1 sync time-outs, 130 / 143 interrupted
+    by SIGINT / SIGTERM).
 
     Raises ReplayError / BagError before anything is published when the bag,
     a topic or an option is bad, or when the wait for subscribers times out.
     """
     plan = make_plan(opts)
     from nodes.process import ensure_localhost_discovery
+    from nodes.signals import stop_signal
 
     def say(text: str) -> None:
         out.write(f"[replay] {text}\n")
@@ -569,19 +562,13 @@ def replay(opts: ReplayOptions, out=sys.stdout) -> int:
             session.wait_to_start(sync_types)
         except KeyboardInterrupt:
             say("interrupted before the first message")
-            return 130
+            return 128 + (stop_signal() or signal.SIGINT)
         st, wall, problems = session.play()
         session.flush()
         _summary(st, wall, plan, opts, problems, say)
         if st.interrupted:
-            return 130
+            return 128 + (stop_signal() or signal.SIGINT)
         return 1 if st.sync_timeouts else 0
-
-
-def _interrupt(signum, _frame):
-    """SIGINT and SIGTERM: stop the replay where it is (also when started with SIGINT
-    ignored, as a background job of a script is)."""
-    raise KeyboardInterrupt
 
 
 def _wait_for_graph(node, executor, opts: ReplayOptions, pubs: dict, sync_types: dict,

@@ -132,7 +132,11 @@ def bag_metadata(files: list[dict], topics: list[dict], message_count: int, star
 
 
 def write_metadata_yaml(path: Path, metadata: dict) -> None:
-    """``metadata.yaml`` of a rosbag2 directory (atomically replaced)."""
+    """``metadata.yaml`` of a rosbag2 directory (atomically replaced; no partial file left
+    when the disk is full)."""
     tmp = path.with_suffix(".yaml.tmp")
-    tmp.write_text(to_yaml({"rosbag2_bagfile_information": metadata}))
-    tmp.replace(path)
+    try:
+        tmp.write_text(to_yaml({"rosbag2_bagfile_information": metadata}))
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)

@@ -186,8 +186,9 @@ class BagWriter:
                 done += self._file.write(view[done:])
         except OSError as exc:
             self.error = self.error or BagWriteError(self.path, exc)
-            try:
+            try:                                  # (a partial write moved the offset)
                 os.ftruncate(self._file.fileno(), self._pos)
+                self._file.seek(self._pos)
             except OSError:
                 pass
             raise BagWriteError(self.path, exc) from None
@@ -329,11 +330,11 @@ class BagWriter:
     @property
     def chunk_count(self) -> int:
         """Chunks written so far (the open one not counted)."""
-        return self._done_chunks + len(self._chunk_indexes)
+        return self._done_chunks + (len(self._chunk_indexes) if self._file_open else 0)
 
     @property
     def bytes_written(self) -> int:
-        return self._done_bytes + self._pos
+        return self._done_bytes + (self._pos if self._file_open else 0)
 
     @property
     def files(self) -> list[Path]:

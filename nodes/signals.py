@@ -1,0 +1,76 @@
+"""Stop signals, for node processes and tools alike, without rclpy (the ``freeflyer`` command
+line imports it for every command).
+
+* A node process (:func:`nodes.process.init_process`) handles SIGINT and SIGTERM by
+  :func:`note_stop`: its spin loops see :func:`stop_requested` and return, and it shuts
+  down from the main thread.
+* A tool (``freeflyer echo``, ``replay``, ``analyze`` ...) runs :func:`interruptible`:
+  either signal raises :class:`Interrupted` where it is, as Ctrl-C does, and the command
+  exits 128 + the signal (130, 143) without a traceback.
+
+A signal is process-wide, so is this state (the stop flag and the first signal): the one
+module-level state of the nodes.
+"""
+from __future__ import annotations
+
+import signal
+import threading
+from contextlib import contextmanager
+from typing import Iterator
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_STOP = threading.Event()      # a node process was asked to stop (note_stop)
+_FIRST: list[int] = []         # the first stop signal received, in a node or a tool
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM in a tool (:func:`interruptible`); ``exit_code`` = 128 + the
+    signal (130, 143), the shell's convention."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.exit_code = 128 + signum
+
+
+def note_stop(signum: int) -> None:
+    """A node process's handler: stop (:func:`stop_requested`), the signal remembered."""
+    _note_signal(signum)
+    _STOP.set()
+
+
+def stop_with_launcher() -> None:
+    """A node process whose launcher is gone stops too (no signal)."""
+    _STOP.set()
+
+
+def stop_requested() -> bool:
+    """SIGINT or SIGTERM received by a node process (:func:`note_stop`)."""
+    return _STOP.is_set()
+
+
+def stop_signal() -> int | None:
+    """The first SIGINT or SIGTERM this process received, if any."""
+    return _FIRST[0] if _FIRST else None
+
+
+def _note_signal(signum: int) -> None:
+    if not _FIRST:
+        _FIRST.append(signum)
+
+
+def _interrupt(signum: int, _frame) -> None:
+    _note_signal(signum)
+    raise Interrupted(signum)
+
+
+@contextmanager
+def interruptible() -> Iterator[None]:
+    """SIGINT and SIGTERM raise :class:`Interrupted` in the main thread while inside (also
+    when started with SIGINT ignored, as a script's background job is); the handlers
+    before are restored on exit."""
+    old = {sig: signal.signal(sig, _interrupt) for sig in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
