@@ -412,7 +412,7 @@ class RecorderNode(Node):
         topic waits for the expected publishers (:meth:`_open_gate_when_matched`).
         """
         expected = set(self.opts.expect)
-        self._waiting: dict[str, object] = {}   # expected topic -> its subscription handle
+        self._waiting: dict[str, _Sub] = {}     # expected topic -> its subscription
         if expected:
             self.known.add(GATE.name)             # not the graph poll's either
         for topic in T.CATALOG.values():
@@ -422,7 +422,7 @@ class RecorderNode(Node):
                 continue
             self._subscribe_known(topic)
             if topic.producer in expected:
-                self._waiting[topic.name] = self.stream.subs[-1].handle
+                self._waiting[topic.name] = self.stream.subs[-1]
         if expected:
             self.get_logger().info(f"waiting for the publishers of {len(self._waiting)} topics "
                                    f"before subscribing to {GATE.name}")
@@ -443,17 +443,27 @@ class RecorderNode(Node):
                 f"{qos.durability.name.lower()}")
 
     def _open_gate_when_matched(self) -> None:
-        """Subscribe to the gate topic once every expected topic has a matched publisher
-        (or at ``expect_timeout``, with a warning naming those that have none)."""
-        unmatched = sorted(t for t, h in self._waiting.items() if h.get_publisher_count() == 0)
+        """Subscribe to the gate topic once every expected topic has a matched publisher and,
+        for a topic of every tick, has delivered a message (or at ``expect_timeout``, with a
+        warning naming those that have not).
+
+        A matched publisher is a match seen from this side only: DDS matches each side on
+        its own, and until the publisher has matched this subscription it sends it nothing.
+        A topic of every tick sends tick 0 again until the plant moves on (the nodes re-send
+        their outputs for a repeated tick), and the plant waits for this gate: its first
+        message here proves the match on both sides, so the bag holds it from tick 0."""
+        unmatched = sorted(t for t, s in self._waiting.items()
+                           if s.handle.get_publisher_count() == 0
+                           or T.CATALOG[t].rate_hz == T.TICK_RATE and not s.first_seq)
         late = time.monotonic() >= self._gate_deadline
         if unmatched and not late:
             return
         self.destroy_timer(self._gate_timer)
         if unmatched:
             self.get_logger().warning(
-                f"no publisher matched after {self.opts.expect_timeout:g} s on "
-                f"{', '.join(unmatched)}; recording starts without them")
+                f"no publisher matched, or no message of every tick, after "
+                f"{self.opts.expect_timeout:g} s on {', '.join(unmatched)}; recording starts "
+                f"without them")
         else:
             self.get_logger().info(f"all {len(self._waiting)} expected topics matched")
         try:

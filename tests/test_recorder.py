@@ -230,8 +230,9 @@ def test_sigkill_leaves_a_bag_readable_up_to_its_last_chunk(run):
 
 def test_the_gate_waits_for_every_expected_publisher(tmp_path):
     """With ``recorder.expect`` the recorder subscribes to the plant's gate topic only once the
-    expected producers' topics are matched (a late-discovered process loses no tick), and at
-    ``expect_timeout`` anyway, naming what never matched."""
+    expected producers' topics are matched and each topic of every tick has delivered a
+    message (the match seen from both sides: a late-discovered process loses no tick), and
+    at ``expect_timeout`` anyway, naming what never matched."""
     from graph_harness import Harness
     ekf_topics = [t for t in T.CATALOG.values() if t.producer == "attitude-ekf"]
     log_ekf, log_sensors = tmp_path / "ekf.log", tmp_path / "sensors.log"
@@ -248,12 +249,18 @@ def test_the_gate_waits_for_every_expected_publisher(tmp_path):
         h.spin_until(lambda: False, 1.0)
         assert gate() == 0                                # nothing published yet: shut
         pubs = [h.node.create_publisher(t.type, t.name, t.qos) for t in ekf_topics]
+        assert h.spin_until(lambda: all(p.get_subscription_count() for p in pubs), 20.0)
+        h.spin_until(lambda: False, 1.0)
+        assert gate() == 0                                # matched, nothing delivered: shut
+        for p, t in zip(pubs, ekf_topics):                # tick 0, as the EKF sends it
+            p.publish(t.type())
         assert h.spin_until(lambda: "all 2 expected topics matched" in log_ekf.read_text(), 20.0)
         assert h.spin_until(lambda: gate() >= 1, 10.0)
         # The other recorder expects the sensors, which never come: open at its timeout.
         assert h.spin_until(lambda: gate() == 2, 20.0)
         text = log_sensors.read_text()
-        assert "no publisher matched after 3 s on /sensors/camera" in text
+        assert "no publisher matched, or no message of every tick, after 3 s on " \
+               "/sensors/camera" in text
         del pubs
     finally:
         h.close()

@@ -38,7 +38,8 @@ from sim_bridge.schema import JOINT_NAMES
 from tools import cli
 from tools.bag import check_bag_path, recover
 from tools.graph import DEPLOYMENTS, Process
-from tools.launch import RECORDER_PROCESS, RecorderReports, Running, _summary
+from tools.launch import (RECORDER_PROCESS, LaunchOptions, RecorderReports, Running, _summary,
+                          command)
 
 TOPIC = T.SENSORS_JOINT_STATES      # reliable, one publisher: the test's
 TICK = 5_000_000                    # [ns]
@@ -150,8 +151,8 @@ def test_a_starved_recorder_counts_every_message_it_dropped(tmp_path):
     counted dropped, on /diagnostics and in the recorder's closing line. The graph's
     lockstep never waits for the recorder (nodes/recorder.py says why), so counting is
     what the recorder can do."""
-    path = tmp_path / "starved.mcap"
-    rec = recorder(path, "recorder.queue_depth:=5")
+    path = tmp_path / "starved"
+    rec = recorder(path, "recorder.queue_depth:=5", "recorder.max_bag_duration:=0.5")
     p = Publisher()
     try:
         assert p.matched(), "the recorder did not subscribe"
@@ -171,6 +172,7 @@ def test_a_starved_recorder_counts_every_message_it_dropped(tmp_path):
             rec.kill()
         p.h.close()
     written = bag.read_info(path).message_count
+    assert len(bag.bag_files(path)) >= 3                # split every 0.5 s simulated
     (line,) = [x for x in out.splitlines() if DROPPED in x]
     dropped = int(line.split(DROPPED)[1].split()[0])
     assert rec.returncode == 0 and "Traceback" not in out, out
@@ -212,6 +214,22 @@ def test_the_free_space_warning_estimates_the_bag_from_config(tmp_path):
     need = float(warning.split("the bag may need ")[1].split(" GiB")[0])
     assert need == pytest.approx(16.0e18 / 2**30, rel=1e-9)       # printed to 0.1 GiB
     assert "(16 s simulated x 931322574.6 GiB per s, config/bag.yaml)" in warning
+
+
+def test_the_launch_gives_the_recorder_its_splitting():
+    """--max-bag-size / --max-bag-duration reach the recorder process, or the container that
+    records in process."""
+    split = ["-p", "recorder.max_bag_size:=1000000", "-p", "recorder.max_bag_duration:=30.0"]
+    scenario = CONFIG_DIR / "scenarios" / "plant_free_drift.yaml"
+    opts = LaunchOptions(scenario=scenario, bag=Path("bags/x"), max_bag_size=1_000_000,
+                         max_bag_duration=30.0)
+    assert command(RECORDER_PROCESS, opts)[-4:] == split
+    one = LaunchOptions(scenario=scenario, bag=Path("bags/x"), processes="one",
+                        record_in_process=True, max_bag_size=1_000_000, max_bag_duration=30.0)
+    (graph,) = DEPLOYMENTS["one"]
+    assert command(graph, one)[-4:] == split
+    assert not any("max_bag" in a for a in command(RECORDER_PROCESS, LaunchOptions(
+        scenario=scenario, bag=Path("bags/x"))))
 
 
 # --------------------------------------------------------------- launcher: after

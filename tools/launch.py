@@ -13,10 +13,18 @@ periods) and a summary is printed. With a bag path the recorder
 (``freeflyer-recorder``) is started first and records every topic; it is
 stopped last with the others, with SIGINT, so the bag is finalized.
 
+Before anything starts, the bag's path is checked (:func:`tools.bag.check_bag_path`:
+writable, a warning if its disk is short of space for the scenario). When the recording
+fails (disk full ...), the recorder's ERROR line ends the run as its reason, or, with
+``keep_running_on_record_error``, the graph runs on to the scenario's end; what the
+recorder dropped (it fell behind) is repeated in a WARNING at the end
+(:class:`RecorderReports`).
+
 Exit code 0 if the plant finished the scenario, no process died before it and
 the recorder closed its bag; 1 if a process died (named; a container killed by
-a scenario's ``node_crash`` fault names that node too), or the recorder (or,
-after an interrupt, any process) did not stop cleanly; 130 if interrupted. A
+a scenario's ``node_crash`` fault names that node too), the recording failed, or
+the recorder (or, after an interrupt, any process) did not stop cleanly; 130 or 143 if
+interrupted by SIGINT or SIGTERM. A
 flight-software process that had to be killed after a completed scenario (it
 ignored SIGINT and SIGTERM: a hang in its shutdown; it prints its threads'
 stacks on ``nodes.process.STACK_DUMP_SIGNAL`` first) is reported as a WARNING:
@@ -237,7 +245,7 @@ class RecorderReports:
             self.drops = line[line.index(DROPPED) + len(DROPPED):].strip()
 
 
-def _pump(process: Process, stream, out, reports: RecorderReports | None) -> None:
+def _pump(process: Process, stream, out, reports: RecorderReports | None = None) -> None:
     for line in iter(stream.readline, ""):
         out.write(f"{line_prefix(process, line)} {line}")
         out.flush()
