@@ -57,7 +57,7 @@ def test_launcher_gives_children_localhost(monkeypatch):
     monkeypatch.delenv("ROS_AUTOMATIC_DISCOVERY_RANGE", raising=False)
     captured = {}
 
-    def fake_start(spec, opts, env, out):
+    def fake_start(spec, opts, env, out, reports=None):
         captured[spec.name] = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
         raise _Stop
 
@@ -139,7 +139,7 @@ def test_only_the_one_process_launch_records_in_process(processes, first, record
     from tools import launch
     started = []
 
-    def fake_start(process, opts, env, out):
+    def fake_start(process, opts, env, out, reports=None):
         started.append((process.name, "--record" in launch.command(process, opts)))
         raise _Stop
 
