@@ -99,8 +99,10 @@ def check(procs: list[Proc], code) -> None:
 @pytest.mark.graph
 def test_every_command_stops_on_sigint_and_sigterm(tmp_path):
     """echo, hz, record (each waiting for a topic nobody publishes, and saying so after
-    2 s), topics, replay (waiting for subscribers), foxglove, analyze (mid-run), launch:
-    130 after SIGINT, 143 after SIGTERM, no traceback."""
+    2 s), topics, replay (waiting for subscribers), foxglove, analyze (mid-run), launch and
+    calibrate-thresholds (its run under way): 130 after SIGINT, 143 after SIGTERM, no
+    traceback. (info, check-config, catalog, bag recover end too soon to be caught; they
+    run in the same main().)"""
     small = analysis_bag.write_bag(tmp_path / "synthetic")
     ff = str(BIN / "freeflyer")
     INT, TERM = signal.SIGINT, signal.SIGTERM
@@ -119,6 +121,8 @@ def test_every_command_stops_on_sigint_and_sigterm(tmp_path):
         Proc("analyze", [ff, "analyze", str(small), "--out", str(tmp_path / "a")], TERM,
              "[analyze] computing metrics"),
         Proc("launch", [ff, "launch", str(SCENARIO), "--no-record"], INT, "[sim/plant]"),
+        Proc("calibrate", [ff, "calibrate-thresholds", "--record", str(tmp_path / "cal")], TERM,
+             "[sim/plant]"),
     ]
     run_all(procs, tmp_path)
     check(procs, lambda p: 128 + p.signum)

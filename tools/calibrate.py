@@ -35,6 +35,7 @@ import numpy as np
 
 from msgs_py import topics as T
 from msgs_py.bag import BagError, iter_messages
+from nodes.signals import STOP_SIGNALS, Interrupted
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import JOINT_NAMES
 
@@ -224,6 +225,8 @@ def record_run(scenario: Path, bag: Path, out=sys.stderr) -> None:
         raise CalibrationError(f"{scenario}: has obstacles or scripted forces; calibration "
                                "needs a contact-free scenario")
     code = launch(LaunchOptions(scenario=scenario, bag=bag), out=out)
+    if code - 128 in STOP_SIGNALS:         # interrupted: the command stops as the run did
+        raise Interrupted(code - 128)
     if code != 0:
         raise CalibrationError(f"the run of {scenario} failed (launch exit {code}); see the log "
                                "above")
