@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 
 import analysis_bag
 from msgs_py import bag
-from test_bag import N, TICK, TOPICS, chunk_ends, write_bag
+from test_bag import N, TOPICS, chunk_ends, write_bag
 from tools import cli
 from tools.analysis import command
 from tools.bag import recover

@@ -135,6 +135,8 @@ def test_a_refused_write_stops_the_recording_with_one_error_line(tmp_path):
     assert FAILED in error.message and values(error)["messages_written"] == str(len(stamps))
     lost = int(failed[0].split("; ")[-2].split()[0])
     assert lost > 0 and len(stamps) + lost <= p.sent
+    report = recover(path, tmp_path / "recovered.mcap")       # and recover takes it whole
+    assert report.message_count == len(stamps) and report.problem is None
 
 
 def written_so_far(path: Path) -> int:
@@ -152,7 +154,7 @@ def test_a_starved_recorder_counts_every_message_it_dropped(tmp_path):
     lockstep never waits for the recorder (nodes/recorder.py says why), so counting is
     what the recorder can do."""
     path = tmp_path / "starved"
-    rec = recorder(path, "recorder.queue_depth:=5", "recorder.max_bag_duration:=0.5")
+    rec = recorder(path, "recorder.queue_depth:=5", "recorder.max_bag_duration:=0.2")
     p = Publisher()
     try:
         assert p.matched(), "the recorder did not subscribe"
@@ -172,7 +174,7 @@ def test_a_starved_recorder_counts_every_message_it_dropped(tmp_path):
             rec.kill()
         p.h.close()
     written = bag.read_info(path).message_count
-    assert len(bag.bag_files(path)) >= 3                # split every 0.5 s simulated
+    assert len(bag.bag_files(path)) >= 3   # split every 0.2 s simulated: 1.0, ~2.6, 3.0 s
     (line,) = [x for x in out.splitlines() if DROPPED in x]
     dropped = int(line.split(DROPPED)[1].split()[0])
     assert rec.returncode == 0 and "Traceback" not in out, out
