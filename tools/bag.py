@@ -1,16 +1,20 @@
-"""The CLI's bag commands: ``freeflyer info`` (text like ``ros2 bag info``) and
+"""The CLI's bag commands: ``freeflyer info`` (text like ``ros2 bag info``),
 ``freeflyer bag recover`` (a killed recorder's bag rewritten with summary and
-indexes). Bags themselves are :mod:`msgs_py.bag`'s.
+indexes) and the launcher's pre-flight check of a bag's path and disk
+(:func:`check_bag_path`). Bags themselves are :mod:`msgs_py.bag`'s.
 """
 from __future__ import annotations
 
+import shutil
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from msgs_py.bag import (BagError, BagInfo, BagWriter, LIBRARY, McapFile, MessageDefinition,
-                         bag_files, parse_qos_profiles)
-from msgs_py.bag.rosbag2 import write_metadata_yaml
+                         bag_files, layout_for_writing, parse_qos_profiles)
+from msgs_py.bag.layout import prepare
+from sim_bridge.config import CONFIG_DIR, Fields, load_section
 
 
 def _fmt_size(n: float) -> str:
@@ -58,6 +62,51 @@ def format_info(info: BagInfo) -> str:
     return "\n".join(lines)
 
 
+# ------------------------------------------------------------------ pre-flight
+@dataclass(frozen=True)
+class BagSizing:
+    """How big a recorded bag grows (``config/bag.yaml``)."""
+    bytes_per_sim_second: float   # [B per simulated second]
+    free_space_margin: float      # warn below this many times the estimate free
+
+    @staticmethod
+    def from_fields(f: Fields) -> "BagSizing":
+        cfg = BagSizing(f.number("bytes_per_sim_second", gt=0),
+                        f.number("free_space_margin", ge=1))
+        f.done()
+        return cfg
+
+
+def load_bag_sizing(path: str | Path = CONFIG_DIR / "bag.yaml") -> BagSizing:
+    return BagSizing.from_fields(load_section(path, "bag"))
+
+
+def check_bag_path(path: str | Path, duration: float, config_dir: Path = CONFIG_DIR
+                   ) -> str | None:
+    """Before a run of ``duration`` simulated seconds records bag ``path``: BagError (one
+    line) if the bag exists or its directory cannot be written (created if need be, a file
+    written and removed there); a warning if the disk has less than ``free_space_margin``
+    times the estimated size free (``bytes_per_sim_second`` x ``duration``), else None."""
+    sizing = load_bag_sizing(Path(config_dir) / "bag.yaml")
+    layout = layout_for_writing(path)
+    try:
+        prepare(layout, overwrite=False)
+        with tempfile.TemporaryFile(dir=layout.mcap.parent, prefix=".freeflyer-probe-") as f:
+            f.write(b"\0")
+            f.flush()
+    except OSError as exc:
+        raise BagError(f"{layout.mcap.parent}: cannot write there "
+                       f"({(exc.strerror or str(exc)).lower()})") from None
+    free = shutil.disk_usage(layout.mcap.parent).free
+    estimate = sizing.bytes_per_sim_second * duration
+    if free >= sizing.free_space_margin * estimate:
+        return None
+    return (f"{layout.root}: {_fmt_size(free)} free on its disk, the bag may need "
+            f"{_fmt_size(estimate)} ({duration:g} s simulated x "
+            f"{_fmt_size(sizing.bytes_per_sim_second)} per s, config/bag.yaml); the recording "
+            f"stops if the disk fills")
+
+
 # -------------------------------------------------------------------- recover
 @dataclass
 class RecoverReport:
@@ -74,36 +123,69 @@ def recover(path: str | Path, out: str | Path | None = None,
             compression: str = "zstd") -> RecoverReport:
     """Rewrite a bag (typically a killed recorder's) with its summary and indexes.
 
-    Every readable chunk is read in file order and its messages written again
-    by :class:`msgs_py.bag.BagWriter`, with the Schemas and Channels (and their
-    QoS and type-hash metadata) as they were; the rosbag2 metadata is regenerated
+    Every readable chunk of each file is read in file order and its messages
+    written again by :class:`msgs_py.bag.BagWriter`, with the Schemas and
+    Channels (and their QoS and type-hash metadata) as they were, file by file
+    (a split bag stays split where it was); the rosbag2 metadata is regenerated
     from the real counts, and a rosbag2 directory gets its ``metadata.yaml``.
-    ``out`` (a ``.mcap`` file or a directory, as for the recorder) defaults to
-    the bag itself, replaced atomically once the new file is complete.
+    ``out`` (a ``.mcap`` file: the files merged into one, or a directory, as for
+    the recorder) defaults to the bag itself, replaced once the new files are
+    complete: they are written under a temporary directory beside it with the
+    bag's own names, then moved over the old ones.
     """
     src_root = Path(path)
     files = bag_files(path)
-    if len(files) != 1:
-        raise BagError(f"{path}: recover handles a bag of one .mcap file, found {len(files)}")
-    src = files[0]
-    in_place = out is None or Path(out).resolve() in (src_root.resolve(), src.resolve())
-    with McapFile(src) as mf:
-        target = src.with_name(src.stem + ".recovering.mcap") if in_place else Path(out)
-        writer = BagWriter(target, compression=compression, overwrite=in_place,
-                           library=mf.library or LIBRARY)
-        if in_place:
-            writer.file_name = src.name
-        skipped = 0
-        try:
-            skipped = _copy(mf, writer)
-        finally:
-            summary = writer.close()
+    in_place = out is None or Path(out).resolve() == src_root.resolve()
+    scratch = src_root.parent / f".{src_root.name}.recovering"
+    target = scratch / src_root.name if in_place else Path(out)
     if in_place:
-        target.replace(src)
-        if src_root.is_dir():
-            write_metadata_yaml(src_root / "metadata.yaml", writer.rosbag2_metadata())
+        shutil.rmtree(scratch, ignore_errors=True)
+    try:
+        writer, summary, skipped, problems = _rewrite(files, target, compression)
+    except BaseException:
+        if in_place:
+            shutil.rmtree(scratch, ignore_errors=True)
+        raise
+    if in_place:
+        _move_over(target, src_root, files)
+        shutil.rmtree(scratch, ignore_errors=True)
     return RecoverReport(src_root, src_root if in_place else Path(out), summary.message_count,
-                         summary.chunk_count, len(writer.topics), mf.orphans + skipped, mf.problem)
+                         summary.chunk_count, len(writer.topics), skipped,
+                         "; ".join(problems) or None)
+
+
+def _rewrite(files: list[Path], target: Path, compression: str):
+    """Every readable message of ``files`` into a new bag at ``target``, a file for each
+    (a directory) or all in one (a .mcap file): (writer, its summary, messages dropped for
+    want of their Schema or Channel, each source file's problem)."""
+    writer, skipped, problems = None, 0, []
+    try:
+        for f in files:
+            with McapFile(f) as mf:
+                if writer is None:
+                    writer = BagWriter(target, compression=compression,
+                                       library=mf.library or LIBRARY)
+                elif writer.layout.is_directory:
+                    writer.split()
+                skipped += _copy(mf, writer) + mf.orphans
+                if mf.problem:
+                    problems.append(f"{f.name}: {mf.problem}")
+    finally:
+        summary = writer.close() if writer is not None else None
+    return writer, summary, skipped, problems
+
+
+def _move_over(new: Path, old: Path, old_files: list[Path]) -> None:
+    """Replace bag ``old`` (its ``old_files``) by bag ``new`` of the same name."""
+    if new.is_file():
+        new.replace(old)
+        return
+    moved = {p.name for p in new.iterdir()}
+    for p in new.iterdir():
+        p.replace(old / p.name)
+    for f in old_files:
+        if f.name not in moved:
+            f.unlink()
 
 
 def _copy(mf: McapFile, writer: BagWriter) -> int:

@@ -94,9 +94,11 @@ def read_dist(f: Fields, key: str, kind: str = "number", choices: tuple[str, ...
         if kind != "number":
             raise d.error(which, f"a uniform draw needs numbers; use choice or cycle for a {kind}")
         lo, hi = d.vector(which, 2, ge=ge, gt=gt)
-        if not lo <= hi or lt is not None and not hi < lt:
+        # (a value already refused reads as NaN: its line is recorded, no second one here)
+        if math.isfinite(lo) and math.isfinite(hi) and (
+                not lo <= hi or lt is not None and not hi < lt):
             bound = f" < {lt:g}" if lt is not None else ""
-            raise d.error(which, f"must be [lo, hi] with lo <= hi{bound}, got [{lo:g}, {hi:g}]")
+            d.fail(which, f"must be [lo, hi] with lo <= hi{bound}, got [{lo:g}, {hi:g}]")
         values: tuple = (lo, hi)
     else:
         values = tuple(_element(d, which, i, v, kind, choices, ge, gt, lt)
