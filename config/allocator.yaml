@@ -1,5 +1,5 @@
 # Actuator allocation node (freeflyer-allocator): Eq. 11, thruster PWM, VSCMG steering Eq. 67-71.
-allocator:
+/**/allocator:
   ros__parameters:
     allocator:
       steering:                 # weighted singularity-robust inverse (all ours)

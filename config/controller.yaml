@@ -1,5 +1,5 @@
 # Mode-switching controller (freeflyer-controller), Sect. V and VI.A.
-controller:
+/**/controller:
   ros__parameters:
     controller:
       reaction:                   # Eq. 35, the paper's gains (Sect. VI.A)

@@ -5,7 +5,7 @@
 # the 3 Hz rates and the Eq. 77 correlation times from config/sensors.yaml
 # (Table 3). Every value below is ours: how the filters treat what the paper's
 # filters leave out, and their tuning.
-velocity_kf:
+/**/velocity_kf:
   ros__parameters:
     velocity_kf:
       estimate_accel_bias: true       # ours, beyond the paper's [p_bt, v_b]: augment with b_a (Table 3 b_a,0 = 0.003 m/s^2)
@@ -19,7 +19,7 @@ velocity_kf:
       max_angular_rate: 3.0           # [rad/s] an IMU sample beyond this (any axis) is a fault: skipped
       max_specific_force: 5.0         # [m/s^2] (all 12 thrusters give 0.3; a stiff contact a few)
 
-attitude_ekf:
+/**/attitude_ekf:
   ros__parameters:
     attitude_ekf:
       star_tracker_noise: augment     # Eq. 77 error: augment (state, exact) | inflate | white

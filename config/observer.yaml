@@ -2,7 +2,7 @@
 # momentum residuals (Eq. 20a, 72, 20c), detection thresholds (Eq. 22) and the
 # isolation parameters (Eq. 26-30). "paper" = the paper's value, "ours" = not
 # given by the paper (README, "Values that are ours").
-observer:
+/**/observer:
   ros__parameters:
     observer:
       gains:                        # K of Eq. 20-21, 72 [1/s]: residual time constant 1/K

@@ -3,7 +3,7 @@
 # config/observer_retuned_example.yaml`); each parameter here replaces the one of
 # the same name, the others stay. Not a complete file: check-config does not load it.
 # Example change: detection thresholds (Eq. 22) doubled.
-observer:
+/**/observer:
   ros__parameters:
     observer:
       thresholds:

@@ -5,6 +5,11 @@ producers exactly as written there); the others are the project's internal
 control path. No other module spells a topic name: nodes and tools take a
 :class:`Topic` from here (``topics.TRUTH_BASE_ODOM.name``, ``.type``, ``.qos``).
 
+Names are relative (``truth/base_odom``, :attr:`Topic.relative`): a node
+creates its publishers and subscriptions with them, so they resolve in its
+namespace (``freeflyer launch --namespace /robot2``: ``/robot2/truth/base_odom``);
+:attr:`Topic.name` is the name in the default namespace, the ICD's.
+
 QoS:
 * ``/clock``: best effort, keep last 1 (ICD, as rosgraph's clock publishers).
 * data (truth, sensors, estimation, observer, commands): reliable, keep last
@@ -35,6 +40,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
+
+from msgs_py import names
 
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -88,13 +95,23 @@ def qos_disagreement(publisher_qos: list[QoSProfile]) -> str:
 
 @dataclass(frozen=True)
 class Topic:
-    name: str
+    relative: str             # resolved in the node's namespace (msgs_py.names)
     type: type
     qos: QoSProfile
     rate_hz: float | None     # None: on change
     producer: str             # node (entry script without the 'freeflyer-' prefix)
     content: str              # frames, units, field use
     public: bool              # in the ICD
+
+    @property
+    def name(self) -> str:
+        """The name in the default namespace: the ICD's (``/truth/base_odom``), and the key
+        a node's tables, the in-process bus and the bag readers use whatever the namespace."""
+        return "/" + self.relative
+
+    def resolved(self, namespace: str = names.DEFAULT) -> str:
+        """The absolute name in ``namespace`` (``/robot2/truth/base_odom``)."""
+        return names.resolve(self.relative, namespace)
 
     @property
     def type_name(self) -> str:
@@ -108,120 +125,120 @@ def _t(name, type_, producer, rate, content, public=True, qos=DATA_QOS) -> Topic
 
 
 # ------------------------------------------------------------------ ICD (public)
-CLOCK = _t("/clock", Clock, "plant", TICK_RATE, "simulation time, once per tick", qos=CLOCK_QOS)
+CLOCK = _t("clock", Clock, "plant", TICK_RATE, "simulation time, once per tick", qos=CLOCK_QOS)
 TRUTH_BASE_ODOM = _t(
-    "/truth/base_odom", Odometry, "plant", TICK_RATE,
+    "truth/base_odom", Odometry, "plant", TICK_RATE,
     "frame_id=world, child_frame_id=base; pose = base CoM position and R_tb in world; "
     "twist = v_b and omega_b in base")
 TRUTH_JOINT_STATES = _t(
-    "/truth/joint_states", JointState, "plant", TICK_RATE,
+    "truth/joint_states", JointState, "plant", TICK_RATE,
     "joint_1..joint_7: position q, velocity qdot, effort = motor torque applied")
-TRUTH_COM = _t("/truth/com", PointStamped, "plant", TICK_RATE,
+TRUTH_COM = _t("truth/com", PointStamped, "plant", TICK_RATE,
                "CoM of the whole robot in world")
 TRUTH_CONTACT = _t(
-    "/truth/contact", WrenchStamped, "plant", TICK_RATE,
+    "truth/contact", WrenchStamped, "plant", TICK_RATE,
     "total unexpected contact force in world (torque 0 about the contact point); frame_id = "
     "link in contact (base, link_i) or none with zero force")
 TRUTH_CONTACT_POINT = _t(
-    "/truth/contact_point", PointStamped, "plant", TICK_RATE,
+    "truth/contact_point", PointStamped, "plant", TICK_RATE,
     "contact point in the frame of the link in contact (frame_id), or frame_id=none")
 SENSORS_IMU = _t(
-    "/sensors/imu", Imu, "sensors", TICK_RATE,
+    "sensors/imu", Imu, "sensors", TICK_RATE,
     "gyro in angular_velocity, accelerometer in linear_acceleration, both in base; "
     "orientation_covariance[0] = -1")
-SENSORS_STAR_TRACKER = _t("/sensors/star_tracker", QuaternionStamped, "sensors", 3.0,
+SENSORS_STAR_TRACKER = _t("sensors/star_tracker", QuaternionStamped, "sensors", 3.0,
                           "measured attitude R_tb")
-SENSORS_CAMERA = _t("/sensors/camera", PointStamped, "sensors", 3.0,
+SENSORS_CAMERA = _t("sensors/camera", PointStamped, "sensors", 3.0,
                     "measured p_bt, target position relative to the base, in base")
 SENSORS_JOINT_STATES = _t(
-    "/sensors/joint_states", JointState, "sensors", TICK_RATE,
+    "sensors/joint_states", JointState, "sensors", TICK_RATE,
     "encoders (position), joint velocity (velocity), joint torque sensors (effort)")
-ESTIMATION_ATTITUDE = _t("/estimation/attitude", QuaternionStamped, "attitude-ekf", TICK_RATE,
+ESTIMATION_ATTITUDE = _t("estimation/attitude", QuaternionStamped, "attitude-ekf", TICK_RATE,
                          "estimated R_tb")
 ESTIMATION_BASE_TWIST = _t(
-    "/estimation/base_twist", TwistWithCovarianceStamped, "velocity-kf", TICK_RATE,
+    "estimation/base_twist", TwistWithCovarianceStamped, "velocity-kf", TICK_RATE,
     "estimated v_b (linear) and bias-corrected omega_b (angular) in base")
 ESTIMATION_TARGET_POSITION = _t(
-    "/estimation/target_position", PointStamped, "velocity-kf", TICK_RATE,
+    "estimation/target_position", PointStamped, "velocity-kf", TICK_RATE,
     "estimated p_bt in base (the filter's position state)")
-OBSERVER_RESIDUAL_MOMENTUM = _t("/observer/residual_momentum", Vector3Stamped, "observer",
+OBSERVER_RESIDUAL_MOMENTUM = _t("observer/residual_momentum", Vector3Stamped, "observer",
                                 TICK_RATE, "m_ext_c_hat (Eq. 20b / 72)")
-OBSERVER_RESIDUAL_JOINTS = _t("/observer/residual_joints", JointState, "observer", TICK_RATE,
+OBSERVER_RESIDUAL_JOINTS = _t("observer/residual_joints", JointState, "observer", TICK_RATE,
                               "effort = tau_ext_star_hat (Eq. 20c) for joint_1..joint_7")
-OBSERVER_RESIDUAL_FORCE = _t("/observer/residual_force", Vector3Stamped, "observer", TICK_RATE,
+OBSERVER_RESIDUAL_FORCE = _t("observer/residual_force", Vector3Stamped, "observer", TICK_RATE,
                              "f_ext_t_hat (Eq. 20a), in world")
 OBSERVER_STATUS = _t(
-    "/observer/status", DiagnosticArray, "observer", TICK_RATE,
+    "observer/status", DiagnosticArray, "observer", TICK_RATE,
     "one status 'collision_observer': OK = no contact, WARN = contact; message names the "
     "isolated link; key/values = residual components above threshold")
-OBSERVER_CONTACT = _t("/observer/contact", WrenchStamped, "observer", TICK_RATE,
+OBSERVER_CONTACT = _t("observer/contact", WrenchStamped, "observer", TICK_RATE,
                       "estimated contact force (Eq. 25/27) in world; frame_id = isolated link "
                       "or none")
-OBSERVER_CONTACT_POINT = _t("/observer/contact_point", PointStamped, "observer", TICK_RATE,
+OBSERVER_CONTACT_POINT = _t("observer/contact_point", PointStamped, "observer", TICK_RATE,
                             "isolated contact point (Eq. 29-30) in the link's frame, or none")
-CONTROL_MODE = _t("/control/mode", String, "controller", None,
+CONTROL_MODE = _t("control/mode", String, "controller", None,
                   "NOMINAL, REACTION, HOLD or SAFE; on change", qos=LATCHED_QOS)
 ROBOT_DESCRIPTION = _t(
-    "/robot_description", String, "plant", None,
+    "robot_description", String, "plant", None,
     "URDF of the robot generated from config/robot.yaml (links base, link_1..link_7, joints "
     "joint_1..joint_7, contact shapes as collision geometry); once, transient local",
     qos=LATCHED_QOS)
 SCENE_MARKERS = _t(
-    "/scene/markers", MarkerArray, "scene", 25.0,
+    "scene/markers", MarkerArray, "scene", 25.0,
     "frame world: base box and link capsules at the true pose, obstacles, true and estimated "
     "contact point and force arrows, CoM and its set point; 20-50 Hz simulated "
     "(config/scene.yaml)")
 
 # ------------------------------------------------------------- internal (ours)
 TRUTH_VSCMG = _t(
-    "/truth/vscmg", JointState, "plant", TICK_RATE,
+    "truth/vscmg", JointState, "plant", TICK_RATE,
     "gimbal_i: position = gimbal angle [rad], velocity = gimbal rate [rad/s]; wheel_i: "
     "position = wheel angle [rad], velocity = wheel speed [rad/s], both relative to the gimbal", public=False)
 TRUTH_BASE_ACCEL = _t(
-    "/truth/base_accel", AccelStamped, "plant", TICK_RATE,
+    "truth/base_accel", AccelStamped, "plant", TICK_RATE,
     "frame base: linear = specific force of the base CoM, angular = angular acceleration",
     public=False)
-TRUTH_THRUSTERS = _t("/truth/thrusters", JointState, "plant", TICK_RATE,
+TRUTH_THRUSTERS = _t("truth/thrusters", JointState, "plant", TICK_RATE,
                      "thruster_i: effort = actual thrust [N] (after PWM, delay, rise/fall)",
                      public=False)
 SENSORS_VSCMG = _t(
-    "/sensors/vscmg", JointState, "sensors", TICK_RATE,
+    "sensors/vscmg", JointState, "sensors", TICK_RATE,
     "VSCMG encoders and tachometers, as /truth/vscmg: gimbal_i: angle, rate; wheel_i: angle, "
     "speed relative to the gimbal", public=False)
 ACTUATORS_THRUSTERS = _t(
-    "/actuators/thrusters", JointState, "allocator", TICK_RATE,
+    "actuators/thrusters", JointState, "allocator", TICK_RATE,
     "thruster_i: effort = commanded valve on-time [s] in the PWM period starting at the "
     "stamp's period boundary (read by the plant at each period start)", public=False)
 ACTUATORS_VSCMG = _t(
-    "/actuators/vscmg", JointState, "allocator", TICK_RATE,
+    "actuators/vscmg", JointState, "allocator", TICK_RATE,
     "vscmg_i: velocity = commanded gimbal rate [rad/s], effort = commanded wheel "
     "acceleration [rad/s^2]", public=False)
-ACTUATORS_JOINT_TORQUES = _t("/actuators/joint_torques", JointState, "allocator", TICK_RATE,
+ACTUATORS_JOINT_TORQUES = _t("actuators/joint_torques", JointState, "allocator", TICK_RATE,
                              "joint_1..joint_7: effort = commanded motor torque [Nm]",
                              public=False)
 
 CONTROL_GENERALIZED_FORCES = _t(
-    "/control/generalized_forces", JointState, "controller", TICK_RATE,
+    "control/generalized_forces", JointState, "controller", TICK_RATE,
     "the decoupled control inputs (Eq. 11), effort: f_t_x/y/z [N] in world, m_c_x/y/z [N m] "
     "in base axes, tau_star_1..7 [N m]", public=False)
 CONTROL_SETPOINT = _t(
-    "/control/setpoint", JointState, "controller", TICK_RATE,
+    "control/setpoint", JointState, "controller", TICK_RATE,
     "the controller's set points, position: p_tc_d_x/y/z [m] CoM in world, q_d_1..7 [rad]",
     public=False)
 CONTROL_MODE_REQUEST = _t(
-    "/control/mode_request", String, "user", None,
+    "control/mode_request", String, "user", None,
     "request a mode: NOMINAL (start or resume the manoeuvre), HOLD, SAFE", public=False)
 ESTIMATION_ANGULAR_VELOCITY = _t(
-    "/estimation/angular_velocity", Vector3Stamped, "attitude-ekf", TICK_RATE,
+    "estimation/angular_velocity", Vector3Stamped, "attitude-ekf", TICK_RATE,
     "bias-corrected omega_b in base (the velocity KF takes the bias of the previous tick "
     "from it)", public=False, qos=LATE_JOINER_QOS)
 ACTUATORS_BASE_WRENCH = _t(
-    "/actuators/base_wrench", WrenchStamped, "allocator", TICK_RATE,
+    "actuators/base_wrench", WrenchStamped, "allocator", TICK_RATE,
     "frame base: force = base force f_b allocated to the thrusters, torque = m_b asked of the "
     "VSCMGs, for the tick of the stamp (the observer's commanded f_b)", public=False,
     qos=LATE_JOINER_QOS)
 DIAGNOSTICS = _t(
-    "/diagnostics", DiagnosticArray, "every node", 1.0,
+    "diagnostics", DiagnosticArray, "every node", 1.0,
     "one status per message, named after the node (ROS convention): level OK/WARN/ERROR, "
     "message, key/values = counters (rejected inputs by topic and reason, stale/dropped "
     "ticks, lockstep time-outs, estimator rejections, observer sensor faults, injected "

@@ -28,9 +28,9 @@ from nodes.transport import LocalBus
 class ControllerNode(AnsweringNode):
     def __init__(self, bus: LocalBus | None = None, **node_options):
         super().__init__("controller", bus, **node_options)
-        self.pub_mode = self.create_publisher(T.CONTROL_MODE.type, T.CONTROL_MODE.name,
+        self.pub_mode = self.create_publisher(T.CONTROL_MODE.type, T.CONTROL_MODE.relative,
                                               T.CONTROL_MODE.qos)
-        self.create_subscription(T.CONTROL_MODE_REQUEST.type, T.CONTROL_MODE_REQUEST.name,
+        self.create_subscription(T.CONTROL_MODE_REQUEST.type, T.CONTROL_MODE_REQUEST.relative,
                                  self._on_request, T.CONTROL_MODE_REQUEST.qos)
         self._publish_mode()
 

@@ -2,7 +2,8 @@
 
 A Foxglove WebSocket server (``foxglove-sdk``: the foxglove.websocket.v1
 messages, negotiated as the SDK's subprotocol ``foxglove.sdk.v1``) that
-advertises every topic of the catalog with its ``ros2msg`` schema (the one the
+advertises every topic of the catalog, resolved in the node's namespace
+(``freeflyer foxglove --namespace /robot2``), with its ``ros2msg`` schema (the one the
 recorder writes into bags, :mod:`msgs_py.bag.schema`) and the ``cdr`` message
 encoding, and forwards the messages as they are on the wire: raw CDR, never
 decoded, each with its simulation time as log time (the leading stamp, as the
@@ -140,7 +141,8 @@ class FoxgloveBridge(Node):
         for topic in T.CATALOG.values():
             d = message_definition(topic.type_name)
             channel = foxglove.Channel(
-                topic.name, message_encoding="cdr", context=self.context_fg,
+                topic.resolved(self.get_namespace()), message_encoding="cdr",
+                context=self.context_fg,
                 schema=foxglove.Schema(name=d.type_name, encoding=d.encoding,
                                        data=d.text.encode()))
             channels[channel.id()] = channel
@@ -198,9 +200,10 @@ class FoxgloveBridge(Node):
             wanted = set().union(*self._viewers.values())
         for cid in sorted(wanted - self._subscribed):
             topic = self.topics[cid]
-            self.stream.add(topic.name, topic.type, _qos(topic, self.opts.queue_depth), cid)
+            self.stream.add(topic.resolved(self.get_namespace()), topic.type,
+                            _qos(topic, self.opts.queue_depth), cid)
         for cid in self._subscribed - wanted:
-            self.stream.remove(self.topics[cid].name)
+            self.stream.remove(self.topics[cid].resolved(self.get_namespace()))
             self.forward.last_seq.pop(cid, None)
         self._subscribed = wanted
         self._housekeeping(time.monotonic())

@@ -82,7 +82,7 @@ class Health(HealthLog):
         super().__init__(log=_logger_of(node), names=names)
         self.node = node
         self.name = node.get_name()
-        self.pub = node.create_publisher(T.DIAGNOSTICS.type, T.DIAGNOSTICS.name,
+        self.pub = node.create_publisher(T.DIAGNOSTICS.type, T.DIAGNOSTICS.relative,
                                          T.DIAGNOSTICS.qos)
         self.period_ns = period_ns
         self._next_report = 0
@@ -253,7 +253,7 @@ WATCHDOG_CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 
 def watch_clock(node: Node, callback: Callable[[int], None]) -> None:
     """Call ``callback(ns)`` on every /clock message (nodes that answer stale ticks)."""
-    node.create_subscription(T.CLOCK.type, T.CLOCK.name,
+    node.create_subscription(T.CLOCK.type, T.CLOCK.relative,
                              lambda msg: callback(stamp_ns(msg.clock)), WATCHDOG_CLOCK_QOS)
 
 

@@ -67,7 +67,7 @@ class PlantNode(Node):
         codecs = topic_codecs(ActuatorsConfig.from_fields(section("actuators")))
         # The robot's URDF, once, kept for late joiners (transient local)
         description = T.ROBOT_DESCRIPTION
-        self.create_publisher(description.type, description.name, description.qos).publish(
+        self.create_publisher(description.type, description.relative, description.qos).publish(
             String(data=robot_urdf(RobotConfig.from_fields(section("robot")))))
         self.ended = False      # scenario end reached
         self.finished = False   # tells the spin loop to return (ended and exit_at_end)
@@ -151,7 +151,7 @@ class PlantNode(Node):
         subscriptions than the others have."""
         if self._answered_first or not self.cfg.wait_for_recorder:
             return True
-        subs = self.get_subscriptions_info_by_topic(RECORDER_GATE.name)
+        subs = self.get_subscriptions_info_by_topic(self.out.pub[RECORDER_GATE.name].topic_name)
         others = sum(s.node_name != RECORDER_NODE for s in subs)
         return (len(subs) > others
                 and self.out.pub[RECORDER_GATE.name].get_subscription_count() > others)

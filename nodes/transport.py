@@ -33,7 +33,10 @@ class LocalBus:
 
     ``local``: the names of the topics whose producer is one of the container's
     nodes (from the catalog's ``Topic.producer``, ``tools/graph.py``). Only
-    those go on the bus; a subscription to any other topic is a DDS one.
+    those go on the bus; a subscription to any other topic is a DDS one. The
+    bus keys topics by their catalog name (``Topic.name``) and DDS resolves
+    ``Topic.relative`` in the nodes' namespace: a container's nodes share one
+    (the process's ``__ns``), so a key names one topic in any namespace.
 
     :class:`TickOutputs` puts each message's CDR bytes on the bus for every
     :func:`subscribe` callback of its topic in the container, in publication
@@ -99,7 +102,7 @@ class TickOutputs:
     can send the same messages again; those the container's ``bus`` carries go on it too."""
 
     def __init__(self, node: Node, topics, codecs: dict, bus: LocalBus | None = None) -> None:
-        self.pub = {t.name: node.create_publisher(t.type, t.name, t.qos) for t in topics}
+        self.pub = {t.name: node.create_publisher(t.type, t.relative, t.qos) for t in topics}
         self.codecs = {t.name: codecs[t.name] for t in topics}
         self._latched = {t.name for t in topics
                          if t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL}
@@ -186,7 +189,7 @@ def subscribe_raw(node: Node, topic, receive: Callable[[bytes], None],
     if bus is not None and bus.carries(topic.name):
         bus.subscribe(topic.name, receive)
         return None
-    return node.create_subscription(topic.type, topic.name, receive, topic.qos, raw=True)
+    return node.create_subscription(topic.type, topic.relative, receive, topic.qos, raw=True)
 
 
 def _stamp_of(data) -> int:

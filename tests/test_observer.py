@@ -262,7 +262,7 @@ def test_samples_must_advance():
 # ------------------------------------------------------------------- config
 def _edited(tmp_path, edit):
     doc = yaml.safe_load((CONFIG_DIR / "observer.yaml").read_text())
-    edit(doc["observer"]["ros__parameters"]["observer"])
+    edit(doc["/**/observer"]["ros__parameters"]["observer"])
     path = tmp_path / "observer.yaml"
     path.write_text(yaml.safe_dump(doc))
     return path

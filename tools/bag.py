@@ -10,6 +10,7 @@ from pathlib import Path
 
 from msgs_py.bag import (BagError, BagInfo, BagWriter, LIBRARY, McapFile, MessageDefinition,
                          bag_files, parse_qos_profiles)
+from msgs_py import names
 from msgs_py.bag.rosbag2 import write_metadata_yaml
 
 
@@ -31,8 +32,12 @@ def _fmt_time(ns: int) -> str:
     return f"{s} s"
 
 
-def format_info(info: BagInfo) -> str:
-    """``ros2 bag info``-like text (times are the log times: simulation time in our bags)."""
+def format_info(info: BagInfo, namespace: str | None = None) -> str:
+    """``ros2 bag info``-like text (times are the log times: simulation time in our bags),
+    with the run's namespace; ``namespace``: only the topics in it."""
+    from msgs_py.topics import CATALOG
+    run_ns = names.namespace_of([t.name for t in info.topics], CATALOG) or names.DEFAULT
+    topics = [t for t in info.topics if namespace is None or names.strip(t.name, namespace)]
     lines = [
         f"Files:             {', '.join(str(f) for f in info.files)}",
         f"Bag size:          {_fmt_size(info.size)}",
@@ -45,15 +50,17 @@ def format_info(info: BagInfo) -> str:
         f"End:               {_fmt_time(info.end_ns)}",
         f"Messages:          {info.message_count}",
         f"Chunks:            {info.chunk_count} ({info.compression})",
+        f"Namespace:         {run_ns}"
+        + (f" (shown: the {len(topics)} topics in {namespace})" if namespace else ""),
     ]
-    width = max((len(t.name) for t in info.topics), default=0)
-    twidth = max((len(t.type_name) for t in info.topics), default=0)
+    width = max((len(t.name) for t in topics), default=0)
+    twidth = max((len(t.type_name) for t in topics), default=0)
     head = "Topic information: "
-    for i, t in enumerate(info.topics):
+    for i, t in enumerate(topics):
         lines.append(f"{head if i == 0 else ' ' * len(head)}Topic: {t.name:<{width}} | "
                      f"Type: {t.type_name:<{twidth}} | Count: {t.count} | "
                      f"Serialization Format: {t.serialization}")
-    if not info.topics:
+    if not topics:
         lines.append(f"{head}(none)")
     return "\n".join(lines)
 

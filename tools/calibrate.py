@@ -76,7 +76,8 @@ def residual_maxima(bag: str | Path, settle: float = DEFAULT_SETTLE) -> Maxima:
     contact: list[float] = []
     topics = [T.OBSERVER_RESIDUAL_MOMENTUM.name, T.OBSERVER_RESIDUAL_JOINTS.name,
               T.TRUTH_CONTACT.name]
-    for msg in iter_messages(bag, topics, problems=problems):
+    for msg in iter_messages(bag, topics, problems=problems,
+                             namespace=bag_namespace(bag, T.CATALOG)):
         t = _stamp_s(msg.msg.header.stamp)
         if msg.topic == T.TRUTH_CONTACT.name:
             if msg.msg.header.frame_id != "none":

@@ -11,7 +11,7 @@ container, or by a user: ``/control/mode_request``) come over DDS, which also
 carries the container's own topics to every reader outside it (the other
 container, the recorder, ``freeflyer echo``). The ROS arguments are the
 launcher's (:func:`tools.launch.ros_args`): files keyed ``/**`` reach every
-node, node-keyed files (``observer:`` ...) only their node, exactly as in the
+node, node-keyed files (``/**/observer:`` ..., in any namespace) only their node, as in the
 per-node graph; ``use_sim_time`` is set per node (all but the plant).
 
 With ``--record BAG`` the process hosts the recorder node too (``freeflyer

@@ -33,7 +33,7 @@ ORDER = ("sensors", "attitude_ekf", "velocity_kf", "observer", "controller", "al
          "scene")
 
 
-def _ros_parameters(path: Path) -> list[tuple[str, dict]]:
+def ros_parameters(path: Path) -> list[tuple[str, dict]]:
     """(node key, ros__parameters) of a ROS parameter file."""
     try:
         doc = yaml.safe_load(path.read_text())
@@ -47,13 +47,19 @@ def _ros_parameters(path: Path) -> list[tuple[str, dict]]:
             if isinstance(body, dict) and isinstance(body.get("ros__parameters"), dict)]
 
 
+def applies_to(key: str, node: str) -> bool:
+    """Does a parameter file's node key give its parameters to graph node ``node`` (in any
+    namespace: ``/**``, ``/**/node``; in the default one: ``node``, ``/node``)?"""
+    return key in ("/**", f"/**/{node}", node, f"/{node}")
+
+
 def node_sections(node: str, files: list[Path]) -> Callable[[str], Fields]:
-    """The config sections node ``node`` gets from these parameter files, as ROS gives them:
-    keys ``/**`` and ``node``; a section in a later file replaces an earlier one."""
+    """The config sections node ``node`` gets from these parameter files, as ROS gives them
+    (:func:`applies_to`); a section in a later file replaces an earlier one."""
     found: dict[str, Fields] = {}
     for path in files:
-        for key, params in _ros_parameters(path):
-            if key in ("/**", node):
+        for key, params in ros_parameters(path):
+            if applies_to(key, node):
                 for name, value in params.items():
                     found[name] = Fields(value, str(path), name)
 

@@ -25,7 +25,9 @@ What it does
 * **Offset, loop, remap.** ``--start-offset S`` skips the bag's first ``S``
   seconds (from its first log time); ``--loop`` starts over at the end (the
   log times, and ``--clock``, jump back: input-driven nodes drop the repeated
-  stamps); ``--remap FROM:=TO`` publishes topic ``FROM`` of the bag on ``TO``.
+  stamps); ``--remap FROM:=TO`` publishes topic ``FROM`` of the bag on ``TO``;
+  ``--namespace NS`` publishes the topics of the bag's run (in its namespace,
+  ``msgs_py.bag.bag_namespace``) in ``NS`` instead, ``--clock`` too.
 * **Clock.** ``--clock`` publishes ``/clock`` (``rosgraph_msgs/Clock``, best
   effort, depth 1, as the plant does) with each tick's log time, just before
   that tick's messages: nodes on ``use_sim_time`` follow the bag's time.
@@ -65,7 +67,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, Sequence
 
-from msgs_py import bag
+from msgs_py import bag, names
 from msgs_py.cdr import leading_stamp, leading_stamp_ns
 from msgs_py.convert import clock_msg
 from msgs_py.introspect import message_class
@@ -98,6 +100,7 @@ class ReplayOptions:
     sync: tuple[str, ...] = ()            # topics whose stamps acknowledge each tick
     sync_timeout: float = 2.0             # [s wall] per tick
     progress: float = 1.0                 # [s simulated] between progress lines; 0: none
+    namespace: str | None = None          # publish the run's topics there (None: as recorded)
 
 
 def parse_rate(text: str | float) -> float:
@@ -367,8 +370,9 @@ def make_plan(opts: ReplayOptions) -> ReplayPlan:
     if not info.message_count:
         raise ReplayError(f"{opts.bag}: the bag holds no message")
     by_name = {t.name: t for t in info.topics}
-    names = select_topics(list(by_name), opts.topics, opts.clock)
-    remap = parse_remaps(opts.remap, names)
+    chosen = select_topics(list(by_name), opts.topics, opts.clock)
+    remap = parse_remaps(opts.remap, chosen)
+    moved = _moved(list(by_name), opts.namespace)
     if opts.start_offset < 0:
         raise ReplayError(f"--start-offset: must be >= 0, got {opts.start_offset:g}")
     start_ns = info.start_ns + int(round(opts.start_offset * 1e9))
@@ -376,7 +380,7 @@ def make_plan(opts: ReplayOptions) -> ReplayPlan:
         raise ReplayError(f"--start-offset {opts.start_offset:g} s: the bag lasts only "
                           f"{info.duration_ns * 1e-9:.3f} s")
     topics = []
-    for name in names:
+    for name in chosen:
         t = by_name[name]
         if t.serialization != "cdr":
             raise ReplayError(f"{name}: serialization {t.serialization!r}, only cdr is "
@@ -385,11 +389,11 @@ def make_plan(opts: ReplayOptions) -> ReplayPlan:
             cls = message_class(t.type_name)
         except ValueError as exc:
             raise ReplayError(f"{name}: {exc}") from None
-        cat = CATALOG.get(name)
+        cat = CATALOG.get(moved(name, names.DEFAULT))
         qos = qos_from_offers(t.offered_qos, cat.qos if cat else None)
-        topics.append(ReplayTopic(name, remap.get(name, name), t.type_name, cls, qos))
-    outs = {t.out for t in topics} | ({remap.get(CLOCK_TOPIC, CLOCK_TOPIC)} if opts.clock
-                                       else set())
+        topics.append(ReplayTopic(name, remap.get(name, moved(name, opts.namespace)),
+                                  t.type_name, cls, qos))
+    outs = {t.out for t in topics} | ({clock_name(opts)} if opts.clock else set())
     for s in opts.sync:
         _check_name(s, "--sync")
         if s in outs:
@@ -403,6 +407,23 @@ def make_plan(opts: ReplayOptions) -> ReplayPlan:
         raise ReplayError(f"--sync-timeout: must be > 0, got {opts.sync_timeout:g}")
     return ReplayPlan(Path(opts.bag), tuple(topics), start_ns, info.start_ns, info.end_ns,
                       info.problem)
+
+
+def _moved(recorded: list[str], namespace: str | None) -> Callable[[str, str | None], str]:
+    """``moved(name, ns)``: a bag topic's name with the run's namespace (the bag's, found
+    from the catalog's names) replaced by ``ns`` (None: the name as recorded)."""
+    from msgs_py.topics import CATALOG
+    run_ns = names.namespace_of(recorded, CATALOG) or names.DEFAULT
+
+    def moved(name: str, ns: str | None) -> str:
+        inside = names.strip(name, run_ns)
+        return name if ns is None or inside is None else names.resolve(inside, ns)
+    return moved
+
+
+def clock_name(opts: ReplayOptions) -> str:
+    """Where ``--clock`` publishes: the catalog's clock in ``--namespace``."""
+    return CLOCK.resolved(opts.namespace or names.DEFAULT)
 
 
 def _sync_type(topic: str, bag_path: Path):
@@ -438,7 +459,7 @@ class _Session:
         self.node, self.executor, self.plan, self.opts, self.say = node, executor, plan, opts, say
         self.pubs = {t.name: node.create_publisher(t.msg_class, t.out, t.qos)
                      for t in plan.topics}
-        self.clock_pub = (node.create_publisher(CLOCK.type, CLOCK.name, CLOCK.qos)
+        self.clock_pub = (node.create_publisher(CLOCK.type, clock_name(opts), CLOCK.qos)
                           if opts.clock else None)
         self.latest = {s: -1 for s in opts.sync}     # newest stamp seen per sync topic [ns]
         self.sync_subs: dict = {}

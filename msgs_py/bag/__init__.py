@@ -31,14 +31,17 @@ rosbag2 directory ``P/`` holding ``P/<basename>_0.mcap`` and ``P/metadata.yaml``
 
 Reading (:mod:`msgs_py.bag.reader`): :func:`read_info`, :func:`iter_raw`
 (serialized messages), :func:`iter_messages` (deserialized ROS messages with
-their log times), :func:`read_topics`. All read what is readable: a truncated
+their log times), :func:`read_topics`. A namespaced run's bag
+(``freeflyer launch --namespace /robot2``) holds its topics under their
+resolved names (``/robot2/clock``); :func:`bag_namespace` finds the namespace
+and the readers, given it, read the catalog's names there. All read what is readable: a truncated
 file (recorder killed) is read up to its last complete chunk and the problem
 is reported, never raised; a path that is not a bag raises :class:`BagError`
 with a one-line message.
 """
 from msgs_py.bag.layout import BagError, BagLayout, bag_files, layout_for_writing
 from msgs_py.bag.reader import (BagInfo, BagMessage, McapFile, RawMessage, TopicInfo,
-                                iter_messages, iter_raw, read_info, read_topics)
+                                bag_namespace, iter_messages, iter_raw, read_info, read_topics)
 from msgs_py.bag.rosbag2 import INFINITE_NS, parse_qos_profiles, qos_dict
 from msgs_py.bag.schema import MessageDefinition, interface_file, message_definition, type_hash
 from msgs_py.bag.writer import (DEFAULT_CHUNK_PERIOD, DEFAULT_CHUNK_SIZE, LIBRARY, BagWriter,
@@ -46,6 +49,6 @@ from msgs_py.bag.writer import (DEFAULT_CHUNK_PERIOD, DEFAULT_CHUNK_SIZE, LIBRAR
 
 __all__ = ["BagError", "BagInfo", "BagLayout", "BagMessage", "BagWriter", "DEFAULT_CHUNK_PERIOD",
            "DEFAULT_CHUNK_SIZE", "INFINITE_NS", "LIBRARY", "McapFile", "MessageDefinition",
-           "RawMessage", "TopicInfo", "WriteSummary", "bag_files", "interface_file",
+           "RawMessage", "TopicInfo", "WriteSummary", "bag_files", "bag_namespace", "interface_file",
            "iter_messages", "iter_raw", "layout_for_writing", "message_definition",
            "parse_qos_profiles", "qos_dict", "read_info", "read_topics", "type_hash"]

@@ -30,6 +30,7 @@ from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Sch
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import MCAP0_MAGIC as MAGIC
 
+from msgs_py import names
 from msgs_py.bag.layout import BagError, bag_files
 from msgs_py.bag.rosbag2 import parse_qos_profiles, parse_ros_distro
 
@@ -306,34 +307,41 @@ class BagMessage:
 
 
 def iter_raw(path: str | Path, topics: Iterable[str] | None = None,
-             order: str = "log_time", problems: list[str] | None = None) -> Iterator[RawMessage]:
+             order: str = "log_time", problems: list[str] | None = None,
+             namespace: str = names.DEFAULT) -> Iterator[RawMessage]:
     """Serialized messages of ``topics`` (default: all), in log-time order
     (``order="log_time"``, ties in file order) or in file order (``"file"``).
 
-    A truncated or damaged file is read up to its last readable chunk; what
-    went wrong is appended to ``problems`` (one line per file) when given.
+    ``namespace``: the run's (:func:`bag_namespace`); each of ``topics`` is read
+    under its name resolved there (``/robot2/clock`` for ``/clock``) and, as
+    ROS's global topics (``/rosout``), under its own, and comes back under the
+    name asked for. A truncated or damaged file is read up to its last readable
+    chunk; what went wrong is appended to ``problems`` (one line per file) when given.
     """
     if order not in ("log_time", "file"):
         raise ValueError(f"order must be 'log_time' or 'file', got {order!r}")
+    asked = None if topics is None else {
+        n: t for t in topics for n in (t, names.resolve(t, namespace))}
     for f in bag_files(path):
         with McapFile(f) as mf:
-            for schema, channel, m in mf.messages(topics, log_time_order=order == "log_time"):
-                yield RawMessage(channel.topic, schema.name if schema else "", m.log_time,
+            for schema, channel, m in mf.messages(asked, log_time_order=order == "log_time"):
+                yield RawMessage(channel.topic if asked is None else asked[channel.topic],
+                                 schema.name if schema else "", m.log_time,
                                  m.publish_time, m.sequence, m.data)
             if problems is not None and mf.problem:
                 problems.append(f"{mf.path}: {mf.problem}")
 
 
 def iter_messages(path: str | Path, topics: Iterable[str] | None = None,
-                  order: str = "log_time", problems: list[str] | None = None
-                  ) -> Iterator[BagMessage]:
+                  order: str = "log_time", problems: list[str] | None = None,
+                  namespace: str = names.DEFAULT) -> Iterator[BagMessage]:
     """Deserialized ROS messages of ``topics`` with their log times (see :func:`iter_raw`);
     BagError for a type that is not installed."""
     from rclpy.serialization import deserialize_message
 
     from msgs_py.introspect import message_class
     classes: dict[str, type] = {}
-    for raw in iter_raw(path, topics, order, problems):
+    for raw in iter_raw(path, topics, order, problems, namespace):
         cls = classes.get(raw.type_name)
         if cls is None:
             try:
@@ -345,12 +353,21 @@ def iter_messages(path: str | Path, topics: Iterable[str] | None = None,
 
 
 def read_topics(path: str | Path, topics: Iterable[str],
-                problems: list[str] | None = None) -> dict[str, list[BagMessage]]:
-    """Every message of each of ``topics``, by topic, in log-time order."""
+                problems: list[str] | None = None, namespace: str = names.DEFAULT
+                ) -> dict[str, list[BagMessage]]:
+    """Every message of each of ``topics``, by topic, in log-time order (``namespace``:
+    :func:`iter_raw`)."""
     out: dict[str, list[BagMessage]] = {t: [] for t in topics}
-    for m in iter_messages(path, out, problems=problems):
+    for m in iter_messages(path, out, problems=problems, namespace=namespace):
         out[m.topic].append(m)
     return out
+
+
+def bag_namespace(path: str | Path, known: Iterable[str]) -> str:
+    """The namespace the bag's run was recorded in: the one where most of the ``known``
+    default-namespace names (the catalog's) are among its topics; ``/`` if none is."""
+    present = [t.name for t in read_info(path).topics]
+    return names.namespace_of(present, known) or names.DEFAULT
 
 
 @dataclass

@@ -25,7 +25,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from msgs_py import topics as T
-from msgs_py.bag import iter_messages
+from msgs_py.bag import bag_namespace, iter_messages
 from msgs_py.convert import stamp_ns
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import JOINT_NAMES, load_actuators
@@ -252,6 +252,7 @@ class _Reading:
     modes: list[tuple[int, str]] = field(default_factory=list)
     scenario: str = ""
     counts: dict[str, int] = field(default_factory=lambda: {t.name: 0 for t in READ_TOPICS})
+    plant_logger: str = "plant"    # the plant's logger in the run's namespace (/rosout is global)
 
     def take(self, m) -> None:
         """File one bag message."""
@@ -260,7 +261,7 @@ class _Reading:
             self.counts[topic] += 1
         if topic == ROSOUT:
             hit = _SCENARIO_LOG.search(msg.msg) if not self.scenario else None
-            if hit and msg.name.endswith("plant"):
+            if hit and msg.name == self.plant_logger:
                 self.scenario = hit.group(1)
         elif topic == T.CONTROL_MODE.name:
             if not self.modes or self.modes[-1][1] != msg.data:
@@ -287,9 +288,12 @@ def load_run(bag: str | Path, progress: Callable[[str], None] = lambda s: None,
     bag = Path(bag)
     names = thruster_names if thruster_names is not None else thruster_geometry().names
     problems: list[str] = []
-    reading = _Reading(_collectors(names))
+    namespace = bag_namespace(bag, T.CATALOG)       # a namespaced run's: read there
+    reading = _Reading(_collectors(names),
+                       plant_logger=".".join(namespace.strip("/").split("/") + ["plant"]).strip("."))
     n = 0
-    for m in iter_messages(bag, [t.name for t in READ_TOPICS] + [ROSOUT], problems=problems):
+    for m in iter_messages(bag, [t.name for t in READ_TOPICS] + [ROSOUT], problems=problems,
+                           namespace=namespace):
         n += 1
         if n % 20000 == 0:
             progress(f"read {n} messages (t = {m.log_time * 1e-9:.2f} s)")
