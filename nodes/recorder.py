@@ -4,7 +4,14 @@ What it does, as ``ros2 bag record`` does (the bag format is :mod:`msgs_py.bag`'
 
 * Discovery: polls the graph every ``recorder.discovery_period`` wall seconds
   and subscribes to each new topic that has a publisher, passes the topic
-  patterns and is not hidden (``/_...``) or a service-event topic.
+  patterns and is not hidden (``/_...``), a service-event topic or another
+  robot's (a catalog topic in another namespace than the recorder's: two
+  graphs in one domain, ``freeflyer launch --namespace``, fill a bag each).
+  The topics subscribed to at once are logged in one line (:func:`summary`).
+* Names: the catalog's topics resolved in the recorder's namespace, recorded
+  under those names (``/robot2/clock``); the bag readers strip the namespace
+  again for an analysis (``msgs_py.bag.bag_namespace``). The patterns match
+  the names as recorded.
 * QoS adapted to the publishers found (``msgs_py.topics.qos_for_publishers``):
   reliable only if every publisher is reliable, transient local only if every
   one is (so a late recorder still gets ``/control/mode``), keep last
@@ -50,6 +57,7 @@ from __future__ import annotations
 
 import fnmatch
 import time
+from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -60,7 +68,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from rclpy.waitable import NumberOfEntities, Waitable
 
-from msgs_py import bag
+from msgs_py import bag, names
 from msgs_py import topics as T
 from msgs_py.cdr import leading_stamp_ns, stamp_offset
 from msgs_py.introspect import message_class
@@ -155,14 +163,35 @@ def read_options(node: Node) -> RecorderOptions:
     return opts
 
 
-def subscription_qos(topic: str, publishers, depth: int) -> tuple[QoSProfile, str]:
+def subscription_qos(publishers, depth: int, clock: bool) -> tuple[QoSProfile, str]:
     """The subscription QoS for ``publishers`` (rosbag2's ``adapt_request_to_offers``;
     the clock always best effort), and a warning ("" if none) when they disagree."""
     offered = [p.qos_profile for p in publishers]
     qos = T.qos_for_publishers(offered, depth)
-    if topic == T.CLOCK.name:
+    if clock:
         qos.reliability = ReliabilityPolicy.BEST_EFFORT
     return qos, T.qos_disagreement(offered)
+
+
+def summary(recorded: list[tuple[str, QoSProfile]], namespace: str = names.DEFAULT) -> str:
+    """One line for topics subscribed to at once: their number, and by QoS their names
+    relative to ``namespace``, a prefix shared by three or more as ``truth/* (9)``."""
+    by_qos: dict[str, list[str]] = defaultdict(list)
+    for name, qos in recorded:
+        inside = names.strip(name, namespace)
+        by_qos[f"{qos.reliability.name.lower()}/{qos.durability.name.lower()}"].append(
+            inside[1:] if inside else name)
+    groups = []
+    for kind, members in sorted(by_qos.items()):
+        prefixes = defaultdict(list)
+        for m in sorted(members):
+            prefixes[m.split("/")[0] if "/" in m.strip("/") else m].append(m)
+        shown = [f"{p}/* ({len(ms)})" if len(ms) >= 3 else ", ".join(ms)
+                 for p, ms in prefixes.items()]
+        groups.append(f"{kind} {', '.join(shown)}")
+    where = "" if namespace == names.DEFAULT else f" in {namespace}"
+    count = f"{len(recorded)} topic{'s' if len(recorded) > 1 else ''}"
+    return f"recording {count}{where}: {'; '.join(groups)}"
 
 
 @dataclass
@@ -318,21 +347,23 @@ class RecorderNode(Node):
                                         "bytes": self.writer.bytes_written})
         self._skipped: dict[str, str] = {}    # topic -> why it is not recorded
         self.known: set[str] = set()          # topics decided on (recorded or skipped)
+        self.namespace = self.get_namespace()
+        self._clock = T.CLOCK.resolved(self.namespace)
+        self._gate = GATE.resolved(self.namespace)
         self._next_discovery = 0.0
         self.finished = False
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(self.opts.discovery_period, self._discover, clock=self._steady)
-        if self.opts.catalog:
-            self._subscribe_catalog()
         self.get_logger().info(
             f"recording to {self.writer.layout.root} ({self.opts.compression} chunks of "
             f"<= {self.opts.chunk_size} B or {self.opts.chunk_period:g} s); topics: "
             f"{', '.join(self.opts.include) or 'all'}"
             f"{' except ' + ', '.join(self.opts.exclude) if self.opts.exclude else ''}")
-        self._discover()
+        self._discover(self._subscribe_catalog() if self.opts.catalog else [])
 
-    def _subscribe_catalog(self) -> None:
-        """Subscribe to every selected catalog topic before its publisher appears.
+    def _subscribe_catalog(self) -> list[tuple[str, QoSProfile]]:
+        """Subscribe to every selected catalog topic before its publisher appears; returns
+        those recorded (name, QoS).
 
         A subscription that exists before the publisher matches it during DDS
         discovery, with no graph-poll lag, so a launched graph is recorded from
@@ -343,33 +374,39 @@ class RecorderNode(Node):
         expected = set(self.opts.expect)
         self._waiting: dict[str, object] = {}   # expected topic -> its subscription handle
         if expected:
-            self.known.add(GATE.name)             # not the graph poll's either
+            self.known.add(self._gate)            # not the graph poll's either
+        recorded = []
         for topic in T.CATALOG.values():
+            name = topic.resolved(self.namespace)
             if topic is GATE and expected:
                 continue
-            if not self.opts.selects(topic.name) and topic is not T.CLOCK:
+            if not self.opts.selects(name) and topic is not T.CLOCK:
                 continue
-            self._subscribe_known(topic)
+            recorded += self._subscribe_known(topic)
             if topic.producer in expected:
-                self._waiting[topic.name] = self.stream.subs[-1].handle
+                self._waiting[name] = self.stream.subs[-1].handle
         if expected:
             self.get_logger().info(f"waiting for the publishers of {len(self._waiting)} topics "
-                                   f"before subscribing to {GATE.name}")
+                                   f"before subscribing to {self._gate}")
             self._gate_deadline = time.monotonic() + self.opts.expect_timeout
             self._gate_timer = self.create_timer(GATE_POLL, self._open_gate_when_matched,
                                                  clock=self._steady)
+        return recorded
 
-    def _subscribe_known(self, topic: T.Topic) -> None:
+    def _subscribe_known(self, topic: T.Topic) -> list[tuple[str, QoSProfile]]:
+        """Subscribe to a catalog topic in our namespace; [(name, QoS)] if it is recorded."""
+        name = topic.resolved(self.namespace)
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.opts.queue_depth,
                          reliability=topic.qos.reliability, durability=topic.qos.durability)
-        record = self.opts.selects(topic.name)
-        channel = self.writer.add_topic(topic.name, topic.type_name, [topic.qos]) if record else 0
-        self.stream.add(topic.name, topic.type, qos, channel)
-        self.known.add(topic.name)
-        if record:
-            self.get_logger().info(
-                f"recording {topic.name} [{topic.type_name}] {qos.reliability.name.lower()}/"
-                f"{qos.durability.name.lower()}")
+        record = self.opts.selects(name)
+        channel = self.writer.add_topic(name, topic.type_name, [topic.qos]) if record else 0
+        self.stream.add(name, topic.type, qos, channel)
+        self.known.add(name)
+        return [(name, qos)] if record else []
+
+    def _log_recording(self, recorded: list[tuple[str, QoSProfile]]) -> None:
+        if recorded:
+            self.get_logger().info(summary(recorded, self.namespace))
 
     def _open_gate_when_matched(self) -> None:
         """Subscribe to the gate topic once every expected topic has a matched publisher
@@ -385,7 +422,7 @@ class RecorderNode(Node):
                 f"{', '.join(unmatched)}; recording starts without them")
         else:
             self.get_logger().info(f"all {len(self._waiting)} expected topics matched")
-        self._subscribe_known(GATE)
+        self._log_recording(self._subscribe_known(GATE))
 
     def _housekeeping(self, now: float) -> None:
         """Between drains of the lean loop: the graph poll when it is due, the health report
@@ -401,14 +438,17 @@ class RecorderNode(Node):
         self.health.set("skipped", WARN, "not recorded: " + "; ".join(
             f"{t} ({w})" for t, w in sorted(self._skipped.items())))
 
-    def _discover(self) -> None:
-        """Subscribe to every new topic that has a publisher (graph poll)."""
+    def _discover(self, recorded: list[tuple[str, QoSProfile]] | None = None) -> None:
+        """Subscribe to every new topic that has a publisher (graph poll); log those
+        recorded, after ``recorded`` (subscribed to just before), in one line."""
         self._next_discovery = time.monotonic() + self.opts.discovery_period
+        recorded = [] if recorded is None else recorded
         for topic, types in self.get_topic_names_and_types():
             if topic in self.known:
                 continue
-            record = self.opts.selects(topic)
-            if not record and topic != T.CLOCK.name:    # the clock is taken anyway: sim time
+            record = self.opts.selects(topic) and not names.foreign(
+                topic, self.namespace, T.CATALOG)
+            if not record and topic != self._clock:    # the clock is taken anyway: sim time
                 self.known.add(topic)
                 continue
             publishers = self.get_publishers_info_by_topic(topic)
@@ -420,7 +460,8 @@ class RecorderNode(Node):
                 continue
             try:
                 msg_class = message_class(types[0])
-                qos, warning = subscription_qos(topic, publishers, self.opts.queue_depth)
+                qos, warning = subscription_qos(publishers, self.opts.queue_depth,
+                                                topic == self._clock)
                 channel = 0
                 if record:
                     hashes = [str(p.topic_type_hash) for p in publishers]
@@ -434,9 +475,8 @@ class RecorderNode(Node):
             if warning:
                 self.get_logger().warning(f"{topic}: {warning}")
             if record:
-                self.get_logger().info(
-                    f"recording {topic} [{types[0]}] {qos.reliability.name.lower()}/"
-                    f"{qos.durability.name.lower()}")
+                recorded.append((topic, qos))
+        self._log_recording(recorded)
 
     def drain(self) -> None:
         """Take and write what is queued now (a host process that stops spinning first)."""
