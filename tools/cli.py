@@ -3,8 +3,9 @@
 Subcommands:
 
 * ``launch SCENARIO.yaml [--processes per-node|sim-flight|one] [--realtime [--rate R]]
-  [--record-in-process] [--foxglove [--foxglove-port N] [--foxglove-host ADDR]]``: run the
-  node graph (``--composed``: ``--processes one``).
+  [--record-in-process] [--foxglove [--foxglove-port N] [--foxglove-host ADDR]]
+  [-p NODE:PARAM:=VALUE] [--params-file NODE=FILE] [--set SECTION.FIELD=VALUE]
+  [--namespace NS] [--quiet]``: run the node graph (``--composed``: ``--processes one``).
 * ``catalog [--internal]``: the topic catalog (name, type, rate, producer, QoS).
 * ``topics``, ``echo TOPIC [--once] [--field a.b] [--csv]``, ``hz TOPIC``: the live graph.
 * ``foxglove [--port N] [--host ADDR]``: the live graph to Foxglove (``launch --foxglove``).
@@ -29,6 +30,15 @@ from pathlib import Path
 from sim_bridge.config import CONFIG_DIR, ConfigError
 
 
+def _overrides(items: list[tuple[str, str]]) -> tuple:
+    """The launch's -p, --params-file and --set, parsed, in the order given."""
+    from tools import overrides
+    parse = {"-p": lambda a: [overrides.parse_param(a)],
+             "--set": lambda a: [overrides.parse_set(a)],
+             "--params-file": overrides.read_params_file}
+    return tuple(o for kind, arg in items for o in parse[kind](arg))
+
+
 def _launch(args) -> int:
     from tools.launch import LaunchError, LaunchOptions, launch
     scenario = Path(args.scenario)
@@ -41,7 +51,9 @@ def _launch(args) -> int:
                          record_in_process=args.record_in_process,
                          foxglove=args.foxglove or args.foxglove_port is not None
                          or args.foxglove_host is not None,
-                         foxglove_port=args.foxglove_port, foxglove_host=args.foxglove_host)
+                         foxglove_port=args.foxglove_port, foxglove_host=args.foxglove_host,
+                         namespace=args.namespace, overrides=_overrides(args.overrides or []),
+                         progress=not args.quiet)
     try:
         opts.check()
     except LaunchError as exc:
@@ -70,9 +82,10 @@ def _topics(args) -> int:
 
 
 def _echo(args) -> int:
+    from msgs_py.names import resolve
     from tools.inspect import ToolError, echo
     try:
-        echo(args.topic, once=args.once, field=args.field, as_csv=args.csv, count=args.count,
+        echo(resolve(args.topic, args.namespace), once=args.once, field=args.field, as_csv=args.csv, count=args.count,
              timeout=args.timeout)
     except (ToolError, KeyError) as exc:
         print(f"freeflyer echo: {exc}", file=sys.stderr)
@@ -81,9 +94,10 @@ def _echo(args) -> int:
 
 
 def _hz(args) -> int:
+    from msgs_py.names import resolve
     from tools.inspect import ToolError, hz
     try:
-        hz(args.topic, window=args.window, duration=args.duration, timeout=args.timeout)
+        hz(resolve(args.topic, args.namespace), window=args.window, duration=args.duration, timeout=args.timeout)
     except ToolError as exc:
         print(f"freeflyer hz: {exc}", file=sys.stderr)
         return 1
@@ -93,7 +107,8 @@ def _hz(args) -> int:
 def _record(args) -> int:
     import json
     from nodes.recorder import main as recorder_main
-    ros_args = ["freeflyer-recorder", "--ros-args"]
+    from tools.launch import namespace_args
+    ros_args = ["freeflyer-recorder", "--ros-args"] + namespace_args(args.namespace)
     if args.bag:
         ros_args += ["-p", f"recorder.bag:={args.bag}"]
     for name in ("include", "exclude"):
@@ -106,7 +121,8 @@ def _foxglove(args) -> int:
     from nodes.foxglove_bridge import main as bridge_main
     from tools.launch import LaunchOptions, node_command
     from tools.graph import FOXGLOVE
-    opts = LaunchOptions(scenario=None, foxglove_port=args.port, foxglove_host=args.host)
+    opts = LaunchOptions(scenario=None, foxglove_port=args.port, foxglove_host=args.host,
+                         namespace=args.namespace)
     return bridge_main(node_command(FOXGLOVE, opts))
 
 
@@ -118,7 +134,7 @@ def _info(args) -> int:
     except BagError as exc:
         print(f"freeflyer info: {exc}", file=sys.stderr)
         return 2
-    print(format_info(info))
+    print(format_info(info, args.namespace))
     if info.problem:
         print(f"freeflyer info: {info.problem} (shown: what is readable; "
               f"'freeflyer bag recover {args.bag}' rewrites it)", file=sys.stderr)
@@ -154,14 +170,16 @@ def _calibrate(args) -> int:
 
 def _replay(args) -> int:
     from msgs_py.bag import BagError
+    from msgs_py.names import DEFAULT, resolve
     from tools.replay import ReplayError, ReplayOptions, parse_rate, replay
     try:
         opts = ReplayOptions(
             bag=Path(args.bag), topics=tuple(args.topics or ()), rate=parse_rate(args.rate),
             start_offset=args.start_offset, clock=args.clock, loop=args.loop,
             remap=tuple(args.remap or ()), wait_subscribers=args.wait_subscribers,
-            wait_timeout=args.wait_timeout, delay=args.delay, sync=tuple(args.sync or ()),
-            sync_timeout=args.sync_timeout, progress=args.progress)
+            wait_timeout=args.wait_timeout, delay=args.delay,
+            sync=tuple(resolve(s, args.namespace or DEFAULT) for s in args.sync or ()),
+            sync_timeout=args.sync_timeout, progress=args.progress, namespace=args.namespace)
         return replay(opts)
     except (ReplayError, BagError) as exc:
         print(f"freeflyer replay: {exc}", file=sys.stderr)
@@ -233,10 +251,15 @@ def _add_graph_commands(sub) -> None:
     _add_foxglove_options(p, "--foxglove-port", "--foxglove-host")
     p.add_argument("--foxglove", action="store_true",
                    help="serve the live topics to Foxglove (ws://127.0.0.1:8765)")
+    _add_override_options(p)
+    _add_namespace(p, "run the graph in this namespace (its topics /NS/...), e.g. beside "
+                      "another robot in the same ROS domain")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=_launch)
     p = sub.add_parser("foxglove", help="serve the live topics of a running graph to Foxglove "
                                         "(WebSocket, foxglove.websocket.v1)")
     _add_foxglove_options(p, "--port", "--host")
+    _add_namespace(p, "the graph's namespace (its topics /NS/...)")
     p.set_defaults(func=_foxglove)
     p = sub.add_parser("catalog", help="list the topics (public ICD ones by default)")
     p.add_argument("--internal", action="store_true", help="include the internal topics")
@@ -252,13 +275,40 @@ def _add_graph_commands(sub) -> None:
     p.add_argument("--field", help="print only this field, e.g. pose.pose.position")
     p.add_argument("--csv", action="store_true", help="one CSV row per message")
     p.add_argument("--timeout", type=float, default=10.0, help="wait for a publisher [s]")
+    _add_namespace(p, "TOPIC in this namespace: /NS/TOPIC")
     p.set_defaults(func=_echo)
     p = sub.add_parser("hz", help="rate of a live topic, wall clock and simulated time")
     p.add_argument("topic")
     p.add_argument("--window", type=int, default=200)
     p.add_argument("--duration", type=float, help="stop after this many wall seconds")
     p.add_argument("--timeout", type=float, default=10.0)
+    _add_namespace(p, "TOPIC in this namespace: /NS/TOPIC")
     p.set_defaults(func=_hz)
+
+
+def _namespace(text: str) -> str:
+    from msgs_py.names import NamespaceError, check_namespace
+    try:
+        return check_namespace(text)
+    except NamespaceError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _add_namespace(p, help: str, default: str | None = "/") -> None:
+    p.add_argument("--namespace", type=_namespace, default=default, metavar="NS", help=help)
+
+
+def _add_override_options(p) -> None:
+    """launch's -p, --params-file, --set: into one list, in the order given."""
+    for kind, flags, metavar, help in (
+            ("-p", ("-p", "--param"), "NODE:PARAM:=VALUE",
+             "set a parameter of one node, e.g. observer:observer.gains.k_f:=8.0"),
+            ("--params-file", ("--params-file",), "NODE=FILE",
+             "a ROS parameter file for one node"),
+            ("--set", ("--set",), "SECTION.FIELD=VALUE",
+             "set a parameter of every node that reads it, e.g. scenario.seed=3")):
+        p.add_argument(*flags, dest="overrides", action="append", metavar=metavar, help=help,
+                       type=lambda arg, kind=kind: (kind, arg))
 
 
 def _add_foxglove_options(p, port: str, host: str) -> None:
@@ -277,9 +327,12 @@ def _add_bag_commands(sub) -> None:
     p.add_argument("--include", nargs="+", metavar="GLOB",
                    help="record only topics matching one of these (fnmatch: * also matches /)")
     p.add_argument("--exclude", nargs="+", metavar="GLOB", help="do not record these topics")
+    _add_namespace(p, "record the graph in this namespace (the catalog's topics /NS/...; "
+                      "not another namespace's)")
     p.set_defaults(func=_record)
     p = sub.add_parser("info", help="summary of a bag (like ros2 bag info)")
     p.add_argument("bag", help="a .mcap file or a rosbag2 directory")
+    _add_namespace(p, "list only the topics in this namespace", default=None)
     p.set_defaults(func=_info)
     p = sub.add_parser("bag", help="bag maintenance")
     bag_sub = p.add_subparsers(dest="bag_command", required=True)
@@ -346,6 +399,8 @@ def _add_replay_commands(sub) -> None:
                    help="per tick, with --sync (default 2)")
     p.add_argument("--progress", type=float, default=1.0, metavar="S",
                    help="a progress line every S simulated seconds (0: none)")
+    _add_namespace(p, "publish the run's topics (and --clock, --sync) in this namespace "
+                      "instead of the bag's", default=None)
     p.set_defaults(func=_replay)
     p = sub.add_parser("run", help="start one node of the graph alone (its config files "
                        "plus yours)")

@@ -22,6 +22,15 @@ ignored SIGINT and SIGTERM: a hang in its shutdown; it prints its threads'
 stacks on ``nodes.process.STACK_DUMP_SIGNAL`` first) is reported as a WARNING:
 its outputs are all in the bag, as ``ros2 launch`` treats it.
 
+Overrides (``-p NODE:PARAM:=VALUE``, ``--params-file NODE=FILE``, ``--set
+SECTION.FIELD=VALUE``, :mod:`tools.overrides`) are checked with the files
+before anything starts and passed to every process in one parameter file,
+last. ``--namespace /robot2`` puts every node, the recorder and the live view
+in that namespace (``-r __ns:=/robot2``; rclpy's sim-time subscription of
+``/clock`` remapped to the robot's clock): a second graph beside the first in
+one ROS domain, its topics under ``/robot2/``. Unless ``--quiet``, a progress
+line every 2 s wall (:mod:`tools.progress`).
+
 ``freeflyer run NODE`` (:func:`run_command`) starts one node alone, with the
 command line the launcher gives it plus the user's files and arguments.
 """
@@ -32,18 +41,21 @@ import re
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Sequence
 
+from msgs_py import names
 from nodes.process import LAUNCHER_VAR, STACK_DUMP_SIGNAL, ensure_localhost_discovery
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import (ScenarioConfig, check_fault_targets, load_actuators, load_plant,
                                load_robot, load_scenario, load_sensors)
 from tools.graph import (DEFAULT_DEPLOYMENT, DEPLOYMENTS, FOXGLOVE, GRAPH, RECORDER, TIMEKEEPER,
                          NodeSpec, Process)
+from tools.progress import Console, Progress
 
 STOP_GRACE = 5.0   # [s] per escalation step (SIGINT -> SIGTERM -> SIGKILL)
 STACK_DUMP_WAIT = 0.5   # [s] for a hung node's stacks to reach its log before the SIGKILL
@@ -86,6 +98,10 @@ class LaunchOptions:
     foxglove: bool = False        # start the live view's server (nodes/foxglove_bridge.py)
     foxglove_port: int | None = None      # None: config/foxglove.yaml's
     foxglove_host: str | None = None      # None: config/foxglove.yaml's (loopback)
+    namespace: str = names.DEFAULT        # every node's (and the recorder's, the live view's)
+    overrides: tuple = ()         # tools.overrides.Override, in the order given
+    overrides_file: Path | None = None    # where launch() wrote them (tools.overrides.write)
+    progress: bool = True         # the progress line (--quiet: False)
 
     @property
     def records_in_process(self) -> bool:
@@ -101,13 +117,20 @@ class LaunchOptions:
             raise LaunchError("--record-in-process needs --processes one (or --composed) and "
                               "a bag (not --no-record): only a process that hosts every node "
                               "can record without a recorder process")
+        try:
+            names.check_namespace(self.namespace)
+        except names.NamespaceError as exc:
+            raise LaunchError(f"--namespace: {exc}") from None
 
 
 def validate_files(opts: LaunchOptions) -> ScenarioConfig:
     """Fail before starting anything if a parameter file is bad (message names file and field);
-    returns the scenario."""
+    returns the scenario, with the ``--set`` overrides of ``opts``."""
     scenario = load_scenario(opts.scenario)
     cfg = opts.config_dir
+    if opts.overrides:
+        from tools.overrides import scenario as overridden
+        scenario = overridden(opts.overrides, opts.scenario)
     load_robot(cfg / "robot.yaml")
     check_fault_targets(scenario, load_actuators(cfg / "actuators.yaml"))
     load_sensors(cfg / "sensors.yaml")
@@ -115,21 +138,32 @@ def validate_files(opts: LaunchOptions) -> ScenarioConfig:
     return scenario
 
 
+def namespace_args(namespace: str) -> list[str]:
+    """The ROS arguments that put a process's nodes in ``namespace`` (none for ``/``): the
+    catalog's relative names resolve there, and so does rclpy's sim-time ``/clock``."""
+    from msgs_py.topics import CLOCK
+    if namespace == names.DEFAULT:
+        return []
+    return ["-r", f"__ns:={namespace}", "-r", f"{CLOCK.name}:={CLOCK.resolved(namespace)}"]
+
+
 def ros_args(specs: Sequence[NodeSpec], opts: LaunchOptions) -> list[str]:
     """The ROS arguments of a process running ``specs`` (one node, or a container's nodes).
 
     Their parameter files (config/, each once, in graph order), the scenario and
     ``opts.params_files`` (later files override earlier ones, parameter by
-    parameter); ``use_sim_time`` for a node alone (in a container each node gets
+    parameter), then the launch's overrides; ``use_sim_time`` for a node alone (in a
+    container each node gets
     its own, tools/container.py); in realtime the plant's mode and the
     watchdogs' threshold (in a container they reach every node: the others
     read ``plant.*`` for the tick only, the plant has no watchdog); with a bag
     the plant waits for the recorder.
     """
-    args = ["--ros-args"]
+    args = ["--ros-args"] + namespace_args(opts.namespace)
     for name in dict.fromkeys(f for spec in specs for f in spec.params):
         args += ["--params-file", str(opts.config_dir / name)]
-    for path in ([opts.scenario] if opts.scenario else []) + list(opts.params_files):
+    for path in ([opts.scenario] if opts.scenario else []) + list(opts.params_files) + (
+            [opts.overrides_file] if opts.overrides_file else []):
         args += ["--params-file", str(path)]
     if len(specs) == 1 and specs[0].sim_time:
         args += ["-p", "use_sim_time:=true"]
@@ -149,7 +183,7 @@ def node_command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
     nodes as the producers it waits for, if a bag; the live view: its config file, the
     launch's port and address if given, no scenario)."""
     if spec in (RECORDER, FOXGLOVE):
-        args = ["--ros-args"]
+        args = ["--ros-args"] + namespace_args(opts.namespace)
         for path in [opts.config_dir / f for f in spec.params] + list(opts.params_files):
             args += ["--params-file", str(path)]
     else:
@@ -268,8 +302,21 @@ def _signal(r: Running, sig: int) -> None:
 
 
 def launch(opts: LaunchOptions, out=sys.stdout) -> int:
+    """Run the graph (module docstring); returns the exit code. ``out``: where the lines go."""
     opts.check()
+    if opts.overrides:
+        from tools import overrides
+        opts = replace(opts, overrides=tuple(overrides.check(opts.overrides, opts.scenario,
+                                                             opts.config_dir)))
     scenario = validate_files(opts)
+    with tempfile.TemporaryDirectory(prefix="freeflyer-launch-") as tmp:
+        if opts.overrides:
+            opts = replace(opts, overrides_file=overrides.write(
+                opts.overrides, Path(tmp) / "overrides.yaml", opts.namespace))
+        return _run(opts, scenario, Console(out))
+
+
+def _run(opts: LaunchOptions, scenario: ScenarioConfig, out: Console) -> int:
     crashes = {f.node: f.name for f in scenario.faults if f.type == "node_crash"}
     processes = DEPLOYMENTS[opts.processes]
     env = dict(os.environ)
@@ -278,8 +325,10 @@ def launch(opts: LaunchOptions, out=sys.stdout) -> int:
     groups = ", ".join(p.name if not p.container else
                        f"{p.name} ({', '.join(s.name for s in p.nodes)})" for p in processes)
     out.write(f"[launch] scenario {opts.scenario} | processes {opts.processes}: {groups} | "
-              f"ROS_DOMAIN_ID={env.get('ROS_DOMAIN_ID', '0')} | discovery "
-              f"{env['ROS_AUTOMATIC_DISCOVERY_RANGE']}\n")
+              f"ROS_DOMAIN_ID={env.get('ROS_DOMAIN_ID', '0')} | namespace {opts.namespace} | "
+              f"discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}\n")
+    if opts.overrides:
+        out.write(f"[launch] overrides: {', '.join(o.source for o in opts.overrides)}\n")
     interrupted = []
 
     def on_signal(signum, _frame):
@@ -289,7 +338,12 @@ def launch(opts: LaunchOptions, out=sys.stdout) -> int:
     t0 = time.monotonic()
     running: list[Running] = []
     died: list[Running] = []
+    monitor = progress = None
     try:
+        if opts.progress:
+            from tools.progress import Monitor
+            monitor = Monitor(opts.namespace)
+            progress = Progress(out, monitor.read, scenario.duration)
         recorder = ((RECORDER_PROCESS,) if opts.bag is not None and not opts.records_in_process
                     else ())
         viewer = (FOXGLOVE_PROCESS,) if opts.foxglove else ()
@@ -301,13 +355,18 @@ def launch(opts: LaunchOptions, out=sys.stdout) -> int:
             died = [r for r in ended if not (_keeps_time(r) and r.proc.returncode == 0)]
             if keeper_done or died:
                 break
+            if progress is not None:
+                progress.poll(time.monotonic())
             time.sleep(0.05)
     finally:
+        out.end_status()
         # The graph first, the recorder last: it still takes what they sent before stopping.
         stop_all([r for r in running if not _records(r)])
         stop_all([r for r in running if _records(r)])
         for s, handler in old.items():
             signal.signal(s, handler)
+        if monitor is not None:
+            monitor.close()
     wall = time.monotonic() - t0
     code = _summary(running, died, interrupted, wall, out, crashes)
     if opts.bag is not None:
