@@ -106,3 +106,38 @@ def test_joint_state_reader_orders_by_name_and_rejects_bad_messages():
     nan = convert.joint_state_msg(0, names, effort=[1.0, float("nan"), 2.0])
     with pytest.raises(convert.MessageError, match="non-finite"):
         convert.joint_state_arrays(nan, names, ("effort",), "/t")
+
+
+# ------------------------------------------------------------------ namespaces
+def test_catalog_names_are_relative_and_resolve_to_the_icd_names_in_the_default_namespace():
+    for t in CATALOG.values():
+        assert not t.relative.startswith("/") and t.resolved() == t.name == "/" + t.relative
+        assert t.resolved("/robot2") == "/robot2" + t.name
+
+
+@pytest.mark.parametrize("name, namespace, inside", [
+    ("/robot2/clock", "/robot2", "/clock"), ("/clock", "/", "/clock"),
+    ("/robot2/clock", "/robot3", None), ("/robot20/clock", "/robot2", None)])
+def test_a_name_is_stripped_of_its_namespace_only_if_it_lies_in_it(name, namespace, inside):
+    from msgs_py import names
+    assert names.strip(name, namespace) == inside
+    if inside is not None:
+        assert names.resolve(inside, namespace) == name
+
+
+def test_another_robots_catalog_topics_are_foreign_and_rosout_is_nobodys():
+    from msgs_py import names
+    assert names.foreign("/robot2/truth/com", "/", CATALOG)
+    assert names.foreign("/truth/com", "/robot2", CATALOG)
+    assert not names.foreign("/robot2/truth/com", "/robot2", CATALOG)
+    assert not names.foreign("/truth/com", "/", CATALOG)
+    assert not names.foreign("/rosout", "/robot2", CATALOG)
+    assert names.namespace_of(["/rosout", "/a/b/clock", "/a/b/truth/com"], CATALOG) == "/a/b"
+    assert names.namespace_of(["/rosout"], CATALOG) is None
+
+
+@pytest.mark.parametrize("bad", ["robot2", "/robot2/", "/2robot", "/ro-bot", "//r"])
+def test_a_bad_namespace_is_refused_with_its_name(bad):
+    from msgs_py import names
+    with pytest.raises(names.NamespaceError, match=re.escape(repr(bad))):
+        names.check_namespace(bad)

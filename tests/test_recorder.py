@@ -8,6 +8,7 @@ every tick from MATCHED after the first recorded one must be.
 """
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import time
@@ -190,9 +191,24 @@ def test_qos_and_type_hashes_come_from_the_publishers(run):
         if t is not T.CLOCK:
             assert rec.offered_qos[0]["reliability"] == "reliable"
             assert rec.offered_qos[0]["durability"] == "volatile"
-    assert "recording /clock [rosgraph_msgs/msg/Clock] best_effort/volatile" in run["full_log"]
-    assert f"recording {T.TRUTH_BASE_ODOM.name} [nav_msgs/msg/Odometry] reliable/volatile" \
-        in run["full_log"]
+    # the recorder's one-line summaries (nodes/recorder.py summary): the QoS it subscribed with
+    assert re.search(r"recording \d+ topics?: best_effort/volatile clock", run["full_log"])
+    assert re.search(r"reliable/volatile [^;]*truth/", run["full_log"])
+
+
+def test_the_topics_subscribed_at_once_are_summarised_in_one_line():
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from nodes.recorder import summary
+    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    best = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+    recorded = [(T.CLOCK.resolved("/r2"), best), (T.CONTROL_MODE.resolved("/r2"), latched),
+                ("/rosout", latched)] + [
+        (t.resolved("/r2"), T.DATA_QOS) for t in (T.TRUTH_COM, T.TRUTH_CONTACT, T.TRUTH_BASE_ODOM,
+                                                  T.SENSORS_IMU)]
+    assert summary(recorded, "/r2") == (
+        "recording 7 topics in /r2: best_effort/volatile clock; reliable/transient_local "
+        "/rosout, control/mode; reliable/volatile sensors/imu, truth/* (3)")
+    assert summary(recorded[:1]) == "recording 1 topic: best_effort/volatile r2/clock"
 
 
 def test_sigint_finalizes_the_bag(run):

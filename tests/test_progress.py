@@ -1,0 +1,47 @@
+"""The launcher's progress line (tools/progress.py): its text, its pacing, and how it sits
+among the nodes' lines on a terminal and in a log. The graph test
+(tests/test_namespaces_graph.py) sees it fed by a real graph."""
+from __future__ import annotations
+
+import io
+
+from tools.progress import Console, Figures, Progress, progress_line
+
+
+def test_the_line_tells_time_share_speed_mode_and_contact():
+    line = progress_line(Figures(12.4, "REACTION", "contact on link_5"), 16.0, 0.714)
+    assert line == ("[launch] t 12.40 / 16.00 s (78%) | 0.71x real time | REACTION | "
+                    "contact on link_5")
+    assert "waiting for the simulation clock" in progress_line(Figures(None, None, None), 16.0,
+                                                               None)
+
+
+def test_a_line_every_period_with_the_real_time_factor_of_that_period():
+    console = Console(io.StringIO(), tty=False)
+    figures = iter([Figures(1.0, "NOMINAL", "no contact"), Figures(2.5, "NOMINAL", "no contact")])
+    progress = Progress(console, lambda: next(figures), 10.0, period=2.0)
+    for wall in (100.0, 101.0, 102.0, 103.9, 104.0):      # due at 102 and 104
+        progress.poll(wall)
+    lines = console.out.getvalue().splitlines()
+    assert lines == ["[launch] t 1.00 / 10.00 s (10%) | NOMINAL | no contact",
+                     "[launch] t 2.50 / 10.00 s (25%) | 0.75x real time | NOMINAL | no contact"]
+
+
+def test_on_a_terminal_the_status_is_redrawn_below_each_node_line():
+    console = Console(io.StringIO(), tty=True)
+    console.status("[launch] t 1.00")
+    console.write("[plant] hello\n")
+    console.status("[launch] t 2.00")
+    console.end_status()
+    console.write("[launch] run ended\n")
+    assert console.out.getvalue() == ("\r\x1b[K[launch] t 1.00" "\r\x1b[K[plant] hello\n"
+                                      "[launch] t 1.00" "\r\x1b[K[launch] t 2.00" "\n"
+                                      "[launch] run ended\n")
+
+
+def test_in_a_log_node_lines_are_written_as_they_come():
+    console = Console(io.StringIO(), tty=False)
+    console.status("[launch] t 1.00")
+    console.write("[plant] hello\n")
+    console.end_status()
+    assert console.out.getvalue() == "[launch] t 1.00\n[plant] hello\n"
