@@ -21,7 +21,8 @@ RETUNED = CONFIG_DIR / "observer_retuned_example.yaml"
 
 
 def _check(*args: str) -> list[overrides.Override]:
-    parse = {"-p": lambda a: [overrides.parse_param(a)], "--set": lambda a: [overrides.parse_set(a)],
+    parse = {"-p": lambda a: [overrides.parse_param(a)],
+             "--set": lambda a: [overrides.parse_set(a)],
              "--params-file": overrides.read_params_file}
     given = [o for kind, arg in zip(args[::2], args[1::2]) for o in parse[kind](arg)]
     return overrides.check(given, SCENARIO, CONFIG_DIR)

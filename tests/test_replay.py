@@ -34,7 +34,7 @@ from sim_bridge.config import CONFIG_DIR
 from msgs_py import bag
 from tools import cli
 from tools.launch import LaunchError, run_command
-from tools.replay import (Player, ReplayError, ReplayOptions, make_plan, parse_rate,
+from tools.replay import (Player, ReplayError, ReplayOptions, clock_name, make_plan, parse_rate,
                           parse_remaps, qos_from_offers, select_topics, tick_groups)
 
 pytestmark = pytest.mark.graph
@@ -137,6 +137,16 @@ def test_plan_groups_by_log_time_from_the_offset(small_bag):
         make_plan(ReplayOptions(small_bag, start_offset=2.0))
     with pytest.raises(ReplayError, match="--sync /control/mode: that topic is replayed"):
         make_plan(ReplayOptions(small_bag, sync=(T.CONTROL_MODE.name,)))
+
+
+def test_namespace_moves_the_runs_topics_and_the_clock(small_bag):
+    plan = make_plan(ReplayOptions(small_bag, namespace="/robot2", clock=True, remap=(
+        f"{T.SENSORS_JOINT_STATES.name}:=/old/joint_states",)))
+    assert [t.out for t in plan.topics] == ["/old/joint_states",     # a remap wins
+                                            T.ESTIMATION_ANGULAR_VELOCITY.resolved("/robot2"),
+                                            T.CONTROL_MODE.resolved("/robot2")]
+    assert clock_name(ReplayOptions(small_bag, namespace="/robot2")) == "/robot2/clock"
+    assert clock_name(ReplayOptions(small_bag)) == T.CLOCK.name
 
 
 class FakeClock:

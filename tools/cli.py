@@ -85,8 +85,8 @@ def _echo(args) -> int:
     from msgs_py.names import resolve
     from tools.inspect import ToolError, echo
     try:
-        echo(resolve(args.topic, args.namespace), once=args.once, field=args.field, as_csv=args.csv, count=args.count,
-             timeout=args.timeout)
+        echo(resolve(args.topic, args.namespace), once=args.once, field=args.field,
+             as_csv=args.csv, count=args.count, timeout=args.timeout)
     except (ToolError, KeyError) as exc:
         print(f"freeflyer echo: {exc}", file=sys.stderr)
         return 1
@@ -97,7 +97,8 @@ def _hz(args) -> int:
     from msgs_py.names import resolve
     from tools.inspect import ToolError, hz
     try:
-        hz(resolve(args.topic, args.namespace), window=args.window, duration=args.duration, timeout=args.timeout)
+        hz(resolve(args.topic, args.namespace), window=args.window, duration=args.duration,
+           timeout=args.timeout)
     except ToolError as exc:
         print(f"freeflyer hz: {exc}", file=sys.stderr)
         return 1

@@ -49,6 +49,7 @@ from msgs_py.bag.writer import (DEFAULT_CHUNK_PERIOD, DEFAULT_CHUNK_SIZE, LIBRAR
 
 __all__ = ["BagError", "BagInfo", "BagLayout", "BagMessage", "BagWriter", "DEFAULT_CHUNK_PERIOD",
            "DEFAULT_CHUNK_SIZE", "INFINITE_NS", "LIBRARY", "McapFile", "MessageDefinition",
-           "RawMessage", "TopicInfo", "WriteSummary", "bag_files", "bag_namespace", "interface_file",
-           "iter_messages", "iter_raw", "layout_for_writing", "message_definition",
-           "parse_qos_profiles", "qos_dict", "read_info", "read_topics", "type_hash"]
+           "RawMessage", "TopicInfo", "WriteSummary", "bag_files", "bag_namespace",
+           "interface_file", "iter_messages", "iter_raw", "layout_for_writing",
+           "message_definition", "parse_qos_profiles", "qos_dict", "read_info", "read_topics",
+           "type_hash"]

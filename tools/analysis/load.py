@@ -289,8 +289,8 @@ def load_run(bag: str | Path, progress: Callable[[str], None] = lambda s: None,
     names = thruster_names if thruster_names is not None else thruster_geometry().names
     problems: list[str] = []
     namespace = bag_namespace(bag, T.CATALOG)       # a namespaced run's: read there
-    reading = _Reading(_collectors(names),
-                       plant_logger=".".join(namespace.strip("/").split("/") + ["plant"]).strip("."))
+    plant_logger = ".".join(namespace.strip("/").split("/") + ["plant"]).strip(".")
+    reading = _Reading(_collectors(names), plant_logger=plant_logger)
     n = 0
     for m in iter_messages(bag, [t.name for t in READ_TOPICS] + [ROSOUT], problems=problems,
                            namespace=namespace):
