@@ -4,9 +4,10 @@ What it does, as ``ros2 bag record`` does (the bag format is :mod:`msgs_py.bag`'
 
 * Discovery: polls the graph every ``recorder.discovery_period`` wall seconds
   and subscribes to each new topic that has a publisher, passes the topic
-  patterns and is not hidden (``/_...``), a service-event topic or another
-  robot's (a catalog topic in another namespace than the recorder's: two
-  graphs in one domain, ``freeflyer launch --namespace``, fill a bag each).
+  patterns and is not hidden (``/_...``), a service-event topic or, unless
+  ``include`` patterns name it, another robot's (a catalog topic in another
+  namespace than the recorder's: two graphs in one domain, ``freeflyer launch
+  --namespace``, fill a bag each).
   The topics subscribed to at once are logged in one line (:func:`summary`).
 * Names: the catalog's topics resolved in the recorder's namespace, recorded
   under those names (``/robot2/clock``); the bag readers strip the namespace
@@ -446,8 +447,8 @@ class RecorderNode(Node):
         for topic, types in self.get_topic_names_and_types():
             if topic in self.known:
                 continue
-            record = self.opts.selects(topic) and not names.foreign(
-                topic, self.namespace, T.CATALOG)
+            record = self.opts.selects(topic) and (
+                bool(self.opts.include) or not names.foreign(topic, self.namespace, T.CATALOG))
             if not record and topic != self._clock:    # the clock is taken anyway: sim time
                 self.known.add(topic)
                 continue

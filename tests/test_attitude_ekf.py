@@ -101,7 +101,7 @@ BAD = [
 def test_bad_config_is_rejected_with_the_field_named(edit, message):
     import yaml
     doc = yaml.safe_load((CONFIG_DIR / "estimators.yaml").read_text())
-    section = dict(doc["attitude_ekf"]["ros__parameters"]["attitude_ekf"])
+    section = dict(doc["/**/attitude_ekf"]["ros__parameters"]["attitude_ekf"])
     section.update(edit)
     with pytest.raises(ConfigError, match=re.escape(message)):
         AttitudeEKFConfig.from_fields(Fields(section, "estimators.yaml", "attitude_ekf"))

@@ -265,7 +265,7 @@ def test_subscribe_payloads_wakes_only_for_the_trigger_once_learnt(ctx):
     node = Node("in_sub", context=ctx)
     fired = []
     sync = TickSync(lambda ns: ("/in_a", "/in_b"), lambda ns, g: fired.append(ns))
-    topics = [type("Topic", (), {"name": n, "type": PointStamped, "qos": QOS}) for n in
+    topics = [type("Topic", (), {"name": n, "relative": n[1:], "type": PointStamped, "qos": QOS}) for n in
               ("/in_a", "/in_b")]
     for t in topics:
         subscribe_payloads(node, t, VectorCodec(PointStamped, ""), sync)
@@ -317,7 +317,7 @@ def test_tick_outputs_repeat_sends_the_same_messages_only_for_their_tick(ctx):
     got = []
     node.create_subscription(PointStamped, "/lean_out", lambda m: got.append(m.header.frame_id),
                              QOS)
-    topic = type("Topic", (), {"name": "/lean_out", "type": PointStamped, "qos": QOS})
+    topic = type("Topic", (), {"name": "/lean_out", "relative": "lean_out", "type": PointStamped, "qos": QOS})
     out = TickOutputs(pub_node, (topic,), {"/lean_out": LocatedCodec()})
     ex = LeanExecutor(context=ctx)
     ex.add_node(node)
@@ -359,8 +359,8 @@ def test_local_bus_delivers_in_order_what_callbacks_publish_too_up_to_the_limit(
 
 def test_tick_outputs_go_on_the_bus_and_on_dds_only_for_outside_subscribers_or_latched(ctx):
     bus = LocalBus({"/bus_data", "/bus_latched"})
-    data = type("Topic", (), {"name": "/bus_data", "type": PointStamped, "qos": QOS})
-    latched = type("Topic", (), {"name": "/bus_latched", "type": PointStamped, "qos": LATCHED})
+    data = type("Topic", (), {"name": "/bus_data", "relative": "bus_data", "type": PointStamped, "qos": QOS})
+    latched = type("Topic", (), {"name": "/bus_latched", "relative": "bus_latched", "type": PointStamped, "qos": LATCHED})
     codec = LocatedCodec()
     pub_node, local, outside = (Node(n, context=ctx) for n in ("bus_pub", "bus_local",
                                                                "bus_outside"))
@@ -424,8 +424,8 @@ def test_main_treats_an_rcl_error_from_a_shut_down_context_as_a_clean_stop():
 def test_a_topic_the_bus_does_not_carry_is_a_dds_subscription(ctx):
     bus = LocalBus({"/bus_local"})
     node = Node("bus_mixed", context=ctx)
-    local = type("Topic", (), {"name": "/bus_local", "type": Header, "qos": QOS})
-    remote = type("Topic", (), {"name": "/bus_remote", "type": Header, "qos": QOS})
+    local = type("Topic", (), {"name": "/bus_local", "relative": "bus_local", "type": Header, "qos": QOS})
+    remote = type("Topic", (), {"name": "/bus_remote", "relative": "bus_remote", "type": Header, "qos": QOS})
     try:
         assert subscribe_raw(node, local, lambda m: None, bus) is None
         assert subscribe_raw(node, remote, lambda m: None, bus) is not None
@@ -438,8 +438,8 @@ def test_a_topic_the_bus_does_not_carry_is_a_dds_subscription(ctx):
 def test_the_bus_refuses_a_local_topic_that_nobody_publishes_on_it(ctx):
     bus = LocalBus({"/bus_fed", "/bus_unfed"})
     node = Node("bus_check", context=ctx)
-    fed = type("Topic", (), {"name": "/bus_fed", "type": PointStamped, "qos": QOS})
-    unfed = type("Topic", (), {"name": "/bus_unfed", "type": PointStamped, "qos": QOS})
+    fed = type("Topic", (), {"name": "/bus_fed", "relative": "bus_fed", "type": PointStamped, "qos": QOS})
+    unfed = type("Topic", (), {"name": "/bus_unfed", "relative": "bus_unfed", "type": PointStamped, "qos": QOS})
     codecs = {"/bus_fed": LocatedCodec(), "/bus_unfed": LocatedCodec()}
     try:
         for topic in (fed, unfed):

@@ -151,7 +151,7 @@ BAD = [
 @pytest.mark.parametrize("edit,message", BAD, ids=[m.split(":")[0] for _, m in BAD])
 def test_bad_config_is_rejected_with_the_field_named(edit, message):
     doc = yaml.safe_load((CONFIG_DIR / "estimators.yaml").read_text())
-    section = dict(doc["velocity_kf"]["ros__parameters"]["velocity_kf"])
+    section = dict(doc["/**/velocity_kf"]["ros__parameters"]["velocity_kf"])
     section.update(edit)
     with pytest.raises(ConfigError, match=re.escape(message)):
         VelocityKFConfig.from_fields(Fields(section, "estimators.yaml", "velocity_kf"))

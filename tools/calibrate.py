@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from msgs_py import topics as T
-from msgs_py.bag import BagError, iter_messages
+from msgs_py.bag import BagError, bag_namespace, iter_messages
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import JOINT_NAMES
 
