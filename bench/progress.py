@@ -1,8 +1,9 @@
 """Does ``freeflyer launch``'s progress line slow the lockstep? The graph's CPU time per tick
 with and without its reader, alternating in one run.
 
-One ``freeflyer launch --quiet`` (sim-flight, recording; default: the 30 s contact-free
-scenario), and in this process the launcher's reader of the figures
+One ``freeflyer launch --quiet`` (sim-flight, recording; default: the contact-free
+scenario, lengthened with ``--set scenario.duration`` to outlast the phases), and in this
+process the launcher's reader of the figures
 (:class:`tools.progress.Monitor`, polled every 2 s as the launcher does) created and
 destroyed in turn: ``--phases`` phases of ``--seconds`` wall seconds each, off and on,
 each measured after ``--settle`` seconds for DDS to (un)match. Per phase: the CPU time
@@ -74,8 +75,10 @@ def main() -> int:
     p.add_argument("--settle", type=float, default=1.5, help="before each phase [s wall]")
     a = p.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_progress_"))
+    lasts = a.phases * (a.seconds + a.settle) + 30.0      # [s simulated]: beyond the phases
     launcher = subprocess.Popen([sys.executable, "-m", "tools.cli", "launch", a.scenario,
-                                 "--quiet", "--bag", str(tmp / "bag")], stdout=subprocess.PIPE,
+                                 "--quiet", "--bag", str(tmp / "bag"),
+                                 "--set", f"scenario.duration={lasts}"], stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True, start_new_session=True)
     for line in launcher.stdout:                       # the graph runs once every topic matched
         if "expected topics matched" in line or "recording starts without" in line:
@@ -83,6 +86,8 @@ def main() -> int:
     pids = _graph_pids(launcher.pid)
     phases = []
     for i in range(a.phases):
+        if launcher.poll() is not None:
+            raise SystemExit(f"the graph ended before phase {i + 1}: {launcher.stdout.read()}")
         monitor = Monitor() if i % 2 else None
         time.sleep(a.settle)
         w0, c0 = time.time(), _cpu(pids)
