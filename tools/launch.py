@@ -150,11 +150,11 @@ def namespace_args(namespace: str) -> list[str]:
 def ros_args(specs: Sequence[NodeSpec], opts: LaunchOptions) -> list[str]:
     """The ROS arguments of a process running ``specs`` (one node, or a container's nodes).
 
-    Their parameter files (config/, each once, in graph order), the scenario and
-    ``opts.params_files`` (later files override earlier ones, parameter by
-    parameter), then the launch's overrides; ``use_sim_time`` for a node alone (in a
-    container each node gets
-    its own, tools/container.py); in realtime the plant's mode and the
+    The namespace (:func:`namespace_args`); their parameter files (config/, each
+    once, in graph order), the scenario and ``opts.params_files`` (later files
+    override earlier ones, parameter by parameter), then the launch's overrides;
+    ``use_sim_time`` for a node alone (in a container each node gets its own,
+    tools/container.py); in realtime the plant's mode and the
     watchdogs' threshold (in a container they reach every node: the others
     read ``plant.*`` for the tick only, the plant has no watchdog); with a bag
     the plant waits for the recorder.
