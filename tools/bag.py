@@ -11,6 +11,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from msgs_py import names
 from msgs_py.bag import (BagError, BagInfo, BagWriter, LIBRARY, McapFile, MessageDefinition,
                          bag_files, layout_for_writing, parse_qos_profiles)
 from msgs_py.bag.layout import prepare
@@ -35,8 +36,12 @@ def _fmt_time(ns: int) -> str:
     return f"{s} s"
 
 
-def format_info(info: BagInfo) -> str:
-    """``ros2 bag info``-like text (times are the log times: simulation time in our bags)."""
+def format_info(info: BagInfo, namespace: str | None = None) -> str:
+    """``ros2 bag info``-like text (times are the log times: simulation time in our bags),
+    with the run's namespace; ``namespace``: only the topics in it."""
+    from msgs_py.topics import CATALOG
+    run_ns = names.namespace_of([t.name for t in info.topics], CATALOG) or names.DEFAULT
+    topics = [t for t in info.topics if namespace is None or names.strip(t.name, namespace)]
     lines = [
         f"Files:             {', '.join(str(f) for f in info.files)}",
         f"Bag size:          {_fmt_size(info.size)}",
@@ -49,15 +54,17 @@ def format_info(info: BagInfo) -> str:
         f"End:               {_fmt_time(info.end_ns)}",
         f"Messages:          {info.message_count}",
         f"Chunks:            {info.chunk_count} ({info.compression})",
+        f"Namespace:         {run_ns}"
+        + (f" (shown: the {len(topics)} topics in {namespace})" if namespace else ""),
     ]
-    width = max((len(t.name) for t in info.topics), default=0)
-    twidth = max((len(t.type_name) for t in info.topics), default=0)
+    width = max((len(t.name) for t in topics), default=0)
+    twidth = max((len(t.type_name) for t in topics), default=0)
     head = "Topic information: "
-    for i, t in enumerate(info.topics):
+    for i, t in enumerate(topics):
         lines.append(f"{head if i == 0 else ' ' * len(head)}Topic: {t.name:<{width}} | "
                      f"Type: {t.type_name:<{twidth}} | Count: {t.count} | "
                      f"Serialization Format: {t.serialization}")
-    if not info.topics:
+    if not topics:
         lines.append(f"{head}(none)")
     return "\n".join(lines)
 

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from msgs_py import topics as T
-from msgs_py.bag import BagError, iter_messages
+from msgs_py.bag import BagError, bag_namespace, iter_messages
 from nodes.signals import STOP_SIGNALS, Interrupted
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import JOINT_NAMES
@@ -77,7 +77,8 @@ def residual_maxima(bag: str | Path, settle: float = DEFAULT_SETTLE) -> Maxima:
     contact: list[float] = []
     topics = [T.OBSERVER_RESIDUAL_MOMENTUM.name, T.OBSERVER_RESIDUAL_JOINTS.name,
               T.TRUTH_CONTACT.name]
-    for msg in iter_messages(bag, topics, problems=problems):
+    for msg in iter_messages(bag, topics, problems=problems,
+                             namespace=bag_namespace(bag, T.CATALOG)):
         t = _stamp_s(msg.msg.header.stamp)
         if msg.topic == T.TRUTH_CONTACT.name:
             if msg.msg.header.frame_id != "none":

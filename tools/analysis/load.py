@@ -25,7 +25,7 @@ from typing import Callable, Iterable, Iterator, Sequence
 import numpy as np
 
 from msgs_py import topics as T
-from msgs_py.bag import BagMessage, iter_messages
+from msgs_py.bag import BagMessage, bag_namespace, iter_messages
 from msgs_py.convert import stamp_ns
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import JOINT_NAMES, load_actuators
@@ -254,6 +254,7 @@ class _Reading:
     modes: list[tuple[int, str]] = field(default_factory=list)
     scenario: str = ""
     counts: dict[str, int] = field(default_factory=lambda: {t.name: 0 for t in READ_TOPICS})
+    plant_logger: str = "plant"    # the plant's logger in the run's namespace (/rosout is global)
 
     def take(self, m) -> None:
         """File one bag message."""
@@ -262,7 +263,7 @@ class _Reading:
             self.counts[topic] += 1
         if topic == ROSOUT:
             hit = _SCENARIO_LOG.search(msg.msg) if not self.scenario else None
-            if hit and msg.name.endswith("plant"):
+            if hit and msg.name == self.plant_logger:
                 self.scenario = hit.group(1)
         elif topic == T.CONTROL_MODE.name:
             if not self.modes or self.modes[-1][1] != msg.data:
@@ -288,6 +289,7 @@ def load_run(bag: str | Path, progress: Callable[[str], None] = lambda s: None,
     """
     bag = Path(bag)
     problems: list[str] = []
+    namespace = bag_namespace(bag, T.CATALOG)       # a namespaced run's: read there
 
     def counted(messages: Iterable[BagMessage]) -> Iterator[BagMessage]:
         n = 0
@@ -296,18 +298,20 @@ def load_run(bag: str | Path, progress: Callable[[str], None] = lambda s: None,
                 progress(f"read {n} messages (t = {m.log_time * 1e-9:.2f} s)")
             yield m
         progress(f"read {n} messages")
-    return run_from_messages(bag, counted(iter_messages(bag, ANALYSIS_TOPICS, problems=problems)),
-                             thruster_names, problems)
+    messages = iter_messages(bag, ANALYSIS_TOPICS, problems=problems, namespace=namespace)
+    return run_from_messages(bag, counted(messages), thruster_names, problems, namespace)
 
 
 def run_from_messages(bag: Path, messages: Iterable[BagMessage],
                       thruster_names: Sequence[str] | None = None,
-                      problems: list[str] | None = None) -> Run:
+                      problems: list[str] | None = None, namespace: str = "/") -> Run:
     """The :class:`Run` of messages as a bag gives them (topic, log time, message, publish
-    time; in log-time order): a bag's, or a run's own as it records them. ``bag`` names the
-    run (its scenario when no ``/rosout`` line does)."""
+    time; in log-time order; the catalog's names): a bag's, or a run's own as it records
+    them. ``bag`` names the run (its scenario when no ``/rosout`` line of the plant in
+    ``namespace`` does)."""
     names = thruster_names if thruster_names is not None else thruster_geometry().names
-    reading = _Reading(_collectors(names))
+    plant_logger = ".".join(namespace.strip("/").split("/") + ["plant"]).strip(".")
+    reading = _Reading(_collectors(names), plant_logger=plant_logger)
     for m in messages:
         reading.take(m)
     return _run(Path(bag), reading, problems if problems is not None else [])

@@ -50,6 +50,7 @@ from sim_bridge.model import RobotModel, build_model
 from sim_bridge.schema import (BODY_NAMES, N_JOINTS, RobotConfig, ScenarioConfig, load_robot,
                                load_scenario)
 from tools.campaign.surface import RobotSurface
+from tools.loop import applies_to, ros_parameters
 
 DEFAULT_TIME_LIMIT = 600.0     # [s wall] one run
 KINDS = ("uniform", "choice", "cycle")
@@ -310,8 +311,8 @@ def run_inputs(c: Campaign, run: int, config_dir: Path = CONFIG_DIR) -> RunInput
         s["controller"]["manoeuvre"][k] = values[f"manoeuvre_{k}_{MANOEUVRE_UNITS[k]}"] = value
     if d.contact is not None:
         values.update(_add_contact(c, run, s, config_dir))
-    doc["observer"] = {"ros__parameters": {"observer": _observer_section(c, run, values,
-                                                                         config_dir)}}
+    doc["/**/observer"] = {"ros__parameters": {"observer": _observer_section(c, run, values,
+                                                                             config_dir)}}
     source = f"{c.source}: run {run}"
     ScenarioConfig.from_fields(Fields(s, source, "scenario"))       # what the loop will read
     return RunInputs(run, values, doc)
@@ -349,8 +350,9 @@ def _observer_section(c: Campaign, run: int, values: dict, config_dir: Path) -> 
     """The observer section with the dispersed thresholds and gains (in every run's file, so
     that it is whole: the analysis reads its K_m and thresholds there)."""
     d = c.dispersions
-    section = copy.deepcopy(
-        _read_yaml(config_dir / "observer.yaml")["observer"]["ros__parameters"]["observer"])
+    section = copy.deepcopy(next(
+        params["observer"] for key, params in ros_parameters(config_dir / "observer.yaml")
+        if applies_to(key, "observer") and "observer" in params))
     if d.threshold_scale is not None:
         k = values["threshold_scale"] = d.threshold_scale.draw(
             _stream(c.seed, run, "threshold_scale"), run)
