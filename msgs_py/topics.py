@@ -46,7 +46,10 @@ from msgs_py import names
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)
-DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+#: Tick topics. The depth is also the writer's history: what a reliable reader that falls
+#: behind (a recorder starved of CPU) can still receive. 100 ticks = 0.5 s of slack; the
+#: graph's own readers take every tick at once, so it changes nothing for them.
+DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,

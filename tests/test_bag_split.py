@@ -20,7 +20,8 @@ from test_bag import N, TOPICS, chunk_ends, write_bag
 from tools import cli
 from tools.analysis import command
 from tools.bag import recover
-from tools.replay import ReplayOptions, make_plan, tick_groups
+from tools.playback import tick_groups
+from tools.replay import ReplayOptions, make_plan
 
 SPLITS = {"duration": {"max_bag_duration": 0.1}, "size": {"max_bag_size": 6000}}
 

@@ -40,7 +40,7 @@ def run(tmp_path_factory):
 
     The bag, not a listener of this test's own: the recorder keeps up with the graph
     (tests/test_recorder.py), a Python listener outside the lockstep does not on a loaded
-    host (reliable, depth 10: a writer drops what a slow reader has not taken).
+    host (reliable, keep-last: a writer drops what a slow reader has not taken).
     """
     bag = tmp_path_factory.mktemp("observer_validation") / "run"
     code, out = _launch(bag)
@@ -88,10 +88,16 @@ def _modes(bag) -> list[str]:
 
 
 def _same_ticks(multi: dict, composed: dict) -> None:
+    """Both bags hold the same bytes at every stamp they share, and each misses only stamps
+    before the first one they share (the late-match window at the start: a 3 Hz topic's
+    first sample, or a few ticks), at most 5 % of a topic's messages or one message."""
     assert len(multi) >= 30 and set(composed) == set(multi)
     for topic, msgs in multi.items():
         both = sorted(set(msgs) & set(composed[topic]))
-        assert len(both) >= 0.95 * len(msgs), topic      # the late-match window at most
+        assert both, topic
+        missing = set(msgs) ^ set(composed[topic])
+        assert all(s < both[0] for s in missing), f"{topic}: stamps missing after the start"
+        assert len(missing) <= max(1, 0.05 * len(msgs)), topic
         differ = [s for s in both if msgs[s] != composed[topic][s]]
         assert not differ, f"{topic}: first difference at stamp {differ[0] * 1e-9:.3f} s"
 

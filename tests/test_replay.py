@@ -31,11 +31,11 @@ from msgs_py import bag
 from msgs_py import topics as T
 from msgs_py.convert import clock_msg, joint_state_msg, vector_msg
 from sim_bridge.config import CONFIG_DIR
-from msgs_py import bag
 from tools import cli
 from tools.launch import LaunchError, run_command
-from tools.replay import (Player, ReplayError, ReplayOptions, clock_name, make_plan, parse_rate,
-                          parse_remaps, qos_from_offers, select_topics, tick_groups)
+from tools.playback import (Player, ReplayError, parse_rate, parse_remaps, qos_from_offers,
+                            select_topics, tick_groups)
+from tools.replay import ReplayOptions, clock_name, make_plan
 
 pytestmark = pytest.mark.graph
 TICK = 5_000_000                      # [ns]
@@ -180,6 +180,86 @@ def test_player_paces_by_log_time_clock_first(small_bag):
         [1_000_000_000 + k * TICK for k in range(10)]
     assert all(abs(wall - (100.0 + (ns - 1e9) * 1e-9 / 2.0)) < 1e-9 for wall, _, ns in events)
     assert (st.messages, st.ticks, st.first_ns, st.last_ns) == (20, 10, 1e9, 1e9 + 9 * TICK)
+
+
+def test_player_paused_waits_and_resumes_the_pacing_where_it_stopped(small_bag):
+    """``--start-paused`` and pause requests: nothing goes out while paused; the ticks after
+    a pause keep their spacing (the paused wall time is not counted as falling behind)."""
+    clock, events = FakeClock(), []
+    pause_at = {0: 0.7, 4: 0.3}          # tick index -> paused wall seconds before it
+    state = {"k": 0, "until": None}
+
+    def paused() -> bool:
+        if state["until"] is None and state["k"] in pause_at:
+            state["until"] = clock.t + pause_at.pop(state["k"])
+        if state["until"] is not None and clock.t < state["until"] - 1e-12:
+            return True
+        state["until"] = None
+        return False
+
+    def emit(m):
+        if m.topic == T.SENSORS_JOINT_STATES.name:
+            events.append((clock.t, m.log_time))
+            state["k"] += 1
+
+    st = Player(1.0, emit, sleep=clock.sleep, now=clock.now, paused=paused).play(
+        _groups(small_bag))
+    walls = [w for w, _ in events]
+    assert walls[0] == pytest.approx(100.7)                      # after the start pause
+    gaps = np.diff(walls)
+    assert gaps[3] == pytest.approx(TICK * 1e-9 + 0.3)           # the pause before tick 4
+    assert np.delete(gaps, 3) == pytest.approx(TICK * 1e-9)      # paced as recorded
+    assert st.behind_max == 0.0 and st.paused_s == pytest.approx(1.0)
+    assert len(events) == 10
+
+
+def test_exclude_and_playback_until(small_bag):
+    """``--exclude`` takes topics out (a pattern matching nothing is an error naming it);
+    ``--playback-until T`` ends after the messages logged T s after the bag's first log
+    time (here 1.0 s: the latched mode at 0 s, then ticks at 1.000 ... 1.045 s)."""
+    names = ["/clock", "/sensors/imu", "/sensors/vscmg", "/observer/status"]
+    assert select_topics(names, [], exclude=["/sensors/*"]) == ["/observer/status"]
+    assert select_topics(names, ["/sensors/*"], exclude=["/sensors/vscmg"]) == ["/sensors/imu"]
+    with pytest.raises(ReplayError, match=r"--exclude: no topic of the bag matches "
+                                          r"'/sensors/imuu' \(did you mean /sensors/imu\?\)"):
+        select_topics(names, [], exclude=["/sensors/imuu"])
+    plan = make_plan(ReplayOptions(small_bag, until=1.02, exclude=(T.CONTROL_MODE.name,)))
+    assert T.CONTROL_MODE.name not in [t.name for t in plan.topics]
+    assert plan.until_ns == 1_020_000_000
+    raw = bag.iter_raw(small_bag, [t.name for t in plan.topics])
+    ticks = [t for t, _ in tick_groups(raw, plan.start_ns, plan.until_ns)]
+    assert ticks == [1_000_000_000 + k * TICK for k in range(5)]     # 1.000 ... 1.020 s
+    with pytest.raises(ReplayError, match="--playback-until 0.5 s: before the start"):
+        make_plan(ReplayOptions(small_bag, start_offset=0.9, until=0.5))
+
+
+def test_start_paused_replay_waits_for_the_resume_service(small_bag, tmp_path):
+    """``freeflyer replay --start-paused``: nothing is published until the replay node's
+    ~/resume service is called (std_srvs/srv/Trigger); then the bag plays to its end."""
+    import rclpy
+    from std_srvs.srv import Trigger
+    proc = subprocess.Popen([str(BIN / "freeflyer"), "replay", str(small_bag), "--rate", "max",
+                             "--start-paused"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            stdin=subprocess.DEVNULL, text=True)
+    rclpy.init()
+    node = rclpy.create_node("resume_caller")
+    try:
+        service = f"/freeflyer_replay_{proc.pid}/resume"
+        client = node.create_client(Trigger, service)
+        assert client.wait_for_service(timeout_sec=30.0), service
+        time.sleep(0.5)
+        assert proc.poll() is None                    # still paused: not done
+        future = client.call_async(Trigger.Request())
+        rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+        assert future.result() is not None and future.result().success
+        out, _ = proc.communicate(timeout=30.0)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out
+    assert "resumed (service)" in out and "done: 21 messages" in out, out
 
 
 def test_player_max_rate_waits_for_each_tick_only_with_sync(small_bag):

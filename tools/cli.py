@@ -15,8 +15,9 @@ Subcommands:
   [--max-bag-duration S]``: run the recorder node.
 * ``info BAG``: duration, start, end, messages per topic of a bag (like ``ros2 bag info``).
 * ``bag recover BAG [-o OUT]``: rewrite a killed recorder's bag with its summary and indexes.
-* ``replay BAG [--topics T ...] [--rate R|max] [--start-offset S] [--clock] [--loop]
-  [--remap FROM:=TO ...] [--wait-subscribers N] [--sync TOPIC ...]``: publish a bag again.
+* ``replay BAG [--topics T ...] [--exclude GLOB ...] [--rate R|max] [--start-offset S]
+  [--playback-until T] [--start-paused] [--clock] [--loop] [--remap FROM:=TO ...]
+  [--wait-subscribers N] [--sync TOPIC ...]``: publish a bag again.
 * ``run NODE [--params-file F ...] [--scenario S] [--ros-args ...]``: one graph node alone.
 * ``analyze BAG [--out DIR] [--compare OTHER_BAG]``: metrics, report and the paper's figures.
 * ``calibrate-thresholds [--scenario PATH | --bag BAG] [--margin M] [--write]``: detection
@@ -188,11 +189,14 @@ def _calibrate(args) -> int:
 def _replay(args) -> int:
     from msgs_py.bag import BagError
     from msgs_py.names import DEFAULT, resolve
-    from tools.replay import ReplayError, ReplayOptions, parse_rate, replay
+    from tools.playback import ReplayError, parse_rate
+    from tools.replay import ReplayOptions, replay
     try:
         opts = ReplayOptions(
             bag=Path(args.bag), topics=tuple(args.topics or ()), rate=parse_rate(args.rate),
             start_offset=args.start_offset, clock=args.clock, loop=args.loop,
+            exclude=tuple(args.exclude or ()), until=args.playback_until,
+            start_paused=args.start_paused,
             remap=tuple(args.remap or ()), wait_subscribers=args.wait_subscribers,
             wait_timeout=args.wait_timeout, delay=args.delay,
             sync=tuple(resolve(s, args.namespace or DEFAULT) for s in args.sync or ()),
@@ -464,6 +468,13 @@ def _add_replay_commands(sub) -> None:
                    "all but /clock, /rosout, /parameter_events)")
     p.add_argument("--rate", default="1", help="factor on the log times, or 'max' (or 0): as "
                    "fast as possible, in order (default 1)")
+    p.add_argument("--exclude", nargs="+", metavar="GLOB",
+                   help="topics (names or globs) not to replay, taken out of --topics' choice")
+    p.add_argument("--playback-until", type=float, metavar="T",
+                   help="stop after the messages logged T s after the bag's first log time")
+    p.add_argument("--start-paused", action="store_true",
+                   help="wait before the first message until resumed: Enter on a terminal, "
+                        "or the replay node's ~/resume service (std_srvs/srv/Trigger)")
     p.add_argument("--start-offset", type=float, default=0.0, metavar="S",
                    help="start S seconds into the bag")
     p.add_argument("--clock", action="store_true", help="publish /clock from the log times")

@@ -4,7 +4,8 @@ What it does
 ------------
 * **Selection.** ``--topics`` takes topic names or glob patterns (``fnmatch``:
   ``*`` also matches ``/``, as the recorder's ``--include``); default: every
-  topic of the bag except ``/clock``, ``/rosout`` and ``/parameter_events``.
+  topic of the bag except ``/clock``, ``/rosout`` and ``/parameter_events``;
+  ``--exclude`` takes names or globs out of that choice.
   A name that is not in the bag, or a pattern matching nothing, is an error
   (with a "did you mean").
 * **Raw.** Messages are published as recorded, serialized CDR bytes
@@ -22,8 +23,12 @@ What it does
   does not sleep until it has caught up. ``--rate max`` (or 0): as fast as
   possible, in log-time order. Messages of one log time (one tick) go out
   together, in the bag's order.
-* **Offset, loop, remap.** ``--start-offset S`` skips the bag's first ``S``
-  seconds (from its first log time); ``--loop`` starts over at the end (the
+* **Offset, end, pause, loop, remap.** ``--start-offset S`` skips the bag's
+  first ``S`` seconds (from its first log time); ``--playback-until T`` stops
+  after the messages logged ``T`` s after it; ``--start-paused`` waits before
+  the first message until resumed, by Enter on a terminal or the node's
+  ``~/resume`` service (``~/pause``, ``~/toggle_paused`` too; std_srvs
+  Trigger; the pacing resumes where it stopped); ``--loop`` starts over at the end (the
   log times, and ``--clock``, jump back: input-driven nodes drop the repeated
   stamps); ``--remap FROM:=TO`` publishes topic ``FROM`` of the bag on ``TO``;
   ``--namespace NS`` publishes the topics of the bag's run (in its namespace,
@@ -41,14 +46,14 @@ What it does
   node under test has answered that tick, or ``--sync-timeout`` wall seconds
   (counted and reported). At most one tick is then in flight: nothing is lost
   to keep-last queues, whatever the node's speed. Without it, ``--rate max``
-  outruns a Python node and its depth-10 input queues drop messages. A tick
+  outruns a Python node and its keep-last input queues drop messages. A tick
   the node cannot answer costs one time-out: the first tick after
   ``--start-offset`` (the observer also needs the previous tick's base
   wrench), or a tick the recorder missed. Exit code 1 if any tick timed out.
 
 The pure parts (selection, remaps, QoS, grouping, the paced loop with an
-injected clock) are plain functions and :class:`Player`, tested without DDS;
-:func:`replay` wires them to rclpy.
+injected clock) are plain functions and :class:`~tools.playback.Player` in
+tools/playback.py, tested without DDS; :func:`replay` wires them to rclpy.
 
 ``freeflyer run NODE`` (``tools.launch.run_command``) starts the node under test
 alone with its parameter files, plus the user's, for the regression workflow
@@ -56,32 +61,22 @@ alone with its parameter files, plus the user's, for the regression workflow
 """
 from __future__ import annotations
 
-import difflib
-import fnmatch
 import os
 import signal
 import sys
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Iterator, Sequence
+from typing import Callable, Iterator
 
 from msgs_py import bag, names
 from msgs_py.cdr import leading_stamp, leading_stamp_ns
 from msgs_py.convert import clock_msg
 from msgs_py.introspect import message_class
 from msgs_py.topics import CLOCK, qos_for_publishers
-
-CLOCK_TOPIC = CLOCK.name
-#: Not replayed unless asked for by name (rosbag2's player skips the same ones by default).
-DEFAULT_EXCLUDE = (CLOCK_TOPIC, "/rosout", "/parameter_events")
-DEFAULT_DEPTH = 10
-GLOB_CHARS = set("*?[")
-
-
-class ReplayError(Exception):
-    """The replay cannot start or go on (one-line message, no traceback needed)."""
+from tools.playback import (Player, PlayStats, ReplayError, check_name, parse_remaps,
+                            qos_from_offers, select_topics, tick_groups)
 
 
 # ================================================================ options
@@ -101,246 +96,9 @@ class ReplayOptions:
     sync_timeout: float = 2.0             # [s wall] per tick
     progress: float = 1.0                 # [s simulated] between progress lines; 0: none
     namespace: str | None = None          # publish the run's topics there (None: as recorded)
-
-
-def parse_rate(text: str | float) -> float:
-    """``--rate``: a factor > 0, or ``max`` / ``0`` for as fast as possible (returns 0)."""
-    if isinstance(text, str) and text.strip().lower() in ("max", "inf", "0"):
-        return 0.0
-    try:
-        rate = float(text)
-    except ValueError:
-        raise ReplayError(f"--rate: a factor > 0 or 'max', got {text!r}") from None
-    if rate < 0 or rate != rate or rate == float("inf"):
-        raise ReplayError(f"--rate: a factor > 0 or 'max', got {text!r}")
-    return rate
-
-
-def _check_name(name: str, what: str) -> None:
-    from rclpy.validate_topic_name import InvalidTopicNameException, validate_topic_name
-    if not name.startswith("/"):
-        raise ReplayError(f"{what}: topic names must be absolute (start with '/'), got {name!r}")
-    try:
-        validate_topic_name(name)
-    except InvalidTopicNameException as exc:
-        raise ReplayError(f"{what}: invalid topic name {name!r}: "
-                          f"{str(exc).splitlines()[0]}") from None
-
-
-def parse_remaps(items: Iterable[str], replayed: Sequence[str]) -> dict[str, str]:
-    """``FROM:=TO`` pairs -> ``{FROM: TO}``; FROM must be a replayed topic, targets distinct."""
-    out: dict[str, str] = {}
-    for item in items:
-        src, sep, dst = item.partition(":=")
-        if not sep or not src or not dst:
-            raise ReplayError(f"--remap: expected FROM:=TO, got {item!r}")
-        _check_name(dst, "--remap")
-        if src not in replayed:
-            hint = difflib.get_close_matches(src, replayed, n=1)
-            raise ReplayError(f"--remap: {src} is not a replayed topic"
-                              + (f" (did you mean {hint[0]}?)" if hint else ""))
-        if src in out:
-            raise ReplayError(f"--remap: {src} remapped twice")
-        out[src] = dst
-    targets = [out.get(t, t) for t in replayed]
-    clash = sorted({t for t in targets if targets.count(t) > 1})
-    if clash:
-        raise ReplayError(f"--remap: several replayed topics would be published on "
-                          f"{', '.join(clash)}")
-    return out
-
-
-def select_topics(available: Sequence[str], patterns: Sequence[str], clock: bool = False
-                  ) -> list[str]:
-    """The bag topics to replay, in the bag's order.
-
-    ``patterns`` empty: every topic but :data:`DEFAULT_EXCLUDE`. A plain name
-    must be in the bag and a glob must match something (ReplayError otherwise).
-    With ``clock`` the recorded ``/clock`` is never replayed (it is generated).
-    """
-    if not patterns:
-        chosen = [t for t in available if t not in DEFAULT_EXCLUDE]
-    else:
-        chosen_set: set[str] = set()
-        for p in patterns:
-            if GLOB_CHARS & set(p):
-                hits = [t for t in available if fnmatch.fnmatchcase(t, p)]
-                if not hits:
-                    raise ReplayError(f"--topics: no topic of the bag matches {p!r} "
-                                      f"(topics: {', '.join(sorted(available))})")
-            else:
-                if p not in available:
-                    hint = difflib.get_close_matches(p, list(available), n=1)
-                    raise ReplayError(f"--topics: {p} is not in the bag"
-                                      + (f" (did you mean {hint[0]}?)" if hint else
-                                         f" (topics: {', '.join(sorted(available))})"))
-                hits = [p]
-            chosen_set.update(hits)
-        if clock and CLOCK_TOPIC in chosen_set and CLOCK_TOPIC in patterns:
-            raise ReplayError("--clock publishes /clock from the log times: do not also "
-                              "replay the recorded /clock")
-        chosen = [t for t in available if t in chosen_set]
-    if clock:
-        chosen = [t for t in chosen if t != CLOCK_TOPIC]
-    if not chosen:
-        raise ReplayError("no topic to replay")
-    return chosen
-
-
-# ==================================================================== QoS
-def qos_from_offers(offers: Sequence[dict], fallback=None, depth: int | None = None):
-    """The publisher QoS of a replayed topic from its recorded ``offered_qos_profiles``.
-
-    Reliable only if every offer was reliable, transient local only if every
-    one was; liveliness, deadline and lifespan from the offers when they agree
-    and are finite. History: keep last ``depth`` (default: ``fallback``'s depth,
-    else 10). No offers: ``fallback`` (the catalog's QoS), else reliable /
-    volatile / keep last 10.
-    """
-    from rclpy.duration import Duration
-    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
-                           ReliabilityPolicy)
-    depth = depth or (fallback.depth if fallback is not None and fallback.depth else
-                      DEFAULT_DEPTH)
-    if not offers:
-        if fallback is not None:
-            return fallback
-        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                          reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
-    reliable = all(str(o.get("reliability", "")).lower() == "reliable" for o in offers)
-    latched = all(str(o.get("durability", "")).lower() == "transient_local" for o in offers)
-    profile = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                         reliability=ReliabilityPolicy.RELIABLE if reliable
-                         else ReliabilityPolicy.BEST_EFFORT,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
-                         else DurabilityPolicy.VOLATILE)
-
-    def agreed(key):
-        values = [repr(o.get(key)) for o in offers]
-        return offers[0].get(key) if len(set(values)) == 1 else None
-
-    for key in ("deadline", "lifespan", "liveliness_lease_duration"):
-        d = agreed(key)
-        if isinstance(d, dict):
-            ns = int(d.get("sec", 0)) * 1_000_000_000 + int(d.get("nsec", 0))
-            if 0 < ns < bag.INFINITE_NS:
-                setattr(profile, key, Duration(nanoseconds=ns))
-    live = agreed("liveliness")
-    if isinstance(live, str) and live.upper() in ("AUTOMATIC", "MANUAL_BY_TOPIC"):
-        profile.liveliness = LivelinessPolicy[live.upper()]
-    return profile
-
-
-# ================================================================ messages
-def tick_groups(messages: Iterable[bag.RawMessage], start_ns: int = 0
-                ) -> Iterator[tuple[int, list[bag.RawMessage]]]:
-    """(log time, messages of that log time) in log-time order, from ``start_ns`` on.
-
-    ``messages`` must be in log-time order (:func:`msgs_py.bag.iter_raw`'s
-    default); within a group the bag's order is kept.
-    """
-    group: list[bag.RawMessage] = []
-    t_group = None
-    for m in messages:
-        if m.log_time < start_ns:
-            continue
-        if t_group is not None and m.log_time < t_group:
-            raise ReplayError(f"messages out of log-time order at {m.log_time} ns ({m.topic})")
-        if m.log_time != t_group:
-            if group:
-                yield t_group, group
-            group, t_group = [], m.log_time
-        group.append(m)
-    if group:
-        yield t_group, group
-
-
-@dataclass
-class PlayStats:
-    messages: int = 0
-    ticks: int = 0
-    loops: int = 0
-    first_ns: int | None = None
-    last_ns: int | None = None
-    per_topic: dict[str, int] = field(default_factory=dict)
-    sync_waits: int = 0
-    sync_timeouts: int = 0
-    sync_timeout_ns: list[int] = field(default_factory=list)   # first few
-    sync_wait_max: float = 0.0      # [s wall]
-    behind_max: float = 0.0         # [s wall] worst lag behind the paced schedule
-    wall: float = 0.0               # [s wall] from the first message to the last
-    interrupted: bool = False
-
-
-class Player:
-    """The replay loop without DDS: when to publish what.
-
-    ``emit(msg)`` publishes one RawMessage, ``clock(ns)`` (optional) publishes
-    the simulation time before a tick's messages, ``sync(ns)`` (optional)
-    waits for the node under test to answer tick ``ns`` and returns False on a
-    timeout; ``sleep``/``now`` are the wall clock (injected by tests);
-    ``progress(stats, ns)`` is called once per ``progress_ns`` of log time.
-    """
-
-    def __init__(self, rate: float, emit: Callable[[bag.RawMessage], None],
-                 clock: Callable[[int], None] | None = None,
-                 sync: Callable[[int], bool] | None = None,
-                 sleep: Callable[[float], None] = time.sleep,
-                 now: Callable[[], float] = time.monotonic,
-                 progress: Callable[[PlayStats, int], None] | None = None,
-                 progress_ns: int = 1_000_000_000):
-        self.rate, self.emit, self.clock, self.sync = rate, emit, clock, sync
-        self.sleep, self.now, self.progress, self.progress_ns = sleep, now, progress, progress_ns
-        self.stats = PlayStats()
-
-    def due(self, wall0: float, t0_ns: int, t_ns: int) -> float:
-        """Wall time at which the messages logged at ``t_ns`` go out (``rate`` 0: now)."""
-        if self.rate <= 0:
-            return wall0
-        return wall0 + (t_ns - t0_ns) * 1e-9 / self.rate
-
-    def play(self, groups: Iterable[tuple[int, list[bag.RawMessage]]]) -> PlayStats:
-        """One pass over ``groups`` (from :func:`tick_groups`)."""
-        st = self.stats
-        st.loops += 1
-        wall0 = t0 = None
-        next_progress = None
-        started = None
-        for t_ns, msgs in groups:
-            now = self.now()
-            if wall0 is None:
-                wall0, t0 = now, t_ns
-                started = started or now
-                next_progress = t_ns - t_ns % self.progress_ns + self.progress_ns \
-                    if self.progress_ns > 0 else None
-            due = self.due(wall0, t0, t_ns)
-            if due > now:
-                self.sleep(due - now)
-            elif self.rate > 0:
-                st.behind_max = max(st.behind_max, now - due)
-            if self.clock is not None:
-                self.clock(t_ns)
-            for m in msgs:
-                self.emit(m)
-                st.per_topic[m.topic] = st.per_topic.get(m.topic, 0) + 1
-            st.messages += len(msgs)
-            st.ticks += 1
-            st.first_ns = t_ns if st.first_ns is None else st.first_ns
-            st.last_ns = t_ns
-            if self.sync is not None:
-                t_wait = self.now()
-                st.sync_waits += 1
-                if not self.sync(t_ns):
-                    st.sync_timeouts += 1
-                    if len(st.sync_timeout_ns) < 5:
-                        st.sync_timeout_ns.append(t_ns)
-                st.sync_wait_max = max(st.sync_wait_max, self.now() - t_wait)
-            st.wall = self.now() - (started if started is not None else 0.0)
-            if next_progress is not None and t_ns >= next_progress and self.progress:
-                self.progress(st, t_ns)
-                next_progress = t_ns - t_ns % self.progress_ns + self.progress_ns
-        return st
+    exclude: tuple[str, ...] = ()         # names or globs not replayed
+    until: float | None = None            # [s] from the bag's first log time; None: to the end
+    start_paused: bool = False            # wait for a resume (Enter, or the resume service)
 
 
 # ==================================================================== plan
@@ -358,6 +116,7 @@ class ReplayPlan:
     bag: Path
     topics: tuple[ReplayTopic, ...]
     start_ns: int        # first log time replayed (bag start + offset)
+    until_ns: int | None  # last log time replayed (bag start + --playback-until), None: the end
     bag_start_ns: int
     bag_end_ns: int
     problem: str | None  # the bag's own problem (truncated ...), or None
@@ -370,7 +129,7 @@ def make_plan(opts: ReplayOptions) -> ReplayPlan:
     if not info.message_count:
         raise ReplayError(f"{opts.bag}: the bag holds no message")
     by_name = {t.name: t for t in info.topics}
-    chosen = select_topics(list(by_name), opts.topics, opts.clock)
+    chosen = select_topics(list(by_name), opts.topics, opts.clock, opts.exclude)
     remap = parse_remaps(opts.remap, chosen)
     moved = _moved(list(by_name), opts.namespace)
     if opts.start_offset < 0:
@@ -379,6 +138,12 @@ def make_plan(opts: ReplayOptions) -> ReplayPlan:
     if start_ns > info.end_ns:
         raise ReplayError(f"--start-offset {opts.start_offset:g} s: the bag lasts only "
                           f"{info.duration_ns * 1e-9:.3f} s")
+    until_ns = None
+    if opts.until is not None:
+        until_ns = info.start_ns + int(round(opts.until * 1e9))
+        if not until_ns >= start_ns:
+            raise ReplayError(f"--playback-until {opts.until:g} s: before the start "
+                              f"({(start_ns - info.start_ns) * 1e-9:g} s)")
     topics = []
     for name in chosen:
         t = by_name[name]
@@ -395,7 +160,7 @@ def make_plan(opts: ReplayOptions) -> ReplayPlan:
                                   t.type_name, cls, qos))
     outs = {t.out for t in topics} | ({clock_name(opts)} if opts.clock else set())
     for s in opts.sync:
-        _check_name(s, "--sync")
+        check_name(s, "--sync")
         if s in outs:
             raise ReplayError(f"--sync {s}: that topic is replayed itself; sync on the "
                               f"output of the node under test")
@@ -405,8 +170,8 @@ def make_plan(opts: ReplayOptions) -> ReplayPlan:
         raise ReplayError(f"--wait-subscribers: must be >= 0, got {opts.wait_subscribers}")
     if opts.sync and not opts.sync_timeout > 0:
         raise ReplayError(f"--sync-timeout: must be > 0, got {opts.sync_timeout:g}")
-    return ReplayPlan(Path(opts.bag), tuple(topics), start_ns, info.start_ns, info.end_ns,
-                      info.problem)
+    return ReplayPlan(Path(opts.bag), tuple(topics), start_ns, until_ns, info.start_ns,
+                      info.end_ns, info.problem)
 
 
 def _moved(recorded: list[str], namespace: str | None) -> Callable[[str, str | None], str]:
@@ -463,6 +228,34 @@ class _Session:
                           if opts.clock else None)
         self.latest = {s: -1 for s in opts.sync}     # newest stamp seen per sync topic [ns]
         self.sync_subs: dict = {}
+        from std_srvs.srv import Trigger
+        self.held = opts.start_paused                 # paused (--start-paused, requests)
+        self.services = {name: node.create_service(Trigger, f"~/{name}", self._request(want))
+                         for name, want in (("pause", True), ("resume", False),
+                                            ("toggle_paused", None))}
+
+    def _request(self, want: bool | None):
+        """A pause service's callback: pause (True), resume (False) or toggle (None)."""
+        def answer(_request, response):
+            self._set_held(not self.held if want is None else want, "service")
+            response.success, response.message = True, "paused" if self.held else "playing"
+            return response
+        return answer
+
+    def _set_held(self, held: bool, by: str) -> None:
+        if held != self.held:
+            self.say(f"{'paused' if held else 'resumed'} ({by})")
+        self.held = held
+
+    def paused(self) -> bool:
+        """Player's pause check: serve the pause services and, on a terminal, Enter (toggles)."""
+        self.executor.spin_once(timeout_sec=0.0)
+        if sys.stdin is not None and sys.stdin.isatty():
+            import select
+            if select.select([sys.stdin], [], [], 0.0)[0]:
+                sys.stdin.readline()
+                self._set_held(not self.held, "Enter")
+        return self.held
 
     def announce(self) -> None:
         """The bag, the options and every replayed topic with its QoS."""
@@ -471,8 +264,12 @@ class _Session:
                  f"{_fmt_s(plan.bag_end_ns)} s, rate "
                  f"{'max' if opts.rate <= 0 else f'{opts.rate:g}'}"
                  f"{', /clock' if opts.clock else ''}{', loop' if opts.loop else ''}"
-                 f"{', sync on ' + ', '.join(opts.sync) if opts.sync else ''} | ROS_DOMAIN_ID="
-                 f"{os.environ.get('ROS_DOMAIN_ID', '0')}")
+                 f"{', sync on ' + ', '.join(opts.sync) if opts.sync else ''}"
+                 f"{f', until {opts.until:g} s' if opts.until is not None else ''} | "
+                 f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}")
+        services = ", ".join(s.srv_name for s in self.services.values())
+        self.say(f"{'paused: ' if opts.start_paused else ''}Enter on a terminal or the "
+                 f"services {services} (std_srvs/srv/Trigger) pause and resume")
         for t in plan.topics:
             q = t.qos
             self.say(f"  {t.name}{' -> ' + t.out if t.out != t.name else ''} [{t.type_name}] "
@@ -514,14 +311,14 @@ class _Session:
         opts, plan = self.opts, self.plan
         player = Player(opts.rate, self.emit, self.clock if opts.clock else None,
                         self.sync if opts.sync else None, progress=self.progress,
-                        progress_ns=int(opts.progress * 1e9))
+                        progress_ns=int(opts.progress * 1e9), paused=self.paused)
         problems: list[str] = []
         t_start = time.monotonic()
         try:
             while True:
                 raw = bag.iter_raw(plan.bag, [t.name for t in plan.topics], problems=problems)
                 before = player.stats.ticks
-                player.play(tick_groups(raw, plan.start_ns))
+                player.play(tick_groups(raw, plan.start_ns, plan.until_ns))
                 if not opts.loop or player.stats.ticks == before:
                     break
         except KeyboardInterrupt:
