@@ -296,7 +296,7 @@ def run_graph(scenario: Path, *, processes: str, bag: Path | None = None,
     from tools.launch import LaunchOptions, launch
 
     opts = LaunchOptions(scenario=scenario, processes=processes, bag=bag, realtime=realtime,
-                         rate=rate, record_in_process=record_in_process)
+                         rate=rate, record_in_process=record_in_process, progress=False)
     out = _Lines(echo)
     sampler = ProcSampler()
     load_before = Path("/proc/loadavg").read_text().split()[:3]

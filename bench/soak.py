@@ -181,7 +181,8 @@ def soak(scenario: Path, processes: str, period: float, duration: float, keep: P
     t0 = time.time()
     sampler.start()
     try:
-        code = launch(LaunchOptions(scenario=scenario, processes=processes, bag=bag), out)
+        code = launch(LaunchOptions(scenario=scenario, processes=processes, bag=bag,
+                                    progress=False), out)
     finally:
         sampler.stop()
     text = "\n".join(out.lines)

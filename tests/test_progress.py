@@ -45,3 +45,21 @@ def test_in_a_log_node_lines_are_written_as_they_come():
     console.write("[plant] hello\n")
     console.end_status()
     assert console.out.getvalue() == "[launch] t 1.00\n[plant] hello\n"
+
+
+def test_an_output_without_isatty_is_a_log():
+    """The benchmarks hand the launcher a line collector with ``write`` only: plain lines."""
+    class Lines:
+        def __init__(self):
+            self.text = ""
+
+        def write(self, text: str) -> None:
+            self.text += text
+
+        def flush(self) -> None:
+            pass
+
+    out = Lines()
+    console = Console(out)
+    console.write("[plant] hello\n")
+    assert not console.tty and out.text == "[plant] hello\n"

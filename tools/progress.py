@@ -37,7 +37,8 @@ class Console:
 
     def __init__(self, out, tty: bool | None = None):
         self.out = out
-        self.tty = out.isatty() if tty is None else tty
+        isatty = getattr(out, "isatty", None)        # a line collector (bench/) has none
+        self.tty = (callable(isatty) and isatty()) if tty is None else tty
         self._lock = threading.Lock()
         self._status = ""
 
