@@ -10,9 +10,16 @@ back by the mcap library, the two bags hold the same payload bytes, times and
 sequence numbers chunk by chunk, the same schemas, and channel QoS, type
 hashes and rosbag2 metadata that mean the same. Our readers and rosbags read
 the old bag's messages to the same decoded messages as the new one's.
+
+A short run of today's graph, recorded split in several files, is decoded by
+Foxglove's own TypeScript libraries (``tests/ts_decoders/``) to the same
+topics, counts, log times and stamps as our reader, the new topics included.
 """
 from __future__ import annotations
 
+import json
+import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -21,11 +28,16 @@ from mcap.reader import make_reader
 from mcap.records import Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 
+from graph_harness import BIN
 from msgs_py import bag
+from msgs_py import topics as T
+from msgs_py.convert import stamp_ns
+from sim_bridge.config import CONFIG_DIR
 from tools.bag import recover
 
 OLD = Path(__file__).parent / "data" / "collision_reaction_main_writer.mcap"
 CHUNK_SIZE = 32 * 1024          # [bytes] the reference's chunk size
+TS_DECODERS = Path(__file__).parent / "ts_decoders"
 
 
 def contents(path: Path) -> dict:
@@ -117,3 +129,71 @@ def test_a_killed_old_bag_is_read_and_recovered(tmp_path):
     assert report.message_count == len(raw) and report.skipped == 0
     assert [(m.topic, m.log_time, m.data) for m in bag.iter_raw(report.output, order="file")] \
         == raw
+
+
+def _summary(msg) -> dict | None:
+    """What decode.mjs summarises of a message, from our decoded one."""
+    if isinstance(msg, T.SCENE_MARKERS.type):
+        return {"markers": len(msg.markers), "namespaces": sorted({m.ns for m in msg.markers})}
+    if isinstance(msg, T.ROBOT_DESCRIPTION.type):
+        return {"length": len(msg.data)}
+    return None
+
+
+def _ours(path: Path) -> dict[str, tuple[list, list]]:
+    """Per topic, the message's field names and the sorted (log time, header stamp, summary)
+    of our reader's messages."""
+    out: dict[str, tuple[list, list]] = {}
+    for m in bag.iter_messages(path):
+        stamp = stamp_ns(m.msg.header.stamp) if hasattr(m.msg, "header") else None
+        _, rows = out.setdefault(m.topic, (list(m.msg.get_fields_and_field_types()), []))
+        rows.append((m.log_time, stamp, _summary(m.msg)))
+    for _, rows in out.values():
+        rows.sort(key=repr)                                             # one order for ties
+    return out
+
+
+def _foxglove(path: Path) -> dict[str, tuple[list, list]]:
+    """The same, decoded by Foxglove's TypeScript libraries (decode.mjs)."""
+    res = subprocess.run(["node", str(TS_DECODERS / "decode.mjs"), str(path)],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    out = {}
+    for topic, entry in json.loads(res.stdout)["topics"].items():
+        rows = [(int(m["log_time"]), m["stamp"] and m["stamp"][0] * 10**9 + m["stamp"][1],
+                 m["summary"]) for m in entry["messages"]]
+        assert entry["count"] == len(rows), topic
+        out[topic] = (entry["fields"], sorted(rows, key=repr))
+    return out
+
+
+@pytest.mark.graph
+def test_foxglove_typescript_decoders_read_a_recorded_bag_as_we_do(tmp_path):
+    """A 0.5 s run of the graph (every catalog topic the graph publishes, split in files of
+    0.2 s) decodes in @mcap/core + @foxglove/rosmsg + @foxglove/rosmsg2-serialization to
+    the same messages as ours: topics, field names, counts, log times, header stamps; the
+    URDF and the scene's markers read the same."""
+    if shutil.which("node") is None:
+        pytest.skip("node (Node.js) is not installed: Foxglove's TypeScript decoders need it")
+    if not (TS_DECODERS / "node_modules").is_dir():
+        pytest.skip("tests/ts_decoders/node_modules is missing: run `make install` with npm")
+    path = tmp_path / "run"
+    res = subprocess.run([str(BIN / "freeflyer"), "launch",
+                          str(CONFIG_DIR / "scenarios" / "collision_reaction.yaml"),
+                          "--set", "scenario.duration=0.5", "--max-bag-duration", "0.2",
+                          "--bag", str(path), "--quiet"],
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-2000:]
+    assert len(bag.bag_files(path)) > 1                       # a split bag: every file read
+    ours, theirs = _ours(path), _foxglove(path)
+    assert set(theirs) == set(ours)
+    for topic in ours:
+        assert theirs[topic] == ours[topic], topic
+    published = {t.name for t in T.CATALOG.values() if t.producer != "user"}
+    assert published <= set(ours), sorted(published - set(ours))
+    (urdf,) = ours[T.ROBOT_DESCRIPTION.name][1]
+    assert urdf[2]["length"] > 1000
+    scenes = [summary for _, _, summary in ours[T.SCENE_MARKERS.name][1]]
+    # Each scene: a DELETEALL (namespace "") then the base, the links and the obstacle.
+    bodies = {"", "base", *(f"link_{i}" for i in range(1, 8)), "obstacles"}
+    assert len(scenes) >= 10 and all(bodies <= set(s["namespaces"]) for s in scenes)
