@@ -10,13 +10,16 @@ NATIVE    := $(wildcard native/*.cpp native/*.hpp) native/CMakeLists.txt
 BUILD_DEPS := scikit-build-core nanobind pin cmeel-eigen cmeel-urdfdom-headers cmake ninja
 SCENARIO  ?= config/scenarios/collision_reaction.yaml
 DEMO_BAG  ?= bags/demo_collision_reaction
+# Foxglove's TypeScript decoders for tests/test_bag_compat.py (Node optional: the test skips).
+TS_DECODERS := tests/ts_decoders
+TS_STAMP  := $(TS_DECODERS)/node_modules/.package-lock.json
 
 # DDS must never leave loopback (nodes also default to it; this covers everything else).
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 .PHONY: demo test install bench clean
 
-install: $(STAMP)
+install: $(STAMP) $(TS_STAMP)
 
 $(STAMP): pyproject.toml constraints.txt $(NATIVE)
 	@command -v c++ >/dev/null 2>&1 || { echo "make: no C++ compiler (c++) found: install Debian's build-essential (apt install build-essential)" >&2; exit 1; }
@@ -26,6 +29,10 @@ $(STAMP): pyproject.toml constraints.txt $(NATIVE)
 	@echo "building the compiled numerics (native/, a few minutes the first time) ..."
 	$(BIN)/python -m pip install --quiet --no-build-isolation -c constraints.txt -e '.[test]'
 	touch $@
+
+$(TS_STAMP): $(TS_DECODERS)/package-lock.json
+	@if command -v npm >/dev/null 2>&1; then npm ci --prefix $(TS_DECODERS) --silent --no-audit --no-fund; \
+	else echo "make: no npm: the Foxglove TypeScript decoder test will be skipped"; fi
 
 demo: $(STAMP)
 	@echo "make demo: the paper's collision-handling scenario through the whole graph"
@@ -38,7 +45,7 @@ demo: $(STAMP)
 # (a launched run) are made once, each worker claims a ROS domain of its own (conftest.py).
 PYTEST_JOBS ?= 2
 
-test: $(STAMP)
+test: $(STAMP) $(TS_STAMP)
 	$(BIN)/python -m pytest -n $(PYTEST_JOBS) --dist loadfile $(PYTEST_ARGS)
 
 bench: $(STAMP)
