@@ -2,5 +2,5 @@
 /**:
   ros__parameters:
     bag:
-      bytes_per_sim_second: 4.0e+5  # [B per simulated second] every topic, zstd chunks (bench/soak.py prints it as "bag MB per simulated second")
+      bytes_per_sim_second: 4.4e+5  # [B per simulated second] every topic, zstd chunks (bench/soak.py: 0.431 MB/s over 180 s, 2026-12-17)
       free_space_margin: 2.0        # warn when the disk has less than this many times the estimate free
