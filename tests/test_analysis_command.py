@@ -154,3 +154,17 @@ def test_bag_without_contact_or_observer(tmp_path):
     assert T.OBSERVER_STATUS.name in m["missing_topics"]
     assert set(res.figures) == {"fig6"}
     json.loads((tmp_path / "q" / "metrics.json").read_text())
+
+
+def test_summary_falls_back_to_every_matched_tick_for_an_impact(result):
+    """An impact shorter than the transient has no point error after it: the terminal line
+    then gives the error over the matched ticks, and says so."""
+    from dataclasses import replace
+    from tools.analysis.metrics import Stats
+    from tools.analysis.report import summary_lines
+    m = result.metrics
+    assert "after the transient" in summary_lines(m)[1]
+    impact = replace(m, isolation=replace(m.isolation, point_error_m=Stats.of([])))
+    line = summary_lines(impact)[1]
+    expected = f"{m.isolation.point_error_m_all_matched.max * 100:.2f} cm (all matched ticks"
+    assert expected in line, line

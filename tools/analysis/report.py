@@ -196,6 +196,9 @@ def summary_lines(m: Metrics) -> list[str]:
     """A few lines for the terminal."""
     c, d, iso, com = m.contact, m.detection, m.isolation, m.com
     att, jm, tm = m.attitude, m.joints, m.timing
+    # after the transient; a contact shorter than it (an impact) has only its matched ticks
+    point, when = ((iso.point_error_m, "after the transient") if iso.point_error_m.samples
+                   else (iso.point_error_m_all_matched, "all matched ticks"))
     return [
         f"scenario {m.scenario}: {c.episodes} contact episode(s), peak "
         f"{_f(c.peak_force_N, '.3g', 'N')}, impulse {_f(c.impulse_Ns, '.4g', 'N s')}",
@@ -203,7 +206,7 @@ def summary_lines(m: Metrics) -> list[str]:
         f"{_f(_scaled(d.delay_s, 1e3), '.1f', 'ms')}"
         + (" (FALSE ALARM)" if d.false_alarm else "")
         + f"; isolated {', '.join(iso.isolated_links) or 'none'}; point error max "
-        f"{_f(_scaled(iso.point_error_m.max, 100), '.2f', 'cm')} (vs episode mean "
+        f"{_f(_scaled(point.max, 100), '.2f', 'cm')} ({when}; vs episode mean "
         f"{_f(_scaled(iso.point_error_m_vs_episode_mean.max, 100), '.2f', 'cm')})",
         f"CoM displacement {_f(_scaled(com.displacement_norm_m, 1e3), '.1f', 'mm')} at "
         f"{_f(com.angle_to_estimated_force_deg, '.1f', 'deg')} from f_hat at detection, "
