@@ -230,7 +230,7 @@ def test_channel_metadata_is_rosbag2s(written):
     assert odom.metadata["topic_type_hash"].startswith("RIHS01_")
     # rosbag2's (metadata version 9): policies as names, durations sec/nsec.
     assert yaml.safe_load(odom.metadata["offered_qos_profiles"]) == [{
-        "history": "keep_last", "depth": 10, "reliability": "reliable",
+        "history": "keep_last", "depth": T.DATA_QOS.depth, "reliability": "reliable",
         "durability": "volatile", "deadline": {"sec": 0, "nsec": 0},
         "lifespan": {"sec": 0, "nsec": 0}, "liveliness": "system_default",
         "liveliness_lease_duration": {"sec": 0, "nsec": 0},

@@ -258,7 +258,11 @@ def test_the_gate_waits_for_every_expected_publisher(tmp_path):
                              "-p", "recorder.catalog:=true", "-p", "recorder.expect:=[sensors]",
                              "-p", "recorder.expect_timeout:=3.0")
     h = Harness()
-    gate = lambda: h.node.count_subscribers(T.TRUTH_CONTACT.name)   # noqa: E731
+
+    def gate(recorder: str = "recorder") -> int:
+        """The recorder's subscriptions to the gate topic (the other opens at its timeout)."""
+        return sum(i.node_name == recorder
+                   for i in h.node.get_subscriptions_info_by_topic(T.TRUTH_CONTACT.name))
     try:
         wait_for(lambda: "waiting for the publishers" in log_ekf.read_text(), 20.0,
                  "the recorder to start")
@@ -273,7 +277,7 @@ def test_the_gate_waits_for_every_expected_publisher(tmp_path):
         assert h.spin_until(lambda: "all 2 expected topics matched" in log_ekf.read_text(), 20.0)
         assert h.spin_until(lambda: gate() >= 1, 10.0)
         # The other recorder expects the sensors, which never come: open at its timeout.
-        assert h.spin_until(lambda: gate() == 2, 20.0)
+        assert h.spin_until(lambda: gate("recorder_s") == 1, 20.0)
         text = log_sensors.read_text()
         assert "no publisher matched, or no message of every tick, after 3 s on " \
                "/sensors/camera" in text
