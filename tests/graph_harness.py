@@ -30,6 +30,16 @@ ACT = load_actuators()
 BIN = Path(sys.executable).parent
 
 
+def wait_for(condition, timeout: float, what: str) -> None:
+    """Poll ``condition()`` every 50 ms until true; AssertionError naming ``what`` after
+    ``timeout`` [s wall]."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.05)
+
+
 def node_process(name: str, scenario: Path, *ros_args: str) -> subprocess.Popen:
     """Start graph node ``name`` on ``scenario`` as the launcher would, output captured."""
     spec = next(s for s in GRAPH if s.name == name)

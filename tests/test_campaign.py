@@ -15,13 +15,13 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from graph_harness import wait_for
 from sim_bridge.schema import load_robot
 from tools.campaign.engine import RESULT_COLUMNS, CampaignOptions, run_campaign
 from tools.campaign.spec import load_campaign, run_inputs
@@ -49,14 +49,6 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def wait_for(condition, timeout: float, what: str) -> None:
-    end = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.1)
 
 
 def short_campaign(tmp_path: Path, old: str, new: str) -> Path:

@@ -11,14 +11,13 @@ from __future__ import annotations
 import re
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
-from graph_harness import BIN, finish, node_process
+from graph_harness import BIN, finish, node_process, wait_for
 from msgs_py import bag
 from msgs_py import topics as T
 from msgs_py.convert import stamp_ns
@@ -43,14 +42,6 @@ def start_recorder(bag_path: Path, log: Path, *ros_args: str) -> subprocess.Pope
     return subprocess.Popen([str(BIN / "freeflyer-recorder"), "--ros-args", "-p",
                              f"recorder.bag:={bag_path}", *ros_args],
                             stdout=log.open("w"), stderr=subprocess.STDOUT)
-
-
-def wait_for(condition, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.05)
 
 
 def chunks_written(path: Path) -> int:
