@@ -75,8 +75,8 @@ from msgs_py.cdr import leading_stamp, leading_stamp_ns
 from msgs_py.convert import clock_msg
 from msgs_py.introspect import message_class
 from msgs_py.topics import CLOCK, qos_for_publishers
-from tools.playback import (Player, PlayStats, ReplayError, check_name, parse_remaps,
-                            qos_from_offers, select_topics, tick_groups)
+from tools.playback import (PAUSE_POLL, Player, PlayStats, ReplayError, check_name,
+                            parse_remaps, qos_from_offers, select_topics, tick_groups)
 
 
 # ================================================================ options
@@ -230,6 +230,7 @@ class _Session:
         self.sync_subs: dict = {}
         from std_srvs.srv import Trigger
         self.held = opts.start_paused                 # paused (--start-paused, requests)
+        self._next_check = 0.0                        # [s monotonic] of the next pause check
         self.services = {name: node.create_service(Trigger, f"~/{name}", self._request(want))
                          for name, want in (("pause", True), ("resume", False),
                                             ("toggle_paused", None))}
@@ -248,7 +249,12 @@ class _Session:
         self.held = held
 
     def paused(self) -> bool:
-        """Player's pause check: serve the pause services and, on a terminal, Enter (toggles)."""
+        """Player's pause check: serve the pause services and, on a terminal, Enter (toggles);
+        while playing, at most every PAUSE_POLL (Player asks before every tick)."""
+        now = time.monotonic()
+        if not self.held and now < self._next_check:
+            return False
+        self._next_check = now + PAUSE_POLL
         self.executor.spin_once(timeout_sec=0.0)
         if sys.stdin is not None and sys.stdin.isatty():
             import select
