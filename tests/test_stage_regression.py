@@ -50,10 +50,11 @@ def _scenario(name: str, duration: float | None, tmp: Path) -> Path:
     return path
 
 
-def _paper_isolation_config(tmp: Path) -> Path:
+@pytest.fixture(scope="module")
+def paper_isolation_config(tmp_path_factory) -> Path:
     """config/ with the isolation of the reference's graph: the paper's fit (Eq. 24-30 on
     m_ext_c_hat and tau_ext_star_hat only)."""
-    config = tmp / "config"
+    config = tmp_path_factory.mktemp("paper_isolation") / "config"
     shutil.copytree(CONFIG_DIR, config)
     observer = config / "observer.yaml"
     text, n = re.subn(r"^(\s*force_residual:\s*)true", r"\g<1>false", observer.read_text(),
@@ -85,11 +86,11 @@ def _digests(scenario: Path, missing: dict[str, set[int]], config: Path
 
 
 @pytest.mark.parametrize("name", sorted(REFERENCE))
-def test_stages_give_the_graphs_messages(name, tmp_path):
+def test_stages_give_the_graphs_messages(name, tmp_path, paper_isolation_config):
     ref = REFERENCE[name]
     missing = {t: set(d["missing_ns"]) for t, d in ref["topics"].items()}
     got, modes = _digests(_scenario(name, ref["duration"], tmp_path), missing,
-                          _paper_isolation_config(tmp_path))
+                          paper_isolation_config)
     expected = {t: (d["ticks"], d["sha256"]) for t, d in ref["topics"].items()}
     assert set(got) - set(expected) == {T.SCENE_MARKERS.name}     # new since the reference
     got.pop(T.SCENE_MARKERS.name)
