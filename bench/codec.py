@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from geometry_msgs.msg import PointStamped, QuaternionStamped, Vector3Stamped
+from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 from rclpy.serialization import deserialize_message, serialize_message
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))

@@ -33,7 +33,8 @@ tick. Reported as ERROR with the inputs that are missing.
 
 Injected crash: a scenario fault ``{type: node_crash, node: NAME, start: T}``
 makes node NAME SIGKILL itself at the first tick it handles at or after T
-(:meth:`Health.begin`), after one log line.
+(:meth:`Health.begin`), after one log line and once its process's publishers are
+acknowledged (:func:`nodes.process.flush`, a second at most).
 """
 from __future__ import annotations
 
@@ -49,6 +50,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from msgs_py import topics as T
 from msgs_py.convert import stamp, stamp_ns
+from nodes.process import flush
 from sim_bridge.config import section_from_parameters
 from sim_bridge.health import ERROR, OK, WARN, HealthLog
 from sim_bridge.schema import Fault, ScenarioConfig
@@ -126,6 +128,10 @@ class Health(HealthLog):
         self.node.get_logger().error(text)
         print(f"[{self.name}] {text}", flush=True)
         sys.stderr.flush()
+        # What the process published before t reaches its readers (the bag): the fault
+        # is the node's disappearance at t, not the loss of the ticks before it.
+        executor = self.node.executor
+        flush(executor.get_nodes() if executor is not None else [self.node])
         os.kill(os.getpid(), signal.SIGKILL)
 
 
@@ -272,10 +278,3 @@ def tick_sync_counters(sync) -> Callable[[], dict]:
     (duplicates and out-of-order stamps) and incomplete ticks dropped."""
     return lambda: {"stale_messages": getattr(sync, "stale", 0),
                     "dropped_ticks": getattr(sync, "dropped_ticks", 0)}
-
-
-def first_status(msg, topic: str) -> DiagnosticStatus:
-    """The first status of a DiagnosticArray, or MessageError if it has none."""
-    if not msg.status:
-        raise MessageError(f"{topic}: empty status array")
-    return msg.status[0]

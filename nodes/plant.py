@@ -6,7 +6,8 @@ commands of the allocator. Time model (BRIEF.md, "Time"):
 
 * lockstep (default): the plant integrates the next tick only once it holds
   the commands stamped with the current tick, or after ``lockstep_timeout``
-  wall seconds (counted and logged, never a hang). Until the first tick is
+  wall seconds (counted and logged, never a hang; ``stall_limit`` such ticks in
+  a row end the run with exit code 1 and the missing topics named). Until the first tick is
   answered it re-sends tick 0 (downstream nodes drop duplicate stamps), so a
   graph that starts in any order still starts.
 * realtime: paced to the wall clock times ``realtime_factor``; whatever
@@ -81,6 +82,8 @@ class PlantNode(Node):
             subscribe_raw(self, port.topic, self._command_cb(port, codecs[port.topic.name]), bus)
 
         self.timeouts = 0          # lockstep ticks stepped without their commands
+        self._stalled = 0          # of them, in a row up to now
+        self.exit_code = 0
         self.deadlines: Deadlines | None = None   # realtime, from the start of the pacing
         self._answered_at: float | None = None    # [s wall] the current tick's commands all in
         self._held = False         # realtime: the next tick integrated, its outputs not yet sent
@@ -135,6 +138,7 @@ class PlantNode(Node):
                 return
             if self.cfg.mode == "lockstep":
                 self._answered_first = True
+                self._stalled = 0
                 self._advance()
             elif not self._answered_first:
                 self._start_pacing()        # realtime: the graph is up, start the clock
@@ -197,11 +201,25 @@ class PlantNode(Node):
             return
         if self.cfg.mode == "lockstep" and waited > self.cfg.lockstep_timeout:
             self.timeouts += 1
+            self._stalled += 1
+            if self._stalled >= self.cfg.stall_limit:
+                self._stall()
+                return
             self.get_logger().warning(
                 f"lockstep timeout at t={self.sim.t:.3f} s: no {self._missing()} after "
                 f"{self.cfg.lockstep_timeout:g} s; stepping with the last commands "
                 f"(timeouts so far: {self.timeouts})")
             self._advance()
+
+    def _stall(self) -> None:
+        """End the run, exit code 1: ``stall_limit`` ticks in a row had no commands."""
+        self.get_logger().error(
+            f"graph stalled at t={self.sim.t:.3f} s: no {self._missing()} for "
+            f"{self._stalled} ticks in a row ({self.cfg.lockstep_timeout:g} s each, "
+            f"stall_limit {self.cfg.stall_limit}); ending the run")
+        self.exit_code = 1
+        self.ended = True
+        self.finished = True
 
     def _missing(self) -> str:
         now = self.sim.stamp_ns

@@ -14,6 +14,10 @@
   :func:`run_nodes` the same for the nodes of a container.
 * :func:`spin_all` is the shared spin loop, on a
   :class:`nodes.executor.LeanExecutor`.
+* :func:`flush` waits until what a process's nodes published has reached its
+  readers: at a process's end, and before an injected crash, so the bag has
+  the last ticks (a reliable message still in the writer's history dies with
+  the process).
 """
 from __future__ import annotations
 
@@ -23,10 +27,12 @@ import gc
 import os
 import signal
 import sys
+import time
 from contextlib import contextmanager
 from typing import Callable, Iterator
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -46,6 +52,8 @@ WAIT_NOTICE = 2.0
 #: Set by ``freeflyer launch`` to its pid: a node it starts stops when it dies.
 LAUNCHER_VAR = "FREEFLYER_LAUNCHER_PID"
 _PR_SET_PDEATHSIG = 1          # linux/prctl.h
+#: [s wall] At most this long for a process's last messages to be acknowledged (:func:`flush`).
+FLUSH_TIMEOUT = 1.0
 
 def ensure_localhost_discovery(env: dict | None = None) -> None:
     """Keep DDS discovery on loopback unless the user explicitly chose otherwise."""
@@ -131,10 +139,27 @@ def run_nodes(build: Callable[[list[Node]], None], args: list[str] | None = None
             print(f"[{label}] configuration error: {line}", flush=True)
         return 2
     finally:
+        if rclpy.ok():
+            flush(nodes)
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
     return max((getattr(node, "exit_code", 0) for node in nodes), default=0)
+
+
+def flush(nodes, timeout: float = FLUSH_TIMEOUT) -> bool:
+    """Wait until every reliable reader has acknowledged what ``nodes`` published, ``timeout``
+    [s wall] at most for them all (a reader that died is never heard from); True if all were."""
+    deadline = time.monotonic() + timeout
+    acked = True
+    for node in nodes:
+        for pub in node.publishers:
+            left = max(deadline - time.monotonic(), 0.0)
+            try:
+                acked = pub.wait_for_all_acked(Duration(seconds=left)) and acked
+            except SHUTDOWN_ERRORS:      # the context shut down under us: nothing to wait for
+                return False
+    return acked
 
 
 def spin_all(nodes: list[Node], executor=None, bus=None) -> None:

@@ -246,6 +246,7 @@ class PlantConfig:
     realtime_factor: float
     lockstep_timeout: float   # [s wall]
     startup_timeout: float    # [s wall]
+    stall_limit: int          # lockstep: ticks in a row stepped after a time-out end the run
     exit_at_end: bool
     wait_for_recorder: bool   # do not start ticking before a recorder subscribes
 
@@ -272,6 +273,7 @@ class PlantConfig:
             realtime_factor=f.number("realtime_factor", gt=0),
             lockstep_timeout=f.number("lockstep_timeout", gt=0),
             startup_timeout=f.number("startup_timeout", gt=0),
+            stall_limit=f.integer("stall_limit", ge=1),
             exit_at_end=f.flag("exit_at_end"),
             wait_for_recorder=f.flag("wait_for_recorder", default=False))
         ratio = cfg.integration_rate / cfg.control_rate

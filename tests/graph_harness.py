@@ -5,6 +5,7 @@ subprocesses started exactly as the launcher starts them.
 """
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 import time
@@ -81,6 +82,30 @@ def finish(proc: subprocess.Popen, timeout: float = 30.0) -> tuple[int, str]:
         proc.kill()
         out, _ = proc.communicate()
         return -9, out
+    return proc.returncode, out
+
+
+#: [s wall] How long a test's launch may take before it is stopped (a stalled graph fails
+#: within seconds by itself, plant ``stall_limit``; this is the last resort).
+LAUNCH_TIMEOUT = 900.0
+
+
+def launch(*args: str, timeout: float = LAUNCH_TIMEOUT) -> tuple[int, str]:
+    """``freeflyer launch ARGS``: (exit code, output). Past ``timeout`` the launcher gets SIGINT
+    (it stops the graph and prints its summary) and the test fails with the output's tail."""
+    proc = subprocess.Popen([str(BIN / "freeflyer"), "launch", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGINT)
+        try:
+            out, _ = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate()
+        raise AssertionError(f"freeflyer launch {' '.join(args)} did not end within {timeout:g} "
+                             f"s; the end of its output:\n{out[-6000:]}") from None
     return proc.returncode, out
 
 

@@ -28,7 +28,7 @@ from mcap.reader import make_reader
 from mcap.records import Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 
-from graph_harness import BIN
+from graph_harness import launch
 from msgs_py import bag
 from msgs_py import topics as T
 from msgs_py.convert import stamp_ns
@@ -178,12 +178,10 @@ def test_foxglove_typescript_decoders_read_a_recorded_bag_as_we_do(tmp_path):
     if not (TS_DECODERS / "node_modules").is_dir():
         pytest.skip("tests/ts_decoders/node_modules is missing: run `make install` with npm")
     path = tmp_path / "run"
-    res = subprocess.run([str(BIN / "freeflyer"), "launch",
-                          str(CONFIG_DIR / "scenarios" / "collision_reaction.yaml"),
-                          "--set", "scenario.duration=0.5", "--max-bag-duration", "0.2",
-                          "--bag", str(path), "--quiet"],
-                         capture_output=True, text=True, timeout=600)
-    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-2000:]
+    code, out = launch(str(CONFIG_DIR / "scenarios" / "collision_reaction.yaml"),
+                       "--set", "scenario.duration=0.5", "--max-bag-duration", "0.2",
+                       "--bag", str(path), "--quiet")
+    assert code == 0, out[-5000:]
     assert len(bag.bag_files(path)) > 1                       # a split bag: every file read
     ours, theirs = _ours(path), _foxglove(path)
     assert set(theirs) == set(ours)

@@ -7,13 +7,12 @@ is one contact episode; without it the robot keeps pushing.
 """
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from graph_harness import BIN
+from graph_harness import launch as run_launch
 from msgs_py import topics as T
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.rotations import attitude_error, quat_to_rotvec
@@ -69,11 +68,9 @@ class Run:
 
 def launch(scenario: str, tmp: Path) -> Run:
     bag = tmp / scenario
-    res = subprocess.run([str(BIN / "freeflyer"), "launch",
-                          str(CONFIG_DIR / "scenarios" / f"{scenario}.yaml"), "--bag", str(bag)],
-                         capture_output=True, text=True, timeout=1500)
-    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-2000:]
-    return Run(bag, res.stdout)
+    code, out = run_launch(str(CONFIG_DIR / "scenarios" / f"{scenario}.yaml"), "--bag", str(bag))
+    assert code == 0, out[-5000:]
+    return Run(bag, out)
 
 
 @pytest.fixture(scope="module")

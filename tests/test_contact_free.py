@@ -6,12 +6,11 @@ the truth within their covariance over the run.
 """
 from __future__ import annotations
 
-import subprocess
 
 import numpy as np
 import pytest
 
-from graph_harness import BIN
+from graph_harness import launch
 from msgs_py import topics as T
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.rotations import attitude_error, quat_to_matrix, quat_to_rotvec
@@ -33,10 +32,9 @@ def _by_stamp(messages) -> dict:
 @pytest.fixture(scope="module")
 def bag(tmp_path_factory):
     path = tmp_path_factory.mktemp("contact_free") / "run"
-    res = subprocess.run([str(BIN / "freeflyer"), "launch", str(SCENARIO), "--bag", str(path)],
-                         capture_output=True, text=True, timeout=1800)
-    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-2000:]
-    assert "scenario end at t=30.000 s: 6000 ticks" in res.stdout
+    code, out = launch(str(SCENARIO), "--bag", str(path), timeout=1800)
+    assert code == 0, out[-5000:]
+    assert "scenario end at t=30.000 s: 6000 ticks" in out
     return {name: _by_stamp(msgs) for name, msgs in read_topics(path, [t.name for t in TOPICS]).items()}
 
 

@@ -30,7 +30,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 from std_msgs.msg import String
 
-from graph_harness import BIN, Harness
+from graph_harness import BIN, Harness, launch as run_launch
 from msgs_py import topics as T
 from msgs_py.convert import stamp_ns
 from msgs_py.codecs import SENSOR_FAULT_KEY
@@ -76,10 +76,9 @@ class Run:
 
 def launch(scenario: str, tmp: Path) -> Run:
     bag = tmp / scenario
-    res = subprocess.run([str(BIN / "freeflyer"), "launch", str(SCENARIOS / f"{scenario}.yaml"),
-                          "--bag", str(bag)], capture_output=True, text=True, timeout=600)
-    (tmp / f"{scenario}.log").write_text(res.stdout + res.stderr)     # for a post-mortem
-    return Run(bag, res.returncode, res.stdout + res.stderr)
+    code, out = run_launch(str(SCENARIOS / f"{scenario}.yaml"), "--bag", str(bag))
+    (tmp / f"{scenario}.log").write_text(out)     # for a post-mortem
+    return Run(bag, code, out)
 
 
 @pytest.fixture(scope="module")

@@ -12,12 +12,12 @@ padding Fast DDS's transports add (compared re-encoded by ``msgs_py.cdr``).
 """
 from __future__ import annotations
 
-import subprocess
 
 import numpy as np
 import pytest
+from rclpy.qos import ReliabilityPolicy
 
-from graph_harness import BIN
+from graph_harness import launch
 from msgs_py import topics as T
 from msgs_py.cdr import decode, encode
 from msgs_py.convert import stamp_ns
@@ -62,9 +62,7 @@ def per_node(tmp_path_factory):
 
 
 def _launch(bag, *options: str) -> tuple[int, str]:
-    proc = subprocess.run([str(BIN / "freeflyer"), "launch", str(SCENARIO), "--bag", str(bag),
-                           *options], capture_output=True, text=True, timeout=300)
-    return proc.returncode, proc.stdout + proc.stderr
+    return launch(str(SCENARIO), "--bag", str(bag), *options)
 
 
 def _tick_topics(bag, canonical: bool = False) -> dict[str, dict[int, bytes]]:
@@ -88,15 +86,18 @@ def _modes(bag) -> list[str]:
 
 
 def _same_ticks(multi: dict, composed: dict) -> None:
-    """Both bags hold the same bytes at every stamp they share, and each misses only stamps
-    before the first one they share (the late-match window at the start: a 3 Hz topic's
-    first sample, or a few ticks), at most 5 % of a topic's messages or one message."""
+    """Both bags hold the same bytes at every stamp they share, and each misses at most 5 % of
+    a topic's messages (or one message). A reliable topic misses only stamps before the first
+    one they share (the late-match window at the start: a 3 Hz topic's first sample, or a few
+    ticks); /clock is best effort (``T.CLOCK_QOS``, as ROS has it), so a loaded host may drop
+    one anywhere."""
     assert len(multi) >= 30 and set(composed) == set(multi)
     for topic, msgs in multi.items():
         both = sorted(set(msgs) & set(composed[topic]))
         assert both, topic
         missing = set(msgs) ^ set(composed[topic])
-        assert all(s < both[0] for s in missing), f"{topic}: stamps missing after the start"
+        if T.CATALOG[topic].qos.reliability == ReliabilityPolicy.RELIABLE:
+            assert all(s < both[0] for s in missing), f"{topic}: stamps missing after the start"
         assert len(missing) <= max(1, 0.05 * len(msgs)), topic
         differ = [s for s in both if msgs[s] != composed[topic][s]]
         assert not differ, f"{topic}: first difference at stamp {differ[0] * 1e-9:.3f} s"

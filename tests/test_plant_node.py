@@ -53,6 +53,18 @@ def test_a_missing_command_times_out_with_a_clear_log_line():
     assert len(alloc.odom) == 101            # the run went on to the end
 
 
+def test_a_graph_that_stops_answering_ends_the_run_with_the_missing_topics():
+    """From tick 20 on no command comes: ``stall_limit`` (here 3) time-outs in a row end the
+    run with exit code 1 instead of crawling on at ``lockstep_timeout`` per tick."""
+    alloc, code, out = run_lockstep("-p", "plant.lockstep_timeout:=0.3", "-p",
+                                    "plant.stall_limit:=3",
+                                    skip_ns={k * 5_000_000 for k in range(20, 200)})
+    assert code == 1, out
+    assert "graph stalled at t=0.110 s: no /actuators/thrusters, /actuators/vscmg, " \
+           "/actuators/joint_torques for 3 ticks in a row (0.3 s each, stall_limit 3)" in out
+    assert len(alloc.odom) == 23             # ticks 0..22: the two stepped after a time-out
+
+
 def test_open_loop_plant_runs_to_the_end_alone():
     proc = node_process("plant", CONFIG_DIR / "scenarios" / "plant_free_drift.yaml")
     code, out = finish(proc, timeout=60.0)

@@ -21,7 +21,6 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header, String
 
-from msgs_py.convert import stamp
 from nodes.executor import (POLL_PERIOD, RCLPY_SERIES, LeanExecutor, check_rclpy_version,
                             wake_only_when)
 from nodes.process import spin_all

@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from sim_bridge.config import CONFIG_DIR, ConfigError, Fields, load_section
+from sim_bridge.config import CONFIG_DIR, Fields, load_section
 from sim_bridge.model import RobotModel, build_model
 from sim_bridge.schema import (BODY_NAMES, N_JOINTS, RobotConfig, ScenarioConfig, load_robot,
                                load_scenario)
