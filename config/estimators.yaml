@@ -12,7 +12,8 @@
       camera_noise: augment           # Eq. 77 error: augment (state, exact) | inflate (R x (1+K)/(1-K)) | white (R = sigma^2)
       measurement_noise_floor: 1.0e-4 # [m] white noise under the augmented Eq. 77 error (2 % of sigma_p_bt)
       initial_velocity_sigma: 0.05    # [m/s] sigma of v_b = 0 at initialisation (a slow approach)
-      accel_bias_prior_scale: 1.0     # prior sigma of each b_a component = scale x rms(b_a,0)
+      accel_bias_prior: [0.003012, 0.003014, -0.003216]   # [m/s^2] b_a at initialisation (freeflyer calibrate-accel-bias); 0: cold
+      accel_bias_prior_sigma: 0.0003753   # [m/s^2] its sigma per axis (cold: rms(b_a,0) of Table 3)
       process_noise_scale: 1.0        # factor on the Table 3 densities in Q (1 = the sensors as modelled)
       gate_probability: 0.9999        # chi-square gate on the 3-dof innovation (threshold 21.1)
       max_consecutive_rejections: 9   # 3 s of rejected samples, then the next one re-initialises p_bt

@@ -68,7 +68,7 @@ of the filterpy calls below, in the same order); the code here is the reference.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -90,7 +90,8 @@ class VelocityKFConfig:
     camera_noise: str                # augment | inflate | white
     measurement_noise_floor: float   # [m] white noise under the augmented Eq. 77 error
     initial_velocity_sigma: float    # [m/s] σ of v_b = 0 at initialisation
-    accel_bias_prior_scale: float    # prior σ of each b_a component = scale x rms(b_a,0)
+    accel_bias_prior: tuple          # [m/s²] b̂_a at initialisation (a calibration, or 0)
+    accel_bias_prior_sigma: float    # [m/s²] its σ per component
     process_noise_scale: float       # factor on σ_a, σ_ba, σ_ω (1 = Table 3)
     gate_probability: float          # chi-square gate on the 3-dof innovation
     max_consecutive_rejections: int  # then the next out-of-gate sample re-initialises p_bt
@@ -104,7 +105,8 @@ class VelocityKFConfig:
             camera_noise=f.text("camera_noise", choices=NOISE_MODELS),
             measurement_noise_floor=f.number("measurement_noise_floor", gt=0),
             initial_velocity_sigma=f.number("initial_velocity_sigma", gt=0),
-            accel_bias_prior_scale=f.number("accel_bias_prior_scale", gt=0),
+            accel_bias_prior=tuple(f.vector("accel_bias_prior", 3)),
+            accel_bias_prior_sigma=f.number("accel_bias_prior_sigma", gt=0),
             process_noise_scale=f.number("process_noise_scale", gt=0),
             gate_probability=f.number("gate_probability", gt=0, lt=1),
             max_consecutive_rejections=f.integer("max_consecutive_rejections", ge=1),
@@ -116,6 +118,14 @@ class VelocityKFConfig:
 
 def load_velocity_kf(path: str | Path = ESTIMATORS_FILE) -> VelocityKFConfig:
     return VelocityKFConfig.from_fields(load_section(path, "velocity_kf"))
+
+
+def cold_prior(cfg: VelocityKFConfig, sensors: SensorsConfig) -> VelocityKFConfig:
+    """``cfg`` with the data-sheet bias prior instead of a calibration: b̂_a = 0 with σ =
+    rms(b_a,0) of Table 3 (config/sensors.yaml), the spread of an uncalibrated sensor."""
+    b0 = np.asarray(sensors.accelerometer["bias_initial"], dtype=float)
+    return replace(cfg, accel_bias_prior=(0.0, 0.0, 0.0),
+                   accel_bias_prior_sigma=float(np.sqrt(np.mean(b0 ** 2))))
 
 
 class VelocityKF:
@@ -151,12 +161,8 @@ class VelocityKF:
         self.sigma_cam = cam["sigma"]                     # [m] Eq. 77 σ
         self.cam_rate = cam["rate"]                       # [Hz] f_a
         self.K_cam = markov_factor(cam["correlation_time"], cam["rate"])   # Eq. 77 K
-        b0 = np.asarray(a["bias_initial"], dtype=float)
-        self.sigma_ba0 = cfg.accel_bias_prior_scale * float(np.sqrt(np.mean(b0 ** 2)))
-        if cfg.estimate_accel_bias and self.sigma_ba0 <= 0.0:
-            raise ConfigError("velocity_kf: the accelerometer-bias prior is scale x rms(sensors."
-                              "accelerometer.bias_initial) and that is 0; set a non-zero "
-                              "bias_initial or estimate_accel_bias: false")
+        self.b_a0 = np.array(cfg.accel_bias_prior, dtype=float)   # [m/s²] prior b̂_a
+        self.sigma_ba0 = cfg.accel_bias_prior_sigma                # [m/s²] and its σ
         self.cfg = cfg
         self.with_bias = cfg.estimate_accel_bias
         self.augmented = cfg.camera_noise == "augment"
@@ -192,7 +198,8 @@ class VelocityKF:
             self.kf = self._core = numerics.native_module("flight._native").VelocityKF(
                 x=np.zeros((n, 1)), P=np.zeros((n, n)), q_a=self.q_a, q_ba=self.q_ba,
                 q_omega=self.q_omega, sigma_cam=self.sigma_cam, cam_rate=self.cam_rate,
-                K_cam=self.K_cam, sigma_ba0=self.sigma_ba0, with_bias=self.with_bias,
+                K_cam=self.K_cam, b_a0=self.b_a0, sigma_ba0=self.sigma_ba0,
+                with_bias=self.with_bias,
                 augmented=self.augmented, r=R, floor=cfg.measurement_noise_floor,
                 initial_velocity_sigma=cfg.initial_velocity_sigma, gate=self.gate,
                 max_consecutive_rejections=cfg.max_consecutive_rejections,
@@ -383,7 +390,8 @@ class VelocityKF:
         return x, P
 
     def _initialise(self, z: np.ndarray, keep: bool) -> None:
-        """p̂_bt = z, v̂_b = 0, b̂_a = 0, ε̂ = 0 (``keep``: v̂_b and b̂_a kept, covariances reset).
+        """p̂_bt = z, v̂_b = 0, b̂_a = its prior, ε̂ = 0 (``keep``: v̂_b and b̂_a kept,
+        covariances reset).
 
         With augmentation the sample's error is p_bt - z = -(ε + w), hence
         P_pp = σ² + floor², P_pε = -σ², P_εε = σ².
@@ -395,7 +403,7 @@ class VelocityKF:
         if not keep:
             x[3:6, 0] = 0.0
             if self.with_bias:
-                x[self.i_b, 0] = 0.0
+                x[self.i_b, 0] = self.b_a0
         P = np.zeros((self.n, self.n))
         var, floor2 = self.sigma_cam ** 2, self.cfg.measurement_noise_floor ** 2
         i3 = np.eye(3)

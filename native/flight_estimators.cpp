@@ -316,7 +316,9 @@ class AttitudeEKF {
 // ============================================================ velocity KF
 struct VelocityConstants {
   double q_a, q_ba, q_omega;   // accelerometer noise and bias random-walk PSD, gyro noise PSD
-  double sigma_cam, cam_rate, K_cam, sigma_ba0;   // Eq. 77 σ, f_a, K; accelerometer-bias prior σ
+  double sigma_cam, cam_rate, K_cam;   // Eq. 77 σ, f_a, K
+  Vec3 b_a0;                   // accelerometer-bias prior b̂_a
+  double sigma_ba0;            // and its σ
   bool with_bias, augmented;   // b_a and ε (Eq. 77) in the state
   double r, floor, initial_velocity_sigma;   // R = r I; white floor [m]; σ of v_b = 0 [m/s]
   double max_rate, max_force, series_below;
@@ -463,9 +465,12 @@ class VelocityKF {
     return Q;
   }
 
-  // VelocityKF._initialise: p̂_bt = z, v̂_b = 0, b̂_a = 0, ε̂ = 0 (keep: v̂_b and b̂_a kept).
+  // VelocityKF._initialise: p̂_bt = z, v̂_b = 0, b̂_a = prior, ε̂ = 0 (keep: v̂_b and b̂_a kept).
   bool initialise(const Vec3& z, bool keep) {
-    if (!keep) x.setZero();
+    if (!keep) {
+      x.setZero();
+      if (c_.with_bias) x.segment<3>(i_b_) = c_.b_a0;
+    }
     x.head<3>() = z;
     if (c_.augmented) x.segment<3>(i_e_).setZero();
     P.setZero();
@@ -537,18 +542,21 @@ void bind_velocity(nb::module_& m) {
                              "flight/velocity_kf.py VelocityKF's steps, compiled.");
   cls.def("__init__",
           [](VelocityKF* f, nb::handle x, nb::handle P, double q_a, double q_ba, double q_omega,
-             double sigma_cam, double cam_rate, double K_cam, double sigma_ba0, bool with_bias,
+             double sigma_cam, double cam_rate, double K_cam, Sample b_a0, double sigma_ba0,
+             bool with_bias,
              bool augmented, double r, double floor, double initial_velocity_sigma, double gate,
              int max_consecutive_rejections, double max_angular_rate, double max_specific_force,
              double series_below) {
-            new (f) VelocityKF({q_a, q_ba, q_omega, sigma_cam, cam_rate, K_cam, sigma_ba0,
+            if (b_a0.size() != 3) throw std::invalid_argument("VelocityKF: b_a0 must have 3 values");
+            const Vec3 b0(b_a0.data()[0], b_a0.data()[1], b_a0.data()[2]);
+            new (f) VelocityKF({q_a, q_ba, q_omega, sigma_cam, cam_rate, K_cam, b0, sigma_ba0,
                                 with_bias, augmented, r, floor, initial_velocity_sigma,
                                 max_angular_rate, max_specific_force, series_below},
                                gate, max_consecutive_rejections, x, P);
           },
           nb::kw_only(), nb::arg("x"), nb::arg("P"), nb::arg("q_a"), nb::arg("q_ba"),
           nb::arg("q_omega"), nb::arg("sigma_cam"), nb::arg("cam_rate"), nb::arg("K_cam"),
-          nb::arg("sigma_ba0"), nb::arg("with_bias"), nb::arg("augmented"), nb::arg("r"),
+          nb::arg("b_a0"), nb::arg("sigma_ba0"), nb::arg("with_bias"), nb::arg("augmented"), nb::arg("r"),
           nb::arg("floor"), nb::arg("initial_velocity_sigma"), nb::arg("gate"),
           nb::arg("max_consecutive_rejections"), nb::arg("max_angular_rate"),
           nb::arg("max_specific_force"), nb::arg("series_below"))

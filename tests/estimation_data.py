@@ -257,9 +257,10 @@ def monte_carlo(runs: int = 20, first_seed: int = 1000, noise: str | None = None
     over runs cannot average out.
     """
     from flight.attitude_ekf import AttitudeEKF, load_attitude_ekf
-    from flight.velocity_kf import VelocityKF, load_velocity_kf
+    from flight.velocity_kf import VelocityKF, cold_prior, load_velocity_kf
     traj = plant_trajectory()
-    ekf_cfg, kf_cfg = load_attitude_ekf(), load_velocity_kf()
+    # the biases are drawn from the data-sheet spread (draw_biases): the KF's prior is that
+    ekf_cfg, kf_cfg = load_attitude_ekf(), cold_prior(load_velocity_kf(), SENSORS)
     if noise is not None:
         ekf_cfg = dataclasses.replace(ekf_cfg, star_tracker_noise=noise)
         kf_cfg = dataclasses.replace(kf_cfg, camera_noise=noise)

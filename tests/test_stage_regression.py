@@ -12,8 +12,10 @@ sides; ``/control/mode`` is kept as its values in order; ``/diagnostics`` is
 left out (wall-clock dependent counters).
 
 Here the stages run the same scenarios in one loop (tools/loop.py) with the
-Python reference numerics and the isolation that graph had, the paper's
-(``isolation.force_residual: false``; the fit with f_ext_t_hat came later); each tick's payloads, encoded by the topics'
+Python reference numerics and the configuration that graph had: the paper's isolation
+(``isolation.force_residual: false``; the fit with f_ext_t_hat came later) and the velocity
+KF's cold bias prior (0, σ = rms(b_a,0); the calibrated one came later); each tick's
+payloads, encoded by the topics'
 codecs (byte for byte what ``msgs_py.cdr`` gives, tests/test_codecs.py), must
 hash the same (``/scene/markers``, which came later, aside). The graph's nodes
 run these very stages (tests/test_observer_validation.py compares a graph's bag
@@ -32,7 +34,9 @@ import pytest
 from msgs_py import topics as T
 from msgs_py.codecs import topic_codecs
 from sim_bridge.config import CONFIG_DIR
-from sim_bridge.schema import load_actuators
+from flight.velocity_kf import cold_prior, load_velocity_kf
+from sim_bridge.schema import load_actuators, load_sensors
+from tools.calibrate import edit_entry, yaml_list, yaml_number
 from tools.loop import Loop
 
 REFERENCE = json.loads((Path(__file__).parent / "data" / "stage_reference.json").read_text())
@@ -51,16 +55,22 @@ def _scenario(name: str, duration: float | None, tmp: Path) -> Path:
 
 
 @pytest.fixture(scope="module")
-def paper_isolation_config(tmp_path_factory) -> Path:
-    """config/ with the isolation of the reference's graph: the paper's fit (Eq. 24-30 on
-    m_ext_c_hat and tau_ext_star_hat only)."""
-    config = tmp_path_factory.mktemp("paper_isolation") / "config"
+def reference_config(tmp_path_factory) -> Path:
+    """config/ as the reference's graph had it: the paper's isolation fit (Eq. 24-30 on
+    m_ext_c_hat and tau_ext_star_hat only), the velocity KF's cold bias prior."""
+    config = tmp_path_factory.mktemp("reference_config") / "config"
     shutil.copytree(CONFIG_DIR, config)
     observer = config / "observer.yaml"
     text, n = re.subn(r"^(\s*force_residual:\s*)true", r"\g<1>false", observer.read_text(),
                       count=1, flags=re.M)
     assert n == 1, "config/observer.yaml: isolation.force_residual not found"
     observer.write_text(text)
+    cold = cold_prior(load_velocity_kf(config / "estimators.yaml"), load_sensors())
+    estimators = config / "estimators.yaml"
+    text = edit_entry(estimators.read_text(), "velocity_kf", "accel_bias_prior",
+                      yaml_list(cold.accel_bias_prior))
+    estimators.write_text(edit_entry(text, "velocity_kf", "accel_bias_prior_sigma",
+                                     yaml_number(cold.accel_bias_prior_sigma)))
     return config
 
 
@@ -86,11 +96,11 @@ def _digests(scenario: Path, missing: dict[str, set[int]], config: Path
 
 
 @pytest.mark.parametrize("name", sorted(REFERENCE))
-def test_stages_give_the_graphs_messages(name, tmp_path, paper_isolation_config):
+def test_stages_give_the_graphs_messages(name, tmp_path, reference_config):
     ref = REFERENCE[name]
     missing = {t: set(d["missing_ns"]) for t, d in ref["topics"].items()}
     got, modes = _digests(_scenario(name, ref["duration"], tmp_path), missing,
-                          paper_isolation_config)
+                          reference_config)
     expected = {t: (d["ticks"], d["sha256"]) for t, d in ref["topics"].items()}
     assert set(got) - set(expected) == {T.SCENE_MARKERS.name}     # new since the reference
     got.pop(T.SCENE_MARKERS.name)

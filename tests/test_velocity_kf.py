@@ -18,11 +18,14 @@ from scipy.stats import chi2
 
 from estimation_data import SENSORS, draw_biases, measure, monte_carlo, plant_trajectory, run_filters
 from flight.attitude_ekf import AttitudeEKF, load_attitude_ekf, markov_factor
-from flight.velocity_kf import RateCorrector, VelocityKF, VelocityKFConfig, load_velocity_kf
+from flight.velocity_kf import (RateCorrector, VelocityKF, VelocityKFConfig, cold_prior,
+                                load_velocity_kf)
 from sim_bridge.config import CONFIG_DIR, ConfigError, Fields
 from sim_bridge.rotations import skew
 
-CFG = load_velocity_kf()
+SHIPPED = load_velocity_kf()
+#: The data-sheet prior: these tests draw the biases from it (estimation_data.draw_biases).
+CFG = cold_prior(SHIPPED, SENSORS)
 DT = 0.005
 P_BT = np.array([1.1, -1.8, 0.3])
 T_SETTLED = 3.0   # [s] start of the NEES and RMS window (see test_nees_inside_chi2_bounds)
@@ -129,12 +132,29 @@ def test_eq_77_step_counts_the_sensor_epochs_since_the_last_used_sample():
 
 # ------------------------------------------------------------------ config
 def test_shipped_config():
-    kf = make()
-    assert CFG.estimate_accel_bias and CFG.camera_noise == "augment"
+    kf = make(SHIPPED)
+    assert SHIPPED.estimate_accel_bias and SHIPPED.camera_noise == "augment"
     assert kf.n == 12 and kf.gate == pytest.approx(21.108, abs=1e-3)
-    assert kf.sigma_ba0 == pytest.approx(0.003)                          # Table 3 b_a,0
+    # the prior is a commissioning calibration (freeflyer calibrate-accel-bias), tighter
+    # than the cold start's σ = rms(b_a,0) = 0.003 of Table 3, and near b_a,0
+    assert make().sigma_ba0 == pytest.approx(0.003)
+    assert 0.0 < kf.sigma_ba0 < 0.2 * 0.003
+    np.testing.assert_allclose(kf.b_a0, SENSORS.accelerometer["bias_initial"],
+                               atol=3 * kf.sigma_ba0)
     assert kf.q_a == pytest.approx(9.81e-5 ** 2) and kf.q_ba == pytest.approx(6e-5 ** 2)
     assert make(dataclasses.replace(CFG, estimate_accel_bias=False, camera_noise="white")).n == 6
+
+
+@pytest.mark.parametrize("numerics", ["python", "native"])
+def test_initialisation_starts_from_the_configured_bias_prior(numerics):
+    cfg = dataclasses.replace(CFG, accel_bias_prior=(0.001, -0.002, 0.0031),
+                              accel_bias_prior_sigma=4e-4)
+    kf = VelocityKF(cfg, SENSORS, numerics)
+    kf.predict(np.zeros(3), np.zeros(3), 0.0)
+    assert kf.update(P_BT)
+    np.testing.assert_array_equal(kf.accel_bias, [0.001, -0.002, 0.0031])
+    np.testing.assert_array_equal(kf.v_b, np.zeros(3))
+    np.testing.assert_allclose(kf.P_full[kf.i_b, kf.i_b], 4e-4 ** 2 * np.eye(3), rtol=1e-15)
 
 
 BAD = [

@@ -154,66 +154,76 @@ def format_table(maxima: Maxima, suggested: tuple[np.ndarray, np.ndarray],
 
 
 # ------------------------------------------------------------------- --write
-def _yaml_list(values: np.ndarray) -> str:
-    out = []
-    for v in values:
-        r = repr(float(v))
-        if "e" in r or "E" in r:           # YAML 1.1 (rcl, PyYAML) reads 1e-05 as a string
-            r = f"{float(v):.10f}".rstrip("0")
-            r = r + "0" if r.endswith(".") else r
-        out.append(r)
-    return "[" + ", ".join(out) + "]"
+def yaml_number(v: float) -> str:
+    """``v`` as YAML that rcl and PyYAML both read as a float (YAML 1.1 reads 1e-05 as a
+    string: no exponent)."""
+    r = repr(float(v))
+    if "e" in r or "E" in r:
+        r = f"{float(v):.10f}".rstrip("0")
+        r = r + "0" if r.endswith(".") else r
+    return r
 
 
-def edit_thresholds(text: str, m_thr: np.ndarray, tau_thr: np.ndarray) -> str:
-    """``text`` (observer.yaml) with the two threshold lists replaced, comments kept.
+def yaml_list(values) -> str:
+    return "[" + ", ".join(yaml_number(v) for v in values) + "]"
 
-    The lines are the ``m_ext_c:`` and ``tau_ext_star:`` entries indented under
-    the ``thresholds:`` key; anything after the list on the line (a comment) stays.
-    """
+
+def edit_entry(text: str, block: str, key: str, value: str) -> str:
+    """``text`` (a parameter file) with the one-line value of ``key:`` in the ``block:``
+    mapping replaced by ``value``; anything after the value on the line (a comment) stays."""
     lines = text.splitlines(keepends=True)
-    start = next((i for i, ln in enumerate(lines) if re.match(r"^\s*thresholds:", ln)), None)
+    start = next((i for i, ln in enumerate(lines) if re.match(rf"^\s*{block}:", ln)), None)
     if start is None:
-        raise CalibrationError("no 'thresholds:' block in the observer parameter file")
+        raise CalibrationError(f"no '{block}:' block in the parameter file")
     indent = len(lines[start]) - len(lines[start].lstrip())
-    found: dict[str, int] = {}
+    found = None
     for i in range(start + 1, len(lines)):
         ln = lines[i]
         if ln.strip() and not ln.lstrip().startswith("#") and \
                 len(ln) - len(ln.lstrip()) <= indent:
             break                                   # end of the block
-        for key in ("m_ext_c", "tau_ext_star"):
-            if re.match(rf"^\s*{key}\s*:", ln):
-                if key in found:
-                    raise CalibrationError(f"two '{key}:' lines in the thresholds block")
-                found[key] = i
-    for key, values, n in (("m_ext_c", m_thr, 3), ("tau_ext_star", tau_thr, len(JOINT_NAMES))):
-        if key not in found:
-            raise CalibrationError(f"no '{key}:' line in the thresholds block")
-        if len(values) != n:
-            raise CalibrationError(f"{key}: {len(values)} values for {n} components")
-        i = found[key]
-        m = re.match(rf"^(\s*{key}\s*:\s*)\[[^\]]*\](.*?)(\r?\n)?$", lines[i], re.S)
-        if m is None:
-            raise CalibrationError(f"line {i + 1}: '{key}:' is not a one-line [..] list")
-        lines[i] = m.group(1) + _yaml_list(values) + m.group(2) + (m.group(3) or "")
+        if re.match(rf"^\s*{key}\s*:", ln):
+            if found is not None:
+                raise CalibrationError(f"two '{key}:' lines in the {block} block")
+            found = i
+    if found is None:
+        raise CalibrationError(f"no '{key}:' line in the {block} block")
+    m = re.match(rf"^(\s*{key}\s*:\s*)(\[[^\]]*\]|[^#\s\[]+)(.*?)(\r?\n)?$", lines[found], re.S)
+    if m is None:
+        raise CalibrationError(f"line {found + 1}: '{key}:' has no one-line value")
+    lines[found] = m.group(1) + value + m.group(3) + (m.group(4) or "")
     return "".join(lines)
 
 
-def write_thresholds(config: str | Path, m_thr: np.ndarray, tau_thr: np.ndarray) -> None:
-    """Edit ``config`` in place (atomically); the new file must load, else it is left as it was."""
-    from flight.observer import load_observer
+def edit_thresholds(text: str, m_thr: np.ndarray, tau_thr: np.ndarray) -> str:
+    """``text`` (observer.yaml) with the two threshold lists of its ``thresholds:`` block
+    replaced, comments kept."""
+    for key, values, n in (("m_ext_c", m_thr, 3), ("tau_ext_star", tau_thr, len(JOINT_NAMES))):
+        if len(values) != n:
+            raise CalibrationError(f"{key}: {len(values)} values for {n} components")
+        text = edit_entry(text, "thresholds", key, yaml_list(values))
+    return text
+
+
+def write_edited(config: str | Path, text: str, load) -> None:
+    """Replace ``config`` by ``text`` (atomically) if ``load(path)`` accepts it; else it is
+    left as it was."""
     config = Path(config)
-    new = edit_thresholds(config.read_text(), m_thr, tau_thr)
     tmp = config.with_name(config.name + ".calibrating")
-    tmp.write_text(new)
+    tmp.write_text(text)
     try:
-        load_observer(tmp)
+        load(tmp)
     except Exception as exc:
         tmp.unlink()
         raise CalibrationError(f"the edited file would not load ({exc}); {config} unchanged") \
             from None
     os.replace(tmp, config)
+
+
+def write_thresholds(config: str | Path, m_thr: np.ndarray, tau_thr: np.ndarray) -> None:
+    """Edit ``config`` in place (atomically); the new file must load, else it is left as it was."""
+    from flight.observer import load_observer
+    write_edited(config, edit_thresholds(Path(config).read_text(), m_thr, tau_thr), load_observer)
 
 
 # ---------------------------------------------------------------------- run
@@ -256,8 +266,8 @@ def main(args) -> int:
         print(f"freeflyer calibrate-thresholds: {exc}", file=sys.stderr)
         return 2
     print(format_table(maxima, suggested, current, args.margin, args.config))
-    print(f"observer.yaml lines: m_ext_c: {_yaml_list(suggested[0])}")
-    print(f"                     tau_ext_star: {_yaml_list(suggested[1])}")
+    print(f"observer.yaml lines: m_ext_c: {yaml_list(suggested[0])}")
+    print(f"                     tau_ext_star: {yaml_list(suggested[1])}")
     if maxima.problems:
         print(f"freeflyer calibrate-thresholds: {'; '.join(maxima.problems)} (used: what is "
               "readable)", file=sys.stderr)

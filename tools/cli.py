@@ -22,6 +22,8 @@ Subcommands:
 * ``analyze BAG [--out DIR] [--compare OTHER_BAG]``: metrics, report and the paper's figures.
 * ``calibrate-thresholds [--scenario PATH | --bag BAG] [--margin M] [--write]``: detection
   thresholds from a contact-free run.
+* ``calibrate-accel-bias [--scenario PATH] [--write]``: the velocity KF's accelerometer-bias
+  prior from a contact-free commissioning run.
 * ``campaign CAMPAIGN.yaml --out DIR [--runs N] [--workers W] [--scheduler tcp://HOST:PORT]
   [--keep-bags] [--resume]``: a Monte Carlo campaign on Dask (``tools/campaign/``).
 
@@ -186,6 +188,11 @@ def _calibrate(args) -> int:
     return calibrate_main(args)
 
 
+def _calibrate_bias(args) -> int:
+    from tools.calibrate_bias import main as calibrate_bias_main
+    return calibrate_bias_main(args)
+
+
 def _replay(args) -> int:
     from msgs_py.bag import BagError
     from msgs_py.names import DEFAULT, resolve
@@ -271,6 +278,7 @@ EXAMPLES = {
     "recover": "freeflyer bag recover bags/killed_run -o bags/killed_run_recovered",
     "analyze": "freeflyer analyze bags/demo --compare bags/demo_no_reaction",
     "calibrate-thresholds": "freeflyer calibrate-thresholds --margin 2 --write",
+    "calibrate-accel-bias": "freeflyer calibrate-accel-bias --write",
     "replay": "freeflyer replay bags/demo --rate max --clock",
     "run": "freeflyer run observer --params-file config/observer_retuned_example.yaml",
     "check-config": "freeflyer check-config config/scenarios/collision_reaction.yaml",
@@ -412,7 +420,7 @@ def _add_bag_commands(sub) -> None:
 
 
 def _add_analysis_commands(sub) -> None:
-    """analyze, calibrate-thresholds."""
+    """analyze, calibrate-thresholds, calibrate-accel-bias, campaign."""
     p = _command(sub, "analyze", help="metrics, report and the paper's figures of a bag")
     p.add_argument("bag", help="a .mcap file or a rosbag2 directory")
     p.add_argument("--out", help="output directory (default <bag>_analysis/)")
@@ -445,6 +453,17 @@ def _add_analysis_commands(sub) -> None:
     p.add_argument("--write", action="store_true",
                    help="write the suggested thresholds into the observer parameter file")
     p.set_defaults(func=_calibrate)
+    p = _command(sub, "calibrate-accel-bias",
+                 help="the velocity KF's accelerometer-bias prior from a contact-free run")
+    p.add_argument("--scenario", default=str(CONFIG_DIR / "scenarios" / "contact_free_long.yaml"),
+                   help="contact-free scenario to run in one process (default "
+                        "contact_free_long.yaml)")
+    p.add_argument("--config", default=str(CONFIG_DIR / "estimators.yaml"),
+                   help="estimators parameter file to compare with and --write into (its "
+                        "directory's sensors.yaml and the others are used for the run)")
+    p.add_argument("--write", action="store_true",
+                   help="write the calibrated prior into the estimators parameter file")
+    p.set_defaults(func=_calibrate_bias)
     p = _command(sub, "campaign", help="a Monte Carlo campaign of runs on Dask (runs.csv, "
                                         "report.md)")
     p.add_argument("campaign", help="campaign file, e.g. config/campaigns/isolation_sweep.yaml")
