@@ -38,7 +38,7 @@ from msgs_py.cdr import DecodeError
 from msgs_py.codecs import topic_codecs
 from nodes.health import WARN, Health
 from nodes.parameters import config_section
-from nodes.process import main as run_main
+from nodes.process import SCENARIO_END, main as run_main
 from nodes.recorder import GATE as RECORDER_GATE
 from nodes.recorder import NODE_NAME as RECORDER_NODE
 from nodes.transport import LocalBus, TickOutputs, subscribe_raw
@@ -261,7 +261,7 @@ class PlantNode(Node):
         wall = now - self._t_start
         stepping = now - (self._t_first_step or self._t_start)
         self.get_logger().info(
-            f"scenario end at t={self.sim.t:.3f} s: {self.sim.tick} ticks in {wall:.2f} s wall "
+            f"{SCENARIO_END}{self.sim.t:.3f} s: {self.sim.tick} ticks in {wall:.2f} s wall "
             f"(real-time factor {self.sim.t / max(wall, 1e-9):.2f}; {stepping:.3f} s from the "
             f"first step: {self.sim.t / max(stepping, 1e-9):.2f}); lockstep timeouts "
             f"{self.timeouts}, missed deadlines {self.missed_deadlines} (skipped frames "

@@ -13,7 +13,8 @@ import threading
 
 import pytest
 
-from nodes.process import STACK_DUMP_SIGNAL
+from nodes.process import SCENARIO_END, STACK_DUMP_SIGNAL
+from sim_bridge.config import CONFIG_DIR
 from tools import launch
 from tools.graph import GRAPH, RECORDER, Process
 
@@ -78,6 +79,43 @@ def test_a_hung_node_fails_the_run_when_the_scenario_did_not_complete(quick):
     plant, hung = _plant_done(out), _running(GRAPH[2], HUNG, out)
     launch.stop_all([plant, hung])
     assert launch._summary([plant, hung], [], [2], 1.0, io.StringIO()) == 1   # interrupted
+
+
+PLANT_HUNG_AFTER_END = f"""
+import faulthandler, signal, time
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+signal.signal(signal.SIGTERM, signal.SIG_IGN)
+faulthandler.register({int(STACK_DUMP_SIGNAL)}, all_threads=True)
+print("[INFO] [1.0] [plant]: {SCENARIO_END}2.000 s: 400 ticks in 3.00 s wall", flush=True)
+time.sleep(60)                 # stuck in its shutdown (rclpy, DDS)
+"""
+WAITS_FOR_SIGINT = """
+import time
+try:
+    time.sleep(60)
+except KeyboardInterrupt:
+    raise SystemExit(130)
+"""
+
+
+def test_a_plant_that_hangs_after_its_scenario_end_still_ends_the_run(quick, monkeypatch):
+    """The plant printed its scenario-end line and then ignores every signal: END_GRACE later
+    the run is over, the plant is killed with a WARNING, the launch exits 0."""
+    plant, controller = (Process(s.name, (s,), container=False) for s in GRAPH[:1] + GRAPH[5:6])
+    codes = {plant.name: PLANT_HUNG_AFTER_END, controller.name: WAITS_FOR_SIGINT}
+    monkeypatch.setattr(launch, "DEPLOYMENTS", {"per-node": (plant, controller)})
+    monkeypatch.setattr(launch, "command", lambda process, opts: [sys.executable, "-c",
+                                                                   codes[process.name]])
+    monkeypatch.setattr(launch, "END_GRACE", 0.5)
+    out = io.StringIO()
+    code = launch.launch(launch.LaunchOptions(
+        scenario=CONFIG_DIR / "scenarios" / "plant_free_drift.yaml", processes="per-node",
+        progress=False), out=out)
+    log = out.getvalue()
+    assert code == 0, log
+    assert "plant          killed: did not stop on SIGINT and SIGTERM (WARNING)" in log
+    assert f"{controller.name:<14} stopped" in log
+    assert "WARNING: plant hung while stopping after the scenario's end" in log
 
 
 def _catches(pid: int, sig: int) -> bool:

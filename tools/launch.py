@@ -7,7 +7,8 @@ Each process is started with its nodes' parameter files and the scenario
 (``--ros-args --params-file``, :func:`ros_args`). Their output is printed line
 by line with a ``[node]`` prefix, ``[container/node]`` in a container
 (:func:`line_prefix`). The run ends when the plant reaches the scenario's end
-time (its process exits 0), on Ctrl-C / SIGTERM, or when a process dies; then
+time (its process exits 0, or :data:`END_GRACE` after its scenario-end line if
+it hangs in its shutdown), on Ctrl-C / SIGTERM, or when a process dies; then
 every process is stopped (SIGINT, then SIGTERM, then SIGKILL after grace
 periods) and a summary is printed. With a bag path the recorder
 (``freeflyer-recorder``) is started first and records every topic; it is
@@ -58,7 +59,8 @@ from typing import Sequence
 
 from msgs_py import names
 from msgs_py.bag import BagError
-from nodes.process import LAUNCHER_VAR, STACK_DUMP_SIGNAL, ensure_localhost_discovery
+from nodes.process import (LAUNCHER_VAR, SCENARIO_END, STACK_DUMP_SIGNAL,
+                           ensure_localhost_discovery)
 from nodes.recorder import DROPPED, FAILED
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import ScenarioConfig, load_run
@@ -69,6 +71,9 @@ from tools.progress import Console, Progress
 
 STOP_GRACE = 5.0   # [s] per escalation step (SIGINT -> SIGTERM -> SIGKILL)
 STACK_DUMP_WAIT = 0.5   # [s] for a hung node's stacks to reach its log before the SIGKILL
+#: [s wall] The plant has this long to exit after its scenario-end line; then the run is over
+#: and it is stopped like the others (a hang in its shutdown must not hold the launch).
+END_GRACE = 10.0
 #: Watchdog threshold of every node in realtime mode (nodes/health.py): the plant does not
 #: wait there, and a graph that lags behind the wall clock (start-up, a loaded host: seen
 #: 0.25 s) is late, not dead; 200 ticks (1 s simulated at 200 Hz) still tells a dead node
@@ -267,12 +272,15 @@ def line_prefix(process: Process, line: str) -> str:
 
 @dataclass
 class RecorderReports:
-    """The recorder's lines that the launch repeats at its end (nodes/recorder.py):
-    its failed write, what it dropped."""
+    """The lines that the launch acts on: the recorder's failed write and what it dropped
+    (nodes/recorder.py), repeated at the end; the plant's scenario-end line (when it came)."""
     failure: str | None = None
     drops: str | None = None
+    ended_at: float | None = None   # [s, time.monotonic] the plant's SCENARIO_END line
 
     def read(self, line: str) -> None:
+        if SCENARIO_END in line and f"[{TIMEKEEPER}]" in line and self.ended_at is None:
+            self.ended_at = time.monotonic()
         if "[recorder]" not in line:
             return
         if FAILED in line and self.failure is None:
@@ -392,8 +400,9 @@ def _run(opts: LaunchOptions, scenario: ScenarioConfig, out: Console) -> int:
                     else ())
         viewer = (FOXGLOVE_PROCESS,) if opts.foxglove else ()
         for process in recorder + viewer + processes:
-            records = process in recorder or opts.records_in_process
-            running.append(start(process, opts, env, out, reports if records else None))
+            reads = process in recorder or opts.records_in_process or any(
+                spec.name == TIMEKEEPER for spec in process.nodes)
+            running.append(start(process, opts, env, out, reports if reads else None))
         while not interrupted:
             ended = [r for r in running if r.proc.poll() is not None]
             for r in ended:
@@ -401,7 +410,8 @@ def _run(opts: LaunchOptions, scenario: ScenarioConfig, out: Console) -> int:
             run_on = opts.keep_running_on_record_error and reports.failure is not None
             if reports.failure is not None and not run_on:
                 break
-            keeper_done = any(_keeps_time(r) and r.proc.returncode == 0 for r in ended)
+            keeper_done = any(_keeps_time(r) and r.proc.returncode == 0 for r in ended) or (
+                reports.ended_at is not None and time.monotonic() - reports.ended_at > END_GRACE)
             died = [r for r in ended if not (_keeps_time(r) and r.proc.returncode == 0)
                     and not (run_on and _records(r))]
             if keeper_done or died:
@@ -448,14 +458,15 @@ def _summary(running: list[Running], died: list[Running], interrupted: list, wal
              reports: RecorderReports | None = None, ran_on: bool = False) -> int:
     """Print each process's end and the verdict; returns the launch's exit code.
     ``crashes``: node -> name of the scenario's ``node_crash`` fault that kills it;
-    ``reports``: the recorder's failure (exit 1) and drops (a WARNING); ``ran_on``: the
+    ``reports``: the recorder's failure (exit 1) and drops (a WARNING), the plant's
+    scenario-end line (the run is complete even if the plant then hung); ``ran_on``: the
     graph ran on after a failed recording."""
     reports = reports or RecorderReports()
     out.write(f"[launch] run ended after {wall:.1f} s wall"
               f"{' (interrupted)' if interrupted else ''}\n")
     failed = False
-    completed = not died and not interrupted and any(
-        _keeps_time(r) and r.returncode == 0 for r in running)
+    completed = not died and not interrupted and (reports.ended_at is not None or any(
+        _keeps_time(r) and r.returncode == 0 for r in running))
     stragglers = []
     for r in running:
         if r in died:
