@@ -73,7 +73,9 @@ def run(tmp_path_factory):
         wait_for(lambda: all("recording to" in p.read_text() for p in logs.values()), 20.0,
                  "the recorders to start")
         plant = node_process("plant", scenario, "-p", "plant.mode:=realtime")
-        wait_for(lambda: chunks_written(killed) >= 3, 20.0, "three chunks of the killed bag")
+        # 60 s: the plant's start-up alone (imports, the model) took over 20 s on a host
+        # running four graphs; the chunks themselves come 0.25 s of simulated time apart.
+        wait_for(lambda: chunks_written(killed) >= 3, 60.0, "three chunks of the killed bag")
         rec_killed.send_signal(signal.SIGKILL)
         plant_code, plant_out = finish(plant, timeout=30.0)
         rec_full.send_signal(signal.SIGINT)
