@@ -8,8 +8,8 @@
       realtime_factor: 1.0          # realtime mode: simulated seconds per wall second
       lockstep_timeout: 2.0         # [s wall] wait for the tick's commands before stepping without them
       startup_timeout: 20.0         # [s wall] wait for the command publishers before tick 0
-      stall_limit: 10               # lockstep: this many ticks in a row stepped after a time-out
-                                    # end the run (exit 1): the graph has stalled
+      stall_limit: 10               # lockstep: once the graph has answered a tick, this many ticks
+                                    # in a row stepped after a time-out end the run (exit 1): stalled
       exit_at_end: true             # stop the node when the scenario's duration is reached
       wait_for_recorder: false      # true (freeflyer launch --bag): tick 0 is re-sent until a
                                     # recorder subscribes too, so the bag has every tick

@@ -6,10 +6,12 @@ commands of the allocator. Time model (BRIEF.md, "Time"):
 
 * lockstep (default): the plant integrates the next tick only once it holds
   the commands stamped with the current tick, or after ``lockstep_timeout``
-  wall seconds (counted and logged, never a hang; ``stall_limit`` such ticks in
-  a row end the run with exit code 1 and the missing topics named). Until the first tick is
-  answered it re-sends tick 0 (downstream nodes drop duplicate stamps), so a
-  graph that starts in any order still starts.
+  wall seconds (counted and logged, never a hang; once the graph has answered
+  a tick, ``stall_limit`` such ticks in a row end the run with exit code 1 and
+  the missing topics named: a graph still starting on a loaded host is slow,
+  one that stopped answering has stalled). Until the first tick is answered
+  it re-sends tick 0 (downstream nodes drop duplicate stamps), so a graph
+  that starts in any order still starts.
 * realtime: paced to the wall clock times ``realtime_factor``; whatever
   commands have arrived are applied. A tick answered before its due time is
   integrated at once and its outputs, serialized, are held and sent at the
@@ -82,7 +84,7 @@ class PlantNode(Node):
             subscribe_raw(self, port.topic, self._command_cb(port, codecs[port.topic.name]), bus)
 
         self.timeouts = 0          # lockstep ticks stepped without their commands
-        self._stalled = 0          # of them, in a row up to now
+        self._stalled: int | None = None   # of them, in a row, once the graph has answered
         self.exit_code = 0
         self.deadlines: Deadlines | None = None   # realtime, from the start of the pacing
         self._answered_at: float | None = None    # [s wall] the current tick's commands all in
@@ -201,8 +203,9 @@ class PlantNode(Node):
             return
         if self.cfg.mode == "lockstep" and waited > self.cfg.lockstep_timeout:
             self.timeouts += 1
-            self._stalled += 1
-            if self._stalled >= self.cfg.stall_limit:
+            if self._stalled is not None:
+                self._stalled += 1
+            if self._stalled is not None and self._stalled >= self.cfg.stall_limit:
                 self._stall()
                 return
             self.get_logger().warning(
