@@ -312,6 +312,10 @@ def test_run_builds_the_launchers_command_plus_the_users_files():
     assert run_command("freeflyer-observer") == run_command("observer")
     with pytest.raises(LaunchError, match="unknown node 'observr'"):
         run_command("observr")
+    robot2 = run_command("observer", namespace="/robot2")      # as launch --namespace has it
+    assert robot2[2:6] == ["-r", "__ns:=/robot2", "-r", "/clock:=/robot2/clock"]
+    with pytest.raises(LaunchError, match="--namespace"):
+        run_command("observer", namespace="robot 2")
 
 
 # ============================================================ through DDS

@@ -18,7 +18,8 @@ Subcommands:
 * ``replay BAG [--topics T ...] [--exclude GLOB ...] [--rate R|max] [--start-offset S]
   [--playback-until T] [--start-paused] [--clock] [--loop] [--remap FROM:=TO ...]
   [--wait-subscribers N] [--sync TOPIC ...]``: publish a bag again.
-* ``run NODE [--params-file F ...] [--scenario S] [--ros-args ...]``: one graph node alone.
+* ``run NODE [--params-file F ...] [--scenario S] [--namespace NS] [--ros-args ...]``: one graph
+  node alone.
 * ``analyze BAG [--out DIR] [--compare OTHER_BAG]``: metrics, report and the paper's figures.
 * ``calibrate-thresholds [--scenario PATH | --bag BAG] [--margin M] [--write]``: detection
   thresholds from a contact-free run.
@@ -218,7 +219,8 @@ def _run(args) -> int:
     import os
     from tools.launch import LaunchError, run_command
     try:
-        cmd = run_command(args.node, args.params_file or (), args.scenario, args.ros_args)
+        cmd = run_command(args.node, args.params_file or (), args.scenario, args.ros_args,
+                          args.namespace)
     except LaunchError as exc:
         print(f"freeflyer run: {exc}", file=sys.stderr)
         return 2
@@ -521,6 +523,8 @@ def _add_replay_commands(sub) -> None:
     p.add_argument("--params-file", action="append", metavar="F",
                    help="extra parameter file, after the node's own (repeatable)")
     p.add_argument("--scenario", help="scenario file (the nodes that need one)")
+    p.add_argument("--namespace", default="/", metavar="NS",
+                   help="the node's namespace, as launch --namespace gives it (default /)")
     p.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=[],
                    help="the rest: more ROS arguments, e.g. --ros-args -p "
                         "observer.gains.k_m:=10.0 -r /observer/status:=/new/status")

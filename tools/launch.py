@@ -229,11 +229,13 @@ def split_args(opts: LaunchOptions) -> list[str]:
 
 
 def run_command(name: str, params_files: Sequence[str | Path] = (),
-                scenario: str | Path | None = None, extra: Sequence[str] = ()) -> list[str]:
+                scenario: str | Path | None = None, extra: Sequence[str] = (),
+                namespace: str = names.DEFAULT) -> list[str]:
     """``freeflyer run NODE``: the command line of graph node ``name`` (``observer`` or
-    ``freeflyer-observer``) started alone, as the launcher starts it, then the scenario if
-    given, then ``params_files``, then the ROS arguments ``extra``; LaunchError on an unknown
-    node or a missing file."""
+    ``freeflyer-observer``) started alone, as the launcher starts it (in ``namespace``, as
+    ``launch --namespace`` puts it), then the scenario if given, then ``params_files``, then
+    the ROS arguments ``extra``; LaunchError on an unknown node, a missing file or a bad
+    namespace."""
     specs = {s.name: s for s in GRAPH + (RECORDER,)}
     spec = specs.get(name.removeprefix("freeflyer-").replace("-", "_"))
     if spec is None:
@@ -247,7 +249,8 @@ def run_command(name: str, params_files: Sequence[str | Path] = (),
         if rest[:1] == [lead]:
             rest = rest[1:]
     opts = LaunchOptions(scenario=None, params_files=tuple(Path(f) for f in files),
-                         extra_args={spec.name: rest})
+                         extra_args={spec.name: rest}, namespace=namespace)
+    opts.check()
     return resolve(node_command(spec, opts))
 
 
