@@ -81,6 +81,20 @@ def _values(node):
             yield from _values(child)
 
 
+def test_a_robots_layout_draws_its_namespaces_topics(tmp_path):
+    """``python -m tools.foxglove_layout --namespace /robot2``: every path a catalog topic of
+    /robot2 (as launch --namespace names them), the same panels as the default one's."""
+    from tools.foxglove_layout import main
+    out = tmp_path / "robot2.json"
+    assert main(["--namespace", "/robot2", "-o", str(out)]) == 0
+    values = list(_values(json.loads(out.read_text())))
+    assert values and all(v.startswith("/robot2/") for v in values)
+    assert {v.split(".")[0].removeprefix("/robot2") for v in values} <= set(T.CATALOG)
+    assert out.read_text().replace("/robot2/", "/") == LAYOUT_FILE.read_text()
+    with pytest.raises(SystemExit):
+        main(["--namespace", "robot 2", "-o", str(out)])
+
+
 def test_the_layout_file_is_current_and_draws_catalog_topics_and_the_thresholds():
     text = LAYOUT_FILE.read_text()
     assert text == layout_text(), f"{LAYOUT_FILE} is stale: python -m tools.foxglove_layout"
