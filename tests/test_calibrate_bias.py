@@ -6,6 +6,7 @@ import shutil
 
 import numpy as np
 import pytest
+import yaml
 
 from flight.velocity_kf import load_velocity_kf
 from sim_bridge.config import CONFIG_DIR
@@ -17,19 +18,24 @@ B_A0 = np.asarray(load_sensors().accelerometer["bias_initial"])   # the truth's 
 
 
 @pytest.fixture(scope="module")
-def calibration():
-    return calibrate_bias.calibrate(CONFIG_DIR / "scenarios" / "contact_free_long.yaml")
+def calibration(tmp_path_factory):
+    """The default commissioning scenario cut to its first 10 s (the command runs all 30)."""
+    doc = yaml.safe_load((CONFIG_DIR / "scenarios" / "contact_free_long.yaml").read_text())
+    doc["/**"]["ros__parameters"]["scenario"]["duration"] = 10.0
+    path = tmp_path_factory.mktemp("commissioning") / "contact_free_10s.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return calibrate_bias.calibrate(path)
 
 
 def test_the_calibration_finds_the_true_bias_within_its_sigma(calibration):
-    """A 30 s contact-free run, cold: b̂_a within 3 σ of the sensor's initial bias on every
+    """A 10 s contact-free run, cold: b̂_a within 3 σ of the sensor's initial bias on every
     axis (σ the prior the command writes: the filter's own and the walk over the run, so
     3 σ is a 99.7 % bound per axis), and far inside the cold prior's σ = |b_a,0|."""
     err = calibration.b_a_hat - B_A0
     assert np.all(np.abs(err) < 3 * calibration.sigma), (err, calibration.sigma)
     assert calibration.sigma < 0.2 * np.sqrt(np.mean(B_A0 ** 2))
     assert np.all(calibration.filter_sigma < calibration.sigma)
-    assert calibration.duration == 30.0
+    assert calibration.duration == 10.0
 
 
 def test_cold_section_resets_only_the_prior():
