@@ -28,6 +28,19 @@
         settle_position: 0.05     # [m] ... and CoM within this of its set point ...
         settle_joints: 0.05       # [rad] ... joints within this ...
         settle_speed: 0.01        # [m/s] ... and the CoM nearly at rest
+      hold_ee:                    # the hold_ee reaction while holding a target (ours, Sect. VII)
+        delta_p: 0.10             # [m] the CoM's escape (Eq. 59): the base moves ~0.11 m, which
+                                  # the arm absorbs with the end effector held
+        gains:                    # the coordinated controller (as nominal) holding the target:
+          k_c: 100.0              # [N/m] CoM, as nominal
+          d_c: 250.0              # [N s/m]
+          k_eps: 750.0            # [N m/rad] attitude, as nominal
+          d_omega: 300.0          # [N m s/rad]
+          k_p: 800.0              # [N/m] end effector: the 20 kg target's inertia is on it
+          d_p: 150.0              # [N s/m]
+          k_o: 40.0               # [N m/rad] (the target's 0.3 kg m^2 on the wrist)
+          d_o: 0.5                # [N m s/rad] d dt / I < 1 still holds for the bare wrist
+          d_null: 0.05            # [N m s/rad]
       safe:                       # SAFE: zero thrust, rate damping, joints braked (ours)
         d_omega: 300.0            # [N m s/rad]
         # [N m s/rad] per joint: the wrist is light (joint 7: ~0.003 kg m^2) and a damping d is

@@ -32,3 +32,10 @@
         sigma_gimbal_rate: 1.0e-4   # [rad/s]
         sigma_wheel_angle: 1.0e-3   # [rad]
         sigma_wheel_speed: 1.0e-3   # [rad/s]
+      wrist_ft:                     # wrist force/torque sensor, frame ee, every tick (ours: ATI-class)
+        sigma_force: 0.05           # [N] white noise per sample
+        sigma_torque: 0.002         # [N m] white noise per sample
+        sigma_bias_force: 0.002     # [N/s^(1/2)] slow bias: random-walk density
+        sigma_bias_torque: 1.0e-4   # [N m/s^(1/2)]
+        bias_initial_force: [0.02, -0.01, 0.015]      # [N] bias at t = 0
+        bias_initial_torque: [0.001, -0.0005, 0.001]  # [N m]

@@ -11,6 +11,20 @@ Modes (:class:`flight.reaction.ModeLogic`):
 * HOLD: Eq. 35 at the current set points (after a reaction, or on request).
 * SAFE: zero thrust, attitude rate damping, joints braked (damping only).
 
+Holding a target (a grasp, Sect. VII), the reaction is the scenario's
+``grasp_reaction`` (or the last ``RELEASE`` / ``HOLD_EE`` request):
+
+* ``release``: the gripper is commanded open at the detection, then the escape
+  above;
+* ``hold_ee``: the coordinated controller of NOMINAL (CoM by the thrusters,
+  attitude by m_c, the end effector by the arm through the circumcentroidal
+  Jacobian, Eq. 62-63, with the arm's redundant motion in its null space) with
+  the end effector's set point frozen at its pose at the detection, the CoM's
+  moved by ``hold_ee.delta_p`` along the isolated force (Eq. 59) and the gains
+  ``hold_ee.gains`` (stiffer at the end effector, which carries the target's
+  inertia): the base moves away while the end effector and the target stay put.
+  The same law holds in the HOLD that follows.
+
 Inputs are estimates and measurements only (:class:`ControllerInputs`);
 outputs are the decoupled control inputs (f_t in world, m* = [m_c; τ*]),
 which the allocator maps back with Γ^T (Eq. 11).
@@ -21,6 +35,7 @@ logic stays here, and the Python code below is the reference.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,6 +62,8 @@ class ControllerConfig:
     modes: ModeConfig
     safe_d_omega: float     # [N m s/rad] SAFE attitude rate damping
     safe_d_q: np.ndarray    # (7,) [N m s/rad] SAFE joint brake (damping), per joint
+    hold_ee_delta_p: float  # [m] hold_ee's Δp_tc of Eq. 59 (ours: within the arm's reach)
+    hold_ee: NominalGains   # the coordinated controller's gains while holding the target
 
     @staticmethod
     def from_fields(f: Fields, scenario: ControllerScenario) -> "ControllerConfig":
@@ -57,14 +74,17 @@ class ControllerConfig:
                               settle_joints=modes.number("settle_joints", gt=0),
                               settle_speed=modes.number("settle_speed", gt=0))
         modes.done()
-        safe = f.sub("safe")
+        safe, hold_ee = f.sub("safe"), f.sub("hold_ee")
         cfg = ControllerConfig(
             reaction=ReactionGains.from_fields(f.sub("reaction")),
             nominal=NominalGains.from_fields(f.sub("nominal")),
             delta_p=f.number("delta_p", ge=0), delta_q=f.number("delta_q", ge=0),
             modes=mode_cfg, safe_d_omega=safe.number("d_omega", gt=0),
-            safe_d_q=safe.vector("d_q", N_JOINTS, gt=0))
+            safe_d_q=safe.vector("d_q", N_JOINTS, gt=0),
+            hold_ee_delta_p=hold_ee.number("delta_p", ge=0),
+            hold_ee=NominalGains.from_fields(hold_ee.sub("gains")))
         safe.done()
+        hold_ee.done()
         f.done()
         return cfg
 
@@ -100,6 +120,7 @@ class ControllerOutput:
     mode_changed: bool
     p_tc_d: np.ndarray       # [m] CoM set point, world
     q_d: np.ndarray          # [rad] joint set points (REACTION/HOLD; NaN-free copy of q else)
+    gripper_open: bool = False   # the release reaction opened the gripper
 
 
 class Controller:
@@ -119,12 +140,14 @@ class Controller:
         self._ee = dyn.model.getFrameId("ee")
         self._ee_data = dyn.model.createData()
         self._core = None       # the compiled tick (native/flight_controller.cpp), if selected
+        self._hold_core = None  # the same with the hold_ee gains
         if dyn.compiled is not None:
             ee = dyn.model.frames[self._ee]
-            self._core = numerics.native_module("flight._native").ControllerCore(
+            self._core, self._hold_core = (numerics.native_module("flight._native").ControllerCore(
                 dyn.compiled, ee_joint=ee.parentJoint, R_je=ee.placement.rotation,
-                p_je=ee.placement.translation, cfg=cfg,
+                p_je=ee.placement.translation, cfg=c,
                 axis=man.axis if self.profile else np.zeros(3))
+                for c in (cfg, dataclasses.replace(cfg, nominal=cfg.hold_ee)))
         self.initialised = False
         self.p_tc_d = np.zeros(3)
         self.q_d = np.zeros(N_JOINTS)
@@ -135,6 +158,9 @@ class Controller:
         self._escape_pending = False      # REACTION entered, escape direction not known yet
         self._p_tc_td = np.zeros(3)       # CoM and joints at the detection time (Eq. 59-60)
         self._q_td = np.zeros(N_JOINTS)
+        self.grasp_reaction = scenario.grasp_reaction   # release | hold_ee (holding a target)
+        self.gripper_open = False         # release: opened at a detection, for good
+        self.ee_hold: tuple[np.ndarray, np.ndarray] | None = None   # hold_ee: (p_te_d, R_te_d)
 
     # ------------------------------------------------------------ kinematics
     def _state(self, u: ControllerInputs):
@@ -172,8 +198,11 @@ class Controller:
         mode, changed = self._mode(u, p_tc_t, settled)
         q_err = attitude_error(self.q_tb_d, u.q_tb)
 
-        if mode is Mode.NOMINAL:
-            f_t, m_star = self._nominal(u, R_tb, p_tb_t, x_c_err, v_c_t, q_err)
+        if mode is Mode.NOMINAL or (self.ee_hold is not None and mode is not Mode.SAFE):
+            p_te_d, R_te_d, v_te_d = self._ee_setpoint(u.t, mode)
+            gains = self.cfg.nominal if mode is Mode.NOMINAL else self.cfg.hold_ee
+            f_t, m_star = self._nominal(u, R_tb, p_tb_t, x_c_err, v_c_t, q_err, p_te_d, R_te_d,
+                                        v_te_d, gains)
         elif mode is Mode.SAFE:
             f_t = np.zeros(3)
             m_star = np.concatenate([-self.cfg.safe_d_omega * u.omega_b,
@@ -181,7 +210,17 @@ class Controller:
         else:
             f_t, m_star = reaction_control(self.cfg.reaction, x_c_err, v_c_t, q_err, u.omega_b,
                                            u.q - self.q_d, u.qd)
-        return ControllerOutput(f_t, m_star, mode, changed, self.p_tc_d.copy(), self.q_d.copy())
+        return ControllerOutput(f_t, m_star, mode, changed, self.p_tc_d.copy(), self.q_d.copy(),
+                                self.gripper_open)
+
+    def _ee_setpoint(self, t: float, mode: Mode) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The end effector's set point (p_te_d, R_te_d) and velocity: the manoeuvre's in
+        NOMINAL, the one frozen at the detection with hold_ee."""
+        if mode is not Mode.NOMINAL:
+            return *self.ee_hold, np.zeros(3)
+        s, s_dot = self.profile(t) if self.profile else (0.0, 0.0)
+        axis = self.scenario.manoeuvre.axis if self.profile else np.zeros(3)
+        return self.p_te_0 + s * axis, self.R_te_0, s_dot * axis
 
     def _step_compiled(self, u: ControllerInputs) -> ControllerOutput:
         """:meth:`step` on the compiled core: the same sequence, two native calls a tick."""
@@ -193,11 +232,18 @@ class Controller:
         p_tc_t, settled = core.state(u.q_tb, u.p_bt_b, u.v_b, u.omega_b, u.q, u.qd,
                                      self.p_tc_d, self.q_d)
         mode, changed = self._mode(u, p_tc_t, settled)
-        s, s_dot = (self.profile(u.t) if self.profile and mode is Mode.NOMINAL
-                    else (0.0, 0.0))
-        f_t, m_star = core.control(mode.value, self.q_d, self.q_tb_d, self.p_te_0, self.R_te_0,
-                                   s, s_dot)
-        return ControllerOutput(f_t, m_star, mode, changed, self.p_tc_d.copy(), self.q_d.copy())
+        if self.ee_hold is not None and mode is not Mode.SAFE:    # NOMINAL's law, EE frozen
+            self._hold_core.state(u.q_tb, u.p_bt_b, u.v_b, u.omega_b, u.q, u.qd, self.p_tc_d,
+                                  self.q_d)
+            f_t, m_star = self._hold_core.control(Mode.NOMINAL.value, self.q_d, self.q_tb_d,
+                                                  *self.ee_hold, 0.0, 0.0)
+        else:
+            s, s_dot = (self.profile(u.t) if self.profile and mode is Mode.NOMINAL
+                        else (0.0, 0.0))
+            f_t, m_star = core.control(mode.value, self.q_d, self.q_tb_d, self.p_te_0,
+                                       self.R_te_0, s, s_dot)
+        return ControllerOutput(f_t, m_star, mode, changed, self.p_tc_d.copy(), self.q_d.copy(),
+                                self.gripper_open)
 
     def _mode(self, u: ControllerInputs, p_tc_t: np.ndarray, settled: bool) -> tuple[Mode, bool]:
         """The mode of this tick and whether it changed; the set points follow the change."""
@@ -217,6 +263,8 @@ class Controller:
             self.detection_time = None
             self._escape_pending = False
             self.initialised = False        # hold where the robot is now
+        if granted:
+            self.ee_hold = None
         return granted
 
     def _detected(self, u: ControllerInputs, p_tc_t) -> None:
@@ -226,6 +274,11 @@ class Controller:
         self._p_tc_td, self._q_td = p_tc_t.copy(), u.q.copy()
         self.p_tc_d, self.q_d = self._p_tc_td.copy(), self._q_td.copy()
         self._escape_pending = True
+        if self.scenario.holds_target:
+            if self.grasp_reaction == "release":
+                self.gripper_open = True
+            else:
+                self.ee_hold = self._ee_pose(u)
 
     def _freeze_escape(self, u: ControllerInputs) -> None:
         """Eq. 59-61 with the positions at detection and the first isolated force estimate.
@@ -234,22 +287,29 @@ class Controller:
         rising); the translational residual f_ext_t (Eq. 20a) is too slow and noisy
         to give the escape direction (Sect. IV), so the controller waits for Eq. 25.
         """
+        # hold_ee: the CoM alone moves (the arm follows from the end effector's task)
+        delta_p, delta_q = ((self.cfg.hold_ee_delta_p, 0.0) if self.ee_hold is not None
+                            else (self.cfg.delta_p, self.cfg.delta_q))
         if self._core is not None:
             self.p_tc_d, self.q_d = self._core.escape_setpoints(
-                self._p_tc_td, self._q_td, u.f_ext_t_hat, u.tau_ext_star_hat, self.cfg.delta_p,
-                self.cfg.delta_q)
+                self._p_tc_td, self._q_td, u.f_ext_t_hat, u.tau_ext_star_hat, delta_p, delta_q)
         else:
             tau_ext = tau_ext_hat(u.tau_ext_star_hat, self.dyn.J_v_bar, quat_to_matrix(u.q_tb),
                                   u.f_ext_t_hat)
             self.p_tc_d, self.q_d = escape_setpoints(self._p_tc_td, self._q_td, u.f_ext_t_hat,
-                                                     tau_ext, self.cfg.delta_p, self.cfg.delta_q)
+                                                     tau_ext, delta_p, delta_q)
         self._escape_pending = False
 
-    def _nominal(self, u, R_tb, p_tb_t, x_c_err, v_c_t, q_err):
+    def _ee_pose(self, u: ControllerInputs) -> tuple[np.ndarray, np.ndarray]:
+        """The end effector's pose (p_te, R_te) at this tick."""
+        if self._core is not None:
+            return tuple(self._core.initial_setpoints(u.q_tb, u.p_bt_b, u.q)[1:])
+        R_tb, p_tb_t, _, _ = self._state(u)
+        return self._ee_pose_jacobian(u, R_tb, p_tb_t)[:2]
+
+    def _nominal(self, u, R_tb, p_tb_t, x_c_err, v_c_t, q_err, p_te_d, R_te_d, v_te_d, gains):
         p_te, R_te, J_e = self._ee_pose_jacobian(u, R_tb, p_tb_t)
-        s, s_dot = self.profile(u.t) if self.profile else (0.0, 0.0)
-        axis = self.scenario.manoeuvre.axis if self.profile else np.zeros(3)
         G_wb, J_plus = circumcentroidal_jacobian(J_e, self.dyn.p_bc_b, self.dyn.J_v_bar)
-        return nominal_control(self.cfg.nominal, x_c_err, v_c_t, q_err, u.omega_b, u.qd,
-                               G_wb, J_plus, p_te - (self.p_te_0 + s * axis),
-                               orientation_error(R_te, self.R_te_0), s_dot * axis)
+        return nominal_control(gains, x_c_err, v_c_t, q_err, u.omega_b, u.qd,
+                               G_wb, J_plus, p_te - p_te_d, orientation_error(R_te, R_te_d),
+                               v_te_d)

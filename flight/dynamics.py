@@ -202,6 +202,17 @@ class FlightDynamics:
         return 0.5 * dtau_dq[:, ARM].T @ v
 
     # ------------------------------------------------------------ kinematics
+    def ee_forces(self, wrench_e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(f_b, m_b, tau): the generalized forces J_e^T [R_be f; R_be m] of a wrench on the
+        end effector (``wrench_e``: force at the ee origin, then torque, ee axes), with J_e the
+        ee's Jacobian in B per Pinocchio velocity [v_b, omega_b, qd] (Eq. 3)."""
+        model, data, ee = self.model, self.data, self.rm.ee_frame
+        pin.updateFramePlacement(model, data, ee)
+        J = pin.getFrameJacobian(model, data, ee, pin.LOCAL_WORLD_ALIGNED)
+        R_be = data.oMf[ee].rotation
+        g = J.T @ np.concatenate([R_be @ wrench_e[:3], R_be @ wrench_e[3:]])
+        return g[0:3], g[3:6], g[6:]
+
     def body_kinematics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Frames of the bodies in ``BODY_NAMES`` order (base, link_1..7), fixed-base arm Jacobians.
 

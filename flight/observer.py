@@ -8,6 +8,12 @@ Three residuals, each the first-order filter (Eq. 21) of an external force:
 * tau_ext_star_hat (7) [N m], Eq. 20c: momentum h_j, integrand tau_star + dT/dq,
   dT/dq of T = 1/2 omega_breve^T M* omega_breve (Appendix A.8-A.10).
 
+A grasp (Sect. VII, beyond the paper's runs) is a planned contact at the end
+effector: the wrist F/T sensor's wrench w_e enters the integrands of all three
+as a known external force, Gamma^-T J_e^T w_e (Eq. 11-12 inverted, J_e the
+end effector's Jacobian, Eq. 3), evaluated at each sample like the state terms,
+so the residuals keep only the unexpected contact.
+
 Only the first needs v_b and R_tb; the other two use encoders, joint
 velocities, gyro, torque sensors, tachometers and the commanded base force.
 The generalized forces come from Eq. 11 inverted: f_t = R_tb f_b, m_c = m_b -
@@ -97,6 +103,8 @@ class ObserverInputs:
     gamma_dot: np.ndarray   # (k,) [rad/s] gimbal rates
     omega_w: np.ndarray     # (k,) [rad/s] wheel speeds relative to the gimbals
     m_b: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [N m] thruster torque about B
+    wrist: np.ndarray | None = None   # (6,) [N, N m] wrist F/T sensor in ee: force at the ee
+                                      # origin, torque; None: no grasp (no sensor)
 
 
 @dataclass(frozen=True)
@@ -122,7 +130,7 @@ class _Sample:
 
     t: float
     p: np.ndarray        # (13,) [h_t_t, h_c_Omega_r, h_j]
-    beta_x: np.ndarray   # (13,) [0, -[omega_b]^ h_c_Omega_r, dT/dq]
+    beta_x: np.ndarray   # (13,) [0, -[omega_b]^ h_c_Omega_r, dT/dq] + the wrist's Gamma^-T J_e^T w_e
     R_tb: np.ndarray
     p_bc_b: np.ndarray
     J_v_bar: np.ndarray
@@ -149,9 +157,10 @@ class MomentumObserver:
                                   np.full(N_JOINTS, cfg.K_tau)])
         self._core = None       # the compiled observer on dyn's compiled model, if it has one
         if dyn.compiled is not None:
+            ee = dyn.model.frames[dyn.rm.ee_frame]
             self._core = numerics.native_module("flight._native").MomentumObserver(
                 dyn.compiled, self._K, np.concatenate([cfg.threshold_m, cfg.threshold_tau]),
-                dyn.I_ws)
+                dyn.I_ws, ee.parentJoint, ee.placement.rotation, ee.placement.translation)
         self.reset()
 
     def reset(self) -> None:
@@ -201,7 +210,7 @@ class MomentumObserver:
         if self._core is not None:
             self.r, self._detected = self._core.update(
                 t, u.q_arm, u.qd_arm, u.omega_b, u.R_tb, u.v_b, u.tau, u.f_b, u.m_b, u.gamma,
-                u.gamma_dot, u.omega_w)
+                u.gamma_dot, u.omega_w, u.wrist)
             return
         dyn = self.dyn
         dyn.update(u.q_arm, u.gamma)
@@ -210,6 +219,9 @@ class MomentumObserver:
                             dyn.h_j(u.omega_b, u.qd_arm)])
         beta_x = np.concatenate([np.zeros(3), -skew(u.omega_b) @ h_r,
                                  dyn.dT_dq(u.omega_b, u.qd_arm)])
+        if u.wrist is not None:          # the planned contact: Gamma^-T J_e^T w_e (Eq. 11-12)
+            beta_x = beta_x + np.concatenate(dyn.forces_to_decoupled(
+                u.R_tb, *dyn.ee_forces(u.wrist)))
         now = _Sample(t, p, beta_x, np.array(u.R_tb), dyn.p_bc_b, dyn.J_v_bar)
         prev, self._prev = self._prev, now
         if prev is None:

@@ -525,6 +525,9 @@ def topic_codecs(actuators: ActuatorsConfig | None) -> dict[str, Codec]:
         T.CONTROL_SETPOINT.name: JointsCodec(SETPOINT_NAMES, "position"),
         T.ACTUATORS_JOINT_TORQUES.name: JointsCodec(JOINT_NAMES, "effort"),
         T.ACTUATORS_BASE_WRENCH.name: WrenchCodec("base"),
+        T.TRUTH_WRIST_WRENCH.name: WrenchCodec("ee"),
+        T.SENSORS_WRIST_WRENCH.name: WrenchCodec("ee"),
+        T.CONTROL_GRIPPER.name: JointsCodec(("gripper",), "position"),
         T.SCENE_MARKERS.name: MarkersCodec(),
     }
     if actuators is not None:

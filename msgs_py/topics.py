@@ -204,6 +204,15 @@ TRUTH_BASE_ACCEL = _t(
 TRUTH_THRUSTERS = _t("truth/thrusters", JointState, "plant", TICK_RATE,
                      "thruster_i: effort = actual thrust [N] (after PWM, delay, rise/fall)",
                      public=False)
+TRUTH_WRIST_WRENCH = _t(
+    "truth/wrist_wrench", WrenchStamped, "plant", TICK_RATE,
+    "frame ee: the grasped target's force on the end effector and its torque about the ee "
+    "origin, zero while the grasp is open (the planned contact; /truth/contact is the "
+    "unexpected one only); published only in a scenario with a grasp", public=False)
+SENSORS_WRIST_WRENCH = _t(
+    "sensors/wrist_wrench", WrenchStamped, "sensors", TICK_RATE,
+    "frame ee: the wrist force/torque sensor, /truth/wrist_wrench with noise and bias "
+    "(config/sensors.yaml wrist_ft); published only in a scenario with a grasp", public=False)
 SENSORS_VSCMG = _t(
     "sensors/vscmg", JointState, "sensors", TICK_RATE,
     "VSCMG encoders and tachometers, as /truth/vscmg: gimbal_i: angle, rate; wheel_i: angle, "
@@ -228,9 +237,15 @@ CONTROL_SETPOINT = _t(
     "control/setpoint", JointState, "controller", TICK_RATE,
     "the controller's set points, position: p_tc_d_x/y/z [m] CoM in world, q_d_1..7 [rad]",
     public=False)
+CONTROL_GRIPPER = _t(
+    "control/gripper", JointState, "controller", TICK_RATE,
+    "gripper: position = 1 closed (holding), 0 commanded open (the release reaction); "
+    "published only in a scenario with a grasp (read by the plant with the actuators)",
+    public=False)
 CONTROL_MODE_REQUEST = _t(
     "control/mode_request", String, "user", None,
-    "request a mode: NOMINAL (start or resume the manoeuvre), HOLD, SAFE", public=False)
+    "request a mode: NOMINAL (start or resume the manoeuvre), HOLD, SAFE; holding a target, "
+    "the reaction: RELEASE or HOLD_EE", public=False)
 ESTIMATION_ANGULAR_VELOCITY = _t(
     "estimation/angular_velocity", Vector3Stamped, "attitude-ekf", TICK_RATE,
     "bias-corrected omega_b in base (the velocity KF takes the bias of the previous tick "

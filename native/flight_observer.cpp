@@ -2,12 +2,14 @@
 // its module docstring the discretisation): one call per sample updates the shared flight
 // model, the momenta, the residuals and the detection.
 #include <cmath>
+#include <optional>
 #include <stdexcept>
 #include <tuple>
 #include <utility>
 
 #include <nanobind/nanobind.h>
 #include <nanobind/eigen/dense.h>
+#include <nanobind/stl/optional.h>
 #include <nanobind/stl/tuple.h>
 
 #include "flight.hpp"
@@ -19,6 +21,7 @@ using Eigen::MatrixXd;
 using Eigen::Ref;
 using Eigen::VectorXd;
 using BoolVector = Eigen::Array<bool, Eigen::Dynamic, 1>;
+using Vector6 = Eigen::Matrix<double, 6, 1>;
 
 namespace ff {
 namespace {
@@ -47,10 +50,13 @@ struct Sample {
 class MomentumObserver {
  public:
   // K (6 + n) [1/s] gains of the stacked residual; threshold (3 + n) Eq. 22 epsilon of
-  // [m_ext_c_hat, tau_ext_star_hat]; I_ws [kg m^2] wheel spin inertia (Eq. 64).
+  // [m_ext_c_hat, tau_ext_star_hat]; I_ws [kg m^2] wheel spin inertia (Eq. 64); the ee frame
+  // (its joint and placement) where the wrist F/T sensor measures.
   MomentumObserver(FlightModel& dyn, const Ref<const VectorXd>& K,
-                   const Ref<const VectorXd>& threshold, double I_ws)
-      : dyn_(dyn), K_(K), threshold_(threshold), I_ws_(I_ws), r_(VectorXd::Zero(K.size())) {
+                   const Ref<const VectorXd>& threshold, double I_ws, int ee_joint,
+                   const Mat3& R_je, const Vec3& p_je)
+      : dyn_(dyn), K_(K), threshold_(threshold), I_ws_(I_ws), ee_joint_(ee_joint), R_je_(R_je),
+        p_je_(p_je), r_(VectorXd::Zero(K.size())) {
     if (K_.size() != 6 + dyn.n_arm() || threshold_.size() != 3 + dyn.n_arm())
       throw std::invalid_argument(
           "MomentumObserver: K must have 6 + n_arm, threshold 3 + n_arm elements");
@@ -67,13 +73,15 @@ class MomentumObserver {
       double t, const Ref<const VectorXd>& q_arm, const Ref<const VectorXd>& qd_arm,
       const Vec3& omega_b, const Mat3& R_tb, const Vec3& v_b, const Ref<const VectorXd>& tau,
       const Vec3& f_b, const Vec3& m_b, const Ref<const VectorXd>& gamma,
-      const Ref<const VectorXd>& gamma_dot, const Ref<const VectorXd>& omega_w) {
+      const Ref<const VectorXd>& gamma_dot, const Ref<const VectorXd>& omega_w,
+      const std::optional<Vector6>& wrist) {
     const Index n = dyn_.n_arm(), k = dyn_.n_gimbals();
     if (qd_arm.size() != n || tau.size() != n || gamma_dot.size() != k || omega_w.size() != k)
       throw std::invalid_argument("MomentumObserver.update: qd_arm and tau need n_arm, "
                                   "gamma_dot and omega_w one element per VSCMG");
     dyn_.update(q_arm, gamma);
-    Sample prev = std::exchange(last_, sample(t, qd_arm, omega_b, R_tb, v_b, gamma_dot, omega_w));
+    Sample prev = std::exchange(last_, sample(t, qd_arm, omega_b, R_tb, v_b, gamma_dot, omega_w,
+                                              wrist));
     const Sample& now = last_;
     const bool first = !has_last_;
     has_last_ = true;
@@ -101,10 +109,11 @@ class MomentumObserver {
   }
 
  private:
-  // The momenta and the state part of the integrand at the model's configuration.
+  // The momenta and the state part of the integrand at the model's configuration (with the
+  // wrist's wrench, the planned contact, as a known external force).
   Sample sample(double t, const Ref<const VectorXd>& qd, const Vec3& omega_b, const Mat3& R_tb,
                 const Vec3& v_b, const Ref<const VectorXd>& gamma_dot,
-                const Ref<const VectorXd>& omega_w) {
+                const Ref<const VectorXd>& omega_w, const std::optional<Vector6>& wrist) {
     const ConfigurationTerms& d = dyn_.terms();
     const Index n = dyn_.n_arm();
     const auto I_c_J_w_bar = d.M_star.topRightCorner(3, n);
@@ -120,12 +129,30 @@ class MomentumObserver {
     s.beta_x.head<3>().setZero();
     s.beta_x.segment<3>(3) = -skew(omega_b) * h_r;
     s.beta_x.tail(n) = dyn_.dT_dq(omega_b, qd);
+    if (wrist) {
+      // FlightDynamics.ee_forces: (f_b, m_b, tau) = J_e^T [R_be f; R_be m], then Gamma^-T
+      // (Eq. 11-12 inverted) into the integrand
+      Mat3 R_be;
+      Vec3 p_be_b;
+      Jacobian J_e;
+      dyn_.frame_kinematics(ee_joint_, R_je_, p_je_, R_be, p_be_b, J_e);
+      Vector6 w_b;
+      w_b << R_be * wrist->head<3>(), R_be * wrist->tail<3>();
+      const VectorXd g = J_e.transpose() * w_b;
+      const Vec3 f = g.head<3>();
+      s.beta_x.head<3>() += R_tb * f;
+      s.beta_x.segment<3>(3) += g.segment<3>(3) - skew(d.p_bc_b) * f;
+      s.beta_x.tail(n) += g.tail(n) - d.J_v_bar.transpose() * f;
+    }
     return s;
   }
 
   FlightModel& dyn_;
   VectorXd K_, threshold_;
   double I_ws_;
+  int ee_joint_;
+  Mat3 R_je_;
+  Vec3 p_je_;
   VectorXd r_;
   bool has_last_ = false;
   Sample last_;   // the last sample, the next one's previous
@@ -135,13 +162,16 @@ class MomentumObserver {
 
 void bind_flight_observer(nb::module_& m) {
   nb::class_<MomentumObserver>(m, "MomentumObserver")
-      .def(nb::init<FlightModel&, const Ref<const VectorXd>&, const Ref<const VectorXd>&, double>(),
+      .def(nb::init<FlightModel&, const Ref<const VectorXd>&, const Ref<const VectorXd>&, double,
+                    int, const Mat3&, const Vec3&>(),
            nb::arg("dyn"), nb::arg("K"), nb::arg("threshold"), nb::arg("I_ws"),
+           nb::arg("ee_joint"), nb::arg("R_je"), nb::arg("p_je"),
            nb::keep_alive<1, 2>())   // the model outlives the observer
       .def("reset", &MomentumObserver::reset)
       .def("update", &MomentumObserver::update, nb::arg("t"), nb::arg("q_arm"), nb::arg("qd_arm"),
            nb::arg("omega_b"), nb::arg("R_tb"), nb::arg("v_b"), nb::arg("tau"), nb::arg("f_b"),
-           nb::arg("m_b"), nb::arg("gamma"), nb::arg("gamma_dot"), nb::arg("omega_w"))
+           nb::arg("m_b"), nb::arg("gamma"), nb::arg("gamma_dot"), nb::arg("omega_w"),
+           nb::arg("wrist").none())
       .def_prop_ro("p", &MomentumObserver::p);
 }
 

@@ -6,8 +6,11 @@
 // with the gimbals driven by a first-order rate servo and the wheels by the commanded
 // acceleration (prescribed a_p); the free accelerations solve M_ff a_f = u_f - b_f with
 // b = rnea(q, v, [0, a_p], fext). RK4 on the configuration manifold.
+// A grasped target (grasp.py) is a free flyer of its own: with one, the state is the robot's
+// (q, v) with the target's (q_g, v_g) stacked after it, and the grasp wrench loads the ee's joint.
 #include <algorithm>
 #include <cmath>
+#include <memory>
 #include <stdexcept>
 #include <tuple>
 #include <vector>
@@ -18,12 +21,16 @@
 #include <nanobind/stl/vector.h>
 
 #include <Eigen/Cholesky>
+#include <Eigen/Geometry>
+#include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/center-of-mass.hpp>
 #include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
 #include <pinocchio/algorithm/kinematics.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 #include <pinocchio/multibody/data.hpp>
+#include <pinocchio/multibody/joint/joint-free-flyer.hpp>
+#include <pinocchio/spatial/explog.hpp>
 
 #include "model.hpp"
 
@@ -32,6 +39,8 @@ using namespace ff;
 using Eigen::VectorXd;
 using Eigen::Ref;
 using Force = pinocchio::Force;
+using SE3 = pinocchio::SE3;
+using Vector6 = Eigen::Matrix<double, 6, 1>;
 
 namespace {
 
@@ -200,6 +209,41 @@ class PlantCore {
     forces_.push_back({joint, point, force, start, duration});
   }
 
+  // grasp.py Target: the target (mass, principal inertia about its CoM), the ee frame (its
+  // joint, placement), the grasp's spring-damper and closing time (GraspGains) and the
+  // scripted close and open times (open NaN: never).
+  void set_target(double mass, const Vec3& inertia, int ee_joint, const Mat3& R_je,
+                  const Vec3& p_je, double stiffness, double damping, double angular_stiffness,
+                  double angular_damping, double closing_time, double close, double open) {
+    if (ee_joint <= 0 || ee_joint >= model_.njoints)
+      throw std::invalid_argument("PlantCore.set_target: no joint " + std::to_string(ee_joint));
+    target_model_ = pinocchio::Model();
+    target_model_.gravity.setZero();
+    const auto j = target_model_.addJoint(0, pinocchio::JointModelFreeFlyer(), SE3::Identity(),
+                                          "target");
+    target_model_.appendBodyToJoint(
+        j, pinocchio::Inertia(mass, Vec3::Zero(), Mat3(inertia.asDiagonal())), SE3::Identity());
+    target_data_ = std::make_unique<pinocchio::Data>(target_model_);
+    target_fext_.assign(target_model_.njoints, Force::Zero());
+    ee_joint_ = ee_joint;
+    jMe_ = SE3(R_je, p_je);
+    k_ = stiffness; d_ = damping; k_r_ = angular_stiffness; d_r_ = angular_damping;
+    closing_time_ = closing_time; close_ = close; open_ = open;
+    closed_ = false;
+  }
+
+  // Target.release: the opening time brought forward to t.
+  void release(double t) {
+    if (std::isnan(open_) || t < open_) open_ = t;
+  }
+
+  // Target.update_grasp's outcome: closed with the handle gMh in the target's frame, or open.
+  void set_grasp(bool closed, const Mat3& R_gh, const Vec3& p_gh) {
+    if (!target_data_) throw std::logic_error("PlantCore.set_grasp: no target (set_target)");
+    closed_ = closed;
+    gMh_ = SE3(R_gh, p_gh);
+  }
+
   void latch(double t_period, const Ref<const VectorXd>& on_times) {
     if (on_times.size() != thrusters_.n())
       throw std::invalid_argument("PlantCore.latch: wrong number of on-times");
@@ -217,27 +261,27 @@ class PlantCore {
     hold(rate_cmd, wheel_acc, u_free);
     const double h = dt_ / substeps_;
     VectorXd q = q0, v = v0;
-    VectorXd q2(model_.nq), q3(model_.nq), q4(model_.nq);
+    VectorXd q2(q0.size()), q3(q0.size()), q4(q0.size());
     for (int k = 0; k < substeps_; ++k) {
       const double t = t0 + k * h;
       begin_substep(t);
       const bool broad_phase = k == 0 && broad_phase_due(tick);
       if (broad_phase) {
-        pinocchio::forwardKinematics(model_, data_, q, v);
+        pinocchio::forwardKinematics(model_, data_, q.head(model_.nq), v.head(model_.nv));
         update_pairs(tick);
       }
       const VectorXd a1 = acceleration(t, q, v, broad_phase, nullptr);
       const VectorXd v2 = v + 0.5 * h * a1;
-      pinocchio::integrate(model_, q, (0.5 * h * v).eval(), q2);
+      integrate(q, (0.5 * h * v).eval(), q2);
       const VectorXd a2 = acceleration(t + 0.5 * h, q2, v2, false, nullptr);
       const VectorXd v3 = v + 0.5 * h * a2;
-      pinocchio::integrate(model_, q, (0.5 * h * v2).eval(), q3);
+      integrate(q, (0.5 * h * v2).eval(), q3);
       const VectorXd a3 = acceleration(t + 0.5 * h, q3, v3, false, nullptr);
       const VectorXd v4 = v + h * a3;
-      pinocchio::integrate(model_, q, (h * v3).eval(), q4);
+      integrate(q, (h * v3).eval(), q4);
       const VectorXd a4 = acceleration(t + h, q4, v4, false, nullptr);
       const VectorXd dq = h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4);
-      pinocchio::integrate(model_, q, dq, q2);
+      integrate(q, dq, q2);
       q = q2;
       v = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4);
     }
@@ -245,8 +289,9 @@ class PlantCore {
   }
 
   // plant.py PlantSim.truth: (vdot, CoM in world, thrust of each thruster, the external
-  // forces applied: joints, points in the joint frames, forces in world).
-  std::tuple<VectorXd, Vec3, VectorXd, Eigen::VectorXi, RowMatrixXd, RowMatrixXd>
+  // forces applied: joints, points in the joint frames, forces in world; the grasp wrench on
+  // the ee in ee, force then torque, zero without a closed grasp).
+  std::tuple<VectorXd, Vec3, VectorXd, Eigen::VectorXi, RowMatrixXd, RowMatrixXd, Vector6>
   truth(long tick, double t, const Ref<const VectorXd>& q_ref, const Ref<const VectorXd>& v_ref,
         const Ref<const VectorXd>& rate_cmd, const Ref<const VectorXd>& wheel_acc,
         const Ref<const VectorXd>& u_free) {
@@ -254,11 +299,11 @@ class PlantCore {
     hold(rate_cmd, wheel_acc, u_free);
     const VectorXd q = q_ref, v = v_ref;
     begin_substep(t);
-    pinocchio::forwardKinematics(model_, data_, q, v);
+    pinocchio::forwardKinematics(model_, data_, q.head(model_.nq), v.head(model_.nv));
     if (broad_phase_due(tick)) update_pairs(tick);
     std::vector<Applied> applied;
     const VectorXd a = acceleration(t, q, v, true, &applied);
-    const Vec3 com = pinocchio::centerOfMass(model_, data_, q);
+    const Vec3 com = pinocchio::centerOfMass(model_, data_, q.head(model_.nq));
     const VectorXd f = thrusters_.forces(t);
     Eigen::VectorXi joints(applied.size());
     RowMatrixXd points(applied.size(), 3), forces(applied.size(), 3);
@@ -267,13 +312,17 @@ class PlantCore {
       points.row(k) = applied[k].point.transpose();
       forces.row(k) = applied[k].force.transpose();
     }
-    return {a, com, f, joints, points, forces};
+    Vector6 wrist;
+    wrist << wrist_R_.transpose() * wrist_f_, wrist_R_.transpose() * wrist_m_;
+    return {a, com, f, joints, points, forces, wrist};
   }
 
  private:
   void check_state(const Ref<const VectorXd>& q, const Ref<const VectorXd>& v) const {
-    if (q.size() != model_.nq || v.size() != model_.nv)
-      throw std::invalid_argument("PlantCore: q and v must have the model's nq and nv");
+    const bool target = target_data_ != nullptr;
+    if (q.size() != model_.nq + (target ? 7 : 0) || v.size() != model_.nv + (target ? 6 : 0))
+      throw std::invalid_argument("PlantCore: q and v must have the model's nq and nv (with "
+                                  "the target's 7 and 6 stacked after them when it has one)");
   }
 
   void hold(const Ref<const VectorXd>& rate_cmd, const Ref<const VectorXd>& wheel_acc,
@@ -374,12 +423,74 @@ class PlantCore {
     }
   }
 
-  // plant.py PlantSim.acceleration.
-  VectorXd acceleration(double t, const VectorXd& q, const VectorXd& v, bool kinematics_done,
+  // plant.py PlantSim.integrate: pinocchio::integrate on the (stacked) state.
+  void integrate(const VectorXd& x_q, const VectorXd& dx, VectorXd& out) const {
+    if (!target_data_) {
+      pinocchio::integrate(model_, x_q, dx, out);
+      return;
+    }
+    const auto nq = model_.nq, nv = model_.nv;
+    pinocchio::integrate(model_, x_q.head(nq), dx.head(nv), out.head(nq));
+    pinocchio::integrate(target_model_, x_q.tail(7), dx.tail(6), out.tail(7));
+  }
+
+  // grasp.py Target.engagement: up over the closing time from close, down from the opening.
+  double engagement(double t) const {
+    double e = std::min(std::max((t - close_) / closing_time_, 0.0), 1.0);
+    if (!std::isnan(open_))
+      e = std::min(e, 1.0 - std::min(std::max((t - open_) / closing_time_, 0.0), 1.0));
+    return e;
+  }
+
+  // grasp.py Target.wrench_and_acceleration on the ee's kinematics in data_: the grasp wrench
+  // (when closed) added to the ee joint's fext, and the target's acceleration under its
+  // opposite, applied at the ee origin.
+  VectorXd target_acceleration(double t, const VectorXd& q_g, const VectorXd& v_g) {
+    Force f_target = Force::Zero();
+    wrist_f_.setZero();
+    wrist_m_.setZero();
+    if (closed_) {
+      const Eigen::Quaterniond quat(q_g[6], q_g[3], q_g[4], q_g[5]);
+      const SE3 oMg(quat.toRotationMatrix(), q_g.head<3>());
+      const Mat3& R_g = oMg.rotation();
+      const SE3 oMh = oMg * gMh_;
+      const Vec3 w_g = R_g * v_g.tail<3>();
+      const Vec3 v_h = R_g * v_g.head<3>() + w_g.cross(oMh.translation() - oMg.translation());
+      const auto& oMj = data_.oMi[ee_joint_];
+      const auto& vel = data_.v[ee_joint_];
+      const Mat3& R = oMj.rotation();
+      const SE3 oMe = oMj * jMe_;
+      const Vec3 v_e = R * (vel.linear() + vel.angular().cross(jMe_.translation()));
+      const Vec3 w_e = R * vel.angular();
+      const Mat3 R_eh = oMe.rotation().transpose() * oMh.rotation();
+      // grasp.py grasp_wrench: f = e (k (p_h - p_e) + d (v_h - v_e)),
+      // m = e (k_r R_e log3(R_e^T R_h) + d_r (omega_g - omega_e))
+      const double e = engagement(t);
+      wrist_f_ = e * (k_ * (oMh.translation() - oMe.translation()) + d_ * (v_h - v_e));
+      wrist_m_ = e * (k_r_ * (oMe.rotation() * pinocchio::log3(R_eh)) + d_r_ * (w_g - w_e));
+      wrist_R_ = oMe.rotation();
+      const Vec3 f_local = R.transpose() * wrist_f_;
+      fext_[ee_joint_] += Force(f_local, R.transpose() * wrist_m_ +
+                                             jMe_.translation().cross(f_local));
+      const Vec3 f_g = R_g.transpose() * -wrist_f_;
+      const Vec3 lever = R_g.transpose() * (oMe.translation() - oMg.translation());
+      f_target = Force(f_g, R_g.transpose() * -wrist_m_ + lever.cross(f_g));
+    }
+    target_fext_[1] = f_target;
+    return pinocchio::aba(target_model_, *target_data_, q_g, v_g, Vector6::Zero().eval(),
+                          target_fext_);
+  }
+
+  // plant.py PlantSim.acceleration (with a target: on the stacked state).
+  VectorXd acceleration(double t, const VectorXd& x_q, const VectorXd& x_v, bool kinematics_done,
                         std::vector<Applied>* collect) {
-    if (!kinematics_done && (!pairs_.empty() || !active_.empty()))
+    const bool target = target_data_ != nullptr;
+    const VectorXd q = x_q.head(model_.nq), v = x_v.head(model_.nv);
+    if (!kinematics_done && (!pairs_.empty() || !active_.empty() || (target && closed_)))
       pinocchio::forwardKinematics(model_, data_, q, v);
     external_wrenches(t, collect);
+    VectorXd a_g;
+    if (target) a_g = target_acceleration(t, x_q.tail(7), x_v.tail(6));
     VectorXd a = VectorXd::Zero(model_.nv);
     for (Eigen::Index k = 0; k < gimbal_v_.size(); ++k)
       a[gimbal_v_[k]] = (rate_cmd_[k] - v[gimbal_v_[k]]) / servo_T_;
@@ -390,7 +501,10 @@ class PlantCore {
     if (llt_.info() != Eigen::Success)
       throw std::runtime_error("mass matrix not positive definite");
     a.head(n_free_) = llt_.solve(u_ - b.head(n_free_));
-    return a;
+    if (!target) return a;
+    VectorXd stacked(a.size() + 6);
+    stacked << a, a_g;
+    return stacked;
   }
 
   pinocchio::Model model_;
@@ -410,6 +524,18 @@ class PlantCore {
   pinocchio::container::aligned_vector<Force> fext_;
   VectorXd u_, rate_cmd_, wheel_acc_;
   Eigen::LLT<Eigen::MatrixXd> llt_;
+  // The target (set_target): its model and data, the ee frame, the grasp's state and gains,
+  // the last evaluation's grasp wrench on the ee (world, about the ee origin) and R_e.
+  pinocchio::Model target_model_;
+  std::unique_ptr<pinocchio::Data> target_data_;
+  pinocchio::container::aligned_vector<Force> target_fext_;
+  int ee_joint_ = 0;
+  SE3 jMe_ = SE3::Identity(), gMh_ = SE3::Identity();
+  double k_ = 0.0, d_ = 0.0, k_r_ = 0.0, d_r_ = 0.0;
+  double closing_time_ = 1.0, close_ = 0.0, open_ = 0.0;
+  bool closed_ = false;
+  Vec3 wrist_f_ = Vec3::Zero(), wrist_m_ = Vec3::Zero();
+  Mat3 wrist_R_ = Mat3::Identity();
 };
 
 }  // namespace
@@ -432,6 +558,9 @@ NB_MODULE(_native, m) {
       .def("add_body", &PlantCore::add_body)
       .def("add_obstacle", &PlantCore::add_obstacle)
       .def("add_force", &PlantCore::add_force)
+      .def("set_target", &PlantCore::set_target)
+      .def("set_grasp", &PlantCore::set_grasp)
+      .def("release", &PlantCore::release)
       .def("latch", &PlantCore::latch)
       .def("step", &PlantCore::step)
       .def("truth", &PlantCore::truth);

@@ -77,6 +77,8 @@ class PlantNode(Node):
         # Inputs: the allocator's commands, stamped with the tick they answer
         self.expect_commands = not self.scenario.open_loop
         self.received: dict[str, int] = {}   # topic -> stamp of the last command taken
+        self.commands = [p.topic.name for p in self.wiring.inputs   # those this run sends (the
+                          if p.field not in self.stage.absent_inputs]   # gripper: with a grasp)
         for port in self.wiring.inputs:
             subscribe_raw(self, port.topic, self._command_cb(port, codecs[port.topic.name]), bus)
 
@@ -158,7 +160,7 @@ class PlantNode(Node):
 
     def _all_commands_in(self) -> bool:
         now = self.sim.stamp_ns
-        return all(self.received.get(p.topic.name) == now for p in self.wiring.inputs)
+        return all(self.received.get(name) == now for name in self.commands)
 
     # ------------------------------------------------------------------ time
     def _advance(self, send: bool = True) -> None:
@@ -205,7 +207,7 @@ class PlantNode(Node):
 
     def _missing(self) -> str:
         now = self.sim.stamp_ns
-        return ", ".join(p.topic.name for p in self.wiring.inputs if self.received.get(p.topic.name) != now)
+        return ", ".join(name for name in self.commands if self.received.get(name) != now)
 
     def _start_pacing(self) -> None:
         """Realtime: tick at the wall clock times ``realtime_factor`` from now on."""
@@ -259,7 +261,9 @@ class PlantNode(Node):
         self.health.begin(ns)
         truth = self.stage.outputs()
         for p in self.wiring.outputs:
-            self.out.publish(ns, p.topic.name, getattr(truth, p.field), send)
+            value = getattr(truth, p.field)
+            if value is not None:         # /truth/wrist_wrench: a scenario with a grasp only
+                self.out.publish(ns, p.topic.name, value, send)
         if send:
             self._sent(ns)
 

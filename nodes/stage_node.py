@@ -10,7 +10,8 @@ maths and the fault policy):
 * a :class:`~nodes.tick_sync.TickSync` over the stage's inputs: a tick is
   handled once every input expected at its stamp is in (a 3 Hz input only on
   its ticks: the stage's ``slow_inputs``; a ``previous`` input from the second
-  tick on), an unusable one counted as a rejection and handed over as None; a
+  tick on; none of the stage's ``absent_inputs``, which this run does not publish),
+  an unusable one counted as a rejection and handed over as None; a
   stage that runs on some ticks only (the scene: its ``runs_at``) gets no input
   of the others, and its watchdog counts in its own periods (``period_ticks``);
 * the outputs published in field order, each by its topic's codec (the next
@@ -74,9 +75,10 @@ class StageNode(Node):
     def required(self, ns: int) -> tuple[str, ...]:
         """The inputs expected at stamp ``ns`` (TickSync: the first one's repeats are answered)."""
         slow = getattr(self.stage, "slow_inputs", {})      # field -> rate [Hz]
-        return tuple(p.topic.name for p in self.wiring.inputs
-                     if (ns > 0 if p.previous else
-                         p.field not in slow or due(ns, slow[p.field], self.tick)))
+        absent = getattr(self.stage, "absent_inputs", ())
+        return tuple(p.topic.name for p in self.wiring.inputs if p.field not in absent
+                     and (ns > 0 if p.previous else
+                          p.field not in slow or due(ns, slow[p.field], self.tick)))
 
     # ------------------------------------------------------------------ ticks
     def _on_tick(self, ns: int, group: dict) -> None:

@@ -96,17 +96,19 @@ def _ports(*pairs, previous: tuple[str, ...] = ()) -> tuple[Port, ...]:
 WIRING: dict[str, Wiring] = {
     "plant": Wiring(PlantStage, None, _ports(
         ("thrusters", T.ACTUATORS_THRUSTERS), ("vscmg", T.ACTUATORS_VSCMG),
-        ("joint_torques", T.ACTUATORS_JOINT_TORQUES)), _ports(
+        ("joint_torques", T.ACTUATORS_JOINT_TORQUES), ("gripper", T.CONTROL_GRIPPER)), _ports(
         ("base_odom", T.TRUTH_BASE_ODOM), ("base_accel", T.TRUTH_BASE_ACCEL),
-        ("joint_states", T.TRUTH_JOINT_STATES), ("vscmg", T.TRUTH_VSCMG), ("clock", T.CLOCK),
+        ("joint_states", T.TRUTH_JOINT_STATES), ("vscmg", T.TRUTH_VSCMG),
+        ("wrist_wrench", T.TRUTH_WRIST_WRENCH), ("clock", T.CLOCK),
         ("com", T.TRUTH_COM), ("contact", T.TRUTH_CONTACT),
         ("contact_point", T.TRUTH_CONTACT_POINT), ("thrusters", T.TRUTH_THRUSTERS))),
     "sensors": Wiring(SensorsStage, SensorsInputs, _ports(
         ("base_odom", T.TRUTH_BASE_ODOM), ("base_accel", T.TRUTH_BASE_ACCEL),
-        ("joint_states", T.TRUTH_JOINT_STATES), ("vscmg", T.TRUTH_VSCMG)), _ports(
+        ("joint_states", T.TRUTH_JOINT_STATES), ("vscmg", T.TRUTH_VSCMG),
+        ("wrist_wrench", T.TRUTH_WRIST_WRENCH)), _ports(
         ("star_tracker", T.SENSORS_STAR_TRACKER), ("imu", T.SENSORS_IMU),
         ("camera", T.SENSORS_CAMERA), ("joint_states", T.SENSORS_JOINT_STATES),
-        ("vscmg", T.SENSORS_VSCMG))),
+        ("vscmg", T.SENSORS_VSCMG), ("wrist_wrench", T.SENSORS_WRIST_WRENCH))),
     "attitude_ekf": Wiring(AttitudeEKFStage, AttitudeEKFInputs, _ports(
         ("imu", T.SENSORS_IMU), ("star_tracker", T.SENSORS_STAR_TRACKER)), _ports(
         ("angular_velocity", T.ESTIMATION_ANGULAR_VELOCITY),
@@ -119,7 +121,8 @@ WIRING: dict[str, Wiring] = {
     "observer": Wiring(ObserverStage, ObserverStageInputs, _ports(
         ("joints", T.SENSORS_JOINT_STATES), ("vscmg", T.SENSORS_VSCMG),
         ("attitude", T.ESTIMATION_ATTITUDE), ("twist", T.ESTIMATION_BASE_TWIST),
-        ("base_wrench", T.ACTUATORS_BASE_WRENCH), previous=("base_wrench",)), _ports(
+        ("base_wrench", T.ACTUATORS_BASE_WRENCH), ("wrist_wrench", T.SENSORS_WRIST_WRENCH),
+        previous=("base_wrench",)), _ports(
         ("status", T.OBSERVER_STATUS), ("contact", T.OBSERVER_CONTACT),
         ("residual_joints", T.OBSERVER_RESIDUAL_JOINTS),
         ("residual_momentum", T.OBSERVER_RESIDUAL_MOMENTUM),
@@ -131,7 +134,8 @@ WIRING: dict[str, Wiring] = {
         ("status", T.OBSERVER_STATUS), ("contact", T.OBSERVER_CONTACT),
         ("residual_joints", T.OBSERVER_RESIDUAL_JOINTS)), _ports(
         ("generalized_forces", T.CONTROL_GENERALIZED_FORCES),
-        ("setpoint", T.CONTROL_SETPOINT), ("mode", T.CONTROL_MODE))),
+        ("setpoint", T.CONTROL_SETPOINT), ("mode", T.CONTROL_MODE),
+        ("gripper", T.CONTROL_GRIPPER))),
     "allocator": Wiring(AllocatorStage, AllocatorInputs, _ports(
         ("generalized_forces", T.CONTROL_GENERALIZED_FORCES),
         ("joints", T.SENSORS_JOINT_STATES), ("attitude", T.ESTIMATION_ATTITUDE),

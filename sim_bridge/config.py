@@ -58,6 +58,10 @@ class ConfigError(ValueError):
                            unknown=[u for e in errors for u in e.unknown])
 
 
+class MissingSection(ConfigError):
+    """A node was given no parameters of a section it has no default file for."""
+
+
 def load_section(path: str | Path, section: str) -> "Fields":
     """Read ``path`` (a ROS parameter file) and return its ``section`` as :class:`Fields`.
 

@@ -10,7 +10,7 @@ flight software has to cope:
   run with the same seed:
 
   - ``sensor_dropout`` (``imu``, ``star_tracker``, ``camera``, ``joint_states``,
-    ``vscmg``): the sensor's samples in the window are published with every
+    ``vscmg``, ``wrist_wrench``): the sensor's samples in the window are published with every
     value NaN, the "invalid measurement" a star tracker that lost lock reports
     (the message still goes out, so the lockstep is never stalled; consumers
     reject it). A 3 Hz sensor is affected only on its own ticks.
@@ -46,6 +46,7 @@ DROPOUT_FIELDS = {
     "camera": ("camera",),
     "joint_states": ("q_m", "qd_m", "tau_m"),
     "vscmg": ("gimbal_angles_m", "gimbal_rates_m", "wheel_angles_m", "wheel_speeds_m"),
+    "wrist_wrench": ("wrist_force_m", "wrist_torque_m"),
 }
 SENSOR_FAULTS = ("sensor_dropout", "encoder_stuck", "encoder_bias")
 ACTUATOR_FAULTS = ("thruster_failed_off", "thruster_failed_on", "gimbal_lock")

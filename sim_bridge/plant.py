@@ -13,6 +13,10 @@ accelerations (base and arm) solve ``M_ff a_f = u_f - b_f`` where
 ``b = rnea(q, v, [0, a_p], fext)``. The motors' reaction on the base is thus
 exact and the total momentum is conserved by construction.
 
+A scenario's grasped target (:mod:`sim_bridge.grasp`) is a rigid body of its
+own: with one, the integrated state is the robot's (q, v) followed by the
+target's (q_g, v_g), and the grasp wrench loads the ee's joint.
+
 No gravity and no environmental disturbances (Sect. II.A). Integration: RK4
 on the configuration manifold (``pin.integrate`` keeps the quaternion unit)
 at ``integration_rate``; time advances in whole control ticks.
@@ -37,6 +41,7 @@ from sim_bridge.model import ARM_Q, ARM_V, RobotModel, build_model
 from sim_bridge.schema import (ActuatorsConfig, PlantConfig, RobotConfig, ScenarioConfig,
                                N_JOINTS)
 from sim_bridge.faults import ActuatorFaults
+from sim_bridge.grasp import Target
 from sim_bridge.thrusters import ThrusterCluster
 
 FREE_V = slice(0, 6 + N_JOINTS)   # base twist and arm joints: integrated by the dynamics
@@ -99,6 +104,8 @@ class Truth:
     wheel_angles: np.ndarray       # [rad] relative to the gimbal
     wheel_speeds: np.ndarray       # [rad/s] relative to the gimbal
     contact: ExternalWrench
+    wrist_force_e: np.ndarray | None = None    # [N] the target's force on the ee, in ee
+    wrist_torque_e: np.ndarray | None = None   # [N m] its torque about the ee origin, in ee
 
 
 _ZERO_FORCE = pin.Force.Zero()
@@ -142,6 +149,12 @@ class PlantSim:
         self._loaded: set[int] = set()
         self._thrust_at: tuple[float, pin.Force] | None = None   # last thruster wrench, by time
         self.q, self.v = self._initial_state(scenario)
+        ee = self.model.frames[self.rm.ee_frame]
+        self._ee_joint, self._jMe = ee.parentJoint, ee.placement
+        self.target: Target | None = None
+        if scenario.grasp is not None:
+            pin.forwardKinematics(self.model, self.data, self.q)
+            self.target = Target(scenario.grasp, plant.grasp, self._ee_motion()[0])
         self._joint_body = {j: body for body, j in self._body_joints.items()}
         self._core = _native_core(self) if numerics.use_native(numerics_choice) else None
 
@@ -265,11 +278,18 @@ class PlantSim:
                      collect: list | None = None, kinematics_done: bool = False) -> np.ndarray:
         """Generalized acceleration vdot at (t, q, v) under the held commands
         (``kinematics_done``: ``forwardKinematics(q, v)`` is already on ``self.data``; it is
-        needed only for contact pairs and scripted forces, the thrust is in the base frame)."""
+        needed only for contact pairs, scripted forces and the grasp, the thrust is in the
+        base frame). With a target, q and v and the result are the stacked states."""
+        if self.target is not None:
+            return self._stacked_acceleration(t, q, v, collect, kinematics_done)
         model, data = self.model, self.data
         if not kinematics_done and (self._pairs or self._forces_now):
             pin.forwardKinematics(model, data, q, v)
-        fext = self._external_wrenches(t, q, v, collect)
+        return self._robot_acceleration(q, v, self._external_wrenches(t, q, v, collect))
+
+    def _robot_acceleration(self, q: np.ndarray, v: np.ndarray, fext) -> np.ndarray:
+        """The robot's vdot at (q, v) under the held commands and the joint wrenches ``fext``."""
+        model, data = self.model, self.data
         a = np.zeros(model.nv)
         # prescribed_vscmg_accelerations, written in place
         a[self._gimbal_v] = ((self._rate_cmd - v[self._gimbal_v])
@@ -281,6 +301,80 @@ class PlantSim:
         if info != 0:
             raise np.linalg.LinAlgError(f"mass matrix not positive definite (LAPACK info {info})")
         return a
+
+    def _stacked_acceleration(self, t: float, x_q: np.ndarray, x_v: np.ndarray,
+                              collect: list | None, kinematics_done: bool) -> np.ndarray:
+        """:meth:`acceleration` with the target: the grasp wrench on the ee's joint, the
+        opposite one on the target (``self.wrist``: the last evaluation's, world)."""
+        nq, nv = self.model.nq, self.model.nv
+        q, v, q_g, v_g = x_q[:nq], x_v[:nv], x_q[nq:], x_v[nv:]
+        target = self.target
+        if not kinematics_done and (self._pairs or self._forces_now or target.gMh is not None):
+            pin.forwardKinematics(self.model, self.data, q, v)
+        fext = self._external_wrenches(t, q, v, collect)
+        oMe, v_e, w_e = (self._ee_motion() if target.gMh is not None
+                         else (None, None, None))
+        f, m, a_g = target.wrench_and_acceleration(t, oMe, v_e, w_e, q_g, v_g)
+        if target.gMh is not None:
+            j, R = self._ee_joint, self.data.oMi[self._ee_joint].rotation
+            f_local = R.T @ f
+            fext[j] = fext[j] + pin.Force(f_local, R.T @ m + _cross(self._jMe.translation,
+                                                                    f_local))
+            self._loaded.add(j)
+        self.wrist = (f, m)
+        return np.concatenate([self._robot_acceleration(q, v, fext), a_g])
+
+    def _ee_motion(self) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
+        """The ee pose, its origin's velocity and its angular velocity in world; needs
+        ``forwardKinematics`` on ``self.data`` (with v for the velocities)."""
+        j, jMe = self._ee_joint, self._jMe
+        oMj, vel = self.data.oMi[j], self.data.v[j]
+        R = oMj.rotation
+        return (oMj * jMe, R @ (vel.linear + _cross(vel.angular, jMe.translation)),
+                R @ vel.angular)
+
+    def _integrate(self, x_q: np.ndarray, dx: np.ndarray) -> np.ndarray:
+        """``pin.integrate`` on the (stacked) state."""
+        if self.target is None:
+            return pin.integrate(self.model, x_q, dx)
+        nq, nv = self.model.nq, self.model.nv
+        return np.concatenate([pin.integrate(self.model, x_q[:nq], dx[:nv]),
+                               pin.integrate(self.target.model, x_q[nq:], dx[nv:])])
+
+    def _state(self) -> tuple[np.ndarray, np.ndarray]:
+        """The integrated state: (q, v), with the target's stacked after the robot's."""
+        if self.target is None:
+            return self.q, self.v
+        return (np.concatenate([self.q, self.target.q]),
+                np.concatenate([self.v, self.target.v]))
+
+    def _set_state(self, x_q: np.ndarray, x_v: np.ndarray) -> None:
+        if self.target is None:
+            self.q, self.v = x_q, x_v
+            return
+        nq, nv = self.model.nq, self.model.nv
+        self.q, self.v = x_q[:nq], x_v[:nv]
+        self.target.q, self.target.v = x_q[nq:], x_v[nv:]
+
+    def release(self) -> None:
+        """The gripper commanded open now (the ``release`` reaction)."""
+        if self.target is not None:
+            self.target.release(self.t)
+            if self._core is not None:
+                self._core.release(self.t)
+
+    def _update_grasp(self) -> None:
+        """The scripted grasp state of this tick (the handle taken at the ee pose on closing)."""
+        target = self.target
+        if target is None or target.held(self.t) == (target.gMh is not None):
+            return
+        pin.forwardKinematics(self.model, self.data, self.q)
+        target.update_grasp(self.t, self._ee_motion()[0])
+        if self._core is not None:
+            gMh = target.gMh
+            self._core.set_grasp(gMh is not None, *((gMh.rotation, gMh.translation)
+                                                    if gMh is not None
+                                                    else (np.eye(3), np.zeros(3))))
 
     # ------------------------------------------------------------ integration
     def step(self) -> None:
@@ -294,11 +388,12 @@ class PlantSim:
                 self._thrust_at = None
         self._hold_commands()
         self._rate_cmd = self.faults.gimbal_rates(self.stamp_ns, self._rate_cmd)
+        self._update_grasp()
         if self._core is not None:
-            self.q, self.v = self._core.step(self.tick, self.t, self.q, self.v, self._rate_cmd,
-                                             self._wheel_acc, self._u)
+            self._set_state(*self._core.step(self.tick, self.t, *self._state(), self._rate_cmd,
+                                             self._wheel_acc, self._u))
         else:
-            self.q, self.v = self._rk4(self.t, self.q, self.v)
+            self._set_state(*self._rk4(self.t, *self._state()))
         self.tick += 1
 
     def _rk4(self, t0: float, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -310,19 +405,19 @@ class PlantSim:
             self._begin_substep(t)
             broad_phase = k == 0 and self._broad_phase_due()   # (or done by truth())
             if broad_phase:
-                pin.forwardKinematics(model, data, q, v)
+                pin.forwardKinematics(model, data, q[:model.nq], v[:model.nv])
                 self._update_contact_pairs()
             a1 = self.acceleration(t, q, v, kinematics_done=broad_phase)
             v2 = v + 0.5 * h * a1
-            q2 = pin.integrate(self.model, q, 0.5 * h * v)
+            q2 = self._integrate(q, 0.5 * h * v)
             a2 = self.acceleration(t + 0.5 * h, q2, v2)
             v3 = v + 0.5 * h * a2
-            q3 = pin.integrate(self.model, q, 0.5 * h * v2)
+            q3 = self._integrate(q, 0.5 * h * v2)
             a3 = self.acceleration(t + 0.5 * h, q3, v3)
             v4 = v + h * a3
-            q4 = pin.integrate(self.model, q, h * v3)
+            q4 = self._integrate(q, h * v3)
             a4 = self.acceleration(t + h, q4, v4)
-            q = pin.integrate(self.model, q, h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4))
+            q = self._integrate(q, h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4))
             v = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
         return q, v
 
@@ -330,9 +425,12 @@ class PlantSim:
     def truth(self) -> Truth:
         """The true state and signals at the current tick."""
         t, q, v = self.t, self.q, self.v
+        self._update_grasp()
+        wrist = None
         if self._core is not None:
-            a, com, thrust, joints, points, forces = self._core.truth(
-                self.tick, t, q, v, self._rate_cmd, self._wheel_acc, self._u)
+            a, com, thrust, joints, points, forces, wrist = self._core.truth(
+                self.tick, t, *self._state(), self._rate_cmd, self._wheel_acc, self._u)
+            wrist = wrist if self.target is not None else None
             collected = [(self._joint_body[j], p, f) for j, p, f in zip(joints.tolist(), points,
                                                                          forces)]
         else:
@@ -340,9 +438,12 @@ class PlantSim:
             self._begin_substep(t)
             pin.forwardKinematics(self.model, self.data, q, v)
             self._update_contact_pairs()
-            a = self.acceleration(t, q, v, collected, kinematics_done=True)
+            a = self.acceleration(t, *self._state(), collected, kinematics_done=True)
             com = pin.centerOfMass(self.model, self.data, q).copy()
             thrust = self.thrusters.forces(t)
+            if self.target is not None:
+                R_e = self._ee_motion()[0].rotation
+                wrist = np.concatenate([R_e.T @ self.wrist[0], R_e.T @ self.wrist[1]])
         rm = self.rm
         return Truth(
             t=t, q=q.copy(), v=v.copy(), joint_torques=self._u[6:].copy(), com_w=com,
@@ -350,7 +451,9 @@ class PlantSim:
             angular_accel_b=a[3:6].copy(), thruster_forces=thrust,
             gimbal_angles=q[rm.vscmg_gimbal_q].copy(), gimbal_rates=v[rm.vscmg_gimbal_v].copy(),
             wheel_angles=q[rm.vscmg_wheel_q].copy(), wheel_speeds=v[rm.vscmg_wheel_v].copy(),
-            contact=_resultant(collected))
+            contact=_resultant(collected),
+            wrist_force_e=None if wrist is None else wrist[:3],
+            wrist_torque_e=None if wrist is None else wrist[3:])
 
     def momentum(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Linear momentum, angular momentum about the CoM (world axes), CoM position."""
@@ -408,6 +511,12 @@ def _native_core(sim: PlantSim):
                           ob.stiffness, ob.damping)
     for sf in sim.scenario.forces:
         core.add_force(sim._body_joints[sf.body], sf.point, sf.force, sf.start, sf.duration)
+    if sim.target is not None:
+        g, k = sim.target.grasp, sim.target.gains
+        core.set_target(g.mass, g.inertia, sim._ee_joint, sim._jMe.rotation,
+                        sim._jMe.translation, k.stiffness, k.damping, k.angular_stiffness,
+                        k.angular_damping, k.closing_time, g.close,
+                        np.nan if g.open is None else g.open)
     return core
 
 

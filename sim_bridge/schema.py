@@ -15,6 +15,7 @@ import numpy as np
 
 from sim_bridge import clock
 from sim_bridge.config import CONFIG_DIR, ConfigError, Fields, load_section
+from sim_bridge.grasp import Grasp, GraspGains
 
 N_JOINTS = 7
 JOINT_NAMES = tuple(f"joint_{i}" for i in range(1, N_JOINTS + 1))
@@ -248,6 +249,7 @@ class PlantConfig:
     startup_timeout: float    # [s wall]
     exit_at_end: bool
     wait_for_recorder: bool   # do not start ticking before a recorder subscribes
+    grasp: GraspGains         # the grasp's spring-damper (sim_bridge/grasp.py)
 
     @property
     def substeps(self) -> int:
@@ -273,7 +275,8 @@ class PlantConfig:
             lockstep_timeout=f.number("lockstep_timeout", gt=0),
             startup_timeout=f.number("startup_timeout", gt=0),
             exit_at_end=f.flag("exit_at_end"),
-            wait_for_recorder=f.flag("wait_for_recorder", default=False))
+            wait_for_recorder=f.flag("wait_for_recorder", default=False),
+            grasp=GraspGains.from_fields(f.sub("grasp")))
         ratio = cfg.integration_rate / cfg.control_rate
         if ratio < 1 or abs(ratio - np.round(ratio)) > 1e-9:
             f.fail("integration_rate", "must be a whole multiple of control_rate "
@@ -301,6 +304,7 @@ class SensorsConfig:
     joint_velocity: dict[str, float]
     joint_torque: dict[str, float]
     tachometers: dict[str, float]
+    wrist_ft: dict        # the wrist F/T sensor (ours): white sigma per sample, bias walk, bias_0
 
     @staticmethod
     def from_fields(f: Fields) -> "SensorsConfig":
@@ -319,6 +323,14 @@ class SensorsConfig:
             g.done()
             return out
 
+        def wrist() -> dict:
+            g = f.sub("wrist_ft")
+            out = {k: g.number(k, ge=0) for k in ("sigma_force", "sigma_torque",
+                                                  "sigma_bias_force", "sigma_bias_torque")}
+            out.update({k: g.vector(k, 3) for k in ("bias_initial_force", "bias_initial_torque")})
+            g.done()
+            return out
+
         vision = ("rate", "sigma", "correlation_time")
         cfg = SensorsConfig(
             seed_offset=f.integer("seed_offset", ge=0), rate=f.number("rate", gt=0),
@@ -329,7 +341,8 @@ class SensorsConfig:
             joint_velocity=group("joint_velocity", ("sigma",)),
             joint_torque=group("joint_torque", ("sigma",)),
             tachometers=group("tachometers", ("sigma_gimbal_angle", "sigma_gimbal_rate",
-                                              "sigma_wheel_angle", "sigma_wheel_speed")))
+                                              "sigma_wheel_angle", "sigma_wheel_speed")),
+            wrist_ft=wrist())
         f.done()
         return cfg
 
@@ -387,6 +400,10 @@ class Manoeuvre:
     start: float            # [s]
 
 
+#: The reactions while the end effector holds a target (flight/controller.py).
+GRASP_REACTIONS = ("release", "hold_ee")
+
+
 @dataclass(frozen=True)
 class ControllerScenario:
     """What the controller does in this scenario (Sect. VI.C)."""
@@ -394,6 +411,8 @@ class ControllerScenario:
     initial_mode: str                 # NOMINAL (run the manoeuvre) or HOLD (keep the initial pose)
     reaction_enabled: bool            # False: keep pushing (the paper's comparison run)
     manoeuvre: Manoeuvre | None
+    grasp_reaction: str = "release"   # holding a target: release, or hold_ee (Sect. VII)
+    holds_target: bool = False        # the scenario has a grasp (ScenarioConfig sets it)
 
     @staticmethod
     def from_fields(f: Fields) -> "ControllerScenario":
@@ -405,7 +424,9 @@ class ControllerScenario:
                             acceleration=m.number("acceleration", gt=0), start=m.number("start", ge=0))
             m.done()
         cfg = ControllerScenario(initial_mode=f.text("initial_mode", choices=("NOMINAL", "HOLD")),
-                                 reaction_enabled=f.flag("reaction_enabled"), manoeuvre=man)
+                                 reaction_enabled=f.flag("reaction_enabled"), manoeuvre=man,
+                                 grasp_reaction=f.text("grasp_reaction", default="release",
+                                                       choices=GRASP_REACTIONS))
         f.done()
         return cfg
 
@@ -419,7 +440,7 @@ HOLD_POSE = ControllerScenario("HOLD", reaction_enabled=False, manoeuvre=None)
 FAULT_TYPES = ("sensor_dropout", "encoder_stuck", "encoder_bias", "thruster_failed_off",
                "thruster_failed_on", "gimbal_lock", "node_crash")
 #: What ``sensor_dropout`` can take out: the sensors node's messages.
-DROPOUT_SENSORS = ("imu", "star_tracker", "camera", "joint_states", "vscmg")
+DROPOUT_SENSORS = ("imu", "star_tracker", "camera", "joint_states", "vscmg", "wrist_wrench")
 #: Nodes that ``node_crash`` can kill (the graph of tools/graph.py; a test keeps them equal).
 GRAPH_NODES = ("plant", "sensors", "attitude_ekf", "velocity_kf", "observer", "controller",
                "allocator", "scene")
@@ -536,6 +557,7 @@ class ScenarioConfig:
     forces: tuple[ScriptedForce, ...]
     controller: ControllerScenario = HOLD_POSE
     faults: tuple[Fault, ...] = ()
+    grasp: Grasp | None = None     # a target the end effector holds (sim_bridge/grasp.py)
 
     @staticmethod
     def from_fields(f: Fields) -> "ScenarioConfig":
@@ -579,6 +601,8 @@ class ScenarioConfig:
         controller = (ControllerScenario.from_fields(f.sub("controller")) if f.has("controller")
                       else HOLD_POSE)
         duration = f.number("duration", gt=0)
+        grasp = Grasp.from_fields(f.sub("grasp"), duration) if f.has("grasp") else None
+        controller = dataclasses.replace(controller, holds_target=grasp is not None)
         faults = (tuple(Fault.from_fields(name, ff, duration)
                         for name, ff in f.subs("faults").items()) if f.has("faults") else ())
         cfg = ScenarioConfig(
@@ -586,7 +610,7 @@ class ScenarioConfig:
             duration=duration, seed=f.integer("seed", ge=0),
             open_loop=f.flag("open_loop", default=False), initial=initial,
             obstacles=tuple(obstacles), forces=tuple(forces), controller=controller,
-            faults=faults)
+            faults=faults, grasp=grasp)
         f.done()
         return cfg
 

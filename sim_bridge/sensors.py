@@ -9,6 +9,9 @@
   started from its stationary distribution. The star tracker's error is on the
   roll-pitch-yaw angles, applied in the body frame: ``q_m = q (x) q(eps)``.
   The camera measures p_bt, the target (world origin) relative to the base, in base.
+* Wrist force/torque sensor (ours, an ATI-class sensor, frame ee): the grasp
+  wrench plus white noise per sample and a random-walk bias per axis (Eq. 74's
+  form, with per-sample white noise as F/T datasheets give it).
 * Encoders, joint velocities, VSCMG gimbal/wheel encoders and tachometers:
   white Gaussian per sample;
   joint torque sensors: uniform with the configured standard deviation
@@ -29,7 +32,8 @@ from sim_bridge.rotations import euler_xyz_to_quat, quat_multiply, quat_to_matri
 from sim_bridge.schema import SensorsConfig
 
 STREAMS = ("gyro_noise", "gyro_bias", "accel_noise", "accel_bias", "star_tracker", "camera",
-           "encoders", "joint_velocity", "joint_torque", "tachometers")
+           "encoders", "joint_velocity", "joint_torque", "tachometers", "wrist_noise",
+           "wrist_bias")
 
 
 @dataclass
@@ -47,6 +51,8 @@ class TrueSignals:
     gimbal_rates: np.ndarray      # [rad/s]
     wheel_angles: np.ndarray      # [rad] relative to the gimbal
     wheel_speeds: np.ndarray      # [rad/s] relative to the gimbal
+    wrist_force_e: np.ndarray | None = None    # [N] grasp force on the ee, in ee (no grasp: None)
+    wrist_torque_e: np.ndarray | None = None   # [N m] about the ee origin, in ee
 
 
 @dataclass
@@ -62,6 +68,8 @@ class Measurements:
     gimbal_rates_m: np.ndarray
     wheel_angles_m: np.ndarray
     wheel_speeds_m: np.ndarray
+    wrist_force_m: np.ndarray | None = None    # [N] wrist F/T sensor, in ee (no grasp: None)
+    wrist_torque_m: np.ndarray | None = None   # [N m]
 
 
 class CorrelatedNoise:
@@ -118,6 +126,19 @@ class SensorSuite:
         self.camera = CorrelatedNoise(cam["sigma"], cam["rate"], cam["correlation_time"], 3,
                                       rng["camera"])
         self.torque_half_width = np.sqrt(3.0) * cfg.joint_torque["sigma"]
+        w = cfg.wrist_ft
+        self.wrist_bias = np.concatenate([w["bias_initial_force"], w["bias_initial_torque"]])
+        self.wrist_noise_std = np.repeat([w["sigma_force"], w["sigma_torque"]], 3)
+        self.wrist_bias_step = np.repeat([w["sigma_bias_force"], w["sigma_bias_torque"]],
+                                         3) * np.sqrt(self.dt)
+
+    def wrist(self, force_e: np.ndarray, torque_e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The wrist F/T sensor: y = x + b + eta (per sample), then one bias random-walk step."""
+        y = (np.concatenate([force_e, torque_e]) + self.wrist_bias
+             + self.rng["wrist_noise"].normal(0.0, self.wrist_noise_std))
+        self.wrist_bias = self.wrist_bias + self.rng["wrist_bias"].normal(0.0,
+                                                                          self.wrist_bias_step)
+        return y[:3], y[3:]
 
     def sample(self, stamp_ns: int, x: TrueSignals) -> Measurements:
         cfg, rng = self.cfg, self.rng
@@ -129,6 +150,8 @@ class SensorSuite:
             cam = p_bt_b + self.camera.sample()
         n, tach = x.q.size, cfg.tachometers
         k = x.gimbal_angles.size
+        wrist = ((None, None) if x.wrist_force_e is None
+                 else self.wrist(x.wrist_force_e, x.wrist_torque_e))
         return Measurements(
             omega_m=self.gyro.measure(x.omega_b),
             accel_m=self.accel.measure(x.specific_force_b),
@@ -144,4 +167,5 @@ class SensorSuite:
             wheel_angles_m=x.wheel_angles + rng["tachometers"].normal(
                 0.0, tach["sigma_wheel_angle"], k),
             wheel_speeds_m=x.wheel_speeds + rng["tachometers"].normal(
-                0.0, tach["sigma_wheel_speed"], k))
+                0.0, tach["sigma_wheel_speed"], k),
+            wrist_force_m=wrist[0], wrist_torque_m=wrist[1])

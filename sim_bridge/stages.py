@@ -49,6 +49,7 @@ class PlantOutputs:
     base_accel: Accel
     joint_states: Joints        # q, qd, motor torques
     vscmg: Joints               # position: gimbal then wheel angles, velocity: their rates
+    wrist_wrench: Wrench | None  # the grasped target's wrench on the ee, in ee (None: no grasp)
     clock: int                  # [ns]
     com: np.ndarray             # [m] CoM in world
     contact: Wrench             # total unexpected force in world, frame = body or none
@@ -64,6 +65,8 @@ class PlantStage:
                  numerics: str | None = None):
         self.sim = PlantSim(robot, actuators, scenario, plant, numerics)
         self.health = health or HealthLog()
+        #: commands this run does not send (the gripper's without a grasp)
+        self.absent_inputs = () if scenario.grasp is not None else ("gripper",)
 
     @classmethod
     def from_config(cls, section: Callable[[str], Fields], health: HealthLog | None = None,
@@ -75,7 +78,8 @@ class PlantStage:
                    PlantConfig.from_fields(section("plant")), health, numerics)
 
     def command(self, key: str, payload: Joints | None) -> bool:
-        """Take the allocator's command ``key`` (``thrusters``, ``vscmg``, ``joint_torques``);
+        """Take the command ``key`` (the allocator's ``thrusters``, ``vscmg``,
+        ``joint_torques``; the controller's ``gripper``: open below 0.5, a release is final);
         False when it is unusable (refused and counted: the last usable one stays)."""
         if payload is None:
             return False
@@ -86,6 +90,9 @@ class PlantStage:
             elif key == "vscmg":
                 rates, accels = bounded(payload.velocity, what), bounded(payload.effort, what)
                 c.gimbal_rates, c.wheel_accelerations = rates, accels
+            elif key == "gripper":
+                if bounded(payload.position, what)[0] < 0.5:
+                    self.sim.release()
             else:
                 c.joint_torques = bounded(payload.effort, what)
         except InputError as exc:
@@ -107,6 +114,8 @@ class PlantStage:
             Joints(tr.q[7:14], tr.v[6:13], tr.joint_torques),
             Joints(np.concatenate([tr.gimbal_angles, tr.wheel_angles]),
                    np.concatenate([tr.gimbal_rates, tr.wheel_speeds])),
+            (None if tr.wrist_force_e is None
+             else Wrench("ee", tr.wrist_force_e, tr.wrist_torque_e)),
             ns, tr.com_w, Wrench(c.body, c.force_w, np.zeros(3)), Located(c.body, c.point_body),
             Joints(effort=tr.thruster_forces))
 
@@ -123,6 +132,7 @@ class SensorsInputs:
     base_accel: Accel | None
     joint_states: Joints | None
     vscmg: Joints | None
+    wrist_wrench: Wrench | None = None   # published in a scenario with a grasp only
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,6 +144,7 @@ class SensorsOutputs:
     camera: np.ndarray | None           # [m] p_bt in base, on its 3 Hz ticks
     joint_states: Joints                # encoders, joint velocities, torque sensors
     vscmg: Joints                       # gimbal then wheel encoders; their tachometers
+    wrist_wrench: Wrench | None = None  # the wrist F/T sensor in ee (a scenario with a grasp)
 
 
 class SensorsStage:
@@ -143,6 +154,8 @@ class SensorsStage:
         self.suite = SensorSuite(cfg, scenario.seed, plant.control_rate)
         self.faults = SensorFaults(scenario)
         self.health = health or HealthLog()
+        self.wrist = scenario.grasp is not None     # the wrist F/T sensor is fitted
+        self.absent_inputs = () if self.wrist else ("wrist_wrench",)
         dt = plant.dt
         self.gyro_var = (cfg.gyro["sigma_noise"] ** 2) / dt        # per-sample variances
         self.accel_var = (cfg.accelerometer["sigma_noise"] ** 2) / dt
@@ -161,11 +174,15 @@ class SensorsStage:
         if any(x is None for x in (u.base_odom, u.base_accel, u.joint_states, u.vscmg)):
             return self._outputs(self._invalid(ns))   # no truth, no measurement
         n, o = self.n_vscmg, u.base_odom
+        wrist = u.wrist_wrench if self.wrist else None
+        nan = np.full(3, np.nan)           # the wrist's truth missing: its invalid marker
         truth = TrueSignals(
             q_tb=o.q_tb, p_tb_t=o.p_tb_t, omega_b=o.omega_b, specific_force_b=u.base_accel.linear,
             q=u.joint_states.position, qd=u.joint_states.velocity, tau=u.joint_states.effort,
             gimbal_angles=u.vscmg.position[:n], gimbal_rates=u.vscmg.velocity[:n],
-            wheel_angles=u.vscmg.position[n:], wheel_speeds=u.vscmg.velocity[n:])
+            wheel_angles=u.vscmg.position[n:], wheel_speeds=u.vscmg.velocity[n:],
+            wrist_force_e=(None if not self.wrist else nan if wrist is None else wrist.force),
+            wrist_torque_e=(None if not self.wrist else nan if wrist is None else wrist.torque))
         m = self.suite.sample(ns, truth)
         active = self.faults.active(ns)
         if active or self.health.active("faults"):
@@ -185,11 +202,13 @@ class SensorsStage:
             q_m=np.full(N_JOINTS, np.nan), qd_m=np.full(N_JOINTS, np.nan),
             tau_m=np.full(N_JOINTS, np.nan), gimbal_angles_m=np.full(k, np.nan),
             gimbal_rates_m=np.full(k, np.nan), wheel_angles_m=np.full(k, np.nan),
-            wheel_speeds_m=np.full(k, np.nan))
+            wheel_speeds_m=np.full(k, np.nan),
+            wrist_force_m=nan if self.wrist else None, wrist_torque_m=nan if self.wrist else None)
 
     def _outputs(self, m: Measurements) -> SensorsOutputs:
         return SensorsOutputs(
             m.star_tracker, ImuSample(m.omega_m, m.accel_m, self.gyro_var, self.accel_var),
             m.camera, Joints(m.q_m, m.qd_m, m.tau_m),
             Joints(np.concatenate([m.gimbal_angles_m, m.wheel_angles_m]),
-                   np.concatenate([m.gimbal_rates_m, m.wheel_speeds_m])))
+                   np.concatenate([m.gimbal_rates_m, m.wheel_speeds_m])),
+            None if m.wrist_force_m is None else Wrench("ee", m.wrist_force_m, m.wrist_torque_m))

@@ -20,7 +20,8 @@ from tools.graph import DEFAULT_DEPLOYMENT, DEPLOYMENTS, GRAPH, RECORDER, Proces
 from tools.launch import LaunchOptions, command, line_prefix, ros_args
 from nodes.wiring import WIRING
 
-COMMAND_TOPICS = tuple(p.topic for p in WIRING["plant"].inputs)   # what the plant waits for
+COMMAND_TOPICS = tuple(p.topic for p in WIRING["plant"].inputs   # what the plant waits for
+                       if p.topic.producer == "allocator")      # (and the gripper, with a grasp)
 
 SCENARIO = CONFIG_DIR / "scenarios" / "fault_node_crash.yaml"
 

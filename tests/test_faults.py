@@ -76,7 +76,7 @@ BAD_FAULTS = [
      "scenario.faults.imu_out.type: must be one of ['encoder_bias', 'encoder_stuck'"),
     ("unknown sensor", _fault("imu_out", sensor="lidar"),
      "scenario.faults.imu_out.sensor: must be one of ['camera', 'imu', 'joint_states', "
-     "'star_tracker', 'vscmg'], got 'lidar'"),
+     "'star_tracker', 'vscmg', 'wrist_wrench'], got 'lidar'"),
     ("unknown joint", _fault("encoder_3_stuck", joint="joint_8"),
      "scenario.faults.encoder_3_stuck.joint: must be one of ['joint_1'"),
     ("missing start", _drop("imu_out", "start"), "scenario.faults.imu_out.start: missing"),

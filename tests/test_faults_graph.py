@@ -44,7 +44,8 @@ from tools.graph import GRAPH, RECORDER
 from tools.launch import LaunchOptions, node_command
 from nodes.wiring import WIRING
 
-COMMAND_TOPICS = tuple(p.topic for p in WIRING["plant"].inputs)   # what the plant waits for
+COMMAND_TOPICS = tuple(p.topic for p in WIRING["plant"].inputs   # what the plant waits for
+                       if p.topic.producer == "allocator")      # (and the gripper, with a grasp)
 
 pytestmark = pytest.mark.graph
 SCENARIOS = CONFIG_DIR / "scenarios"

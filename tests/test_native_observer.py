@@ -32,7 +32,10 @@ from flight.observer import MomentumObserver, ObserverInputs
 from flight.stages.observer import ObserverStage, ObserverStageInputs
 from native_compare import REL_TOL, require
 from sim_bridge.rotations import quat_multiply, rotvec_to_quat
-from sim_bridge.schema import BODY_NAMES, ScriptedForce, load_sensors
+from sim_bridge.config import CONFIG_DIR
+from sim_bridge.plant import PlantSim
+from sim_bridge.schema import (BODY_NAMES, ScriptedForce, load_plant, load_scenario,
+                               load_sensors)
 from sim_bridge.sensors import SensorSuite, TrueSignals
 from sim_bridge.signals import Joints, TwistEstimate, Wrench
 from test_isolation import Q_NOMINAL, residuals, state, surface_contact
@@ -46,6 +49,7 @@ JOINTS_INVALID = range(180, 186)    # ticks of a joint sample with a NaN (the li
 VSCMG_INVALID = range(260, 290)     # ticks of a VSCMG sample with a NaN (the same contact)
 RESTART = 900                       # tick of a restart (the stage's, after a non-finite output)
 STUCK = (1040, 2)                   # encoder of joint 3 stuck from this tick (arm moving)
+WRIST_INVALID = range(300, 306)     # ticks of a wrist sample with a NaN (the grasp run)
 RESIDUALS = ("f_ext_t_hat", "m_ext_c_hat", "tau_ext_star_hat")
 MOMENTA = ("h_t_t", "h_c_Omega_r", "h_j")
 TERMS = ("p_bc_b", "J_v_bar", "M_star", "I_c_Omega")
@@ -262,3 +266,58 @@ def test_model_terms_are_read_only_views_kept_current_by_the_observer():
         np.testing.assert_allclose(getattr(dyn, name), getattr(ref, name), rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="read-only"):
         dyn.M_star[0, 0] = 1.0
+
+
+@pytest.fixture(scope="module")
+def grasp_run() -> list[tuple[dict, dict]]:
+    """(reference, compiled) records of a capture: the 20 kg target grasped at 0.5 s and
+    carried by the arm under seeded random torques, with the wrist F/T sensor's readings
+    (Table 3 noise and the wrist's) entering both observer stages; a wrist sample with a NaN
+    for a few ticks (every residual suspended, then restarted); the grasp released at 3.5 s."""
+    sc = load_scenario(CONFIG_DIR / "scenarios" / "capture_no_collision.yaml")
+    sim = PlantSim(ROBOT, ACT, sc, load_plant(), "python")
+    suite = SensorSuite(load_sensors(), 19, 1.0 / sim.dt)
+    rng = np.random.default_rng(29)
+    stages = [ObserverStage(CFG, ROBOT, ACT.vscmg, numerics=n, wrist=True)
+              for n in ("python", "native")]
+    q_hold, f_b, rows = sc.initial.joint_positions.copy(), None, []
+    tr = sim.truth()
+    while True:
+        m = suite.sample(sim.stamp_ns, TrueSignals(
+            q_tb=tr.q[3:7], p_tb_t=tr.q[0:3], omega_b=tr.v[3:6],
+            specific_force_b=tr.specific_force_b, q=tr.q[7:14], qd=tr.v[6:13],
+            tau=tr.joint_torques, gimbal_angles=tr.gimbal_angles, gimbal_rates=tr.gimbal_rates,
+            wheel_angles=tr.wheel_angles, wheel_speeds=tr.wheel_speeds,
+            wrist_force_e=tr.wrist_force_e, wrist_torque_e=tr.wrist_torque_e))
+        force = m.wrist_force_m.copy()
+        if sim.tick in WRIST_INVALID:
+            force[1] = np.nan
+        u = replace(_stage_inputs(sim.tick, tr, m, f_b, rng),
+                    wrist_wrench=Wrench("ee", force, m.wrist_torque_m))
+        rows.append(tuple(_record(stage, stage.step(sim.stamp_ns, u)) for stage in stages))
+        if sim.finished:
+            return rows
+        q_hold += rng.normal(0.0, 0.01, 7)
+        c = sim.commands
+        c.joint_torques = (-K_Q * (tr.q[7:14] - q_hold) - D_Q * tr.v[6:13]
+                           + rng.normal(0.0, 0.5, 7))
+        f_b = rng.normal(0.0, 0.05, 3)
+        sim.step()
+        tr = sim.truth()
+
+
+def test_the_grasp_run_holds_and_flags_the_wrist_sensor(grasp_run):
+    decisions = [a["decisions"] for a, _ in grasp_run]
+    assert any(d[3] == "wrist_wrench" for d in decisions)
+    assert any(a["decisions"][4] is None for a, _ in grasp_run[WRIST_INVALID.stop:])
+
+
+@pytest.mark.parametrize("key", OUTPUTS + RESIDUALS + MOMENTA)
+def test_grasp_outputs_match_the_reference(grasp_run, key):
+    """With the wrist's wrench in the integrands (flight/observer.py), both agree as above."""
+    print(f"{key}: largest difference {_close(grasp_run, key):.2e} of its scale")
+
+
+def test_grasp_decisions_match_the_reference(grasp_run):
+    for k, (a, b) in enumerate(grasp_run):
+        assert a["decisions"] == b["decisions"], f"tick {k}: {a['decisions']} != {b['decisions']}"

@@ -14,9 +14,11 @@ scenario below (measured), which is the dynamics, not the kernel.
 
 Scenarios: the paper's collision (a sphere obstacle beside link 5), the
 observer validation (a scripted force on link 5), the actuator faults
-(thrusters failed off and on, a locked gimbal), and one made here that keeps
+(thrusters failed off and on, a locked gimbal), one made here that keeps
 several bodies in contact with a plane and a sphere from the start (every
-narrow-phase branch: capsule ends, box corners, the sphere's closest point).
+narrow-phase branch: capsule ends, box corners, the sphere's closest point),
+and the capture (a 20 kg target grasped, swung by the random torques and
+released: the target's state and the wrist wrench compared too).
 """
 from __future__ import annotations
 
@@ -58,7 +60,9 @@ CASES = {
     "observer_validation": lambda: load_scenario(SCENARIOS / "observer_validation.yaml"),
     "faults_actuators": lambda: load_scenario(SCENARIOS / "faults_actuators.yaml"),
     "contact_rich": _contact_rich,
+    "capture": lambda: load_scenario(SCENARIOS / "capture_no_collision.yaml"),
 }
+GRASP_FIELDS = ("wrist_force_e", "wrist_torque_e", "target_q", "target_v")
 
 
 def _commands(rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -78,20 +82,31 @@ def _run(name: str) -> tuple[list, list]:
     rows_ref, rows_nat = [], []
     for _ in range(TICKS):
         nat.q, nat.v = ref.q.copy(), ref.v.copy()
+        if ref.target is not None:
+            nat.target.q, nat.target.v = ref.target.q.copy(), ref.target.v.copy()
         for field, value in _commands(rng).items():
             setattr(ref.commands, field, value)
             setattr(nat.commands, field, value.copy())
         ref.step()
         nat.step()
-        rows_ref.append(ref.truth())
-        rows_nat.append(nat.truth())
+        rows_ref.append(_truth(ref))
+        rows_nat.append(_truth(nat))
     return rows_ref, rows_nat
+
+
+def _truth(sim: PlantSim):
+    """The tick's truth, with the target's state when there is one."""
+    tr = sim.truth()
+    if sim.target is not None:
+        tr.target_q, tr.target_v = sim.target.q.copy(), sim.target.v.copy()
+    return tr
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_native_plant_matches_the_reference(name):
     ref, nat = _run(name)
-    for field in FIELDS + ("force_w", "point_body"):
+    grasp = GRASP_FIELDS if name == "capture" else ()
+    for field in FIELDS + ("force_w", "point_body") + grasp:
         get = ((lambda tr: getattr(tr.contact, field)) if field in ("force_w", "point_body")
                else (lambda tr: getattr(tr, field)))
         x = np.array([get(tr) for tr in ref])
@@ -102,6 +117,9 @@ def test_native_plant_matches_the_reference(name):
     assert [tr.contact.body for tr in ref] == [tr.contact.body for tr in nat]
     if name == "contact_rich":
         assert any(tr.contact.body != "none" for tr in ref), f"{name}: no contact at all"
+    if name == "capture":       # grasped, then released, within the run
+        wrist = [np.linalg.norm(tr.wrist_force_e) for tr in ref]
+        assert max(wrist) > 1.0 and wrist[-1] == 0.0, f"{name}: the grasp never held"
 
 
 def test_contact_rich_scenario_touches_with_several_bodies():

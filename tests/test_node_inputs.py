@@ -42,7 +42,8 @@ from sim_bridge.schema import JOINT_NAMES, load_actuators
 from tools.graph import GRAPH
 from nodes.wiring import WIRING
 
-COMMAND_TOPICS = tuple(p.topic for p in WIRING["plant"].inputs)   # what the plant waits for
+COMMAND_TOPICS = tuple(p.topic for p in WIRING["plant"].inputs   # what the plant waits for
+                       if p.topic.producer == "allocator")      # (and the gripper, with a grasp)
 
 SCENARIO = Path(__file__).parent / "scenarios" / "lockstep_short.yaml"
 TICK = 5_000_000
@@ -165,6 +166,9 @@ def valid(topic: str, ns: int):
         T.CONTROL_GENERALIZED_FORCES.name: lambda: joint_state_msg(
             ns, GENERALIZED_FORCE_NAMES, effort=np.zeros(len(GENERALIZED_FORCE_NAMES))),
         T.ACTUATORS_BASE_WRENCH.name: lambda: wrench_msg(ns, "base", np.zeros(3), np.zeros(3)),
+        T.TRUTH_WRIST_WRENCH.name: lambda: wrench_msg(ns, "ee", np.zeros(3), np.zeros(3)),
+        T.SENSORS_WRIST_WRENCH.name: lambda: wrench_msg(ns, "ee", np.zeros(3), np.zeros(3)),
+        T.CONTROL_GRIPPER.name: lambda: joint_state_msg(ns, ("gripper",), [1.0]),
         T.ACTUATORS_THRUSTERS.name: lambda: joint_state_msg(ns, ACT.thrusters.names,
                                                             effort=np.zeros(12)),
         T.ACTUATORS_VSCMG.name: lambda: joint_state_msg(ns, ACT.vscmg.names, velocity=np.zeros(4),

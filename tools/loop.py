@@ -23,7 +23,7 @@ import yaml
 
 from msgs_py.codecs import topic_codecs
 from nodes.wiring import WIRING, checked
-from sim_bridge.config import CONFIG_DIR, ConfigError, Fields
+from sim_bridge.config import CONFIG_DIR, ConfigError, Fields, MissingSection
 from sim_bridge.health import HealthLog
 from sim_bridge.schema import ActuatorsConfig
 from tools.graph import GRAPH
@@ -65,7 +65,7 @@ def node_sections(node: str, files: list[Path]) -> Callable[[str], Fields]:
 
     def section(name: str) -> Fields:
         if name not in found:
-            raise ConfigError(f"node '{node}': no '{name}' section in "
+            raise MissingSection(f"node '{node}': no '{name}' section in "
                               f"{', '.join(str(f) for f in files)}")
         return found[name]
     return section

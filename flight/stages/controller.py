@@ -3,8 +3,10 @@
 Each tick: the estimates, the encoders and the observer's outputs into
 :class:`flight.controller.Controller` (NOMINAL, REACTION, HOLD, SAFE); out go
 the decoupled control inputs (Eq. 11), the set points, and the mode when it
-changes. A mode is requested with :meth:`ControllerStage.request` (NOMINAL,
-HOLD or SAFE).
+changes; holding a target, the gripper command (closed, or opened by the
+``release`` reaction). A mode is requested with :meth:`ControllerStage.request`
+(NOMINAL, HOLD or SAFE); ``RELEASE`` and ``HOLD_EE`` choose the reaction while
+holding a target (:mod:`flight.controller`).
 
 Fault policy: SAFE (zero thrust, attitude-rate damping, joints braked) is
 entered on any fault and left only on an explicit request once the inputs
@@ -31,8 +33,8 @@ from flight.dynamics import FlightDynamics
 from flight.reaction import Mode
 from sim_bridge.config import Fields
 from sim_bridge.health import WARN, HealthLog, InputError, bounded, finite
-from sim_bridge.schema import (N_JOINTS, ActuatorsConfig, ControllerScenario, RobotConfig,
-                               ScenarioConfig, VscmgConfig)
+from sim_bridge.schema import (GRASP_REACTIONS, N_JOINTS, ActuatorsConfig, ControllerScenario,
+                               RobotConfig, ScenarioConfig, VscmgConfig)
 from sim_bridge.signals import Joints, ObserverStatus, TwistEstimate, Wrench
 
 #: The health log's flag holding the current mode.
@@ -55,6 +57,7 @@ class ControllerOutputs:
     generalized_forces: Joints              # effort: f_t (3) world, m_c (3) base, tau* (7)
     setpoint: Joints | None = None          # position: p_tc_d (3) world, q_d (7)
     mode: str | None = None                 # the new mode, when it changed this tick
+    gripper: Joints | None = None           # position: 1 closed, 0 open (holding a target only)
 
 
 class ControllerStage:
@@ -62,6 +65,8 @@ class ControllerStage:
                  scenario: ControllerScenario, health: HealthLog | None = None,
                  numerics: str | None = None):
         self.controller = Controller(cfg, FlightDynamics(robot, vscmg, numerics), scenario)
+        self.holds_target = scenario.holds_target
+        self._release_logged = False
         self.health = health or HealthLog()
         self.last_good: ControllerInputs | None = None
         self.healthy = False        # the last tick's inputs: all usable, no sensor fault
@@ -157,6 +162,9 @@ class ControllerStage:
             self.controller.logic.step(inputs.t, False, False, False)
             return self._outputs(np.zeros(3), np.zeros(3 + N_JOINTS),
                                  mode=self._mode_changed(ns, "non-finite control output"))
+        if out.gripper_open and not self._release_logged:
+            self._release_logged = True
+            self.health.log("info", f"gripper commanded open at t={ns * 1e-9:.3f} s (release)")
         return self._outputs(out.f_t, out.m_star, out.p_tc_d, out.q_d,
                              mode=self._mode_changed(ns, why) if out.mode_changed else None)
 
@@ -174,11 +182,14 @@ class ControllerStage:
         return self._outputs(np.zeros(3), np.zeros(3 + N_JOINTS), *setpoint,
                              mode=self._mode_changed(ns, why) if logic.mode is not before else None)
 
-    @staticmethod
-    def _outputs(f_t, m_star, p_tc_d=None, q_d=None, mode: str | None = None) -> ControllerOutputs:
+    def _outputs(self, f_t, m_star, p_tc_d=None, q_d=None, mode: str | None = None
+                 ) -> ControllerOutputs:
         setpoint = (Joints(position=np.concatenate([p_tc_d, q_d]))
                     if p_tc_d is not None and finite(p_tc_d, q_d) else None)
-        return ControllerOutputs(Joints(effort=np.concatenate([f_t, m_star])), setpoint, mode)
+        gripper = (Joints(position=np.array([0.0 if self.controller.gripper_open else 1.0]))
+                   if self.holds_target else None)
+        return ControllerOutputs(Joints(effort=np.concatenate([f_t, m_star])), setpoint, mode,
+                                 gripper)
 
     def _mode_changed(self, ns: int, why: str) -> str:
         """Log and flag the new mode; returns it."""
@@ -199,6 +210,11 @@ class ControllerStage:
         """A mode request (NOMINAL, HOLD, SAFE): granted only with healthy, fresh inputs
         (SAFE always); True if granted."""
         healthy = self.healthy and not inputs_stale
+        reaction = wanted.strip().lower()
+        if self.holds_target and reaction in GRASP_REACTIONS:
+            self.controller.grasp_reaction = reaction
+            self.health.log("info", f"reaction while holding the target: {reaction}")
+            return True
         if self.controller.request(wanted.strip().upper(), inputs_ok=healthy):
             self.health.log("info", f"mode request '{wanted}' granted")
             if self.controller.logic.mode is not Mode.SAFE:

@@ -9,7 +9,10 @@ is detected, isolation (Eq. 26-30, averaged over the episode by
 :class:`flight.isolation.ContactTracker`) and the force (Eq. 25). A contact
 detected but not isolated reports the translational residual f̂_ext,t
 (Eq. 20a) with body ``none``. Inputs are measurements and estimates only,
-never the truth.
+never the truth. In a scenario with a grasp the wrist F/T sensor's wrench (the
+planned contact) enters the residuals as a known force
+(:mod:`flight.observer`); an unusable wrist sample is a sensor fault like the
+others (every residual suspended).
 
 Fault policy (ours, :mod:`flight.fdir` says what can and cannot be told
 apart): before a sample is used its inputs must be usable (finite, sizes,
@@ -36,10 +39,11 @@ from flight.dynamics import FlightDynamics
 from flight.fdir import EncoderCheck
 from flight.isolation import ContactTracker, Isolator
 from flight.observer import Detection, MomentumObserver, ObserverConfig, ObserverInputs
-from sim_bridge.config import Fields
+from sim_bridge.config import Fields, MissingSection
 from sim_bridge.health import WARN, HealthLog, InputError, bounded, finite
 from sim_bridge.rotations import quat_to_matrix
-from sim_bridge.schema import JOINT_NAMES, ActuatorsConfig, RobotConfig, VscmgConfig
+from sim_bridge.schema import (JOINT_NAMES, ActuatorsConfig, RobotConfig, ScenarioConfig,
+                               VscmgConfig)
 from sim_bridge.signals import Joints, Located, ObserverStatus, TwistEstimate, Wrench
 
 #: The health log's flag naming the sensor faults flagged now.
@@ -54,6 +58,7 @@ class ObserverStageInputs:
     attitude: np.ndarray | None        # R_tb as (x, y, z, w)
     twist: TwistEstimate | None        # v_b, omega_b
     base_wrench: Wrench | None = None  # the allocator's f_b of the previous tick (none at tick 0)
+    wrist_wrench: Wrench | None = None  # the wrist F/T sensor, in ee (a scenario with a grasp)
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,8 +75,12 @@ class ObserverOutputs:
 
 class ObserverStage:
     def __init__(self, cfg: ObserverConfig, robot: RobotConfig, vscmg: VscmgConfig,
-                 health: HealthLog | None = None, numerics: str | None = None):
+                 health: HealthLog | None = None, numerics: str | None = None,
+                 wrist: bool = False):
+        """``wrist``: the wrist F/T sensor is fitted (the scenario has a grasp)."""
         self.cfg, self.vscmg = cfg, vscmg
+        self.wrist = wrist
+        self.absent_inputs = () if wrist else ("wrist_wrench",)
         self.dyn = FlightDynamics(robot, vscmg, numerics)
         self.observer = MomentumObserver(self.dyn, cfg)
         self.tracker = ContactTracker(Isolator(robot, cfg.isolation, numerics))
@@ -86,10 +95,17 @@ class ObserverStage:
     @classmethod
     def from_config(cls, section: Callable[[str], Fields], health: HealthLog | None = None,
                     numerics: str | None = None) -> "ObserverStage":
-        """Built from the config sections ``observer``, ``robot``, ``actuators``."""
+        """Built from the config sections ``observer``, ``robot``, ``actuators`` and, when
+        given, ``scenario`` (a grasp fits the wrist F/T sensor; an observer run alone on
+        recorded inputs may have none)."""
+        try:
+            wrist = ScenarioConfig.from_fields(section("scenario")).grasp is not None
+        except MissingSection:
+            wrist = False
         return cls(ObserverConfig.from_fields(section("observer")),
                    RobotConfig.from_fields(section("robot")),
-                   ActuatorsConfig.from_fields(section("actuators")).vscmg, health, numerics)
+                   ActuatorsConfig.from_fields(section("actuators")).vscmg, health, numerics,
+                   wrist)
 
     # ---------------------------------------------------------------- inputs
     def _checked(self, key: str, *arrays) -> list | None:
@@ -138,6 +154,14 @@ class ObserverStage:
                 (f_b,) = f_b
         elif ns > 0:                        # expected, and unusable
             faults["base_wrench"] = "commanded base force invalid"
+        wrist = None
+        if self.wrist:
+            wrist = None if u.wrist_wrench is None else self._checked(
+                "wrist_wrench", u.wrist_wrench.force, u.wrist_wrench.torque)
+            if wrist is None:
+                faults["wrist_wrench"] = "wrist F/T sensor invalid"
+            else:
+                wrist = np.concatenate(wrist)
         if js is not None:
             q, qd, tau = js
             flagged = self.encoders.update(ns * 1e-9, q, qd)
@@ -153,7 +177,7 @@ class ObserverStage:
         angles, rates = vs
         return ObserverInputs(q_arm=q, qd_arm=qd, omega_b=twist[1], R_tb=R_tb, v_b=twist[0],
                               tau=tau, f_b=f_b, gamma=angles[:k], gamma_dot=rates[:k],
-                              omega_w=rates[k:]), faults, masked
+                              omega_w=rates[k:], wrist=wrist), faults, masked
 
     # ------------------------------------------------------------------ tick
     def _restart(self) -> None:

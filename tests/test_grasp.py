@@ -1,0 +1,167 @@
+"""The grasped target (sim_bridge/grasp.py): physics, integration accuracy, scenario checks.
+
+The plant runs alone (no DDS), Python reference numerics (the compiled plant is
+compared with it in tests/test_native_plant.py).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import yaml
+
+from sim_bridge.config import CONFIG_DIR, ConfigError
+from sim_bridge.plant import PlantSim
+from sim_bridge.schema import load_actuators, load_plant, load_robot, load_scenario
+
+ROBOT, ACT, PLANT = load_robot(), load_actuators(), load_plant()
+CAPTURE = CONFIG_DIR / "scenarios" / "capture_no_collision.yaml"
+
+
+def _sim(plant=PLANT, **scenario) -> PlantSim:
+    sc = dataclasses.replace(load_scenario(CAPTURE), **scenario)
+    return PlantSim(ROBOT, ACT, sc, plant, "python")
+
+
+def _drive(sim: PlantSim) -> None:
+    """Joint torques that swing the arm with the target (internal forces only)."""
+    sim.commands.joint_torques = (np.array([3.0, -3.0, 2.0, 2.0, 0.3, 0.3, 0.05])
+                                  * np.sin(2.0 * np.pi * sim.t + np.arange(7)))
+
+
+def _momentum(sim: PlantSim) -> tuple[np.ndarray, np.ndarray]:
+    """Linear momentum and angular momentum about the world origin of robot and target."""
+    L, H_c, c = sim.momentum()
+    tg = sim.target
+    oMg = pin.XYZQUATToSE3(tg.q)
+    R_g, p_g = oMg.rotation, oMg.translation
+    L_g = tg.grasp.mass * (R_g @ tg.v[:3])
+    H_g = R_g @ (np.diag(tg.grasp.inertia) @ tg.v[3:]) + np.cross(p_g, L_g)
+    return L + L_g, H_c + np.cross(c, L) + H_g
+
+
+def _target_momentum(sim: PlantSim) -> np.ndarray:
+    """The target's linear momentum and its angular momentum about its CoM, world axes."""
+    tg = sim.target
+    R_g = pin.XYZQUATToSE3(tg.q).rotation
+    return np.concatenate([tg.grasp.mass * (R_g @ tg.v[:3]),
+                           R_g @ (np.diag(tg.grasp.inertia) @ tg.v[3:])])
+
+
+def _momentum_drift(plant) -> tuple[float, float]:
+    """The largest |momentum| of robot plus target over a run that starts at rest, with the
+    arm swinging the target; the largest linear momentum of the target."""
+    sim = _sim(plant, duration=4.0)
+    drift = swing = 0.0
+    while not sim.finished:
+        _drive(sim)
+        sim.step()
+        drift = max(drift, *np.abs(np.concatenate(_momentum(sim))))
+        swing = max(swing, sim.target.grasp.mass * np.linalg.norm(sim.target.v[:3]))
+    return drift, swing
+
+
+def test_momentum_of_robot_and_target_is_conserved_through_grasp_and_release():
+    """No thrust, no contact: the grasp wrench and its opposite are internal, so the momentum
+    of robot plus target stays zero while the arm swings the target, across the closing and
+    the opening. What remains is integration error, which vanishes with h: below 1e-5 N s
+    (on 12 N s of swing) at the 1 kHz substep, at least 10x less at 4 kHz (the engagement's
+    kinks make it second order there: 16x; a wrench not opposite would not converge)."""
+    drift, swing = _momentum_drift(PLANT)
+    fine, _ = _momentum_drift(dataclasses.replace(PLANT, integration_rate=4.0 * PLANT.integration_rate))
+    assert swing > 5.0, "the target was hardly carried"
+    assert drift < 1e-5 and fine < drift / 10.0, (drift, fine)
+
+
+def test_the_target_follows_the_end_effector_while_held_and_drifts_after_release():
+    """Held, the handle stays where the spring's deflection puts it (|f| / k, at most 1.5x with
+    the damping's share); released, the target flies free at constant velocity."""
+    sim = _sim(duration=4.0)
+    err, f_max, drift_v = [], 0.0, None
+    while not sim.finished:
+        _drive(sim)
+        sim.step()
+        tr = sim.truth()
+        if sim.target.gMh is not None and sim.t > 0.6:
+            pin.forwardKinematics(sim.model, sim.data, sim.q)
+            oMe = sim._ee_motion()[0]
+            oMh = pin.XYZQUATToSE3(sim.target.q) * sim.target.gMh
+            err.append(np.linalg.norm(oMh.translation - oMe.translation))
+            f_max = max(f_max, np.linalg.norm(tr.wrist_force_e))
+        if sim.t > 3.6:
+            assert np.allclose(tr.wrist_force_e, 0.0) and np.allclose(tr.wrist_torque_e, 0.0)
+            drift_v = _target_momentum(sim) if drift_v is None else drift_v
+    bound = 1.5 * f_max / PLANT.grasp.stiffness
+    assert f_max > 10.0 and max(err) < bound, f"the handle strays {max(err):.2g} m > {bound:.2g}"
+    np.testing.assert_allclose(_target_momentum(sim), drift_v, rtol=0, atol=1e-9)   # free
+
+
+def test_rk4_at_the_plant_substep_resolves_the_grasp():
+    """omega h well below 1: the wrist wrench at the configured 1 kHz agrees with a 4 kHz run
+    to 1 % of its peak (RK4's error falls as h^4: the 1 kHz run is within 1/256 of it)."""
+    fine = dataclasses.replace(PLANT, integration_rate=4.0 * PLANT.integration_rate)
+    runs = []
+    for plant in (PLANT, fine):
+        sim, wrench = _sim(plant, duration=2.0), []
+        while not sim.finished:
+            _drive(sim)
+            tr = sim.truth()
+            wrench.append(np.concatenate([tr.wrist_force_e, tr.wrist_torque_e]))
+            sim.step()
+        runs.append(np.array(wrench))
+    coarse, ref = runs
+    for part, what in ((slice(0, 3), "force"), (slice(3, 6), "torque")):
+        peak = np.abs(ref[:, part]).max()
+        assert peak > 0.0
+        assert np.abs(coarse[:, part] - ref[:, part]).max() < 0.01 * peak, what
+
+
+def test_grasp_gains_keep_omega_h_below_a_tenth():
+    """The configured stiffnesses against the ee's lightest directions at the scenario's pose
+    (operational-space inertia with the base free, the target's mass and inertia in series):
+    omega h <= 0.1 at the substep."""
+    sim = _sim()
+    model, data, q = sim.model, sim.data, sim.q
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    J = pin.getFrameJacobian(model, data, sim.rm.ee_frame, pin.LOCAL)[:, :13]
+    M = pin.crba(model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    Lam = np.linalg.inv(J @ np.linalg.inv(M[:13, :13]) @ J.T)
+    g, k = sim.target.grasp, PLANT.grasp
+    m_r = 1.0 / (1.0 / np.linalg.eigvalsh(Lam[:3, :3]).min() + 1.0 / g.mass)
+    I_r = 1.0 / (1.0 / np.linalg.eigvalsh(Lam[3:, 3:]).min() + 1.0 / g.inertia.min())
+    h = 1.0 / PLANT.integration_rate
+    assert np.sqrt(k.stiffness / m_r) * h <= 0.1
+    assert np.sqrt(k.angular_stiffness / I_r) * h <= 0.1
+
+
+def test_the_unexpected_contact_topics_ignore_the_grasp():
+    sim = _sim(duration=1.5)
+    held = 0
+    while not sim.finished:
+        _drive(sim)
+        tr = sim.truth()
+        assert tr.contact.body == "none" and not tr.contact.force_w.any()
+        held += bool(np.linalg.norm(tr.wrist_force_e) > 0.1)
+        sim.step()
+    assert held > 100
+
+
+@pytest.mark.parametrize("edit,expected", [
+    (lambda g: g.update(open=0.4), "scenario.grasp.open: must be > grasp.close (0.5 s), got 0.4"),
+    (lambda g: g.update(close=9.0), "scenario.grasp.close: must be < the scenario duration"),
+    (lambda g: g["target"].update(mass=-20.0), "scenario.grasp.target.mass: must be > 0"),
+    (lambda g: g["target"].pop("inertia"), "scenario.grasp.target.inertia"),
+    (lambda g: g.update(opne=3.0), "scenario.grasp.opne"),
+], ids=["open before close", "close after the end", "negative mass", "no inertia", "misspelt"])
+def test_bad_grasp_fields_name_the_file_and_field(tmp_path, edit, expected):
+    doc = yaml.safe_load(CAPTURE.read_text())
+    edit(doc["/**"]["ros__parameters"]["scenario"]["grasp"])
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    with pytest.raises(ConfigError) as err:
+        load_scenario(path)
+    assert any(line.startswith(f"{path}: {expected}") for line in err.value.lines), err.value
