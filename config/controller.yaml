@@ -36,9 +36,9 @@
           d_c: 250.0              # [N s/m]
           k_eps: 750.0            # [N m/rad] attitude, as nominal
           d_omega: 300.0          # [N m s/rad]
-          k_p: 800.0              # [N/m] end effector: the 20 kg target's inertia is on it
-          d_p: 150.0              # [N s/m]
-          k_o: 40.0               # [N m/rad] (the target's 0.3 kg m^2 on the wrist)
+          k_p: 2000.0             # [N/m] end effector: the 20 kg target's inertia is on it
+          d_p: 300.0              # [N s/m]
+          k_o: 60.0               # [N m/rad] (the target's 0.3 kg m^2 on the wrist)
           d_o: 0.5                # [N m s/rad] d dt / I < 1 still holds for the bare wrist
           d_null: 0.05            # [N m s/rad]
       safe:                       # SAFE: zero thrust, rate damping, joints braked (ours)
