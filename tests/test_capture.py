@@ -22,34 +22,16 @@ import pytest
 
 from msgs_py import topics as T
 from msgs_py.bag import read_topics
-from sim_bridge.config import CONFIG_DIR
-from sim_bridge.model import build_model
-from sim_bridge.schema import load_robot
 from test_collision import _series, _xyz, launch
+from tools.analysis.command import analyze
+from tools.analysis.grasp import ESCAPE_S, EePoses, pose_errors
 from tools.loop import Loop
 
 DT = 0.005        # [s] control tick
-ESCAPE = 2.0      # [s] the escape after the detection: the CoM's time constant d_c / k_c
 TOPICS = (T.TRUTH_BASE_ODOM, T.TRUTH_JOINT_STATES, T.TRUTH_COM, T.TRUTH_WRIST_WRENCH,
           T.SENSORS_WRIST_WRENCH, T.SENSORS_JOINT_STATES, T.ESTIMATION_ATTITUDE,
           T.ESTIMATION_TARGET_POSITION, T.CONTROL_GRIPPER, T.OBSERVER_STATUS,
           T.OBSERVER_CONTACT)
-
-
-class EePoses:
-    """The end effector's pose from a base pose and joint angles (the flight model's ee)."""
-
-    def __init__(self):
-        self.rm = build_model(load_robot())
-        self.data = self.rm.model.createData()
-
-    def __call__(self, p_tb_t, q_tb, q_arm) -> tuple[pin.SE3, np.ndarray]:
-        """The ee's pose and the robot's CoM in world."""
-        q = pin.neutral(self.rm.model)
-        q[0:3], q[3:7], q[7:14] = p_tb_t, q_tb, q_arm
-        pin.framesForwardKinematics(self.rm.model, self.data, q)
-        com = pin.centerOfMass(self.rm.model, self.data, q, False)
-        return self.data.oMf[self.rm.ee_frame].copy(), com.copy()
 
 
 class Capture:
@@ -85,10 +67,7 @@ class Capture:
 
     def ee_errors(self, poses: list, k0: int, k1: int) -> tuple[float, float]:
         """Largest position [m] and orientation [deg] error of ticks k0..k1 from tick k0's."""
-        ref = poses[k0]
-        pos = max(np.linalg.norm(M.translation - ref.translation) for M in poses[k0:k1])
-        ori = max(np.linalg.norm(pin.log3(ref.rotation.T @ M.rotation)) for M in poses[k0:k1])
-        return float(pos), float(np.degrees(ori))
+        return pose_errors(poses[k0:k1])
 
 
 def _quat(q) -> np.ndarray:
@@ -105,7 +84,7 @@ def runs(tmp_path_factory):
     out = {}
     for name in ("capture_no_collision", "capture_collision_hold", "capture_collision_release"):
         run = launch(name, tmp)
-        out[name] = (run, Capture(tmp / name))
+        out[name] = (run, Capture(tmp / name), tmp / name)
     return out
 
 
@@ -113,7 +92,7 @@ def runs(tmp_path_factory):
 def test_the_planned_contact_alone_raises_no_alarm(runs):
     """capture_no_collision: grasp at 0.5 s, carried 0.1 m, released at 3.5 s: the wrench is
     there while held (and measured), and the observer never reports a contact."""
-    run, cap = runs["capture_no_collision"]
+    run, cap, _ = runs["capture_no_collision"]
     assert "lockstep timeouts 0" in run.log
     assert run.k_detect is None and not cap.detected.any()
     assert run.modes == ["NOMINAL"] and run.episodes == 0      # /truth/contact: unexpected only
@@ -132,13 +111,13 @@ def test_hold_ee_escapes_with_the_end_effector_kept(runs):
     """capture_collision_hold: link 4 hits the post while the target is held; detected
     within 50 ms, isolated on link 4; the base and the CoM move away along the isolated
     force while the end effector stays; one contact episode; the grasp kept."""
-    run, cap = runs["capture_collision_hold"]
+    run, cap, _ = runs["capture_collision_hold"]
     first = int(np.argmax(run.force > 0.0))
     assert run.modes[:2] == ["NOMINAL", "REACTION"] and run.episodes == 1
     assert 0 <= run.k_detect - first <= 10
     assert "link_4" in cap.isolated and (cap.gripper == 1.0).all()
     k0 = run.k_detect
-    k1 = k0 + round(ESCAPE / DT)
+    k1 = k0 + round(ESCAPE_S / DT) + 1
 
     def angle(com: np.ndarray) -> float:
         moved = com[-1] - com[k0]
@@ -165,7 +144,7 @@ def test_hold_ee_escapes_with_the_end_effector_kept(runs):
 def test_release_opens_the_gripper_then_escapes(runs):
     """capture_collision_release: at the detection the gripper is commanded open (the
     wrench ramps out over the 50 ms closing time), then the paper's escape."""
-    run, cap = runs["capture_collision_release"]
+    run, cap, _ = runs["capture_collision_release"]
     first = int(np.argmax(run.force > 0.0))
     assert run.modes[:2] == ["NOMINAL", "REACTION"] and run.episodes == 1
     assert 0 <= run.k_detect - first <= 10
@@ -195,3 +174,24 @@ def test_a_contact_on_link_4_while_holding_is_isolated_within_the_papers_figures
           f"{np.median(errors) * 100:.2f} cm, max {max(errors) * 100:.2f} cm")
     assert len(right) >= 0.95 * len(after) and max(errors) < 0.014
     assert not any(r[1] for r in rows if r[0] < 1.0) and t[-1] >= 2.4
+
+
+@pytest.mark.graph
+def test_analyze_reports_the_planned_contact_apart(runs, tmp_path):
+    """``freeflyer analyze`` on the hold run: the grasp's rows beside the unexpected contact's,
+    the sensor's error as its noise, the ee's errors over the escape as computed here."""
+    run, cap, bag = runs["capture_collision_hold"]
+    res = analyze(bag, tmp_path / "analysis", figures=False)
+    g = res.metrics.grasp
+    assert g is not None and g.held_ticks > 0.8 * len(cap.t)
+    assert 0.03 < g.sensor_force_error_rms_N < 0.15          # 0.05 N per axis, and the bias
+    pos, ori = cap.ee_errors(cap.ee_true, run.k_detect, run.k_detect + round(ESCAPE_S / DT) + 1)
+    assert g.ee_position_error_m == pytest.approx(pos, rel=1e-9)
+    assert g.ee_orientation_error_deg == pytest.approx(ori, rel=1e-9)
+    report = res.report.read_text()
+    assert "planned contact (grasp): ticks held" in report and "unexpected contact" in report
+    assert res.metrics.contact.episodes == 1                  # /truth/contact: the post only
+    no_grasp = analyze(runs["capture_no_collision"][2], tmp_path / "free", figures=False)
+    d = no_grasp.metrics.detection
+    assert d.warn_ticks == 0 and not d.false_alarm and d.false_alarm_ticks == 0
+    assert no_grasp.metrics.grasp is not None and no_grasp.metrics.grasp.ee_position_error_m is None

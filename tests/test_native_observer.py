@@ -112,6 +112,21 @@ def _record(stage: ObserverStage, out) -> dict:
     return row
 
 
+def _measure(suite: SensorSuite, ns: int, tr):
+    """The sensors' readings of the plant's truth ``tr`` (the wrist's with a grasp)."""
+    return suite.sample(ns, TrueSignals(
+        q_tb=tr.q[3:7], p_tb_t=tr.q[0:3], omega_b=tr.v[3:6],
+        specific_force_b=tr.specific_force_b, q=tr.q[7:14], qd=tr.v[6:13],
+        tau=tr.joint_torques, gimbal_angles=tr.gimbal_angles, gimbal_rates=tr.gimbal_rates,
+        wheel_angles=tr.wheel_angles, wheel_speeds=tr.wheel_speeds,
+        wrist_force_e=tr.wrist_force_e, wrist_torque_e=tr.wrist_torque_e))
+
+
+def _held_torques(tr, q_hold: np.ndarray, rng) -> np.ndarray:
+    """Joint torques that hold the arm near ``q_hold``, with a random part."""
+    return -K_Q * (tr.q[7:14] - q_hold) - D_Q * tr.v[6:13] + rng.normal(0.0, 0.5, 7)
+
+
 @pytest.fixture(scope="module")
 def run() -> list[tuple[dict, dict]]:
     """(reference, compiled) records of every tick of the run of the module docstring."""
@@ -123,11 +138,7 @@ def run() -> list[tuple[dict, dict]]:
     q_hold, f_b, q_stuck, rows = Q_NOMINAL.copy(), None, None, []
     tr = sim.truth()
     while True:
-        m = suite.sample(sim.stamp_ns, TrueSignals(
-            q_tb=tr.q[3:7], p_tb_t=tr.q[0:3], omega_b=tr.v[3:6],
-            specific_force_b=tr.specific_force_b, q=tr.q[7:14], qd=tr.v[6:13],
-            tau=tr.joint_torques, gimbal_angles=tr.gimbal_angles, gimbal_rates=tr.gimbal_rates,
-            wheel_angles=tr.wheel_angles, wheel_speeds=tr.wheel_speeds))
+        m = _measure(suite, sim.stamp_ns, tr)
         if sim.tick >= STUCK[0]:
             q_stuck = m.q_m[STUCK[1]] if q_stuck is None else q_stuck
             m.q_m[STUCK[1]] = q_stuck
@@ -145,8 +156,7 @@ def run() -> list[tuple[dict, dict]]:
         # force commanded below the thrusters' minimum impulse (none applied)
         q_hold += rng.normal(0.0, 0.01, 7)
         c = sim.commands
-        c.joint_torques = (-K_Q * (tr.q[7:14] - q_hold) - D_Q * tr.v[6:13]
-                           + rng.normal(0.0, 0.5, 7))
+        c.joint_torques = _held_torques(tr, q_hold, rng)
         c.gimbal_rates = rng.uniform(-0.5, 0.5, 4)
         c.wheel_accelerations = rng.normal(0.0, 2.0, 4)
         f_b = rng.normal(0.0, 0.05, 3)
@@ -283,12 +293,7 @@ def grasp_run() -> list[tuple[dict, dict]]:
     q_hold, f_b, rows = sc.initial.joint_positions.copy(), None, []
     tr = sim.truth()
     while True:
-        m = suite.sample(sim.stamp_ns, TrueSignals(
-            q_tb=tr.q[3:7], p_tb_t=tr.q[0:3], omega_b=tr.v[3:6],
-            specific_force_b=tr.specific_force_b, q=tr.q[7:14], qd=tr.v[6:13],
-            tau=tr.joint_torques, gimbal_angles=tr.gimbal_angles, gimbal_rates=tr.gimbal_rates,
-            wheel_angles=tr.wheel_angles, wheel_speeds=tr.wheel_speeds,
-            wrist_force_e=tr.wrist_force_e, wrist_torque_e=tr.wrist_torque_e))
+        m = _measure(suite, sim.stamp_ns, tr)
         force = m.wrist_force_m.copy()
         if sim.tick in WRIST_INVALID:
             force[1] = np.nan
@@ -299,8 +304,7 @@ def grasp_run() -> list[tuple[dict, dict]]:
             return rows
         q_hold += rng.normal(0.0, 0.01, 7)
         c = sim.commands
-        c.joint_torques = (-K_Q * (tr.q[7:14] - q_hold) - D_Q * tr.v[6:13]
-                           + rng.normal(0.0, 0.5, 7))
+        c.joint_torques = _held_torques(tr, q_hold, rng)
         f_b = rng.normal(0.0, 0.05, 3)
         sim.step()
         tr = sim.truth()

@@ -38,7 +38,10 @@ NONE = "none"                          # frame_id of a contact topic without con
 READ_TOPICS = (T.CLOCK, T.TRUTH_CONTACT, T.TRUTH_CONTACT_POINT, T.TRUTH_COM, T.TRUTH_BASE_ODOM,
                T.TRUTH_JOINT_STATES, T.TRUTH_THRUSTERS, T.ACTUATORS_BASE_WRENCH,
                T.OBSERVER_STATUS, T.OBSERVER_CONTACT, T.OBSERVER_CONTACT_POINT,
-               T.OBSERVER_RESIDUAL_MOMENTUM, T.OBSERVER_RESIDUAL_JOINTS, T.CONTROL_MODE)
+               T.OBSERVER_RESIDUAL_MOMENTUM, T.OBSERVER_RESIDUAL_JOINTS, T.CONTROL_MODE,
+               T.TRUTH_WRIST_WRENCH, T.SENSORS_WRIST_WRENCH)
+#: published only in a run with a grasp: not "absent" from the others
+GRASP_TOPICS = (T.TRUTH_WRIST_WRENCH.name, T.SENSORS_WRIST_WRENCH.name)
 #: every topic name the analysis reads
 ANALYSIS_TOPICS = tuple(t.name for t in READ_TOPICS) + (ROSOUT,)
 
@@ -106,6 +109,8 @@ class Run:
     res_m: Series            # /observer/residual_momentum (n, 3)
     res_tau: Series          # /observer/residual_joints effort (n, 7)
     modes: list[tuple[int, str]]
+    wrist: Series            # /truth/wrist_wrench (n, 6) force, torque in ee (a grasp only)
+    wrist_measured: Series   # /sensors/wrist_wrench (n, 6)
     problems: list[str] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)   # topics with no message
 
@@ -225,6 +230,8 @@ def _collectors(thruster_names: Sequence[str]) -> dict[str, _Collector]:
     c[T.TRUTH_THRUSTERS.name] = _Collector(
         len(thruster_names), False, lambda m: _named_values(m, "effort", thruster_names))
     c[T.ACTUATORS_BASE_WRENCH.name] = _Collector(3, False, lambda m: _xyz(m.wrench.force))
+    c.update({t.name: _Collector(6, False, lambda m: _xyz(m.wrench.force) + _xyz(m.wrench.torque))
+              for t in (T.TRUTH_WRIST_WRENCH, T.SENSORS_WRIST_WRENCH)})
     c[T.OBSERVER_RESIDUAL_MOMENTUM.name] = _Collector(3, False, lambda m: _xyz(m.vector))
     c[T.OBSERVER_RESIDUAL_JOINTS.name] = _Collector(
         len(JOINT_NAMES), False, lambda m: _named_values(m, "effort", JOINT_NAMES))
@@ -340,7 +347,9 @@ def _run(bag: Path, reading: _Reading, problems: list[str]) -> Run:
                obs_contact=s[T.OBSERVER_CONTACT.name], obs_point=s[T.OBSERVER_CONTACT_POINT.name],
                res_m=s[T.OBSERVER_RESIDUAL_MOMENTUM.name],
                res_tau=s[T.OBSERVER_RESIDUAL_JOINTS.name], modes=reading.modes,
-               problems=problems, missing=[k for k, v in reading.counts.items() if v == 0])
+               wrist=s[T.TRUTH_WRIST_WRENCH.name],
+               wrist_measured=s[T.SENSORS_WRIST_WRENCH.name], problems=problems,
+               missing=[k for k, v in reading.counts.items() if v == 0 and k not in GRASP_TOPICS])
 
 
 def _name_from_path(bag: Path) -> str:

@@ -75,6 +75,7 @@ import numpy as np
 
 from msgs_py import topics as T
 from sim_bridge.rotations import attitude_error, quat_to_euler_xyz
+from tools.analysis.grasp import GraspMetrics, grasp_metrics
 from tools.analysis.load import NONE, ObserverParams, Run, Series, ThrusterGeometry
 from tools.analysis.thrusters import thruster_residual
 
@@ -255,13 +256,15 @@ class Metrics:
     timing: TimingMetrics
     thruster_residual: ThrusterResidualMetrics
     compare: CompareMetrics | None = None
+    grasp: GraspMetrics | None = None    # the planned contact (tools/analysis/grasp.py)
     figures: dict[str, str] = field(default_factory=dict)   # figure key -> file name
 
     def as_dict(self) -> dict:
         """JSON-ready: nested dicts and lists, NaN/Inf as None, no ``compare`` without one."""
         d = asdict(self)
-        if self.compare is None:
-            del d["compare"]
+        for optional in ("compare", "grasp"):
+            if d[optional] is None:
+                del d[optional]
         return _json_ready(d)
 
     def to_json(self) -> str:
@@ -638,7 +641,8 @@ def compute_metrics(run: Run, params: ObserverParams, geometry: ThrusterGeometry
         joints=joint_metrics(run, merge_gap),
         modes=[ModeChange(float(run.t(ns)), m) for ns, m in run.modes],
         timing=timing_metrics(run),
-        thruster_residual=thruster_residual_metrics(run, params, geometry, merge_gap))
+        thruster_residual=thruster_residual_metrics(run, params, geometry, merge_gap),
+        grasp=grasp_metrics(run))
 
 
 # ================================================================ run summary

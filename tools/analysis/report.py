@@ -5,6 +5,7 @@ from pathlib import Path
 
 from sim_bridge.config import CONFIG_DIR
 from tools.analysis.figures import FIGURES, FigureFile
+from tools.analysis.grasp import report_rows as grasp_rows
 from tools.analysis.metrics import Metrics, Stats
 
 
@@ -183,6 +184,11 @@ def write_report(metrics: Metrics, figures: dict[str, FigureFile], out: Path,
     lines = _header(metrics)
     lines += ["## Metrics", "", "| metric | value |", "| --- | --- |"]
     lines += [f"| {a} | {b} |" for a, b in _contact_rows(metrics) + _response_rows(metrics)]
+    if metrics.grasp is not None:     # the planned contact apart: the rows above are unexpected
+        lines += ["", "The rows above are the unexpected contact (`/truth/contact`); the "
+                  "planned one, the grasp (`/truth/wrist_wrench`, `/sensors/wrist_wrench`):", "",
+                  "| metric | value |", "| --- | --- |"]
+        lines += [f"| {a} | {b} |" for a, b in grasp_rows(metrics.grasp)]
     lines += _episode_table(metrics)
     if compare_metrics is not None:
         lines += _compare_table(metrics, compare_metrics)
@@ -215,4 +221,9 @@ def summary_lines(m: Metrics) -> list[str]:
         f"{_f(jm.max_excursion_rad, '.3f', 'rad')}",
         f"modes {' -> '.join(x.mode for x in m.modes) or 'n/a'}; real-time factor "
         f"{_f(tm.real_time_factor, '.3f')}",
-    ]
+    ] + ([] if m.grasp is None else [
+        f"planned contact (grasp): {m.grasp.held_ticks} ticks held, peak "
+        f"{m.grasp.peak_force_N:.3g} N; wrist sensor error RMS "
+        f"{m.grasp.sensor_force_error_rms_N:.3g} N; ee over the escape "
+        f"{_f(_scaled(m.grasp.ee_position_error_m, 100), '.2f', 'cm')}, "
+        f"{_f(m.grasp.ee_orientation_error_deg, '.2f', 'deg')}"])
