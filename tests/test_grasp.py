@@ -12,9 +12,13 @@ import pinocchio as pin
 import pytest
 import yaml
 
+from flight.controller import load_controller
+from flight.stages.controller import ControllerStage
 from sim_bridge.config import CONFIG_DIR, ConfigError
+from sim_bridge.faults import SensorFaults
 from sim_bridge.plant import PlantSim
-from sim_bridge.schema import load_actuators, load_plant, load_robot, load_scenario
+from sim_bridge.schema import Fault, load_actuators, load_plant, load_robot, load_scenario
+from sim_bridge.sensors import Measurements
 
 ROBOT, ACT, PLANT = load_robot(), load_actuators(), load_plant()
 CAPTURE = CONFIG_DIR / "scenarios" / "capture_no_collision.yaml"
@@ -165,3 +169,40 @@ def test_bad_grasp_fields_name_the_file_and_field(tmp_path, edit, expected):
     with pytest.raises(ConfigError) as err:
         load_scenario(path)
     assert any(line.startswith(f"{path}: {expected}") for line in err.value.lines), err.value
+
+
+def test_a_bad_grasp_reaction_names_the_file_and_field(tmp_path):
+    doc = yaml.safe_load(CAPTURE.read_text())
+    doc["/**"]["ros__parameters"]["scenario"]["controller"]["grasp_reaction"] = "drop"
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    with pytest.raises(ConfigError) as err:
+        load_scenario(path)
+    assert any(line.startswith(f"{path}: scenario.controller.grasp_reaction: must be one of")
+               for line in err.value.lines), err.value
+
+
+def test_the_reaction_while_holding_is_switched_by_a_request():
+    """RELEASE / HOLD_EE on /control/mode_request choose the reaction of a scenario with a
+    grasp; without one they are no mode, and refused."""
+    holding = ControllerStage(load_controller(load_scenario(CAPTURE).controller), ROBOT,
+                              ACT.vscmg, load_scenario(CAPTURE).controller, numerics="python")
+    assert holding.controller.grasp_reaction == "release"
+    assert holding.request("HOLD_EE") and holding.controller.grasp_reaction == "hold_ee"
+    assert holding.request("release") and holding.controller.grasp_reaction == "release"
+    free = load_scenario(CONFIG_DIR / "scenarios" / "collision_reaction.yaml").controller
+    assert not ControllerStage(load_controller(free), ROBOT, ACT.vscmg, free,
+                               numerics="python").request("HOLD_EE")
+
+
+def test_a_wrist_dropout_blanks_the_wrist_sample_only():
+    sc = dataclasses.replace(load_scenario(CAPTURE), faults=(
+        Fault("wrist_out", "sensor_dropout", start=1.0, duration=0.1, sensor="wrist_wrench"),))
+    faults = SensorFaults(sc)
+    m = Measurements(*(np.zeros(3) for _ in range(4)), *(np.zeros(7) for _ in range(3)),
+                     *(np.zeros(4) for _ in range(4)), wrist_force_m=np.ones(3),
+                     wrist_torque_m=np.ones(3))
+    out = faults.apply(1_050_000_000, m)
+    assert np.isnan(out.wrist_force_m).all() and np.isnan(out.wrist_torque_m).all()
+    assert not np.isnan(out.q_m).any() and not np.isnan(out.omega_m).any()
+    assert faults.apply(1_100_000_000, m) is m
