@@ -29,7 +29,7 @@
         settle_joints: 0.05       # [rad] ... joints within this ...
         settle_speed: 0.01        # [m/s] ... and the CoM nearly at rest
       hold_ee:                    # the hold_ee reaction while holding a target (ours, Sect. VII)
-        delta_p: 0.10             # [m] the CoM's escape (Eq. 59): the base moves ~0.11 m, which
+        delta_p: 0.15             # [m] the CoM's escape (Eq. 59): the base moves ~0.17 m, which
                                   # the arm absorbs with the end effector held
         gains:                    # the coordinated controller (as nominal) holding the target:
           k_c: 100.0              # [N/m] CoM, as nominal

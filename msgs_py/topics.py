@@ -105,6 +105,7 @@ class Topic:
     producer: str             # node (entry script without the 'freeflyer-' prefix)
     content: str              # frames, units, field use
     public: bool              # in the ICD
+    only_with: str = ""       # published only in a scenario with this ("grasp"), else always
 
     @property
     def name(self) -> str:
@@ -123,8 +124,8 @@ class Topic:
         return f"{module}/msg/{self.type.__name__}"
 
 
-def _t(name, type_, producer, rate, content, public=True, qos=DATA_QOS) -> Topic:
-    return Topic(name, type_, qos, rate, producer, content, public)
+def _t(name, type_, producer, rate, content, public=True, qos=DATA_QOS, only_with="") -> Topic:
+    return Topic(name, type_, qos, rate, producer, content, public, only_with)
 
 
 # ------------------------------------------------------------------ ICD (public)
@@ -208,11 +209,13 @@ TRUTH_WRIST_WRENCH = _t(
     "truth/wrist_wrench", WrenchStamped, "plant", TICK_RATE,
     "frame ee: the grasped target's force on the end effector and its torque about the ee "
     "origin, zero while the grasp is open (the planned contact; /truth/contact is the "
-    "unexpected one only); published only in a scenario with a grasp", public=False)
+    "unexpected one only); published only in a scenario with a grasp", public=False,
+    only_with="grasp")
 SENSORS_WRIST_WRENCH = _t(
     "sensors/wrist_wrench", WrenchStamped, "sensors", TICK_RATE,
     "frame ee: the wrist force/torque sensor, /truth/wrist_wrench with noise and bias "
-    "(config/sensors.yaml wrist_ft); published only in a scenario with a grasp", public=False)
+    "(config/sensors.yaml wrist_ft); published only in a scenario with a grasp", public=False,
+    only_with="grasp")
 SENSORS_VSCMG = _t(
     "sensors/vscmg", JointState, "sensors", TICK_RATE,
     "VSCMG encoders and tachometers, as /truth/vscmg: gimbal_i: angle, rate; wheel_i: angle, "
@@ -241,7 +244,7 @@ CONTROL_GRIPPER = _t(
     "control/gripper", JointState, "controller", TICK_RATE,
     "gripper: position = 1 closed (holding), 0 commanded open (the release reaction); "
     "published only in a scenario with a grasp (read by the plant with the actuators)",
-    public=False)
+    public=False, only_with="grasp")
 CONTROL_MODE_REQUEST = _t(
     "control/mode_request", String, "user", None,
     "request a mode: NOMINAL (start or resume the manoeuvre), HOLD, SAFE; holding a target, "

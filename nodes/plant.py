@@ -73,14 +73,17 @@ class PlantNode(Node):
         self.finished = False   # tells the spin loop to return (ended and exit_at_end)
 
         # Outputs: the truth topics, in the wiring's order (the sensors' four inputs first)
-        self.out = TickOutputs(self, [p.topic for p in self.wiring.outputs], codecs, bus)
+        self.out = TickOutputs(self, [p.topic for p in self.wiring.outputs   # (a grasp's: with one)
+                                      if p.field not in self.stage.absent_outputs], codecs, bus)
         # Inputs: the allocator's commands, stamped with the tick they answer
         self.expect_commands = not self.scenario.open_loop
         self.received: dict[str, int] = {}   # topic -> stamp of the last command taken
         self.commands = [p.topic.name for p in self.wiring.inputs   # those this run sends (the
                           if p.field not in self.stage.absent_inputs]   # gripper: with a grasp)
         for port in self.wiring.inputs:
-            subscribe_raw(self, port.topic, self._command_cb(port, codecs[port.topic.name]), bus)
+            if port.field not in self.stage.absent_inputs:
+                subscribe_raw(self, port.topic, self._command_cb(port, codecs[port.topic.name]),
+                              bus)
 
         self.timeouts = 0          # lockstep ticks stepped without their commands
         self.deadlines: Deadlines | None = None   # realtime, from the start of the pacing

@@ -10,7 +10,9 @@ maths and the fault policy):
 * a :class:`~nodes.tick_sync.TickSync` over the stage's inputs: a tick is
   handled once every input expected at its stamp is in (a 3 Hz input only on
   its ticks: the stage's ``slow_inputs``; a ``previous`` input from the second
-  tick on; none of the stage's ``absent_inputs``, which this run does not publish),
+  tick on; none of the stage's ``absent_inputs``, which this run does not publish and
+  the node does not subscribe to: a grasp's topics without one, which get no publisher
+  either, the stages' ``absent_outputs``),
   an unusable one counted as a rejection and handed over as None; a
   stage that runs on some ticks only (the scene: its ``runs_at``) gets no input
   of the others, and its watchdog counts in its own periods (``period_ticks``);
@@ -53,13 +55,16 @@ class StageNode(Node):
         ports = self.wiring.inputs + self.wiring.outputs
         codecs = topic_codecs(ActuatorsConfig.from_fields(self.section("actuators"))
                               if any(p.topic.name in NEEDS_ACTUATORS for p in ports) else None)
-        ticked = [p.topic for p in self.wiring.outputs if p.topic.name in codecs]
+        absent = getattr(self.stage, "absent_outputs", ())   # never given in this run
+        ticked = [p.topic for p in self.wiring.outputs
+                  if p.topic.name in codecs and p.field not in absent]
         self.out = TickOutputs(self, ticked, codecs, bus)
         self.sync = TickSync(self.required, self._on_tick, self.out.repeat)
         runs_at = getattr(self.stage, "runs_at", None)     # a stage that skips ticks
         for p in self.wiring.inputs:
-            subscribe_payloads(self, p.topic, codecs[p.topic.name], self.sync, bus,
-                               delay_ns=self.tick if p.previous else 0, accept=runs_at)
+            if p.field not in getattr(self.stage, "absent_inputs", ()):
+                subscribe_payloads(self, p.topic, codecs[p.topic.name], self.sync, bus,
+                                   delay_ns=self.tick if p.previous else 0, accept=runs_at)
         self.health.add_source(tick_sync_counters(self.sync))
         self.watchdog = Watchdog(self, self.health, self.sync, self.tick,
                                  stale_ticks * getattr(self.stage, "period_ticks", 1))

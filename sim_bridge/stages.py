@@ -65,8 +65,10 @@ class PlantStage:
                  numerics: str | None = None):
         self.sim = PlantSim(robot, actuators, scenario, plant, numerics)
         self.health = health or HealthLog()
-        #: commands this run does not send (the gripper's without a grasp)
-        self.absent_inputs = () if scenario.grasp is not None else ("gripper",)
+        #: without a grasp: no gripper command comes, no wrist wrench goes
+        grasp = scenario.grasp is not None
+        self.absent_inputs = () if grasp else ("gripper",)
+        self.absent_outputs = () if grasp else ("wrist_wrench",)
 
     @classmethod
     def from_config(cls, section: Callable[[str], Fields], health: HealthLog | None = None,
@@ -155,7 +157,7 @@ class SensorsStage:
         self.faults = SensorFaults(scenario)
         self.health = health or HealthLog()
         self.wrist = scenario.grasp is not None     # the wrist F/T sensor is fitted
-        self.absent_inputs = () if self.wrist else ("wrist_wrench",)
+        self.absent_inputs = self.absent_outputs = () if self.wrist else ("wrist_wrench",)
         dt = plant.dt
         self.gyro_var = (cfg.gyro["sigma_noise"] ** 2) / dt        # per-sample variances
         self.accel_var = (cfg.accelerometer["sigma_noise"] ** 2) / dt

@@ -189,7 +189,8 @@ def test_foxglove_typescript_decoders_read_a_recorded_bag_as_we_do(tmp_path):
     assert set(theirs) == set(ours)
     for topic in ours:
         assert theirs[topic] == ours[topic], topic
-    published = {t.name for t in T.CATALOG.values() if t.producer != "user"}
+    published = {t.name for t in T.CATALOG.values()      # (this scenario has no grasp)
+                 if t.producer != "user" and not t.only_with}
     assert published <= set(ours), sorted(published - set(ours))
     (urdf,) = ours[T.ROBOT_DESCRIPTION.name][1]
     assert urdf[2]["length"] > 1000

@@ -29,7 +29,8 @@ pytestmark = pytest.mark.graph
 DURATION = 6.0                     # [s] simulated, in real time
 TICK = 5_000_000                   # [ns]
 #: The plant's tick topics (not /robot_description, published once, transient local).
-PLANT_TOPICS = [t for t in T.CATALOG.values() if t.producer == "plant" and t.rate_hz]
+PLANT_TOPICS = [t for t in T.CATALOG.values()        # every tick topic of a run without a grasp
+                if t.producer == "plant" and t.rate_hz and not t.only_with]
 #: [ns] A volatile reader is matched on both sides of DDS at instants it cannot observe: the
 #: first sample can arrive before the plant's writer has matched the recorder, and the writer
 #: sends nothing to it until then (seen once in ~15 runs: a 35 ms hole after the first

@@ -66,6 +66,7 @@ class ControllerStage:
                  numerics: str | None = None):
         self.controller = Controller(cfg, FlightDynamics(robot, vscmg, numerics), scenario)
         self.holds_target = scenario.holds_target
+        self.absent_outputs = () if self.holds_target else ("gripper",)
         self._release_logged = False
         self.health = health or HealthLog()
         self.last_good: ControllerInputs | None = None

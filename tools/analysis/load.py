@@ -41,7 +41,7 @@ READ_TOPICS = (T.CLOCK, T.TRUTH_CONTACT, T.TRUTH_CONTACT_POINT, T.TRUTH_COM, T.T
                T.OBSERVER_RESIDUAL_MOMENTUM, T.OBSERVER_RESIDUAL_JOINTS, T.CONTROL_MODE,
                T.TRUTH_WRIST_WRENCH, T.SENSORS_WRIST_WRENCH)
 #: published only in a run with a grasp: not "absent" from the others
-GRASP_TOPICS = (T.TRUTH_WRIST_WRENCH.name, T.SENSORS_WRIST_WRENCH.name)
+GRASP_TOPICS = tuple(t.name for t in READ_TOPICS if t.only_with == "grasp")
 #: every topic name the analysis reads
 ANALYSIS_TOPICS = tuple(t.name for t in READ_TOPICS) + (ROSOUT,)
 
