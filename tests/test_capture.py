@@ -130,13 +130,13 @@ def test_hold_ee_escapes_with_the_end_effector_kept(runs):
           f"deg from f_hat ({angle(cap.com_est):.1f} deg estimated); ee error over the escape: "
           f"{pos_est * 100:.2f} cm, {ori_est:.2f} deg estimated, {pos * 100:.2f} cm, "
           f"{ori:.2f} deg true; to the end {pos_end * 100:.2f} cm, {ori_end:.2f} deg true")
-    assert np.linalg.norm(cap.com[-1] - cap.com[k0]) > 0.08
+    assert np.linalg.norm(cap.com[-1] - cap.com[k0]) > 0.12      # of hold_ee's 0.15 m
     assert angle(cap.com_est) < 20.0
     assert pos_est < 0.01 and ori_est < 1.0 and ori < 1.0
     # The true position also carries the navigation's error: the base position is the
     # camera's (5 mm, correlated over 1 s, Table 3), which the controller follows; so do the
     # CoM's true direction and the end effector's drift to the end of the run.
-    assert pos < 0.02 and angle(cap.com) < 25.0 and pos_end < 0.03
+    assert pos < 0.02 and angle(cap.com) < 20.0 and pos_end < 0.03
     assert np.abs(cap.wrist_true[k0:, :3]).max() < 20.0         # the target kept, not yanked
 
 
