@@ -105,6 +105,7 @@ class Topic:
     producer: str             # node (entry script without the 'freeflyer-' prefix)
     content: str              # frames, units, field use
     public: bool              # in the ICD
+    only_with: str = ""       # published only in a scenario with this ("grasp"), else always
 
     @property
     def name(self) -> str:
@@ -123,8 +124,8 @@ class Topic:
         return f"{module}/msg/{self.type.__name__}"
 
 
-def _t(name, type_, producer, rate, content, public=True, qos=DATA_QOS) -> Topic:
-    return Topic(name, type_, qos, rate, producer, content, public)
+def _t(name, type_, producer, rate, content, public=True, qos=DATA_QOS, only_with="") -> Topic:
+    return Topic(name, type_, qos, rate, producer, content, public, only_with)
 
 
 # ------------------------------------------------------------------ ICD (public)
@@ -204,6 +205,17 @@ TRUTH_BASE_ACCEL = _t(
 TRUTH_THRUSTERS = _t("truth/thrusters", JointState, "plant", TICK_RATE,
                      "thruster_i: effort = actual thrust [N] (after PWM, delay, rise/fall)",
                      public=False)
+TRUTH_WRIST_WRENCH = _t(
+    "truth/wrist_wrench", WrenchStamped, "plant", TICK_RATE,
+    "frame ee: the grasped target's force on the end effector and its torque about the ee "
+    "origin, zero while the grasp is open (the planned contact; /truth/contact is the "
+    "unexpected one only); published only in a scenario with a grasp", public=False,
+    only_with="grasp")
+SENSORS_WRIST_WRENCH = _t(
+    "sensors/wrist_wrench", WrenchStamped, "sensors", TICK_RATE,
+    "frame ee: the wrist force/torque sensor, /truth/wrist_wrench with noise and bias "
+    "(config/sensors.yaml wrist_ft); published only in a scenario with a grasp", public=False,
+    only_with="grasp")
 SENSORS_VSCMG = _t(
     "sensors/vscmg", JointState, "sensors", TICK_RATE,
     "VSCMG encoders and tachometers, as /truth/vscmg: gimbal_i: angle, rate; wheel_i: angle, "
@@ -228,9 +240,15 @@ CONTROL_SETPOINT = _t(
     "control/setpoint", JointState, "controller", TICK_RATE,
     "the controller's set points, position: p_tc_d_x/y/z [m] CoM in world, q_d_1..7 [rad]",
     public=False)
+CONTROL_GRIPPER = _t(
+    "control/gripper", JointState, "controller", TICK_RATE,
+    "gripper: position = 1 closed (holding), 0 commanded open (the release reaction); "
+    "published only in a scenario with a grasp (read by the plant with the actuators)",
+    public=False, only_with="grasp")
 CONTROL_MODE_REQUEST = _t(
     "control/mode_request", String, "user", None,
-    "request a mode: NOMINAL (start or resume the manoeuvre), HOLD, SAFE", public=False)
+    "request a mode: NOMINAL (start or resume the manoeuvre), HOLD, SAFE; holding a target, "
+    "the reaction: RELEASE or HOLD_EE", public=False)
 ESTIMATION_ANGULAR_VELOCITY = _t(
     "estimation/angular_velocity", Vector3Stamped, "attitude-ekf", TICK_RATE,
     "bias-corrected omega_b in base (the velocity KF takes the bias of the previous tick "

@@ -76,12 +76,17 @@ class PlantNode(Node):
         self.finished = False   # tells the spin loop to return (ended and exit_at_end)
 
         # Outputs: the truth topics, in the wiring's order (the sensors' four inputs first)
-        self.out = TickOutputs(self, [p.topic for p in self.wiring.outputs], codecs, bus)
+        self.out = TickOutputs(self, [p.topic for p in self.wiring.outputs   # (a grasp's: with one)
+                                      if p.field not in self.stage.absent_outputs], codecs, bus)
         # Inputs: the allocator's commands, stamped with the tick they answer
         self.expect_commands = not self.scenario.open_loop
         self.received: dict[str, int] = {}   # topic -> stamp of the last command taken
+        self.commands = [p.topic.name for p in self.wiring.inputs   # those this run sends (the
+                          if p.field not in self.stage.absent_inputs]   # gripper: with a grasp)
         for port in self.wiring.inputs:
-            subscribe_raw(self, port.topic, self._command_cb(port, codecs[port.topic.name]), bus)
+            if port.field not in self.stage.absent_inputs:
+                subscribe_raw(self, port.topic, self._command_cb(port, codecs[port.topic.name]),
+                              bus)
 
         self.timeouts = 0          # lockstep ticks stepped without their commands
         self._stalled: int | None = None   # of them, in a row, once the graph has answered
@@ -164,7 +169,7 @@ class PlantNode(Node):
 
     def _all_commands_in(self) -> bool:
         now = self.sim.stamp_ns
-        return all(self.received.get(p.topic.name) == now for p in self.wiring.inputs)
+        return all(self.received.get(name) == now for name in self.commands)
 
     # ------------------------------------------------------------------ time
     def _advance(self, send: bool = True) -> None:
@@ -226,7 +231,7 @@ class PlantNode(Node):
 
     def _missing(self) -> str:
         now = self.sim.stamp_ns
-        return ", ".join(p.topic.name for p in self.wiring.inputs if self.received.get(p.topic.name) != now)
+        return ", ".join(name for name in self.commands if self.received.get(name) != now)
 
     def _start_pacing(self) -> None:
         """Realtime: tick at the wall clock times ``realtime_factor`` from now on."""
@@ -280,7 +285,9 @@ class PlantNode(Node):
         self.health.begin(ns)
         truth = self.stage.outputs()
         for p in self.wiring.outputs:
-            self.out.publish(ns, p.topic.name, getattr(truth, p.field), send)
+            value = getattr(truth, p.field)
+            if value is not None:         # /truth/wrist_wrench: a scenario with a grasp only
+                self.out.publish(ns, p.topic.name, value, send)
         if send:
             self._sent(ns)
 
