@@ -11,6 +11,7 @@ from __future__ import annotations
 import re
 import signal
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -246,8 +247,11 @@ def test_the_gate_waits_for_every_expected_publisher(tmp_path):
     from graph_harness import Harness
     ekf_topics = [t for t in T.CATALOG.values() if t.producer == "attitude-ekf"]
     log_ekf, log_sensors = tmp_path / "ekf.log", tmp_path / "sensors.log"
+    # 60 s: this recorder must still be waiting when the test's publishers match and send
+    # (seconds apart on a loaded host); the other one shows the time-out.
     ekf = start_recorder(tmp_path / "ekf", log_ekf, "-p", "recorder.catalog:=true",
-                         "-p", "recorder.expect:=[attitude-ekf]")
+                         "-p", "recorder.expect:=[attitude-ekf]",
+                         "-p", "recorder.expect_timeout:=60.0")
     sensors = start_recorder(tmp_path / "sensors", log_sensors, "-r", "__node:=recorder_s",
                              "-p", "recorder.catalog:=true", "-p", "recorder.expect:=[sensors]",
                              "-p", "recorder.expect_timeout:=3.0")
@@ -266,9 +270,17 @@ def test_the_gate_waits_for_every_expected_publisher(tmp_path):
         assert h.spin_until(lambda: all(p.get_subscription_count() for p in pubs), 20.0)
         h.spin_until(lambda: False, 1.0)
         assert gate() == 0                                # matched, nothing delivered: shut
-        for p, t in zip(pubs, ekf_topics):                # tick 0, as the EKF sends it
-            p.publish(t.type())
-        assert h.spin_until(lambda: "all 2 expected topics matched" in log_ekf.read_text(), 20.0)
+        sent = [0.0]
+
+        def tick0_sent_and_matched() -> bool:
+            """Tick 0, as the EKF sends it, again every 0.25 s as the graph re-sends it (a
+            reader that matches the writer later than the writer matched it misses a sample)."""
+            if time.monotonic() - sent[0] > 0.25:
+                for p, t in zip(pubs, ekf_topics):
+                    p.publish(t.type())
+                sent[0] = time.monotonic()
+            return "all 2 expected topics matched" in log_ekf.read_text()
+        assert h.spin_until(tick0_sent_and_matched, 20.0)
         assert h.spin_until(lambda: gate() >= 1, 10.0)
         # The other recorder expects the sensors, which never come: open at its timeout.
         assert h.spin_until(lambda: gate("recorder_s") == 1, 20.0)
