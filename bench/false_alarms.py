@@ -13,15 +13,13 @@ has none. Writes ``bench/results/false_alarms.json``.
 from __future__ import annotations
 
 import argparse
-import tempfile
-from pathlib import Path
 
 import yaml
 
 from common import write_results
 from msgs_py import topics as T
 from sim_bridge.config import CONFIG_DIR
-from tools.loop import Loop
+from tools.loop import document_loop, scenario_section
 
 SCENARIOS = ("contact_free_long", "calibration_nominal")
 
@@ -29,9 +27,7 @@ SCENARIOS = ("contact_free_long", "calibration_nominal")
 def run(name: str, seed: int, duration: float) -> dict:
     """One run: ticks, ticks with a true contact, alarm ticks and the first alarm [s]."""
     doc = yaml.safe_load((CONFIG_DIR / "scenarios" / f"{name}.yaml").read_text())
-    scenario = next(b["ros__parameters"]["scenario"] for b in doc.values()
-                    if "scenario" in b.get("ros__parameters", {}))
-    scenario.update(duration=duration, seed=seed)
+    scenario_section(doc).update(duration=duration, seed=seed)
     counts = {"ticks": 0, "contact_ticks": 0, "alarm_ticks": 0, "first_alarm_s": None}
 
     def on_tick(ns: int, payloads: dict) -> None:
@@ -44,10 +40,8 @@ def run(name: str, seed: int, duration: float) -> dict:
             counts["alarm_ticks"] += 1
             if counts["first_alarm_s"] is None:
                 counts["first_alarm_s"] = ns * 1e-9
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / f"{name}.yaml"
-        path.write_text(yaml.safe_dump(doc, sort_keys=False))
-        Loop(path).run(on_tick)
+    with document_loop(doc) as loop:
+        loop.run(on_tick)
     return {"scenario": name, "seed": seed, **counts}
 
 

@@ -18,7 +18,6 @@ push, after it. Writes ``bench/results/velocity_kf_accuracy.json``.
 from __future__ import annotations
 
 import argparse
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +27,7 @@ from common import write_results
 from msgs_py import topics as T
 from sim_bridge.config import CONFIG_DIR
 from tools.calibrate_bias import cold_section
-from tools.loop import Loop
+from tools.loop import document_loop, scenario_section
 
 SCENARIO = CONFIG_DIR / "scenarios" / "observer_validation.yaml"
 WINDOWS = {"whole (0.5 s-end)": (0.5, None), "before the push": (0.5, 1.5),
@@ -38,16 +37,12 @@ WINDOWS = {"whole (0.5 s-end)": (0.5, None), "before the push": (0.5, 1.5),
 def run(scenario: Path, seed: int, cold: bool) -> dict[str, np.ndarray]:
     """One run's series: t, v_b error [m/s], its NEES, b_a's NEES, σ_v 3-D [m/s]."""
     doc = yaml.safe_load(scenario.read_text())
-    next(b["ros__parameters"]["scenario"] for b in doc.values()
-         if "scenario" in b.get("ros__parameters", {}))["seed"] = seed
+    scenario_section(doc)["seed"] = seed
     if cold:
         doc["/**/velocity_kf"] = {"ros__parameters": {"velocity_kf": cold_section(
             CONFIG_DIR / "estimators.yaml", CONFIG_DIR / "sensors.yaml")}}
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "run.yaml"
-        path.write_text(yaml.safe_dump(doc, sort_keys=False))
-        loop = Loop(path)
+    with document_loop(doc) as loop:
         stage = loop.stages["velocity_kf"]
         accel = loop.stages["sensors"].suite.accel
 

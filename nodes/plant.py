@@ -81,12 +81,11 @@ class PlantNode(Node):
         # Inputs: the allocator's commands, stamped with the tick they answer
         self.expect_commands = not self.scenario.open_loop
         self.received: dict[str, int] = {}   # topic -> stamp of the last command taken
-        self.commands = [p.topic.name for p in self.wiring.inputs   # those this run sends (the
-                          if p.field not in self.stage.absent_inputs]   # gripper: with a grasp)
-        for port in self.wiring.inputs:
-            if port.field not in self.stage.absent_inputs:
-                subscribe_raw(self, port.topic, self._command_cb(port, codecs[port.topic.name]),
-                              bus)
+        ports = [p for p in self.wiring.inputs   # those this run sends (the gripper: with a grasp)
+                 if p.field not in self.stage.absent_inputs]
+        self.commands = [p.topic.name for p in ports]
+        for port in ports:
+            subscribe_raw(self, port.topic, self._command_cb(port, codecs[port.topic.name]), bus)
 
         self.timeouts = 0          # lockstep ticks stepped without their commands
         self._stalled: int | None = None   # of them, in a row, once the graph has answered
@@ -210,9 +209,9 @@ class PlantNode(Node):
             self.timeouts += 1
             if self._stalled is not None:
                 self._stalled += 1
-            if self._stalled is not None and self._stalled >= self.cfg.stall_limit:
-                self._stall()
-                return
+                if self._stalled >= self.cfg.stall_limit:
+                    self._stall()
+                    return
             self.get_logger().warning(
                 f"lockstep timeout at t={self.sim.t:.3f} s: no {self._missing()} after "
                 f"{self.cfg.lockstep_timeout:g} s; stepping with the last commands "

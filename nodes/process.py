@@ -58,6 +58,7 @@ FLUSH_TIMEOUT = 1.0
 #: launcher reads it, so that a plant that hangs in its shutdown still ends the run.
 SCENARIO_END = "scenario end at t="
 
+
 def ensure_localhost_discovery(env: dict | None = None) -> None:
     """Keep DDS discovery on loopback unless the user explicitly chose otherwise."""
     env = os.environ if env is None else env

@@ -38,7 +38,7 @@ from sim_bridge.schema import JOINT_NAMES
 from tools import cli
 from tools.bag import check_bag_path, recover
 from tools.graph import DEPLOYMENTS, Process
-from tools.launch import (RECORDER_PROCESS, LaunchOptions, RecorderReports, Running, _summary,
+from tools.launch import (RECORDER_PROCESS, LaunchOptions, RunReports, Running, _summary,
                           command)
 
 TOPIC = T.SENSORS_JOINT_STATES      # reliable, one publisher: the test's
@@ -243,7 +243,7 @@ def _ended(process: Process, code: int) -> Running:
 def test_the_launch_end_lines_repeat_the_recorders_reports():
     """A failure line (ROS log format, or a container's) and a drop line as the recorder
     prints them; the end: FAILED with the failure (exit 1), WARNING with the drops."""
-    reports = RecorderReports()
+    reports = RunReports()
     for line in ["[recorder] [INFO] [1.5] [recorder]: recording to bags/x",
                  f"[graph/recorder] [ERROR] [1797.2] [recorder]: {FAILED}bags/x/x_0.mcap: No "
                  "space left on device (ENOSPC); last simulated time written 1.235 s (9 "
@@ -264,7 +264,7 @@ def test_the_launch_end_lines_repeat_the_recorders_reports():
     assert lines[-1] == f"[launch] FAILED: {reports.failure} (the graph ran on: " \
                         "--keep-running-on-record-error)"
     assert _summary(running[1:], [], [], 3.0, io.StringIO(), {},
-                    RecorderReports(drops=reports.drops)) == 0   # dropped: a warning only
+                    RunReports(drops=reports.drops)) == 0   # dropped: a warning only
 
 
 # ----------------------------------------------------------- a real full disk

@@ -227,14 +227,21 @@ def write_thresholds(config: str | Path, m_thr: np.ndarray, tau_thr: np.ndarray)
 
 
 # ---------------------------------------------------------------------- run
-def record_run(scenario: Path, bag: Path, out=sys.stderr) -> None:
-    """Run ``scenario`` through the real graph, recording every topic into ``bag``."""
+def require_contact_free(scenario: Path):
+    """The scenario of file ``scenario``; CalibrationError if it has obstacles or scripted
+    forces (a calibration needs a contact-free run)."""
     from sim_bridge.schema import load_scenario
-    from tools.launch import LaunchOptions, launch
     sc = load_scenario(scenario)
     if sc.obstacles or sc.forces:
         raise CalibrationError(f"{scenario}: has obstacles or scripted forces; calibration "
                                "needs a contact-free scenario")
+    return sc
+
+
+def record_run(scenario: Path, bag: Path, out=sys.stderr) -> None:
+    """Run ``scenario`` through the real graph, recording every topic into ``bag``."""
+    from tools.launch import LaunchOptions, launch
+    require_contact_free(scenario)
     code = launch(LaunchOptions(scenario=scenario, bag=bag), out=out)
     if code - 128 in STOP_SIGNALS:         # interrupted: the command stops as the run did
         raise Interrupted(code - 128)

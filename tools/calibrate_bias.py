@@ -25,19 +25,17 @@ from __future__ import annotations
 
 import math
 import sys
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import yaml
 
-from msgs_py import topics as T
 from sim_bridge.config import CONFIG_DIR, ConfigError, load_section
-from sim_bridge.schema import load_scenario, load_sensors
-from tools.calibrate import CalibrationError, edit_entry, write_edited, yaml_list, yaml_number
+from sim_bridge.schema import load_sensors
+from tools.calibrate import (CalibrationError, edit_entry, require_contact_free, write_edited,
+                             yaml_list, yaml_number)
 
-DEFAULT_SCENARIO = CONFIG_DIR / "scenarios" / "contact_free_long.yaml"
 SECTION = "velocity_kf"
 
 
@@ -60,28 +58,13 @@ def cold_section(estimators: Path, sensors: Path) -> dict:
 
 def calibrate(scenario: Path, config_dir: Path = CONFIG_DIR) -> BiasCalibration:
     """Run ``scenario`` (contact-free) with the KF started cold; its b̂_a and σ at the end."""
-    from tools.loop import Loop
-    sc = load_scenario(scenario)
-    if sc.obstacles or sc.forces:
-        raise CalibrationError(f"{scenario}: has obstacles or scripted forces; the bias "
-                               "calibration needs a contact-free scenario")
+    from tools.loop import document_loop
+    sc = require_contact_free(scenario)
     doc = yaml.safe_load(Path(scenario).read_text())
     doc["/**/velocity_kf"] = {"ros__parameters": {SECTION: cold_section(
         config_dir / "estimators.yaml", config_dir / "sensors.yaml")}}
-    contact = []
-
-    def on_tick(ns: int, payloads: dict) -> None:
-        truth = payloads.get(T.TRUTH_CONTACT.name)
-        if truth is not None and truth.frame != "none":
-            contact.append(ns)
-    with tempfile.TemporaryDirectory(prefix="freeflyer-calibrate-") as tmp:
-        path = Path(tmp) / "commissioning.yaml"
-        path.write_text(yaml.safe_dump(doc, sort_keys=False))
-        loop = Loop(path, config_dir)
-        loop.run(on_tick)
-    if contact:
-        raise CalibrationError(f"{scenario}: a contact at t={contact[0] * 1e-9:.3f} s; calibrate "
-                               "on a contact-free run")
+    with document_loop(doc, config_dir) as loop:
+        loop.run()
     kf = loop.stages["velocity_kf"].kf
     if not kf.ready or not kf.with_bias:
         raise CalibrationError("the velocity KF did not start (no camera sample) or does not "

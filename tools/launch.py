@@ -19,7 +19,7 @@ writable, a warning if its disk is short of space for the scenario). When the re
 fails (disk full ...), the recorder's ERROR line ends the run as its reason, or, with
 ``keep_running_on_record_error``, the graph runs on to the scenario's end; what the
 recorder dropped (it fell behind) is repeated in a WARNING at the end
-(:class:`RecorderReports`).
+(:class:`RunReports`).
 
 Exit code 0 if the plant finished the scenario, no process died before it and
 the recorder closed its bag; 1 if a process died (named; a container killed by
@@ -274,7 +274,7 @@ def line_prefix(process: Process, line: str) -> str:
 
 
 @dataclass
-class RecorderReports:
+class RunReports:
     """The lines that the launch acts on: the recorder's failed write and what it dropped
     (nodes/recorder.py), repeated at the end; the plant's scenario-end line (when it came)."""
     failure: str | None = None
@@ -292,7 +292,7 @@ class RecorderReports:
             self.drops = line[line.index(DROPPED) + len(DROPPED):].strip()
 
 
-def _pump(process: Process, stream, out, reports: RecorderReports | None = None) -> None:
+def _pump(process: Process, stream, out, reports: RunReports | None = None) -> None:
     for line in iter(stream.readline, ""):
         out.write(f"{line_prefix(process, line)} {line}")
         out.flush()
@@ -308,7 +308,7 @@ def resolve(cmd: list[str]) -> list[str]:
 
 
 def start(process: Process, opts: LaunchOptions, env: dict, out,
-          reports: RecorderReports | None = None) -> Running:
+          reports: RunReports | None = None) -> Running:
     """Start ``process``; its output is printed, and read for ``reports`` if given."""
     proc = subprocess.Popen(resolve(command(process, opts)), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, env=env,
@@ -392,7 +392,7 @@ def _run(opts: LaunchOptions, scenario: ScenarioConfig, out: Console) -> int:
     t0 = time.monotonic()
     running: list[Running] = []
     died: list[Running] = []
-    reports = RecorderReports()
+    reports = RunReports()
     monitor = progress = None
     try:
         if opts.progress:
@@ -458,13 +458,13 @@ def _died_as(r: Running, crashes: dict[str, str]) -> str:
 
 def _summary(running: list[Running], died: list[Running], interrupted: list, wall: float,
              out, crashes: dict[str, str] | None = None,
-             reports: RecorderReports | None = None, ran_on: bool = False) -> int:
+             reports: RunReports | None = None, ran_on: bool = False) -> int:
     """Print each process's end and the verdict; returns the launch's exit code.
     ``crashes``: node -> name of the scenario's ``node_crash`` fault that kills it;
     ``reports``: the recorder's failure (exit 1) and drops (a WARNING), the plant's
     scenario-end line (the run is complete even if the plant then hung); ``ran_on``: the
     graph ran on after a failed recording."""
-    reports = reports or RecorderReports()
+    reports = reports or RunReports()
     out.write(f"[launch] run ended after {wall:.1f} s wall"
               f"{' (interrupted)' if interrupted else ''}\n")
     failed = False

@@ -14,10 +14,12 @@ and the scenario tests' (``tests/test_scenarios_loop.py``).
 """
 from __future__ import annotations
 
+import tempfile
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import yaml
 
@@ -45,6 +47,12 @@ def ros_parameters(path: Path) -> list[tuple[str, dict]]:
         raise ConfigError(f"{path}: expected a ROS parameter file")
     return [(key, body["ros__parameters"]) for key, body in doc.items()
             if isinstance(body, dict) and isinstance(body.get("ros__parameters"), dict)]
+
+
+def scenario_section(doc: dict) -> dict:
+    """The ``scenario`` mapping of a scenario file's document (under any node key)."""
+    return next(body["ros__parameters"]["scenario"] for body in doc.values()
+                if isinstance(body, dict) and "scenario" in body.get("ros__parameters", {}))
 
 
 def applies_to(key: str, node: str) -> bool:
@@ -140,3 +148,13 @@ class Loop:
                 cost["plant"] += clock() - t0
         return LoopRun(self.stages, self.health, sim.tick, clock() - t_start, cost)
 
+
+@contextmanager
+def document_loop(doc: dict, config_dir: Path = CONFIG_DIR,
+                  numerics: str | None = None) -> Iterator[Loop]:
+    """A :class:`Loop` of ``doc``, a scenario file's document as edited in memory (the seed, the
+    duration, a node's section added under its key), written to a temporary file for it."""
+    with tempfile.TemporaryDirectory(prefix="freeflyer-loop-") as tmp:
+        path = Path(tmp) / "scenario.yaml"
+        path.write_text(yaml.safe_dump(doc, sort_keys=False))
+        yield Loop(path, config_dir, numerics)

@@ -50,7 +50,7 @@ from sim_bridge.model import RobotModel, build_model
 from sim_bridge.schema import (BODY_NAMES, N_JOINTS, RobotConfig, ScenarioConfig, load_robot,
                                load_scenario)
 from tools.campaign.surface import RobotSurface
-from tools.loop import applies_to, ros_parameters
+from tools.loop import applies_to, ros_parameters, scenario_section
 
 DEFAULT_TIME_LIMIT = 600.0     # [s wall] one run
 KINDS = ("uniform", "choice", "cycle")
@@ -242,8 +242,8 @@ def load_campaign(path: str | Path) -> Campaign:
 
 def _with_duration(scenario_path: Path, duration: float) -> ScenarioConfig:
     doc = copy.deepcopy(_read_yaml(scenario_path))
-    _scenario_section(doc)["duration"] = duration
-    return ScenarioConfig.from_fields(Fields(_scenario_section(doc), str(scenario_path),
+    scenario_section(doc)["duration"] = duration
+    return ScenarioConfig.from_fields(Fields(scenario_section(doc), str(scenario_path),
                                              "scenario"))
 
 
@@ -251,12 +251,6 @@ def _with_duration(scenario_path: Path, duration: float) -> ScenarioConfig:
 def _read_yaml(path: Path) -> dict:
     """A parameter file's document, parsed once (callers copy before changing it)."""
     return yaml.safe_load(path.read_text())
-
-
-def _scenario_section(doc: dict) -> dict:
-    """The ``scenario`` mapping of a scenario file's document (under any node key)."""
-    return next(body["ros__parameters"]["scenario"] for body in doc.values()
-                if isinstance(body, dict) and "scenario" in body.get("ros__parameters", {}))
 
 
 # ============================================================== run inputs
@@ -284,7 +278,7 @@ def run_inputs(c: Campaign, run: int, config_dir: Path = CONFIG_DIR) -> RunInput
     campaign file and ``run``)."""
     d = c.dispersions
     doc = copy.deepcopy(_read_yaml(c.scenario_path))
-    s = _scenario_section(doc)
+    s = scenario_section(doc)
     s["name"] = f"{c.name}_{run:04d}"
     if c.duration is not None:
         s["duration"] = c.duration
