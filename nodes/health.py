@@ -34,7 +34,7 @@ tick. Reported as ERROR with the inputs that are missing.
 Injected crash: a scenario fault ``{type: node_crash, node: NAME, start: T}``
 makes node NAME SIGKILL itself at the first tick it handles at or after T
 (:meth:`Health.begin`), after one log line and once its process's publishers are
-acknowledged (:func:`nodes.process.flush`, a second at most).
+acknowledged (:func:`nodes.process.flush`, half a second at most).
 """
 from __future__ import annotations
 

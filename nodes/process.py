@@ -53,7 +53,7 @@ WAIT_NOTICE = 2.0
 LAUNCHER_VAR = "FREEFLYER_LAUNCHER_PID"
 _PR_SET_PDEATHSIG = 1          # linux/prctl.h
 #: [s wall] At most this long for a process's last messages to be acknowledged (:func:`flush`).
-FLUSH_TIMEOUT = 1.0
+FLUSH_TIMEOUT = 0.5
 #: How the timekeeper's log line that the scenario is complete begins (nodes/plant.py); the
 #: launcher reads it, so that a plant that hangs in its shutdown still ends the run.
 SCENARIO_END = "scenario end at t="
