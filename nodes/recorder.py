@@ -140,6 +140,18 @@ def drops_text(drops: dict[str, int]) -> str:
             f"misses them): " + ", ".join(f"{t} {n}" for t, n in sorted(drops.items())))
 
 
+def parse_drops(log: str) -> dict[str, int]:
+    """Messages dropped per topic, from a run's log (its :data:`DROPPED` line of
+    :func:`drops_text`; none: {})."""
+    drops: dict[str, int] = {}
+    for line in log.splitlines():
+        if DROPPED in line and "): " in line:
+            for item in line.split("): ", 1)[1].split(", "):
+                topic, n = item.rsplit(" ", 1)
+                drops[topic] = drops.get(topic, 0) + int(n)
+    return drops
+
+
 def default_bag_name() -> str:
     return str(Path("bags") / time.strftime("freeflyer_%Y_%m_%d-%H_%M_%S"))
 

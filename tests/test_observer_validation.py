@@ -25,6 +25,7 @@ from sim_bridge.config import CONFIG_DIR
 from sim_bridge.robot_description import robot_urdf
 from sim_bridge.schema import load_robot
 from msgs_py.bag import iter_raw, read_topics
+from nodes.recorder import parse_drops
 
 pytestmark = pytest.mark.graph
 SCENARIO = CONFIG_DIR / "scenarios" / "observer_validation.yaml"
@@ -58,7 +59,7 @@ def per_node(tmp_path_factory):
     code, out = _launch(bag, "--processes", "per-node")
     assert code == 0, out
     assert "[plant] " in out and "[sim/plant]" not in out      # the node's own process
-    return bag
+    return bag, parse_drops(out)
 
 
 def _launch(bag, *options: str) -> tuple[int, str]:
@@ -85,20 +86,28 @@ def _modes(bag) -> list[str]:
     return [m.msg.data for m in read_topics(bag, [T.CONTROL_MODE.name])[T.CONTROL_MODE.name]]
 
 
-def _same_ticks(multi: dict, composed: dict) -> None:
+def _same_ticks(multi: dict, composed: dict, drops: tuple[dict, dict] = ({}, {})) -> None:
     """Both bags hold the same bytes at every stamp they share, and each misses at most 5 % of
     a topic's messages (or one message). A reliable topic misses only stamps before the first
     one they share (the late-match window at the start: a 3 Hz topic's first sample, or a few
-    ticks); /clock is best effort (``T.CLOCK_QOS``, as ROS has it), so a loaded host may drop
-    one anywhere."""
+    ticks), or as many as the recorder of the bag that misses them reported dropped
+    (``drops``: per bag, by topic; a CPU-starved recorder falls behind the lockstep by design,
+    nodes/recorder.py); /clock is best effort (``T.CLOCK_QOS``, as ROS has it), so a loaded
+    host may drop one anywhere."""
     assert len(multi) >= 30 and set(composed) == set(multi)
     for topic, msgs in multi.items():
         both = sorted(set(msgs) & set(composed[topic]))
         assert both, topic
         missing = set(msgs) ^ set(composed[topic])
         if T.CATALOG[topic].qos.reliability == ReliabilityPolicy.RELIABLE:
-            assert all(s < both[0] for s in missing), f"{topic}: stamps missing after the start"
-        assert len(missing) <= max(1, 0.05 * len(msgs)), topic
+            for bag, other, dropped in ((composed[topic], msgs, drops[1]),
+                                        (multi[topic], composed[topic], drops[0])):
+                late = [s for s in other if s not in bag and s > both[0]]
+                assert len(late) <= dropped.get(topic, 0), \
+                    f"{topic}: {len(late)} stamps missing after the start, " \
+                    f"{dropped.get(topic, 0)} reported dropped"
+        reported = drops[0].get(topic, 0) + drops[1].get(topic, 0)
+        assert len(missing) <= max(1, 0.05 * len(msgs)) + reported, topic
         differ = [s for s in both if msgs[s] != composed[topic][s]]
         assert not differ, f"{topic}: first difference at stamp {differ[0] * 1e-9:.3f} s"
 
@@ -215,8 +224,9 @@ def test_sim_flight_gives_the_per_node_messages_on_every_tick_topic(run, per_nod
     """Lockstep is deterministic (seeded noise, stamps decide): the two containers' buses must
     deliver what DDS delivers, in an order that changes nothing (compared decoded)."""
     assert "processes sim-flight" in run[1] and "[sim/plant] " in run[1]
-    _same_ticks(_tick_topics(per_node, canonical=True), _tick_topics(run[3], canonical=True))
-    assert _modes(run[3]) == _modes(per_node) == ["HOLD"]
+    _same_ticks(_tick_topics(per_node[0], canonical=True), _tick_topics(run[3], canonical=True),
+                (per_node[1], parse_drops(run[1])))
+    assert _modes(run[3]) == _modes(per_node[0]) == ["HOLD"]
 
 
 def test_one_process_gives_the_same_bytes_on_every_tick_topic(per_node, tmp_path):
@@ -224,16 +234,17 @@ def test_one_process_gives_the_same_bytes_on_every_tick_topic(per_node, tmp_path
     only: the bag holds the per-node graph's bytes."""
     code, out = _launch(tmp_path / "composed", "--composed")
     assert code == 0, out
-    _same_ticks(_tick_topics(per_node), _tick_topics(tmp_path / "composed"))
-    assert _modes(tmp_path / "composed") == _modes(per_node)
+    _same_ticks(_tick_topics(per_node[0]), _tick_topics(tmp_path / "composed"),
+                (per_node[1], parse_drops(out)))
+    assert _modes(tmp_path / "composed") == _modes(per_node[0])
 
 
 def test_one_process_recording_itself_records_every_tick_to_the_last(per_node, tmp_path):
     code, out = _launch(tmp_path / "in_process", "--processes", "one", "--record-in-process")
     assert code == 0, out
     assert not any(line.startswith("[recorder]") for line in out.splitlines())   # no process
-    multi = _tick_topics(per_node, canonical=True)
+    multi = _tick_topics(per_node[0], canonical=True)
     composed = _tick_topics(tmp_path / "in_process", canonical=True)
-    _same_ticks(multi, composed)
+    _same_ticks(multi, composed, (per_node[1], parse_drops(out)))
     last = max(composed[T.ACTUATORS_JOINT_TORQUES.name])
     assert last == 800 * 5_000_000                  # the final drain: the last tick's answer too

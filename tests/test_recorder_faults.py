@@ -32,7 +32,7 @@ from msgs_py import bag
 from msgs_py import topics as T
 from msgs_py.convert import joint_state_msg, stamp_ns
 from nodes.health import ERROR, WARN, level_of
-from nodes.recorder import DROPPED, FAILED
+from nodes.recorder import DROPPED, FAILED, drops_text, parse_drops
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import JOINT_NAMES
 from tools import cli
@@ -180,6 +180,7 @@ def test_a_starved_recorder_counts_every_message_it_dropped(tmp_path):
     assert rec.returncode == 0 and "Traceback" not in out, out
     assert dropped > 0 and written + dropped == p.sent == 341
     assert line.endswith(f"{TOPIC.name} {dropped}")
+    assert parse_drops(out) == {TOPIC.name: dropped}
     last = max(p.reports, key=lambda r: r[0])[1]
     assert level_of(last) == WARN and "messages dropped" in last.message
     assert values(last)[f"dropped.{TOPIC.name}"] == values(last)["messages_dropped"] == \
@@ -238,6 +239,12 @@ def test_the_launch_gives_the_recorder_its_splitting():
 def _ended(process: Process, code: int) -> Running:
     """A process that ended by itself with ``code`` (what _summary reads of it)."""
     return Running(process, proc=None, reader=None, returncode=code)
+
+
+def test_a_drop_line_reads_back_per_topic():
+    drops = {"/clock": 5, "/observer/status": 12, "/sensors/imu": 1}
+    log = f"[flight/x] [INFO] [1.0] [x]: start\n[recorder] {DROPPED}{drops_text(drops)}\n"
+    assert parse_drops(log) == drops and parse_drops("[recorder] bag closed") == {}
 
 
 def test_the_launch_end_lines_repeat_the_recorders_reports():
