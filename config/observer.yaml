@@ -24,6 +24,8 @@
                                     # a joint axis); then outer surface, most normal incidence
         switch_ticks: 5             # over a contact episode the per-tick points are averaged on the tracked body;
                                     # another body replaces it after winning this many ticks in a row
+        outer_surface: true         # a candidate point buried in another body (not on the robot's outer surface)
+                                    # loses to any candidate on it; false: that rule among tied candidates only
         force_residual: true        # fit f_ext_t_hat (Eq. 20a) too, beyond the paper: a weighted least squares
                                     # over all 13 residuals, which sees the weak directions near the base (ISOLATION.md);
                                     # false: the paper's fit of m_ext_c_hat and tau_ext_star_hat alone

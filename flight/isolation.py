@@ -35,13 +35,20 @@ point (Eq. 30). Our additions, parameters in ``config/observer.yaml``:
   enters the inflated shape;
 * a candidate whose misfit exceeds ``max_relative_delta`` |r| is rejected (a pure
   force on that body does not explain the residuals r);
+* a contact point lies on the robot's outer surface: with ``outer_surface``, a
+  candidate buried deeper than ``OCCLUSION_DEPTH`` in another body loses to
+  every candidate on that surface, whatever their misfits. Where consecutive
+  links overlap at a joint (link 3's end cap inside link 2's, the coaxial
+  links 2 and 3), a line through the joint enters both; the child's fit has
+  one more joint row to absorb noise in, so its misfit is often the lower one
+  although its entry point is inside the parent;
 * candidates within ``tie_tolerance`` |r| of the best misfit tie: a line of
   action through a joint's axis (or parallel to it) puts no torque on that
   joint, so the parent link explains the residuals as well (every normal force
   on links 1, 3, 5 and 7, whose joint axis is their own axis). Among tied
-  candidates, points buried deeper than ``OCCLUSION_DEPTH`` in another body are
-  dropped (not on the robot's outer surface), then the most normal incidence
-  wins: contacts are frictionless (Sect. VI.A), the force is along the normal.
+  candidates, buried points are dropped (the rule above, for ties only without
+  ``outer_surface``), then the most normal incidence wins: contacts are
+  frictionless (Sect. VI.A), the force is along the normal.
 
 With compiled numerics (``numerics_choice``, as FlightDynamics) the isolation
 and the tracker's tick are one call each of native/flight_isolation.cpp, on
@@ -75,6 +82,7 @@ class IsolationConfig:
     max_relative_delta: float   # [-] of |r|, the (weighted) residuals fitted
     tie_tolerance: float        # [-] of the same norm
     switch_ticks: int           # a new body must win this many ticks in a row to replace the tracked one
+    outer_surface: bool         # a buried candidate loses to any on the outer surface (else: among ties)
     force_residual: bool        # fit f_ext_t_hat (Eq. 20a) too, rows weighted by residual_sigma
     residual_sigma: tuple[float, float, float]   # [N, N m, N m] noise of f_ext_t, m_ext_c, tau*
 
@@ -86,6 +94,7 @@ class IsolationConfig:
                               max_relative_delta=f.number("max_relative_delta", gt=0),
                               tie_tolerance=f.number("tie_tolerance", ge=0),
                               switch_ticks=f.integer("switch_ticks", ge=1),
+                              outer_surface=f.flag("outer_surface"),
                               force_residual=f.flag("force_residual"),
                               residual_sigma=tuple(sigma.number(k, gt=0) for k in
                                                    ("f_ext_t", "m_ext_c", "tau_ext_star")))
@@ -289,7 +298,7 @@ class Isolator:
                 radius=self._radius, box_bodies=self._box.astype(np.int32), center=self._center,
                 half=self._half, min_force=cfg.min_force, surface_margin=cfg.surface_margin,
                 max_relative_delta=cfg.max_relative_delta, tie_tolerance=cfg.tie_tolerance,
-                weights=np.zeros(0) if self.weights is None else self.weights,
+                outer_surface=cfg.outer_surface, weights=np.zeros(0) if self.weights is None else self.weights,
                 parallel_eps=PARALLEL_EPS, line_force_floor=LINE_FORCE_FLOOR,
                 occlusion_depth=OCCLUSION_DEPTH)
 
@@ -391,10 +400,13 @@ class Isolator:
         ok = hit & (delta <= cfg.max_relative_delta * r_norm)
         if not ok.any():
             return Isolation("none", np.zeros(3), np.zeros(3), deltas)
+        buried = self._occluded(R, o, point_b)
+        if cfg.outer_surface and (ok & ~buried).any():
+            ok &= ~buried
         best = int(np.nanargmin(np.where(ok, delta, np.nan)))
         ties = ok & (delta <= delta[best] + cfg.tie_tolerance * r_norm)
         if ties.sum() > 1:
-            outer = ties & ~self._occluded(R, o, point_b)
+            outer = ties & ~buried
             ties = outer if outer.any() else ties
             incidence = -np.einsum("ij,ij->i", self._normals(point_i),
                                    np.einsum("nji,nj->ni", R, u))

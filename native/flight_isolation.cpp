@@ -179,11 +179,13 @@ class Isolator {
            const Ref<const RowMatrixXd>& p1, const Ref<const VectorXd>& radius,
            const Ref<const Eigen::VectorXi>& box_bodies, const Ref<const RowMatrixXd>& center,
            const Ref<const RowMatrixXd>& half, double min_force, double surface_margin,
-           double max_relative_delta, double tie_tolerance, const Ref<const VectorXd>& weights,
+           double max_relative_delta, double tie_tolerance, bool outer_surface,
+           const Ref<const VectorXd>& weights,
            double parallel_eps, double line_force_floor, double occlusion_depth)
       : shapes_(round_bodies.size() + box_bodies.size()), weights_(weights), min_force_(min_force),
         surface_margin_(surface_margin), max_relative_delta_(max_relative_delta),
-        tie_tolerance_(tie_tolerance), line_force_floor_(line_force_floor),
+        tie_tolerance_(tie_tolerance), outer_surface_(outer_surface),
+        line_force_floor_(line_force_floor),
         occlusion_depth_(occlusion_depth) {
     const auto body = [&](int k) -> Shape& {
       if (k < 0 || k >= static_cast<int>(shapes_.size()))
@@ -246,8 +248,9 @@ class Isolator {
 
   std::vector<Shape> shapes_;
   VectorXd weights_;   // 1/sigma per fitted row (IsolationConfig.weights); empty: the paper's fit
-  double min_force_, surface_margin_, max_relative_delta_, tie_tolerance_, line_force_floor_,
-      occlusion_depth_;
+  double min_force_, surface_margin_, max_relative_delta_, tie_tolerance_;
+  bool outer_surface_;   // a buried candidate loses to any on the outer surface (else: among ties)
+  double line_force_floor_, occlusion_depth_;
 };
 
 Result Isolator::isolate(const FlightModel& dyn, const BodyKinematics& kin, const Mat3& R_tb,
@@ -281,10 +284,20 @@ Result Isolator::isolate(const FlightModel& dyn, const BodyKinematics& kin, cons
     delta[k] = hit ? (fit_map(point_b[k], kin, k, d).leftCols<3>() * f[k] - r).norm() : NaN;
     ok[k] = hit && delta[k] <= max_relative_delta_ * r_norm;
   }
+  // Candidates buried in another body: with outer_surface they lose to any on the outer surface.
+  std::vector<bool> buried(n);
+  bool any_ok = false, any_outer = false;
+  for (Index k = 0; k < n; ++k) {
+    buried[k] = ok[k] && occluded(kin, k, point_b[k]);
+    any_ok = any_ok || ok[k];
+    any_outer = any_outer || (ok[k] && !buried[k]);
+  }
+  if (!any_ok) return {-1, Vec3::Zero(), Vec3::Zero(), delta};
+  if (outer_surface_ && any_outer)
+    for (Index k = 0; k < n; ++k) ok[k] = ok[k] && !buried[k];
   Index best = -1;
   for (Index k = 0; k < n; ++k)
     if (ok[k] && (best < 0 || delta[k] < delta[best])) best = k;
-  if (best < 0) return {-1, Vec3::Zero(), Vec3::Zero(), delta};
   // Ties within tie_tolerance |r|: the outer-surface candidates, then the most normal incidence.
   std::vector<bool> ties(n);
   int n_ties = 0, n_outer = 0;
@@ -295,7 +308,7 @@ Result Isolator::isolate(const FlightModel& dyn, const BodyKinematics& kin, cons
   if (n_ties > 1) {
     std::vector<bool> outer(n);
     for (Index k = 0; k < n; ++k) {
-      outer[k] = ties[k] && !occluded(kin, k, point_b[k]);
+      outer[k] = ties[k] && !buried[k];
       n_outer += outer[k];
     }
     if (n_outer > 0) ties = outer;
@@ -381,12 +394,12 @@ void bind_flight_isolation(nb::module_& m) {
       .def(nb::init<const Ref<const Eigen::VectorXi>&, const Ref<const RowMatrixXd>&,
                     const Ref<const RowMatrixXd>&, const Ref<const VectorXd>&,
                     const Ref<const Eigen::VectorXi>&, const Ref<const RowMatrixXd>&,
-                    const Ref<const RowMatrixXd>&, double, double, double, double,
+                    const Ref<const RowMatrixXd>&, double, double, double, double, bool,
                     const Ref<const VectorXd>&, double, double, double>(),
            nb::arg("round_bodies"), nb::arg("p0"), nb::arg("p1"), nb::arg("radius"),
            nb::arg("box_bodies"), nb::arg("center"), nb::arg("half"), nb::arg("min_force"),
            nb::arg("surface_margin"), nb::arg("max_relative_delta"), nb::arg("tie_tolerance"),
-           nb::arg("weights"), nb::arg("parallel_eps"), nb::arg("line_force_floor"),
+           nb::arg("outer_surface"), nb::arg("weights"), nb::arg("parallel_eps"), nb::arg("line_force_floor"),
            nb::arg("occlusion_depth"))
       .def("isolate", &isolate, nb::arg("dyn"), nb::arg("R_tb"), nb::arg("m_ext_c_hat"),
            nb::arg("tau_ext_star_hat"), nb::arg("f_ext_t_hat"));

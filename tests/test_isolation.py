@@ -143,6 +143,39 @@ def test_force_residual_sees_the_weak_directions_near_the_base():
             assert p_force < p_paper, body
 
 
+def test_a_candidate_buried_in_the_parent_loses_to_the_outer_surface():
+    """A radial 10 N push on link 2's upper half (z = 0.17 m, below joint 3 at 0.2 m), with
+    residuals carrying their contact-free noise (config residual_sigma; seeded, 100 draws):
+    the line also enters link 3's end cap, which lies inside link 2 (radius 0.06 in 0.07),
+    and link 3's fit has joint 3's row to absorb noise in, so its misfit is often the lower.
+    With ``outer_surface`` (the default) a buried candidate loses to one on the outer
+    surface: link 2 named in 67 of the draws, against 4 with the rule among ties only
+    (link 3 then wins 92-94 % at z = 0.15-0.21 m). The rest go to link 3 where the noisy line
+    enters its capsule on the outer surface. Bounds 50 and a 40-point gain: about three
+    binomial standard deviations (5 points at p = 0.6) inside the measured figures."""
+    rng = np.random.default_rng(11)
+    dyn, q, R_tb = state(Q_NOMINAL)
+    s_f, s_m, s_tau = CFG.isolation.residual_sigma
+    r2 = ROBOT.shapes["link_2"].radius
+    n = np.array([np.cos(0.7), np.sin(0.7), 0.0])
+    point = np.array([0.0, 0.0, 0.17]) + r2 * n
+    f_t = R_tb @ dyn.body_kinematics()[0][2] @ (-10.0 * n)
+    m_true, tau_true = residuals(q, "link_2", point, f_t)
+    isolators = {rule: Isolator(ROBOT, replace(CFG.isolation, force_residual=True,
+                                               outer_surface=rule)) for rule in (True, False)}
+    reference = Isolator(ROBOT, isolators[True].cfg, "python")    # the compiled one's oracle
+    right = dict.fromkeys(isolators, 0)
+    for _ in range(100):
+        noisy = (m_true + rng.normal(0, s_m, 3), tau_true + rng.normal(0, s_tau, 7),
+                 f_t + rng.normal(0, s_f, 3))
+        for rule, iso in isolators.items():
+            right[rule] += iso.isolate(dyn, R_tb, *noisy).body == "link_2"
+        assert reference.isolate(dyn, R_tb, *noisy).body == isolators[True].isolate(
+            dyn, R_tb, *noisy).body
+    print("link 2 named in", right, "of 100 draws")
+    assert right[True] >= 50 and right[True] >= right[False] + 40
+
+
 def test_link7_the_tool_is_touched_on_its_side():
     """Link 7 (length 0) carries the tool: its capsule runs from joint 7 to the end effector.
 

@@ -57,13 +57,15 @@ def _scenario(name: str, duration: float | None, tmp: Path) -> Path:
 @pytest.fixture(scope="module")
 def reference_config(tmp_path_factory) -> Path:
     """config/ as the reference's graph had it: the paper's isolation fit (Eq. 24-30 on
-    m_ext_c_hat and tau_ext_star_hat only), the velocity KF's cold bias prior."""
+    m_ext_c_hat and tau_ext_star_hat only) with the outer-surface rule among ties only, the
+    velocity KF's cold bias prior."""
     config = tmp_path_factory.mktemp("reference_config") / "config"
     shutil.copytree(CONFIG_DIR, config)
     observer = config / "observer.yaml"
-    text, n = re.subn(r"^(\s*force_residual:\s*)true", r"\g<1>false", observer.read_text(),
-                      count=1, flags=re.M)
-    assert n == 1, "config/observer.yaml: isolation.force_residual not found"
+    text = observer.read_text()
+    for key in ("force_residual", "outer_surface"):    # ours, after the reference
+        text, n = re.subn(rf"^(\s*{key}:\s*)true", r"\g<1>false", text, count=1, flags=re.M)
+        assert n == 1, f"config/observer.yaml: isolation.{key} not found"
     observer.write_text(text)
     cold = cold_prior(load_velocity_kf(config / "estimators.yaml"), load_sensors())
     estimators = config / "estimators.yaml"
