@@ -295,8 +295,10 @@ def _hole_free(stamps: list[int], end: int, skip=()) -> bool:
 
 def test_without_the_launcher_the_graph_degrades_safely_around_a_dead_node(tmp_path):
     """The EKF dies at t = 1 s: nothing more on /estimation/attitude. The plant times out
-    three times (1 s each here: short for the test, yet long enough that the first ticks,
-    while nine processes still start on two cores, are never taken for a time-out); the controller, 3 ticks past its last complete tick, goes
+    three times (3 s each here: short for the test, yet long enough that no tick of the live
+    nodes is taken for a time-out while nine processes share two cores with other work: a
+    1 s limit expired on ticks the controller answered, on a host at load 8-10); the
+    controller, 3 ticks past its last complete tick, goes
     SAFE and answers each clock tick with zero commands; the allocator, one tick later,
     commands zero; the run reaches its end. A mode request meanwhile is refused."""
     bag = tmp_path / "degraded"
@@ -314,7 +316,7 @@ def test_without_the_launcher_the_graph_degrades_safely_around_a_dead_node(tmp_p
             cmd = node_command(spec, opts)
             cmd[0] = str(BIN / cmd[0])
             if spec.name == "plant":
-                cmd += ["-p", "plant.lockstep_timeout:=1.0"]
+                cmd += ["-p", "plant.lockstep_timeout:=3.0"]
             logs[spec.name] = tmp_path / f"{spec.name}.log"
             procs[spec.name] = subprocess.Popen(cmd, stdout=logs[spec.name].open("w"),
                                                 stderr=subprocess.STDOUT)
