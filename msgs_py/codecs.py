@@ -18,6 +18,7 @@ receiving stage would have decoded.
 from __future__ import annotations
 
 import math
+from functools import cache
 from struct import Struct
 from typing import Sequence
 
@@ -497,9 +498,20 @@ NEEDS_ACTUATORS = frozenset({T.TRUTH_VSCMG.name, T.TRUTH_THRUSTERS.name, T.SENSO
 
 def topic_codecs(actuators: ActuatorsConfig | None) -> dict[str, Codec]:
     """The codec of every tick topic of the catalog (entry names from the actuators' config;
-    without it, all but :data:`NEEDS_ACTUATORS`)."""
+    without it, all but :data:`NEEDS_ACTUATORS`). The same entry names give the same codec
+    objects (a container's nodes share them, and what each decodes: nodes/transport.py)."""
+    codecs = dict(_fixed_codecs())
+    if actuators is not None:
+        th, vs = actuators.thrusters.names, actuators.vscmg
+        codecs.update(_actuator_codecs(tuple(th), tuple(vs.names), tuple(vs.encoder_names)))
+    return codecs
+
+
+@cache
+def _fixed_codecs() -> dict[str, Codec]:
+    """The codecs of the tick topics whose entry names are fixed."""
     joints3 = JointsCodec(JOINT_NAMES, "position", "velocity", "effort")
-    codecs = {
+    return {
         T.CLOCK.name: ClockCodec(),
         T.TRUTH_BASE_ODOM.name: OdometryCodec(),
         T.TRUTH_JOINT_STATES.name: joints3,
@@ -530,12 +542,14 @@ def topic_codecs(actuators: ActuatorsConfig | None) -> dict[str, Codec]:
         T.CONTROL_GRIPPER.name: JointsCodec(("gripper",), "position"),
         T.SCENE_MARKERS.name: MarkersCodec(),
     }
-    if actuators is not None:
-        th, vs = actuators.thrusters.names, actuators.vscmg
-        vscmg2 = JointsCodec(vs.encoder_names, "position", "velocity")
-        codecs.update({
-            T.TRUTH_VSCMG.name: vscmg2, T.SENSORS_VSCMG.name: vscmg2,
-            T.TRUTH_THRUSTERS.name: JointsCodec(th, "effort"),
-            T.ACTUATORS_THRUSTERS.name: JointsCodec(th, "effort"),
-            T.ACTUATORS_VSCMG.name: JointsCodec(vs.names, "velocity", "effort")})
-    return codecs
+
+
+@cache
+def _actuator_codecs(thrusters: tuple[str, ...], vscmg: tuple[str, ...],
+                     encoders: tuple[str, ...]) -> dict[str, Codec]:
+    """The codecs of :data:`NEEDS_ACTUATORS`, by the thrusters', VSCMGs' and encoders' names."""
+    vscmg2 = JointsCodec(encoders, "position", "velocity")
+    return {T.TRUTH_VSCMG.name: vscmg2, T.SENSORS_VSCMG.name: vscmg2,
+            T.TRUTH_THRUSTERS.name: JointsCodec(thrusters, "effort"),
+            T.ACTUATORS_THRUSTERS.name: JointsCodec(thrusters, "effort"),
+            T.ACTUATORS_VSCMG.name: JointsCodec(vscmg, "velocity", "effort")}

@@ -5,7 +5,7 @@ Python nodes (:class:`LeanExecutor`), and the recorder takes serialized
 messages from subscriptions that are not a node's (:func:`raw_subscription`).
 Both need rclpy's internals (``rclpy.impl`` wait sets and handles, the
 ``Executor``'s task list and guard conditions, ``Subscription._callback_type``,
-``TimeSource._clock_sub``): they are all here, written against
+``Node._time_source`` and its ``_clock_sub``): they are all here, written against
 :data:`RCLPY_SERIES`, and this module refuses to load with another rclpy
 (:func:`check_rclpy_version`), whose internals may differ.
 """
@@ -62,6 +62,13 @@ def wake_only_when(subscription: Subscription, needed: Callable[[], bool]) -> Su
     """
     subscription.wake_when = needed
     return subscription
+
+
+def detach_time_source(node: Node) -> None:
+    """Destroy the /clock subscription of ``node``'s rclpy TimeSource (a container's nodes
+    share one: :func:`nodes.transport.share_sim_clock`); the node's clock stays on
+    simulation time, its time set by whoever took the subscription's place."""
+    node._time_source.detach_node()
 
 
 def raw_subscription(node: Node, msg_class, topic: str, qos: QoSProfile):

@@ -46,11 +46,11 @@ from typing import Callable, Mapping
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from msgs_py import topics as T
-from msgs_py.convert import stamp, stamp_ns
+from msgs_py.convert import stamp
 from nodes.process import flush
+from nodes.transport import subscribe_clock
 from sim_bridge.config import section_from_parameters
 from sim_bridge.health import ERROR, OK, WARN, HealthLog
 from sim_bridge.schema import Fault, ScenarioConfig
@@ -250,17 +250,10 @@ class Watchdog:
                     del groups[s]
 
 
-#: /clock for the nodes that answer stale ticks: best effort as the publisher, but a queue
-#: deep enough that a busy node does not skip a tick (the catalog's depth 1 would).
-WATCHDOG_CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                                reliability=ReliabilityPolicy.BEST_EFFORT,
-                                durability=DurabilityPolicy.VOLATILE)
-
-
-def watch_clock(node: Node, callback: Callable[[int], None]) -> None:
-    """Call ``callback(ns)`` on every /clock message (nodes that answer stale ticks)."""
-    node.create_subscription(T.CLOCK.type, T.CLOCK.relative,
-                             lambda msg: callback(stamp_ns(msg.clock)), WATCHDOG_CLOCK_QOS)
+def watch_clock(node: Node, callback: Callable[[int], None], bus=None) -> None:
+    """Call ``callback(ns)`` on every /clock message (nodes that answer stale ticks; in a
+    container, from its one /clock subscription: ``bus``)."""
+    subscribe_clock(node, callback, bus)
 
 
 def poll_clock(node: Node, callback: Callable[[int], None], period: float = 0.1) -> None:

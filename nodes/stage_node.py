@@ -70,7 +70,7 @@ class StageNode(Node):
                                  stale_ticks * getattr(self.stage, "period_ticks", 1))
         self.answered_ns = -1            # last tick the node answered itself (inputs stale)
         if answers_stale:
-            watch_clock(self, self._on_clock)
+            watch_clock(self, self._on_clock, bus)
         else:
             poll_clock(self, self._on_clock)
 

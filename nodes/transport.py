@@ -16,15 +16,24 @@ from collections import deque
 from struct import Struct
 from typing import Callable, Iterable
 
+from rclpy.clock import ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
 
+from msgs_py import topics as T
 from msgs_py.cdr import DecodeError
-from nodes.executor import wake_only_when
+from msgs_py.codecs import ClockCodec
+from nodes.executor import detach_time_source, wake_only_when
 from nodes.tick_sync import TickSync
 from sim_bridge.health import InputError
 
 _TIME = Struct("<iI")       # builtin_interfaces/Time after the 4-byte encapsulation
+#: /clock as the nodes take it: best effort as the publisher, but a queue deep enough that a
+#: busy node does not skip a tick (the catalog's depth 1 would; the watchdogs count ticks).
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
 
 
 class LocalBus:
@@ -43,7 +52,15 @@ class LocalBus:
     order; DDS still carries it when a subscriber outside the bus is matched
     (the other container, the recorder, ``freeflyer echo``, rclpy's own
     ``/clock`` subscriptions) and, for late joiners, always on a
-    transient-local topic. Each subscriber decodes its own copy, as from DDS.
+    transient-local topic.
+
+    A topic the bus does not carry comes over DDS on one subscription for the
+    whole container (:meth:`subscribe_dds`, the first reader's node's), each
+    message handed to every reader in turn. A message, from the bus or DDS,
+    is decoded and checked once for all the readers that take it with the same
+    codec (:meth:`decoded`; :func:`msgs_py.codecs.topic_codecs` gives the nodes
+    of a configuration the same codecs): they share its payload, which no
+    stage changes, as the one-loop runner's stages do.
 
     The container's executor calls :meth:`deliver` after each wait
     (:class:`nodes.executor.LeanExecutor`): it hands over the queued messages,
@@ -61,6 +78,9 @@ class LocalBus:
         self.subscribers: dict[str, list[Callable[[bytes], None]]] = {}
         self.offered: set[str] = set()    # local topics a TickOutputs publishes
         self.queue: deque[tuple[Callable[[bytes], None], bytes]] = deque()
+        self.outside: dict[str, list[Callable[[bytes], None]]] = {}   # DDS topic -> readers
+        self._outside_qos: dict[str, QoSProfile] = {}
+        self._decoded: dict[str, tuple] = {}   # topic -> (bytes, codec, result) of the last
 
     def carries(self, name: str) -> bool:
         """Is topic ``name`` produced inside the container (so delivered on the bus)?"""
@@ -68,6 +88,37 @@ class LocalBus:
 
     def subscribe(self, name: str, receive: Callable[[bytes], None]) -> None:
         self.subscribers.setdefault(name, []).append(receive)
+
+    def subscribe_dds(self, node: Node, topic, receive: Callable[[bytes], None],
+                      qos: QoSProfile):
+        """``receive(bytes)`` for each message of ``topic``, which comes from outside the
+        container: the container's one DDS subscription of it, made on the first call (on
+        ``node``, returned; None after), hands each message to every reader in turn. Every
+        reader must ask for the same ``qos`` (ValueError otherwise)."""
+        readers = self.outside.get(topic.name)
+        if readers is not None:
+            if qos != self._outside_qos[topic.name]:
+                raise ValueError(f"local bus: {topic.name} taken with two QoS profiles "
+                                 f"({self._outside_qos[topic.name]} and {qos})")
+            readers.append(receive)
+            return None
+        readers = self.outside[topic.name] = [receive]
+        self._outside_qos[topic.name] = qos
+
+        def fan_out(data: bytes) -> None:
+            for reader in readers:
+                reader(data)
+        return node.create_subscription(topic.type, topic.relative, fan_out, qos, raw=True)
+
+    def decoded(self, name: str, codec, data: bytes, decode: Callable[[bytes], object]):
+        """``decode(data)``, done once per message for the readers of topic ``name`` that
+        use the same ``codec`` (the result kept until the topic's next message)."""
+        last = self._decoded.get(name)
+        if last is not None and last[0] is data and last[1] is codec:
+            return last[2]
+        result = decode(data)
+        self._decoded[name] = (data, codec, result)
+        return result
 
     def offer(self, name: str) -> None:
         """A node of the container publishes ``name`` on the bus (:class:`TickOutputs`)."""
@@ -160,22 +211,27 @@ def subscribe_payloads(node: Node, topic, codec, sync: TickSync, bus: LocalBus |
     only the input that completes the ticks wakes the spin loop (:meth:`TickSync.wakes`)."""
     name, logger = topic.name, node.get_logger()
 
-    def receive(data: bytes) -> None:
-        if accept is not None and not accept(_stamp_of(data) + delay_ns):
-            return
+    def decode(data: bytes):
+        """(stamp, payload or Rejected), or the DecodeError of bytes that do not decode."""
         try:
             ns, payload = codec.parse(data, name)
         except DecodeError as exc:
-            logger.error(f"{name}: message dropped: {exc}", throttle_duration_sec=1.0)
-            return
+            return exc
         except InputError as exc:        # readable but unusable (e.g. wrong names)
-            ns, payload = _stamp_of(data), Rejected(exc)
-        else:
-            try:
-                payload = codec.check(payload, name)
-            except InputError as exc:
-                payload = Rejected(exc)
-        sync.add(name, ns + delay_ns, payload)
+            return _stamp_of(data), Rejected(exc)
+        try:
+            return ns, codec.check(payload, name)
+        except InputError as exc:
+            return ns, Rejected(exc)
+
+    def receive(data: bytes) -> None:
+        if accept is not None and not accept(_stamp_of(data) + delay_ns):
+            return
+        got = decode(data) if bus is None else bus.decoded(name, codec, data, decode)
+        if isinstance(got, DecodeError):
+            logger.error(f"{name}: message dropped: {got}", throttle_duration_sec=1.0)
+            return
+        sync.add(name, got[0] + delay_ns, got[1])
 
     sub = subscribe_raw(node, topic, receive, bus)
     if sub is not None:
@@ -183,13 +239,45 @@ def subscribe_payloads(node: Node, topic, codec, sync: TickSync, bus: LocalBus |
 
 
 def subscribe_raw(node: Node, topic, receive: Callable[[bytes], None],
-                  bus: LocalBus | None = None):
-    """``receive(bytes)`` for each message of a catalog topic: on ``bus`` if it carries the
-    topic (then no DDS subscription is made: None is returned), else over DDS."""
-    if bus is not None and bus.carries(topic.name):
+                  bus: LocalBus | None = None, qos: QoSProfile | None = None):
+    """``receive(bytes)`` for each message of a catalog topic (QoS ``qos``, default the
+    topic's): on ``bus`` if it carries the topic, else over DDS, on the container's one
+    subscription of it if there is a bus (:meth:`LocalBus.subscribe_dds`). Returns the DDS
+    subscription made, if one was."""
+    qos = topic.qos if qos is None else qos
+    if bus is None:
+        return node.create_subscription(topic.type, topic.relative, receive, qos, raw=True)
+    if bus.carries(topic.name):
         bus.subscribe(topic.name, receive)
         return None
-    return node.create_subscription(topic.type, topic.relative, receive, topic.qos, raw=True)
+    return bus.subscribe_dds(node, topic, receive, qos)
+
+
+def subscribe_clock(node: Node, callback: Callable[[int], None],
+                    bus: LocalBus | None = None) -> None:
+    """``callback(ns)`` with the time of every /clock message (:data:`CLOCK_QOS`), on the
+    container's one subscription of it with a ``bus``; bytes that do not decode are logged
+    and dropped."""
+    codec, logger = ClockCodec(), node.get_logger()
+
+    def receive(data: bytes) -> None:
+        try:
+            ns, _ = codec.parse(data, T.CLOCK.name)
+        except DecodeError as exc:
+            logger.error(f"{T.CLOCK.name}: message dropped: {exc}", throttle_duration_sec=1.0)
+            return
+        callback(ns)
+    subscribe_raw(node, T.CLOCK, receive, bus, CLOCK_QOS)
+
+
+def share_sim_clock(node: Node, bus: LocalBus) -> None:
+    """A container's node on simulation time takes /clock from the container's one
+    subscription (:func:`subscribe_clock`) instead of one of its own (rclpy's TimeSource
+    makes one per node): the node's clock is set from it, as the TimeSource would."""
+    clock = node.get_clock()
+    detach_time_source(node)
+    subscribe_clock(node, lambda ns: clock.set_ros_time_override(
+        Time(nanoseconds=ns, clock_type=ClockType.ROS_TIME)), bus)
 
 
 def _stamp_of(data) -> int:

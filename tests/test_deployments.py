@@ -143,17 +143,21 @@ def _dds_topics(node) -> set[str]:
 @pytest.mark.parametrize("built", ["flight"], indirect=True)
 def test_in_the_flight_container_local_topics_come_on_the_bus_and_the_sensors_over_dds(built):
     nodes, bus = built
-    observer, velocity_kf = nodes["observer"], nodes["velocity_kf"]
-    # cross-container (the simulator's sensors): DDS subscriptions
-    assert {T.SENSORS_JOINT_STATES.name, T.SENSORS_VSCMG.name} <= _dds_topics(observer)
-    assert {T.SENSORS_IMU.name, T.SENSORS_CAMERA.name} <= _dds_topics(velocity_kf)
+    # cross-container (the simulator's sensors, its /clock): one DDS subscription each for
+    # the container, whose messages go to every reader
+    taken = [s.topic_name for n in nodes.values() for s in n.subscriptions]
+    for topic in (T.SENSORS_JOINT_STATES, T.SENSORS_VSCMG, T.SENSORS_IMU, T.SENSORS_CAMERA,
+                  T.CLOCK):
+        assert taken.count(topic.name) == 1, topic.name
+    assert len(bus.outside[T.SENSORS_JOINT_STATES.name]) == 3   # observer, controller, allocator
+    assert len(bus.outside[T.CLOCK.name]) == 7     # five clocks, two watchdogs that answer
     # produced in the container: on the bus, no DDS subscription of the container
     inside = {T.ESTIMATION_ATTITUDE.name, T.ESTIMATION_BASE_TWIST.name,
               T.ACTUATORS_BASE_WRENCH.name, T.ESTIMATION_ANGULAR_VELOCITY.name,
               T.CONTROL_GENERALIZED_FORCES.name, T.OBSERVER_STATUS.name}
     assert inside <= set(bus.subscribers)
     assert not inside & set().union(*(_dds_topics(n) for n in nodes.values()))
-    # a user's topic stays on DDS; the sim-time clock is rclpy's own DDS subscription
+    # a user's topic stays on DDS; every node is on simulation time
     assert T.CONTROL_MODE_REQUEST.name in _dds_topics(nodes["controller"])
     assert all(n.get_parameter("use_sim_time").value for n in nodes.values())
 

@@ -129,8 +129,8 @@ def test_an_override_reaches_its_node_alone_and_in_a_container_in_the_namespace(
         assert observer.get_fully_qualified_name() == "/robot2/observer"
         assert observer.out.pub[T.OBSERVER_STATUS.name].topic_name == "/robot2/observer/status"
         assert T.OBSERVER_STATUS.name in bus.subscribers         # the bus: catalog names
-        assert {s.topic_name for s in observer.subscriptions} >= {
-            "/robot2/sensors/joint_states", "/robot2/clock"}    # rclpy's clock remapped
+        taken = {s.topic_name for n in nodes.values() for s in n.subscriptions}
+        assert taken >= {"/robot2/sensors/joint_states", "/robot2/clock"}   # clock remapped
     finally:
         for node in nodes.values():
             node.destroy_node()

@@ -12,7 +12,9 @@ carries the container's own topics to every reader outside it (the other
 container, the recorder, ``freeflyer echo``). The ROS arguments are the
 launcher's (:func:`tools.launch.ros_args`): files keyed ``/**`` reach every
 node, node-keyed files (``/**/observer:`` ..., in any namespace) only their node, as in the
-per-node graph; ``use_sim_time`` is set per node (all but the plant).
+per-node graph; ``use_sim_time`` is set per node (all but the plant), and those nodes' clocks
+are set from the container's one /clock subscription
+(:func:`nodes.transport.share_sim_clock`).
 
 With ``--record BAG`` the process hosts the recorder node too (``freeflyer
 launch --processes one --record-in-process``): Fast DDS hands it the messages
@@ -33,13 +35,14 @@ from rclpy.parameter import Parameter
 
 from nodes.process import run_nodes
 from nodes.recorder import RecorderNode
-from nodes.transport import LocalBus
+from nodes.transport import LocalBus, share_sim_clock
 from tools.graph import Process, find_process
 
 
 def build(process: Process, bus: LocalBus, context=None) -> list[Node]:
     """The container's nodes, in graph order, each handed ``bus`` (checked once built:
-    :meth:`LocalBus.check`); the nodes are destroyed again if one fails to build."""
+    :meth:`LocalBus.check`), those on simulation time sharing the container's /clock; the
+    nodes are destroyed again if one fails to build."""
     nodes: list[Node] = []
     try:
         for spec in process.nodes:
@@ -47,6 +50,8 @@ def build(process: Process, bus: LocalBus, context=None) -> list[Node]:
             overrides = [Parameter("use_sim_time", Parameter.Type.BOOL, True)] * spec.sim_time
             nodes.append(getattr(importlib.import_module(module), cls)(
                 bus=bus, context=context, parameter_overrides=overrides))
+            if spec.sim_time:
+                share_sim_clock(nodes[-1], bus)
         bus.check()
     except BaseException:
         for node in nodes:
