@@ -42,33 +42,65 @@ class Layout:
     blocks: tuple[tuple[int, int], ...]     # (offset, count) of each float64 block
     fixed: tuple[tuple[int, int], ...]      # [start, end) of the strings and sequence counts
 
+    def __post_init__(self) -> None:
+        # encode: the template cut around the stamps and the non-empty blocks (their slots
+        # in the list of parts that encode joins); decode: the blocks as slices of one run
+        # of float64 from the first block's offset (all blocks are 8-aligned alike)
+        cuts = sorted([(o, 8, None) for o in self.stamps]
+                      + [(o, 8 * n, i) for i, (o, n) in enumerate(self.blocks) if n])
+        parts, stamp_slots, block_slots, pos = [], [], [], 0
+        for offset, size, block in cuts:
+            parts.append(self.template[pos:offset])
+            (stamp_slots if block is None else block_slots).append(len(parts))
+            parts.append(b"")
+            pos = offset + size
+        parts.append(self.template[pos:])
+        first = min((o for o, n in self.blocks if n), default=0)
+        end = max((o + 8 * n for o, n in self.blocks if n), default=first)
+        runs = tuple((max(o - first, 0) // 8, n) for o, n in self.blocks)
+        object.__setattr__(self, "_parts", tuple(parts))
+        object.__setattr__(self, "_stamp_slots", tuple(stamp_slots))
+        object.__setattr__(self, "_block_slots", tuple(block_slots))
+        object.__setattr__(self, "_run", (first, (end - first) // 8, runs))
+
     @property
     def size(self) -> int:
         return len(self.template)
 
     def encode(self, ns: int, *values) -> bytes:
         """The message of tick ``ns`` [ns] with each block's values (sequences of floats)."""
-        b = bytearray(self.template)
-        sec, nanosec = divmod(ns, NS_PER_S)
-        for offset in self.stamps:
-            _TIME.pack_into(b, offset, sec, nanosec)
-        for (offset, n), v in zip(self.blocks, values, strict=True):
+        if len(values) != len(self.blocks):
+            raise ValueError(f"{len(values)} blocks of values for a layout of "
+                             f"{len(self.blocks)}")
+        parts = list(self._parts)
+        stamp = _TIME.pack(*divmod(ns, NS_PER_S))
+        for slot in self._stamp_slots:
+            parts[slot] = stamp
+        slots = iter(self._block_slots)
+        for (_, n), v in zip(self.blocks, values):
             if n:
-                np.frombuffer(b, "<f8", n, offset)[:] = v
-        return bytes(b)
+                a = np.asarray(v, "<f8")
+                if a.shape != (n,):
+                    raise ValueError(f"a block of {n} values given shape {a.shape}")
+                parts[next(slots)] = a.tobytes()
+        return b"".join(parts)
 
     def matches(self, data) -> bool:
         """``data`` has this layout: the same size, strings and sequence lengths."""
-        if len(data) != len(self.template):
-            return False
         t = self.template
-        return all(data[a:b] == t[a:b] for a, b in self.fixed)
+        if len(data) != len(t):
+            return False
+        for a, b in self.fixed:
+            if data[a:b] != t[a:b]:
+                return False
+        return True
 
     def decode(self, data) -> tuple[int, list[np.ndarray]]:
         """(stamp [ns], one array per block) of bytes that :meth:`matches` this layout."""
         sec, nanosec = _TIME.unpack_from(data, self.stamps[0])
-        return (sec * NS_PER_S + nanosec,
-                [np.frombuffer(data, "<f8", n, offset).copy() for offset, n in self.blocks])
+        first, count, runs = self._run
+        values = np.frombuffer(data, "<f8", count, first).copy()
+        return sec * NS_PER_S + nanosec, [values[i:i + n] for i, n in runs]
 
 
 class _Writer:
@@ -128,7 +160,13 @@ class _Writer:
             self.blocks.append((len(self.b), 0))
 
     def layout(self) -> Layout:
-        return Layout(bytes(self.b), tuple(self.stamps), tuple(self.blocks), tuple(self.fixed))
+        fixed: list[tuple[int, int]] = []      # adjacent ranges merged: fewer compares
+        for a, b in self.fixed:
+            if fixed and fixed[-1][1] == a:
+                fixed[-1] = (fixed[-1][0], b)
+            else:
+                fixed.append((a, b))
+        return Layout(bytes(self.b), tuple(self.stamps), tuple(self.blocks), tuple(fixed))
 
 
 def _stamped(frame: str, *blocks: int) -> Layout:
