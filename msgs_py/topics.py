@@ -30,6 +30,7 @@ QoS:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import (AccelStamped, PointStamped, QuaternionStamped,
@@ -107,10 +108,11 @@ class Topic:
     public: bool              # in the ICD
     only_with: str = ""       # published only in a scenario with this ("grasp"), else always
 
-    @property
+    @cached_property
     def name(self) -> str:
         """The name in the default namespace: the ICD's (``/truth/base_odom``), and the key
-        a node's tables, the in-process bus and the bag readers use whatever the namespace."""
+        a node's tables, the in-process bus and the bag readers use whatever the namespace
+        (kept: the tick path looks it up for every message)."""
         return "/" + self.relative
 
     def resolved(self, namespace: str = names.DEFAULT) -> str:

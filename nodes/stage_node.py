@@ -59,10 +59,20 @@ class StageNode(Node):
         ticked = [p.topic for p in self.wiring.outputs
                   if p.topic.name in codecs and p.field not in absent]
         self.out = TickOutputs(self, ticked, codecs, bus)
+        #: (field, topic) of the inputs, and of the outputs published, in field order
+        self._inputs = tuple((p.field, p.topic.name) for p in self.wiring.inputs)
+        self._outputs = tuple((p.field, p.topic.name) for p in self.wiring.outputs
+                              if p.topic.name in self.out.pub)
+        absent_inputs = getattr(self.stage, "absent_inputs", ())
+        slow = getattr(self.stage, "slow_inputs", {})      # field -> rate [Hz]
+        #: (topic, previous, rate [Hz] if a slow input) of the inputs this run sends
+        self._expected = tuple((p.topic.name, p.previous, slow.get(p.field))
+                               for p in self.wiring.inputs if p.field not in absent_inputs)
+        self._required: dict[tuple[bool, ...], tuple[str, ...]] = {}
         self.sync = TickSync(self.required, self._on_tick, self.out.repeat)
         runs_at = getattr(self.stage, "runs_at", None)     # a stage that skips ticks
         for p in self.wiring.inputs:
-            if p.field not in getattr(self.stage, "absent_inputs", ()):
+            if p.field not in absent_inputs:
                 subscribe_payloads(self, p.topic, codecs[p.topic.name], self.sync, bus,
                                    delay_ns=self.tick if p.previous else 0, accept=runs_at)
         self.health.add_source(tick_sync_counters(self.sync))
@@ -78,33 +88,36 @@ class StageNode(Node):
         return config_section(self, name, DEFAULT_FILES.get(name))
 
     def required(self, ns: int) -> tuple[str, ...]:
-        """The inputs expected at stamp ``ns`` (TickSync: the first one's repeats are answered)."""
-        slow = getattr(self.stage, "slow_inputs", {})      # field -> rate [Hz]
-        absent = getattr(self.stage, "absent_inputs", ())
-        return tuple(p.topic.name for p in self.wiring.inputs if p.field not in absent
-                     and (ns > 0 if p.previous else
-                          p.field not in slow or due(ns, slow[p.field], self.tick)))
+        """The inputs expected at stamp ``ns`` (TickSync: the first one's repeats are answered):
+        a ``previous`` input from the second tick on, a slow one on its ticks."""
+        key = tuple(ns > 0 if previous else rate is None or due(ns, rate, self.tick)
+                    for _, previous, rate in self._expected)
+        names = self._required.get(key)
+        if names is None:
+            names = self._required[key] = tuple(
+                name for (name, _, _), expected in zip(self._expected, key) if expected)
+        return names
 
     # ------------------------------------------------------------------ ticks
     def _on_tick(self, ns: int, group: dict) -> None:
         if not self.watchdog.open_tick(ns, self.answered_ns):
             return                            # inputs came after the node answered the tick
         values = {}
-        for p in self.wiring.inputs:
-            value = group.get(p.topic.name)
+        for field, name in self._inputs:
+            value = group.get(name)
             if isinstance(value, Rejected):
-                self.health.reject(p.field, value.error)
+                self.health.reject(field, value.error)
                 value = None
-            values[p.field] = value
+            values[field] = value
         self.publish(ns, self.stage.step(ns, self.wiring.inputs_type(**values)))
         self.health.tick(ns)
 
     def publish(self, ns: int, outputs, send: bool = True) -> None:
         """The stage's outputs of tick ``ns``, in field order (those it gives this tick)."""
-        for p in self.wiring.outputs:
-            value = getattr(outputs, p.field)
-            if value is not None and p.topic.name in self.out.pub:
-                self.out.publish(ns, p.topic.name, value, send)
+        for field, name in self._outputs:
+            value = getattr(outputs, field)
+            if value is not None:
+                self.out.publish(ns, name, value, send)
 
     def _on_clock(self, ns: int) -> None:
         """Watchdog at the clock's time ``ns``: stale inputs reported."""

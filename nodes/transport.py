@@ -155,12 +155,15 @@ class TickOutputs:
     def __init__(self, node: Node, topics, codecs: dict, bus: LocalBus | None = None) -> None:
         self.pub = {t.name: node.create_publisher(t.type, t.relative, t.qos) for t in topics}
         self.codecs = {t.name: codecs[t.name] for t in topics}
-        self._latched = {t.name for t in topics
-                         if t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL}
         self._bus = bus
-        self._on_bus = {t.name for t in topics if bus is not None and bus.carries(t.name)}
-        for name in self._on_bus:
-            bus.offer(name)
+        #: topic -> (its publisher, latched, on the bus)
+        self._route = {}
+        for t in topics:
+            on_bus = bus is not None and bus.carries(t.name)
+            if on_bus:
+                bus.offer(t.name)
+            self._route[t.name] = (self.pub[t.name],
+                                   t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL, on_bus)
         self.sent: list[tuple[str, bytes]] = []
         self.sent_ns = -1
 
@@ -182,12 +185,12 @@ class TickOutputs:
                 self._send(name, data)
 
     def _send(self, name: str, data: bytes) -> None:
-        pub = self.pub[name]
-        if name not in self._on_bus:
+        pub, latched, on_bus = self._route[name]
+        if not on_bus:
             pub.publish(data)
             return
         self._bus.publish(name, data)
-        if name in self._latched or pub.get_subscription_count():
+        if latched or pub.get_subscription_count():
             pub.publish(data)
 
 
