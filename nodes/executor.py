@@ -43,8 +43,11 @@ try:
 except ImportError as exc:     # one line for the user, not a traceback through the imports
     raise SystemExit(f"freeflyer: {exc}") from None
 
-#: [s wall] QoS events and the sim-time clock are polled at least this often (LeanExecutor).
+#: [s wall] Services and the sim-time clock are polled at least this often (LeanExecutor).
 POLL_PERIOD = 0.1
+#: [s wall] QoS events (incompatible-QoS warnings ...) are polled this often: a container has
+#: dozens of them, each added to the poll's wait set.
+EVENT_POLL_PERIOD = 1.0
 #: Messages a LeanExecutor hands over from its LocalBus between two waits (some seven ticks of
 #: the one-process graph, whose tick makes 27 deliveries).
 BUS_BATCH = 200
@@ -99,7 +102,8 @@ class LeanExecutor(Executor):
     * Polled every :data:`POLL_PERIOD`, never waking the loop: services (the
       seven parameter services of every node, whose wait-set entries would
       cost more than a container's messages; a request waits up to that long)
-      and QoS event handlers (incompatible-QoS warnings ...).
+      and, every :data:`EVENT_POLL_PERIOD`, QoS event handlers (incompatible-QoS
+      warnings ...).
     * Taken at every wake-up, before the messages that woke the loop, and at
       every poll (only when the executor spins a single node, see below):
       the node's sim-time ``/clock`` subscription (rclpy's ``TimeSource``;
@@ -129,6 +133,7 @@ class LeanExecutor(Executor):
         self._wait_set = None
         self._n_waitable = None     # entity counts of the waitables the wait set was sized for
         self._next_poll = 0.0
+        self._next_event_poll = 0.0
         self.wakeups = 0            # waits that returned (for benchmarks)
         self.taken = 0              # messages taken
 
@@ -315,7 +320,11 @@ class LeanExecutor(Executor):
 
     def _poll(self) -> None:
         """The polled entities (lazy subscriptions, services, QoS events), without blocking."""
-        self._next_poll = time.monotonic() + POLL_PERIOD
+        now = time.monotonic()
+        self._next_poll = now + POLL_PERIOD
+        events = self._events if now >= self._next_event_poll else ()
+        if events:
+            self._next_event_poll = now + EVENT_POLL_PERIOD
         for entry in self._lazy:
             self._take_all(entry)
         for _, entry, _ in self._conditional:
@@ -328,7 +337,7 @@ class LeanExecutor(Executor):
         ps.clear_entities()
         for srv in self._services.values():
             ps.add_service(srv.handle)
-        for e in self._events:
+        for e in events:
             e.add_to_wait_set(ps)
         ps.wait(0)
         for p in ps.get_ready_entities("service"):
@@ -340,7 +349,7 @@ class LeanExecutor(Executor):
                 srv.send_response(srv.callback(request, srv.srv_type.Response()), header)
                 if self._stale:
                     return
-        for e in self._events:
+        for e in events:
             if e.is_ready(ps):
                 self._run_waitable(e)
 

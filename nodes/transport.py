@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 from collections import deque
+from functools import lru_cache
 from struct import Struct
 from typing import Callable, Iterable
 
@@ -279,8 +280,13 @@ def share_sim_clock(node: Node, bus: LocalBus) -> None:
     makes one per node): the node's clock is set from it, as the TimeSource would."""
     clock = node.get_clock()
     detach_time_source(node)
-    subscribe_clock(node, lambda ns: clock.set_ros_time_override(
-        Time(nanoseconds=ns, clock_type=ClockType.ROS_TIME)), bus)
+    subscribe_clock(node, lambda ns: clock.set_ros_time_override(_ros_time(ns)), bus)
+
+
+@lru_cache(maxsize=1)
+def _ros_time(ns: int) -> Time:
+    """The ROS time ``ns``, made once for all the clocks a /clock message sets."""
+    return Time(nanoseconds=ns, clock_type=ClockType.ROS_TIME)
 
 
 def _stamp_of(data) -> int:

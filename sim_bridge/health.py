@@ -136,11 +136,11 @@ class HealthLog:
     # ------------------------------------------------------------- reports
     @property
     def level(self) -> int:
-        levels = [lv for lv, _ in self.conditions.values()]
-        levels += [lv for lv, _ in self.notes.values()]
-        if self.period_rejects:
-            levels.append(WARN)
-        return max(levels, default=OK)
+        level = WARN if self.period_rejects else OK
+        for held in (self.conditions, self.notes):
+            for lv, _ in held.values():
+                level = max(level, lv)
+        return level
 
     def signature(self) -> tuple:
         """What a report would say, up to the counters: a change means report now."""

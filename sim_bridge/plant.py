@@ -263,9 +263,12 @@ class PlantSim:
     def _hold_commands(self) -> None:
         """Take this tick's commands: saturate the VSCMG ones, map the joint torques."""
         vs, c = self.vscmg, self.commands
-        self._rate_cmd = np.clip(c.gimbal_rates, -vs.max_gimbal_rate, vs.max_gimbal_rate)
-        self._wheel_acc = np.clip(c.wheel_accelerations, -vs.max_wheel_acceleration,
-                                  vs.max_wheel_acceleration)
+        # np.clip's values, at a third of its cost on four entries
+        self._rate_cmd = np.minimum(np.maximum(c.gimbal_rates, -vs.max_gimbal_rate),
+                                    vs.max_gimbal_rate)
+        self._wheel_acc = np.minimum(np.maximum(c.wheel_accelerations,
+                                                -vs.max_wheel_acceleration),
+                                     vs.max_wheel_acceleration)
         self._u[6:] = c.joint_torques
 
     def prescribed_vscmg_accelerations(self, v: np.ndarray) -> np.ndarray:
