@@ -51,9 +51,8 @@ class LocalBus:
     :class:`TickOutputs` puts each message's CDR bytes on the bus for every
     :func:`subscribe` callback of its topic in the container, in publication
     order; DDS still carries it when a subscriber outside the bus is matched
-    (the other container, the recorder, ``freeflyer echo``, rclpy's own
-    ``/clock`` subscriptions) and, for late joiners, always on a
-    transient-local topic.
+    (the other container, the recorder, ``freeflyer echo``) and, for late
+    joiners, always on a transient-local topic.
 
     A topic the bus does not carry comes over DDS on one subscription for the
     whole container (:meth:`subscribe_dds`, the first reader's node's), each
