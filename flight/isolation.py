@@ -298,7 +298,8 @@ class Isolator:
                 radius=self._radius, box_bodies=self._box.astype(np.int32), center=self._center,
                 half=self._half, min_force=cfg.min_force, surface_margin=cfg.surface_margin,
                 max_relative_delta=cfg.max_relative_delta, tie_tolerance=cfg.tie_tolerance,
-                outer_surface=cfg.outer_surface, weights=np.zeros(0) if self.weights is None else self.weights,
+                outer_surface=cfg.outer_surface,
+                weights=np.zeros(0) if self.weights is None else self.weights,
                 parallel_eps=PARALLEL_EPS, line_force_floor=LINE_FORCE_FLOOR,
                 occlusion_depth=OCCLUSION_DEPTH)
 

@@ -399,8 +399,8 @@ void bind_flight_isolation(nb::module_& m) {
            nb::arg("round_bodies"), nb::arg("p0"), nb::arg("p1"), nb::arg("radius"),
            nb::arg("box_bodies"), nb::arg("center"), nb::arg("half"), nb::arg("min_force"),
            nb::arg("surface_margin"), nb::arg("max_relative_delta"), nb::arg("tie_tolerance"),
-           nb::arg("outer_surface"), nb::arg("weights"), nb::arg("parallel_eps"), nb::arg("line_force_floor"),
-           nb::arg("occlusion_depth"))
+           nb::arg("outer_surface"), nb::arg("weights"), nb::arg("parallel_eps"),
+           nb::arg("line_force_floor"), nb::arg("occlusion_depth"))
       .def("isolate", &isolate, nb::arg("dyn"), nb::arg("R_tb"), nb::arg("m_ext_c_hat"),
            nb::arg("tau_ext_star_hat"), nb::arg("f_ext_t_hat"));
   nb::class_<ContactTracker>(m, "ContactTracker")
