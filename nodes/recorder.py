@@ -70,7 +70,11 @@ catalog at start, before their publishers exist, so a graph started after
 the recorder is recorded from its first message; ``freeflyer launch`` sets it),
 ``max_bag_size`` [bytes] and ``max_bag_duration`` [s simulated] (split a
 rosbag2 directory into files of about that size or span, as ``ros2 bag
-record``; 0: one file).
+record``; 0: one file), ``expect`` (producers whose topics are matched before
+the gate topic is subscribed: ``freeflyer launch`` passes the graph's),
+``expect_with`` (the scenario's features, ``grasp``: a topic published only
+with a feature the scenario lacks is not waited for), ``expect_timeout``
+[s wall].
 """
 from __future__ import annotations
 
@@ -122,6 +126,7 @@ class RecorderOptions:
     queue_depth: int
     catalog: bool              # subscribe to the catalog's topics at once (see RecorderNode)
     expect: tuple[str, ...]    # producers whose topics are matched before the gate opens
+    expect_with: tuple[str, ...]   # the scenario's features (Topic.only_with) whose topics are too
     expect_timeout: float      # [s wall]
     max_bag_size: int          # [bytes] per file, then the next (0: one file)
     max_bag_duration: float    # [s simulated] per file, then the next (0: one file)
@@ -177,16 +182,16 @@ def read_options(node: Node) -> RecorderOptions:
                 or kind is int and value != int(value)):
             raise ConfigError(f"{where}.{name}: must be {kind.__name__}, got {value!r}")
         values[name] = kind(value)
-    for name in ("include", "exclude", "expect"):
+    for name in ("include", "exclude", "expect", "expect_with"):
         value = node.declare_parameter(f"recorder.{name}", None, any_type).value
         if isinstance(value, str):
             value = [value]
         if value is None:
             value = []
         if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
-            raise ConfigError(f"{where}.{name}: must be a list of "
-                              f"{'producers' if name == 'expect' else 'glob patterns'}, "
-                              f"got {value!r}")
+            what = {"expect": "producers", "expect_with": "scenario features"}.get(
+                name, "glob patterns")
+            raise ConfigError(f"{where}.{name}: must be a list of {what}, got {value!r}")
         values[name] = tuple(value)
     opts = RecorderOptions(**{**values, "bag": values["bag"] or default_bag_name()})
     if opts.compression not in ("zstd", "lz4", "none"):
@@ -202,6 +207,11 @@ def read_options(node: Node) -> RecorderOptions:
     if unknown:
         raise ConfigError(f"{where}.expect: unknown producers {unknown} "
                           f"(the catalog's: {', '.join(sorted(producers))})")
+    features = {t.only_with for t in T.CATALOG.values()} - {""}
+    unknown = sorted(set(opts.expect_with) - features)
+    if unknown:
+        raise ConfigError(f"{where}.expect_with: unknown scenario features {unknown} "
+                          f"(the catalog's: {', '.join(sorted(features))})")
     if opts.queue_depth < 1:
         raise ConfigError(f"{where}.queue_depth: must be >= 1, got {opts.queue_depth}")
     for name in ("max_bag_size", "max_bag_duration"):
@@ -467,7 +477,7 @@ class RecorderNode(Node):
             if not self.opts.selects(name) and topic is not T.CLOCK:
                 continue
             recorded += self._subscribe_known(topic)
-            if topic.producer in expected:
+            if topic.producer in expected and topic.only_with in ("",) + self.opts.expect_with:
                 self._waiting[topic.name] = self.stream.subs[-1]
         if expected:
             self.get_logger().info(f"waiting for the publishers of {len(self._waiting)} topics "

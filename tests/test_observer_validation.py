@@ -120,6 +120,7 @@ def test_graph_runs_the_scenario_in_lockstep(run):
     code, out, got, _ = run
     assert code == 0, out
     assert "scenario end at t=4.000 s: 800 ticks" in out and "lockstep timeouts 0" in out
+    assert "expected topics matched" in out and "no publisher matched" not in out   # no wait
     # Every tick in the bag from MATCHED on (0.2 s: a volatile DDS match can complete on the
     # writer's side just after the recorder's first sample, see tests/test_recorder.py).
     ticks = sorted(round(t * 200) for t in got[T.OBSERVER_STATUS.name])

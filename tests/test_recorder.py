@@ -301,3 +301,11 @@ def test_an_unknown_expected_producer_is_named(tmp_path):
                          capture_output=True, text=True, timeout=60)
     assert res.returncode != 0
     assert "recorder.expect: unknown producers ['plantt']" in res.stdout + res.stderr
+
+
+def test_an_unknown_scenario_feature_is_named(tmp_path):
+    res = subprocess.run([str(BIN / "freeflyer-recorder"), "--ros-args", "-p",
+                          f"recorder.bag:={tmp_path / 'b'}", "-p", "recorder.expect_with:=[grap]"],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode != 0
+    assert "recorder.expect_with: unknown scenario features ['grap']" in res.stdout + res.stderr

@@ -235,6 +235,18 @@ def test_the_launch_gives_the_recorder_its_splitting():
         scenario=scenario, bag=Path("bags/x"))))
 
 
+def test_the_recorder_waits_for_the_grasp_topics_only_in_a_scenario_with_a_grasp():
+    """/control/gripper, /sensors/wrist_wrench and /truth/wrist_wrench are published only
+    with a grasp (``only_with``): the recorder is told to expect them there, and elsewhere
+    does not wait its ``expect_timeout`` for them before opening the plant's gate."""
+    def expect_with(name: str) -> list[str]:
+        cmd = command(RECORDER_PROCESS, LaunchOptions(
+            scenario=CONFIG_DIR / "scenarios" / f"{name}.yaml", bag=Path("bags/x")))
+        return [a for a in cmd if a.startswith("recorder.expect_with:=")]
+    assert expect_with("capture_collision_hold") == ["recorder.expect_with:=[grasp]"]
+    assert expect_with("collision_reaction") == []
+
+
 # --------------------------------------------------------------- launcher: after
 def _ended(process: Process, code: int) -> Running:
     """A process that ended by itself with ``code`` (what _summary reads of it)."""

@@ -63,7 +63,7 @@ from nodes.process import (LAUNCHER_VAR, SCENARIO_END, STACK_DUMP_SIGNAL,
                            ensure_localhost_discovery)
 from nodes.recorder import DROPPED, FAILED
 from sim_bridge.config import CONFIG_DIR
-from sim_bridge.schema import ScenarioConfig, load_run
+from sim_bridge.schema import ScenarioConfig, load_run, load_scenario
 from tools.bag import check_bag_path
 from tools.graph import (DEFAULT_DEPLOYMENT, DEPLOYMENTS, FOXGLOVE, GRAPH, RECORDER, TIMEKEEPER,
                          NodeSpec, Process)
@@ -152,6 +152,15 @@ def validate_files(opts: LaunchOptions) -> ScenarioConfig:
     return scenario
 
 
+def scenario_features(path: Path) -> list[str]:
+    """The catalog's scenario features (``Topic.only_with``, each the scenario field of its
+    name: ``grasp``) that the scenario at ``path`` has: the recorder waits for their topics."""
+    from msgs_py.topics import CATALOG
+    scenario = load_scenario(path)
+    return sorted(tag for tag in {t.only_with for t in CATALOG.values()} - {""}
+                  if getattr(scenario, tag) is not None)
+
+
 def namespace_args(namespace: str) -> list[str]:
     """The ROS arguments that put a process's nodes in ``namespace`` (none for ``/``): the
     catalog's relative names resolve there, and so does rclpy's sim-time ``/clock``."""
@@ -206,6 +215,9 @@ def node_command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
         expect = ",".join(spec.producer for spec in GRAPH)
         args += ["-p", f"recorder.bag:={opts.bag}", "-p", "recorder.catalog:=true",
                  "-p", f"recorder.expect:=[{expect}]"] + split_args(opts)
+        features = scenario_features(opts.scenario) if opts.scenario else []
+        if features:
+            args += ["-p", f"recorder.expect_with:=[{','.join(features)}]"]
     if spec is FOXGLOVE:
         for name, value in (("port", opts.foxglove_port), ("host", opts.foxglove_host)):
             if value is not None:
