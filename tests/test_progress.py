@@ -27,6 +27,15 @@ def test_a_line_every_period_with_the_real_time_factor_of_that_period():
                      "[launch] t 2.50 / 10.00 s (25%) | 0.75x real time | NOMINAL | no contact"]
 
 
+def test_a_run_shorter_than_a_period_ends_with_its_line():
+    console = Console(io.StringIO(), tty=False)
+    progress = Progress(console, lambda: Figures(1.0, "NOMINAL", "no contact"), 1.0, period=2.0)
+    progress.poll(100.0)
+    progress.final(101.2)          # the scenario's end, before the first period
+    assert console.out.getvalue().splitlines() == [
+        "[launch] t 1.00 / 1.00 s (100%) | NOMINAL | no contact"]
+
+
 def test_on_a_terminal_the_status_is_redrawn_below_each_node_line():
     console = Console(io.StringIO(), tty=True)
     console.status("[launch] t 1.00")

@@ -429,6 +429,8 @@ def _run(opts: LaunchOptions, scenario: ScenarioConfig, out: Console) -> int:
                 reports.ended_at is not None and time.monotonic() - reports.ended_at > END_GRACE)
             died = [r for r in ended if not (_keeps_time(r) and r.proc.returncode == 0)
                     and not (run_on and _records(r))]
+            if keeper_done and progress is not None:
+                progress.final(time.monotonic())
             if keeper_done or died:
                 break
             if progress is not None:

@@ -113,6 +113,12 @@ class Progress:
             self._last = (wall, now.sim_s)
         self.console.status(progress_line(now, self.duration_s, rtf))
 
+    def final(self, wall: float) -> None:
+        """The line at the run's end, whenever the last one was (a short run may end before
+        its first period)."""
+        self._next = wall
+        self.poll(wall)
+
 
 class Monitor:
     """The launcher's reader of the graph's figures (module docstring): a private rclpy
