@@ -295,17 +295,12 @@ def test_the_gate_waits_for_every_expected_publisher(tmp_path):
             p.wait(timeout=20.0)
 
 
-def test_an_unknown_expected_producer_is_named(tmp_path):
+@pytest.mark.parametrize("param, message", [
+    ("expect:=[plantt]", "recorder.expect: unknown producers ['plantt']"),
+    ("expect_with:=[grap]", "recorder.expect_with: unknown scenario features ['grap']")])
+def test_an_unknown_expected_producer_or_feature_is_named(tmp_path, param, message):
     res = subprocess.run([str(BIN / "freeflyer-recorder"), "--ros-args", "-p",
-                          f"recorder.bag:={tmp_path / 'b'}", "-p", "recorder.expect:=[plantt]"],
+                          f"recorder.bag:={tmp_path / 'b'}", "-p", f"recorder.{param}"],
                          capture_output=True, text=True, timeout=60)
     assert res.returncode != 0
-    assert "recorder.expect: unknown producers ['plantt']" in res.stdout + res.stderr
-
-
-def test_an_unknown_scenario_feature_is_named(tmp_path):
-    res = subprocess.run([str(BIN / "freeflyer-recorder"), "--ros-args", "-p",
-                          f"recorder.bag:={tmp_path / 'b'}", "-p", "recorder.expect_with:=[grap]"],
-                         capture_output=True, text=True, timeout=60)
-    assert res.returncode != 0
-    assert "recorder.expect_with: unknown scenario features ['grap']" in res.stdout + res.stderr
+    assert message in res.stdout + res.stderr
