@@ -270,3 +270,5 @@ DIAGNOSTICS = _t(
 
 #: Every topic, by name.
 CATALOG: dict[str, Topic] = {t.name: t for t in globals().values() if isinstance(t, Topic)}
+#: The scenario features some topics are published only with (``Topic.only_with``).
+FEATURES: frozenset[str] = frozenset(t.only_with for t in CATALOG.values()) - {""}

@@ -50,13 +50,12 @@ from rclpy.node import Node
 from msgs_py import topics as T
 from msgs_py.convert import stamp
 from nodes.process import flush
-from nodes.transport import subscribe_clock
 from sim_bridge.config import section_from_parameters
 from sim_bridge.health import ERROR, OK, WARN, HealthLog
 from sim_bridge.schema import Fault, ScenarioConfig
 
 __all__ = ["ERROR", "OK", "WARN", "Health", "Watchdog", "level_of", "poll_clock",
-           "tick_sync_counters", "watch_clock"]
+           "tick_sync_counters"]
 NS_PER_S = 1_000_000_000
 
 
@@ -248,12 +247,6 @@ class Watchdog:
             if isinstance(groups, dict):
                 for s in [s for s in groups if s < horizon]:
                     del groups[s]
-
-
-def watch_clock(node: Node, callback: Callable[[int], None], bus=None) -> None:
-    """Call ``callback(ns)`` on every /clock message (nodes that answer stale ticks; in a
-    container, from its one /clock subscription: ``bus``)."""
-    subscribe_clock(node, callback, bus)
 
 
 def poll_clock(node: Node, callback: Callable[[int], None], period: float = 0.1) -> None:

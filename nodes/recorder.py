@@ -207,11 +207,10 @@ def read_options(node: Node) -> RecorderOptions:
     if unknown:
         raise ConfigError(f"{where}.expect: unknown producers {unknown} "
                           f"(the catalog's: {', '.join(sorted(producers))})")
-    features = {t.only_with for t in T.CATALOG.values()} - {""}
-    unknown = sorted(set(opts.expect_with) - features)
+    unknown = sorted(set(opts.expect_with) - T.FEATURES)
     if unknown:
         raise ConfigError(f"{where}.expect_with: unknown scenario features {unknown} "
-                          f"(the catalog's: {', '.join(sorted(features))})")
+                          f"(the catalog's: {', '.join(sorted(T.FEATURES))})")
     if opts.queue_depth < 1:
         raise ConfigError(f"{where}.queue_depth: must be >= 1, got {opts.queue_depth}")
     for name in ("max_bag_size", "max_bag_duration"):

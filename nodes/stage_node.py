@@ -27,10 +27,10 @@ from rclpy.node import Node
 
 from flight.attitude_ekf import ESTIMATORS_FILE
 from msgs_py.codecs import NEEDS_ACTUATORS, topic_codecs
-from nodes.health import Health, Watchdog, poll_clock, tick_sync_counters, watch_clock
+from nodes.health import Health, Watchdog, poll_clock, tick_sync_counters
 from nodes.parameters import config_section
 from nodes.tick_sync import TickSync
-from nodes.transport import LocalBus, Rejected, TickOutputs, subscribe_payloads
+from nodes.transport import LocalBus, Rejected, TickOutputs, subscribe_clock, subscribe_payloads
 from nodes.wiring import WIRING
 from sim_bridge.clock import due
 from sim_bridge.config import Fields
@@ -80,7 +80,7 @@ class StageNode(Node):
                                  stale_ticks * getattr(self.stage, "period_ticks", 1))
         self.answered_ns = -1            # last tick the node answered itself (inputs stale)
         if answers_stale:
-            watch_clock(self, self._on_clock, bus)
+            subscribe_clock(self, self._on_clock, bus)
         else:
             poll_clock(self, self._on_clock)
 

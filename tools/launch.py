@@ -146,19 +146,23 @@ def validate_files(opts: LaunchOptions) -> ScenarioConfig:
     file at once, :func:`sim_bridge.schema.load_run`); returns the scenario, with the
     ``--set`` overrides of ``opts``."""
     scenario = load_run(opts.scenario, opts.config_dir)
+    return launched_scenario(opts) if opts.overrides else scenario
+
+
+def launched_scenario(opts: LaunchOptions) -> ScenarioConfig:
+    """The scenario as the plant gets it: its file with the ``--set`` overrides of ``opts``."""
     if opts.overrides:
         from tools.overrides import scenario as overridden
-        scenario = overridden(opts.overrides, opts.scenario)
-    return scenario
+        return overridden(opts.overrides, opts.scenario)
+    return load_scenario(opts.scenario)
 
 
-def scenario_features(path: Path) -> list[str]:
+def scenario_features(opts: LaunchOptions) -> list[str]:
     """The catalog's scenario features (``Topic.only_with``, each the scenario field of its
-    name: ``grasp``) that the scenario at ``path`` has: the recorder waits for their topics."""
-    from msgs_py.topics import CATALOG
-    scenario = load_scenario(path)
-    return sorted(tag for tag in {t.only_with for t in CATALOG.values()} - {""}
-                  if getattr(scenario, tag) is not None)
+    name: ``grasp``) that the launched scenario has: the recorder waits for their topics."""
+    from msgs_py.topics import FEATURES
+    scenario = launched_scenario(opts)
+    return sorted(tag for tag in FEATURES if getattr(scenario, tag) is not None)
 
 
 def namespace_args(namespace: str) -> list[str]:
@@ -215,7 +219,7 @@ def node_command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
         expect = ",".join(spec.producer for spec in GRAPH)
         args += ["-p", f"recorder.bag:={opts.bag}", "-p", "recorder.catalog:=true",
                  "-p", f"recorder.expect:=[{expect}]"] + split_args(opts)
-        features = scenario_features(opts.scenario) if opts.scenario else []
+        features = scenario_features(opts) if opts.scenario else []
         if features:
             args += ["-p", f"recorder.expect_with:=[{','.join(features)}]"]
     if spec is FOXGLOVE:
