@@ -12,11 +12,15 @@ from msgs_py import topics as T
 
 pytestmark = pytest.mark.graph
 SCENARIO = Path(__file__).parent / "scenarios" / "plant_idle.yaml"
+#: The plant paced at twice real time: open loop in lockstep it steps as fast as it can and
+#: keeps a core busy for the module's whole run; paced, it takes a fraction of one, and its
+#: wall rate (400 Hz) still differs from the simulated one that hz must report (200 Hz).
+PACED = ("-p", "plant.mode:=realtime", "-p", "plant.realtime_factor:=2.0")
 
 
 @pytest.fixture(scope="module")
 def plant():
-    proc = node_process("plant", SCENARIO)
+    proc = node_process("plant", SCENARIO, *PACED)
     # The tests start once the plant publishes (its start-up takes seconds on a loaded machine).
     ready = cli("echo", T.CLOCK.name, "--once", "--timeout", "60", timeout=90)
     assert ready.returncode == 0, ready.stderr
