@@ -1,7 +1,8 @@
 """The paper's collision handling (Sect. VI.C.2) through the real graph, with and without reaction.
 
 Both scenarios run with ``freeflyer launch SCENARIO --bag PATH`` (all noise and
-actuator non-idealities on); the assertions read the bags. The comparison is
+actuator non-idealities on; the run without reaction cut to its first 6 s, which hold
+what is asserted of it); the assertions read the bags. The comparison is
 the paper's Fig. 6: with the reaction the contact force stays lower and there
 is one contact episode; without it the robot keeps pushing.
 """
@@ -66,9 +67,17 @@ class Run:
         self.f_hat = _xyz(est[isolated[0]].wrench.force) if isolated else np.zeros(3)
 
 
-def launch(scenario: str, tmp: Path) -> Run:
+#: [s] The run without reaction, cut short: by then it has hit the obstacle twice (from
+#: 4.19 s and 4.55 s), its peak force is reached and its impulse is 25 times the reaction
+#: run's, all that its assertions read (test_scenarios_loop runs both to 16 s through the same
+#: stages); the reaction run needs its 16 s (HOLD from 12.3 s, the CoM's escape).
+NO_REACTION_DURATION = 6.0
+
+
+def launch(scenario: str, tmp: Path, *options: str) -> Run:
     bag = tmp / scenario
-    code, out = run_launch(str(CONFIG_DIR / "scenarios" / f"{scenario}.yaml"), "--bag", str(bag))
+    code, out = run_launch(str(CONFIG_DIR / "scenarios" / f"{scenario}.yaml"), "--bag", str(bag),
+                           *options)
     assert code == 0, out[-5000:]
     return Run(bag, out)
 
@@ -76,12 +85,16 @@ def launch(scenario: str, tmp: Path) -> Run:
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("collision")
-    return launch("collision_reaction", tmp), launch("collision_no_reaction", tmp)
+    return launch("collision_reaction", tmp), launch(
+        "collision_no_reaction", tmp, "--set", f"scenario.duration={NO_REACTION_DURATION}")
 
 
 def test_both_runs_complete_in_lockstep(runs):
+    r, n = runs
+    assert "scenario end at t=16.000 s: 3200 ticks" in r.log
+    assert f"scenario end at t={NO_REACTION_DURATION:.3f} s: " \
+           f"{round(NO_REACTION_DURATION * 200)} ticks" in n.log
     for run in runs:
-        assert "scenario end at t=16.000 s: 3200 ticks" in run.log
         assert "lockstep timeouts 0" in run.log
 
 
