@@ -77,11 +77,14 @@ def test_animate_writes_a_gif_of_the_run(synthetic, tmp_path):
 
 
 def test_animate_refuses_an_mp4_without_ffmpeg(synthetic, tmp_path, capsys, monkeypatch):
+    """Before anything is read or written."""
     from matplotlib.animation import FFMpegWriter
     monkeypatch.setattr(FFMpegWriter, "isAvailable", classmethod(lambda cls: False))
     assert cli.main(["analyze", str(synthetic), "--out", str(tmp_path / "an"),
                      "--animate", "run.mp4"]) == 2
-    assert "an MP4 needs ffmpeg" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "an MP4 needs ffmpeg" in err and "[analyze] reading" not in err
+    assert not (tmp_path / "an").exists()
 
 
 def test_compare_overlays_a_second_run(synthetic, tmp_path):

@@ -144,12 +144,19 @@ def scene_figure(plt, scene: Scene, i: int):
     return fig
 
 
+def check_writable(path: Path) -> None:
+    """RuntimeError if no writer here can write ``path``: an MP4 needs ffmpeg (a GIF needs
+    only Pillow). Called before the bag is read, so a bad name fails at once."""
+    from matplotlib.animation import FFMpegWriter
+    if path.suffix == ".mp4" and not FFMpegWriter.isAvailable():
+        raise RuntimeError(f"{path}: an MP4 needs ffmpeg, which is not installed (write a .gif)")
+
+
 def write_animation(plt, scene: Scene, path: Path, fps: float = 10.0) -> Path:
     """The whole run at ``fps`` frames per simulated second (the scene's frames nearest each),
     played in real time: a GIF, or an MP4 for a ``.mp4`` path (needs ffmpeg)."""
     from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
-    if path.suffix == ".mp4" and not FFMpegWriter.isAvailable():
-        raise RuntimeError(f"{path}: an MP4 needs ffmpeg, which is not installed (write a .gif)")
+    check_writable(path)
     times = np.arange(scene.t[0], scene.t[-1] + 1e-9, 1.0 / fps)
     picks = [scene.nearest(t) for t in times]
     fig = plt.figure(figsize=(6.4, 6.0), dpi=100)

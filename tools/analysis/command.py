@@ -61,6 +61,9 @@ def analyze(bag: str | Path, out: str | Path | None = None, compare: str | Path 
     """Analyse ``bag`` into ``out`` (metrics.json, report.md, figures; with ``animate`` the
     scene animation, a file name relative to ``out``)."""
     out = Path(out) if out is not None else default_out(bag)
+    if animate is not None:
+        from tools.analysis.animation import check_writable
+        check_writable(out / animate)
     params, geometry = observer_params(observer_config), thruster_geometry(actuators_config)
     progress(f"reading {bag}")
     run = load_run(bag, progress, geometry.names)
