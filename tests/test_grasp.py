@@ -56,68 +56,77 @@ def _target_momentum(sim: PlantSim) -> np.ndarray:
                            R_g @ (np.diag(tg.grasp.inertia) @ tg.v[3:])])
 
 
-def _momentum_drift(plant) -> tuple[float, float]:
-    """The largest |momentum| of robot plus target over a run that starts at rest, with the
-    arm swinging the target; the largest linear momentum of the target."""
+@dataclasses.dataclass
+class Swing:
+    """The capture scenario from rest, 4 s (the grasp at 0.5 s, the release at 3.5 s), the
+    arm swinging the target (_drive): what the tests below read, at each tick k = 0..N."""
+    t: np.ndarray               # [s]
+    wrench: np.ndarray          # (N+1, 6) the wrist wrench in ee: force [N], torque [N m]
+    momentum: np.ndarray        # (N+1,) largest |component| of robot + target momentum
+    swing: np.ndarray           # (N+1,) [N s] |the target's linear momentum|
+    target: np.ndarray          # (N+1, 6) the target's momentum (_target_momentum)
+    handle_error: np.ndarray    # (N+1,) [m] |handle - ee| while held, NaN when not
+
+
+def _swing(plant) -> Swing:
     sim = _sim(plant, duration=4.0)
-    drift = swing = 0.0
-    while not sim.finished:
+    rows = []
+    while True:
+        tr = sim.truth()                     # (takes this tick's grasp state, as step does)
+        error = np.nan
+        if sim.target.gMh is not None:
+            pin.forwardKinematics(sim.model, sim.data, sim.q)
+            oMh = pin.XYZQUATToSE3(sim.target.q) * sim.target.gMh
+            error = np.linalg.norm(oMh.translation - sim._ee_motion()[0].translation)
+        rows.append((sim.t, np.concatenate([tr.wrist_force_e, tr.wrist_torque_e]),
+                     np.abs(np.concatenate(_momentum(sim))).max(),
+                     sim.target.grasp.mass * np.linalg.norm(sim.target.v[:3]),
+                     _target_momentum(sim), error))
+        if sim.finished:
+            return Swing(*(np.array(column) for column in zip(*rows)))
         _drive(sim)
         sim.step()
-        drift = max(drift, *np.abs(np.concatenate(_momentum(sim))))
-        swing = max(swing, sim.target.grasp.mass * np.linalg.norm(sim.target.v[:3]))
-    return drift, swing
 
 
-def test_momentum_of_robot_and_target_is_conserved_through_grasp_and_release():
+@pytest.fixture(scope="module")
+def swings() -> tuple[Swing, Swing]:
+    """The swing at the configured 1 kHz substep and at 4 kHz (shared: two runs, not five)."""
+    fine = dataclasses.replace(PLANT, integration_rate=4.0 * PLANT.integration_rate)
+    return _swing(PLANT), _swing(fine)
+
+
+def test_momentum_of_robot_and_target_is_conserved_through_grasp_and_release(swings):
     """No thrust, no contact: the grasp wrench and its opposite are internal, so the momentum
     of robot plus target stays zero while the arm swings the target, across the closing and
     the opening. What remains is integration error, which vanishes with h: below 1e-5 N s
     (on 12 N s of swing) at the 1 kHz substep, at least 10x less at 4 kHz (the engagement's
     kinks make it second order there: 16x; a wrench not opposite would not converge)."""
-    drift, swing = _momentum_drift(PLANT)
-    fine, _ = _momentum_drift(dataclasses.replace(PLANT, integration_rate=4.0 * PLANT.integration_rate))
+    coarse, fine = swings
+    drift, swing = coarse.momentum[1:].max(), coarse.swing[1:].max()
     assert swing > 5.0, "the target was hardly carried"
-    assert drift < 1e-5 and fine < drift / 10.0, (drift, fine)
+    assert drift < 1e-5 and fine.momentum[1:].max() < drift / 10.0, (drift, fine.momentum.max())
 
 
-def test_the_target_follows_the_end_effector_while_held_and_drifts_after_release():
+def test_the_target_follows_the_end_effector_while_held_and_drifts_after_release(swings):
     """Held, the handle stays where the spring's deflection puts it (|f| / k, at most 1.5x with
     the damping's share); released, the target flies free at constant velocity."""
-    sim = _sim(duration=4.0)
-    err, f_max, drift_v = [], 0.0, None
-    while not sim.finished:
-        _drive(sim)
-        sim.step()
-        tr = sim.truth()
-        if sim.target.gMh is not None and sim.t > 0.6:
-            pin.forwardKinematics(sim.model, sim.data, sim.q)
-            oMe = sim._ee_motion()[0]
-            oMh = pin.XYZQUATToSE3(sim.target.q) * sim.target.gMh
-            err.append(np.linalg.norm(oMh.translation - oMe.translation))
-            f_max = max(f_max, np.linalg.norm(tr.wrist_force_e))
-        if sim.t > 3.6:
-            assert np.allclose(tr.wrist_force_e, 0.0) and np.allclose(tr.wrist_torque_e, 0.0)
-            drift_v = _target_momentum(sim) if drift_v is None else drift_v
+    s = swings[0]
+    held = ~np.isnan(s.handle_error) & (s.t > 0.6)
+    f_max = np.linalg.norm(s.wrench[held, :3], axis=1).max()
     bound = 1.5 * f_max / PLANT.grasp.stiffness
-    assert f_max > 10.0 and max(err) < bound, f"the handle strays {max(err):.2g} m > {bound:.2g}"
-    np.testing.assert_allclose(_target_momentum(sim), drift_v, rtol=0, atol=1e-9)   # free
+    err = s.handle_error[held].max()
+    assert f_max > 10.0 and err < bound, f"the handle strays {err:.2g} m > {bound:.2g}"
+    free = s.t > 3.6
+    assert np.allclose(s.wrench[free], 0.0)
+    np.testing.assert_allclose(s.target[-1], s.target[free][0], rtol=0, atol=1e-9)
 
 
-def test_rk4_at_the_plant_substep_resolves_the_grasp():
+def test_rk4_at_the_plant_substep_resolves_the_grasp(swings):
     """omega h well below 1: the wrist wrench at the configured 1 kHz agrees with a 4 kHz run
-    to 1 % of its peak (RK4's error falls as h^4: the 1 kHz run is within 1/256 of it)."""
-    fine = dataclasses.replace(PLANT, integration_rate=4.0 * PLANT.integration_rate)
-    runs = []
-    for plant in (PLANT, fine):
-        sim, wrench = _sim(plant, duration=2.0), []
-        while not sim.finished:
-            _drive(sim)
-            tr = sim.truth()
-            wrench.append(np.concatenate([tr.wrist_force_e, tr.wrist_torque_e]))
-            sim.step()
-        runs.append(np.array(wrench))
-    coarse, ref = runs
+    to 1 % of its peak over the first 2 s, the grasp's engagement and the swing (RK4's error
+    falls as h^4: the 1 kHz run is within 1/256 of it)."""
+    first = swings[0].t < 2.0 - 1e-9
+    coarse, ref = (s.wrench[first] for s in swings)
     for part, what in ((slice(0, 3), "force"), (slice(3, 6), "torque")):
         peak = np.abs(ref[:, part]).max()
         assert peak > 0.0
