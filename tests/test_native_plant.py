@@ -23,6 +23,7 @@ released: the target's state and the wrist wrench compared too).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
@@ -75,8 +76,10 @@ def _commands(rng: np.random.Generator) -> dict[str, np.ndarray]:
             "thruster_on_times": rng.uniform(-0.005, 0.06, 12)}
 
 
+@functools.cache
 def _run(name: str) -> tuple[list, list]:
-    """Truth of every tick, reference and compiled, each tick started from the reference's state."""
+    """Truth of every tick, reference and compiled, each tick started from the reference's state
+    (seeded: cached, for test_contact_rich_scenario_touches_with_several_bodies reads it too)."""
     sc = CASES[name]()
     ref, nat = (PlantSim(load_robot(), load_actuators(), sc, load_plant(), numerics)
                 for numerics in ("python", "native"))
