@@ -80,13 +80,20 @@ class Client:
         return self._decoders[name](payload)
 
 
+#: [s] How long leaving waits for the server's close frame. A client that stopped reading
+#: gets it only after the megabytes queued before it, so it never comes in time: the
+#: connection is then dropped (websockets' default, 10 s, was only waited out).
+CLOSE_TIMEOUT = 1.0
+
+
 @contextmanager
 def connected(url: str, timeout: float):
     """A :class:`Client` of the server at ``url``, retried until it is up or ``timeout``."""
     deadline = time.monotonic() + timeout
     while True:
         try:
-            ws = connect(url, subprotocols=list(SUBPROTOCOLS), open_timeout=2.0, max_size=None)
+            ws = connect(url, subprotocols=list(SUBPROTOCOLS), open_timeout=2.0, max_size=None,
+                         close_timeout=CLOSE_TIMEOUT)
             break
         except OSError:
             if time.monotonic() > deadline:

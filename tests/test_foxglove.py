@@ -178,7 +178,8 @@ def test_a_client_that_stops_reading_loses_messages_in_the_server_and_they_are_c
     (21 MB): its socket buffers fill, then its queue (256 messages here), whose oldest the
     server drops and notices, which the bridge counts. The bridge itself took, or counted
     as lost in DDS, every message published once its reader was matched (between its
-    reports at 1 s and at the end; a report at each simulated second: every 200 ticks)."""
+    report at a whole second after its first one and at the end; a report at each simulated
+    second: every 200 ticks)."""
     port, n, tick_ns = _free_port(), 3000, 5_000_000
     bridge = subprocess.Popen([str(BIN / "freeflyer-foxglove"), "--ros-args", "--params-file",
                                str(Path(__file__).parent.parent / "config" / "foxglove.yaml"),
@@ -199,24 +200,28 @@ def test_a_client_that_stops_reading_loses_messages_in_the_server_and_they_are_c
         with connected(f"ws://127.0.0.1:{port}", timeout=30.0) as client:
             assert client.receive_until(lambda: T.SCENE_MARKERS.name in client.channels, 10.0)
             client.subscribe(T.SCENE_MARKERS.name)
-            deadline = time.monotonic() + 20.0
-            while not reports and time.monotonic() < deadline:   # until the bridge takes one
-                publish(0)
+            # Until the bridge takes one and its report comes: each message a second later,
+            # so a report lost while this /diagnostics reader was not yet matched is followed
+            # by another (the bridge reports once per simulated second it sees).
+            deadline, base = time.monotonic() + 20.0, 0
+            while not reports and time.monotonic() < deadline:
+                publish(base)
+                base += 200
                 h.spin_until(lambda: bool(reports), 0.1)
             h.spin_until(lambda: False, 1.0)
-            publish(200)
-            assert h.spin_until(lambda: 200 * tick_ns in reports, 10.0), reports
-            for tick in range(201, 201 + n):
+            publish(base)
+            assert h.spin_until(lambda: base * tick_ns in reports, 10.0), reports
+            for tick in range(base + 1, base + 1 + n):
                 publish(tick)
                 if tick % 100 == 0:
                     h.spin_until(lambda: False, 0.05)
             h.spin_until(lambda: False, 1.0)        # the bridge drains what is queued
-            end = (n // 200 + 3) * 200
+            end = base + (n // 200 + 2) * 200
             publish(end)
             assert h.spin_until(lambda: end * tick_ns in reports, 20.0), reports
         last = reports[end * tick_ns]
         print(f"the bridge's counters: {last}")
-        assert _taken(last) - _taken(reports[200 * tick_ns]) == n + 1
+        assert _taken(last) - _taken(reports[base * tick_ns]) == n + 1
         assert last["slow_client_notices"] != "0"
     finally:
         h.close()
