@@ -43,11 +43,10 @@ demo: $(STAMP)
 
 # Two pytest workers (pytest-xdist), a test file per worker at a time: the module fixtures
 # (a launched run) are made once, each worker claims a ROS domain of its own (conftest.py).
-# The files are handed out in the order conftest.py gives them (the long ones first).
 PYTEST_JOBS ?= 2
 
 test: $(STAMP) $(TS_STAMP)
-	$(BIN)/python -m pytest -n $(PYTEST_JOBS) --dist loadfile --no-loadscope-reorder $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -n $(PYTEST_JOBS) --dist loadfile $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(BIN)/python bench/plant.py

@@ -41,14 +41,3 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="session")
 def repo() -> Path:
     return REPO
-
-
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """The long files first: those with a ``graph`` or ``slow`` test, then the rest, each
-    group in collection order. ``make test`` (``--dist loadfile --no-loadscope-reorder``)
-    hands the files to its two workers in this order, so the run ends on short files that
-    even out the workers. (xdist's own order, by number of tests, puts the long files, which
-    have few, last: one of them started late kept one worker busy while the other idled.)"""
-    long = {item.path for item in items
-            if item.get_closest_marker("graph") or item.get_closest_marker("slow")}
-    items.sort(key=lambda item: item.path not in long)

@@ -18,8 +18,6 @@ from sim_bridge.config import CONFIG_DIR
 from tools import cli
 from tools.analysis import command, figures, load
 
-pytestmark = pytest.mark.slow
-
 
 @pytest.fixture(scope="module")
 def synthetic(tmp_path_factory):

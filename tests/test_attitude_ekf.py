@@ -24,8 +24,6 @@ from sim_bridge.config import CONFIG_DIR, ConfigError, Fields
 from sim_bridge.rotations import (quat_conjugate, quat_multiply, quat_to_rotvec, rotvec_to_quat,
                                   skew)
 
-pytestmark = pytest.mark.slow
-
 CFG = load_attitude_ekf()
 DT = 0.005
 Q0 = np.array([0.1, -0.2, 0.3, 0.927362]) / np.linalg.norm([0.1, -0.2, 0.3, 0.927362])

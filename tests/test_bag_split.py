@@ -23,8 +23,6 @@ from tools.bag import recover
 from tools.playback import tick_groups
 from tools.replay import ReplayOptions, make_plan
 
-pytestmark = pytest.mark.slow
-
 SPLITS = {"duration": {"max_bag_duration": 0.1}, "size": {"max_bag_size": 6000}}
 
 

@@ -28,8 +28,6 @@ from tools.campaign.spec import load_campaign, run_inputs
 from tools.campaign.surface import RobotSurface, depth
 from tools.cli import main as cli_main
 
-pytestmark = pytest.mark.slow
-
 HERE = Path(__file__).parent
 SHORT = HERE / "campaigns" / "short.yaml"
 BIN = Path(sys.executable).parent

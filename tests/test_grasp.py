@@ -20,8 +20,6 @@ from sim_bridge.plant import PlantSim
 from sim_bridge.schema import Fault, load_actuators, load_plant, load_robot, load_scenario
 from sim_bridge.sensors import Measurements
 
-pytestmark = pytest.mark.slow
-
 ROBOT, ACT, PLANT = load_robot(), load_actuators(), load_plant()
 CAPTURE = CONFIG_DIR / "scenarios" / "capture_no_collision.yaml"
 

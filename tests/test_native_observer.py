@@ -42,8 +42,6 @@ from test_isolation import Q_NOMINAL, residuals, state, surface_contact
 from test_observer import ACT, CFG, D_Q, K_Q, PAPER_FORCE, ROBOT, link5_pushing_point
 from test_plant_physics import make_sim
 
-pytestmark = pytest.mark.slow
-
 require("flight._native")
 
 DURATION = 6.0                      # [s] 1200 ticks

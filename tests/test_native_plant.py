@@ -33,8 +33,6 @@ from sim_bridge.plant import PlantSim
 from sim_bridge.schema import Obstacle, load_actuators, load_plant, load_robot, load_scenario
 from sim_bridge.config import CONFIG_DIR
 
-pytestmark = pytest.mark.slow
-
 try:
     native_module("sim_bridge._native")
 except NumericsError as exc:            # the suite must not pass silently without it

@@ -39,8 +39,6 @@ from sim_bridge.schema import load_actuators, load_sensors
 from tools.calibrate import edit_entry, yaml_list, yaml_number
 from tools.loop import Loop
 
-pytestmark = pytest.mark.slow
-
 REFERENCE = json.loads((Path(__file__).parent / "data" / "stage_reference.json").read_text())
 FROM_NS = 250_000_000
 
