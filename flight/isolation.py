@@ -4,7 +4,8 @@ The paper's scheme uses the rotational and joint residuals only (Sect. IV:
 f_ext_t_hat carries the noise of v_b). Near the base that leaves one or two
 directions of the wrench seen with a gain near 0.007 (the small J_v_bar,
 docs: ISOLATION.md), so ``force_residual`` (ours, beyond the paper) adds
-f_ext_t_hat of Eq. 20a as three more rows, each row weighted by one over its
+f_ext_t_hat of Eq. 20a as three more rows (the observer's f_ext_t_iso_hat, at
+the other residuals' gain), each row weighted by one over its
 residual's noise (``residual_sigma``): a weighted least squares over all 13
 residuals in every fit below (Eq. 25, 27, 30). Everything is in base axes B at the configuration last given
 to :meth:`FlightDynamics.update`; contact shapes are in their bodies' frames

@@ -8,6 +8,10 @@ Three residuals, each the first-order filter (Eq. 21) of an external force:
 * tau_ext_star_hat (7) [N m], Eq. 20c: momentum h_j, integrand tau_star + dT/dq,
   dT/dq of T = 1/2 omega_breve^T M* omega_breve (Appendix A.8-A.10).
 
+and, for the isolation only (ours), f_ext_t_iso_hat: Eq. 20a again at the gain
+K_f_isolation (that of the other two), so that the isolation's fit of all
+three sees one transient after an onset (at K_f the force lags them).
+
 A grasp (Sect. VII, beyond the paper's runs) is a planned contact at the end
 effector: the wrist F/T sensor's wrench w_e enters the integrands of all three
 as a known external force, Gamma^-T J_e^T w_e (Eq. 11-12 inverted, J_e the
@@ -63,6 +67,7 @@ class ObserverConfig:
     K_f: float                  # [1/s] Eq. 20a gain
     K_m: float                  # [1/s] Eq. 72 gain
     K_tau: float                # [1/s] Eq. 20c gain
+    K_f_isolation: float        # [1/s] Eq. 20a's gain for the isolation's f_ext_t_hat (ours)
     threshold_m: np.ndarray     # (3,) [N m] Eq. 22 epsilon for m_ext_c_hat
     threshold_tau: np.ndarray   # (7,) [N m] Eq. 22 epsilon for tau_ext_star_hat
     isolation: IsolationConfig
@@ -73,6 +78,7 @@ class ObserverConfig:
         g, th = f.sub("gains"), f.sub("thresholds")
         cfg = ObserverConfig(
             K_f=g.number("k_f", gt=0), K_m=g.number("k_m", gt=0), K_tau=g.number("k_tau", gt=0),
+            K_f_isolation=g.number("k_f_isolation", gt=0),
             threshold_m=th.vector("m_ext_c", 3, gt=0),
             threshold_tau=th.vector("tau_ext_star", N_JOINTS, gt=0),
             isolation=IsolationConfig.from_fields(f.sub("isolation")),
@@ -159,7 +165,8 @@ class MomentumObserver:
         if dyn.compiled is not None:
             ee = dyn.model.frames[dyn.rm.ee_frame]
             self._core = numerics.native_module("flight._native").MomentumObserver(
-                dyn.compiled, self._K, np.concatenate([cfg.threshold_m, cfg.threshold_tau]),
+                dyn.compiled, self._K, cfg.K_f_isolation,
+                np.concatenate([cfg.threshold_m, cfg.threshold_tau]),
                 dyn.I_ws, ee.parentJoint, ee.placement.rotation, ee.placement.translation)
         self.reset()
 
@@ -167,6 +174,7 @@ class MomentumObserver:
         """Forget the history: the next sample initialises, residuals zero."""
         self._prev: _Sample | None = None
         self.r = np.zeros(6 + N_JOINTS)
+        self.f_ext_t_iso_hat = np.zeros(3)   # [N] Eq. 20a at K_f_isolation, world
         self._detected = np.zeros(3 + N_JOINTS, dtype=bool)   # Eq. 22 of the compiled update
         if self._core is not None:
             self._core.reset()
@@ -208,7 +216,7 @@ class MomentumObserver:
     def update(self, t: float, u: ObserverInputs) -> None:
         """Advance the residuals to the sample at time t [s] (see the module docstring)."""
         if self._core is not None:
-            self.r, self._detected = self._core.update(
+            self.r, self._detected, self.f_ext_t_iso_hat = self._core.update(
                 t, u.q_arm, u.qd_arm, u.omega_b, u.R_tb, u.v_b, u.tau, u.f_b, u.m_b, u.gamma,
                 u.gamma_dot, u.omega_w, u.wrist)
             return
@@ -232,6 +240,8 @@ class MomentumObserver:
         e = (p - prev.p) / dt - 0.5 * (prev.beta(u) + now.beta(u))
         a = np.exp(-self._K * dt)
         self.r = a * self.r + (1.0 - a) * e
+        a_iso = np.exp(-self.cfg.K_f_isolation * dt)
+        self.f_ext_t_iso_hat = a_iso * self.f_ext_t_iso_hat + (1.0 - a_iso) * e[F_]
 
     def detect(self) -> Detection:
         """Eq. 22 on m_ext_c_hat and tau_ext_star_hat: |r_k| >= epsilon_k."""

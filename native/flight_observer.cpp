@@ -52,11 +52,11 @@ class MomentumObserver {
   // K (6 + n) [1/s] gains of the stacked residual; threshold (3 + n) Eq. 22 epsilon of
   // [m_ext_c_hat, tau_ext_star_hat]; I_ws [kg m^2] wheel spin inertia (Eq. 64); the ee frame
   // (its joint and placement) where the wrist F/T sensor measures.
-  MomentumObserver(FlightModel& dyn, const Ref<const VectorXd>& K,
+  MomentumObserver(FlightModel& dyn, const Ref<const VectorXd>& K, double K_f_isolation,
                    const Ref<const VectorXd>& threshold, double I_ws, int ee_joint,
                    const Mat3& R_je, const Vec3& p_je)
-      : dyn_(dyn), K_(K), threshold_(threshold), I_ws_(I_ws), ee_joint_(ee_joint), R_je_(R_je),
-        p_je_(p_je), r_(VectorXd::Zero(K.size())) {
+      : dyn_(dyn), K_(K), K_f_isolation_(K_f_isolation), threshold_(threshold), I_ws_(I_ws),
+        ee_joint_(ee_joint), R_je_(R_je), p_je_(p_je), r_(VectorXd::Zero(K.size())) {
     if (K_.size() != 6 + dyn.n_arm() || threshold_.size() != 3 + dyn.n_arm())
       throw std::invalid_argument(
           "MomentumObserver: K must have 6 + n_arm, threshold 3 + n_arm elements");
@@ -65,11 +65,12 @@ class MomentumObserver {
   void reset() {
     has_last_ = false;
     r_.setZero();
+    f_iso_.setZero();
   }
 
-  // MomentumObserver.update, then detect: the residual r and which of its m_ext_c and
-  // tau_ext_star components reach their thresholds (Eq. 22).
-  std::tuple<VectorXd, BoolVector> update(
+  // MomentumObserver.update, then detect: the residual r, which of its m_ext_c and
+  // tau_ext_star components reach their thresholds (Eq. 22), and f_ext_t_iso_hat.
+  std::tuple<VectorXd, BoolVector, Vec3> update(
       double t, const Ref<const VectorXd>& q_arm, const Ref<const VectorXd>& qd_arm,
       const Vec3& omega_b, const Mat3& R_tb, const Vec3& v_b, const Ref<const VectorXd>& tau,
       const Vec3& f_b, const Vec3& m_b, const Ref<const VectorXd>& gamma,
@@ -96,10 +97,12 @@ class MomentumObserver {
                          0.5 * (prev.beta(f_b, m_b, tau) + now.beta(f_b, m_b, tau));
       const Eigen::ArrayXd a = (-K_ * dt).array().exp();
       r_ = (a * r_.array() + (1.0 - a) * e.array()).matrix();
+      const double a_iso = std::exp(-K_f_isolation_ * dt);
+      f_iso_ = a_iso * f_iso_ + (1.0 - a_iso) * e.head<3>();
     }
     // Eq. 22: |r_k| >= epsilon_k on m_ext_c_hat and tau_ext_star_hat
     const BoolVector detected = r_.tail(3 + n).array().abs() >= threshold_.array();
-    return {r_, detected};
+    return {r_, detected, f_iso_};
   }
 
   // [h_t_t, h_c_Omega_r, h_j] of the last sample.
@@ -148,12 +151,15 @@ class MomentumObserver {
   }
 
   FlightModel& dyn_;
-  VectorXd K_, threshold_;
+  VectorXd K_;
+  double K_f_isolation_;   // [1/s] Eq. 20a's gain for the isolation's f_ext_t_iso_hat
+  VectorXd threshold_;
   double I_ws_;
   int ee_joint_;
   Mat3 R_je_;
   Vec3 p_je_;
   VectorXd r_;
+  Vec3 f_iso_ = Vec3::Zero();   // [N] f_ext_t_iso_hat, world
   bool has_last_ = false;
   Sample last_;   // the last sample, the next one's previous
 };
@@ -162,9 +168,10 @@ class MomentumObserver {
 
 void bind_flight_observer(nb::module_& m) {
   nb::class_<MomentumObserver>(m, "MomentumObserver")
-      .def(nb::init<FlightModel&, const Ref<const VectorXd>&, const Ref<const VectorXd>&, double,
-                    int, const Mat3&, const Vec3&>(),
-           nb::arg("dyn"), nb::arg("K"), nb::arg("threshold"), nb::arg("I_ws"),
+      .def(nb::init<FlightModel&, const Ref<const VectorXd>&, double, const Ref<const VectorXd>&,
+                    double, int, const Mat3&, const Vec3&>(),
+           nb::arg("dyn"), nb::arg("K"), nb::arg("K_f_isolation"), nb::arg("threshold"),
+           nb::arg("I_ws"),
            nb::arg("ee_joint"), nb::arg("R_je"), nb::arg("p_je"),
            nb::keep_alive<1, 2>())   // the model outlives the observer
       .def("reset", &MomentumObserver::reset)

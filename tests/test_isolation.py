@@ -284,6 +284,33 @@ def test_isolation_from_the_plant_run_after_five_time_constants():
     assert res.body == "link_5" and err_p < 0.01 and err_f < 0.03
 
 
+@pytest.mark.parametrize("body", ["base", "link_2"])
+def test_the_isolations_force_residual_keeps_pace_with_the_others(body):
+    """``force_residual`` fits f_ext_t_hat with m_ext_c_hat and tau_ext_star_hat; at
+    K_f (5 s^-1) it lags them (20 s^-1) after an onset, so T_ON + 5/K_m into a 12 N
+    push its rows ask for ~28 % less force than theirs (e^-1.25 - e^-5) and the fit is
+    pulled off. At K_f_isolation (= K_m) all rows have the same transient: point error
+    <= 1 cm, force error <= 3 % as for the paper's fit above (measured 0.01 cm, 0.7 / 0.8 %),
+    against a force error >= 10 % with the K_f residual (measured 24.9 / 14.9 %, the point
+    2.9 / 0.4 cm off).
+    """
+    rng = np.random.default_rng(11)
+    dyn0, _, _ = state(Q_NOMINAL)
+    point, n = surface_contact(body, rng)
+    f_t = dyn0.body_kinematics()[0][BODY_NAMES.index(body)] @ (-12.0 * n)
+    run, _ = step_run(body, point, f_t, T_ON + 5.0 / CFG.K_m)
+    R_tb = quat_to_matrix(run.truth.q[3:7])
+    obs = run.obs
+    err = {}
+    for name, f_hat in (("iso", obs.f_ext_t_iso_hat), ("K_f", obs.f_ext_t_hat)):
+        res = ISO_F.isolate(run.dyn, R_tb, obs.m_ext_c_hat, obs.tau_ext_star_hat, f_hat)
+        err[name] = (res.body, np.linalg.norm(res.point_i - point),
+                     np.linalg.norm(res.f_ext_t - f_t) / 12.0)
+    print(body, {k: (b, f"{p * 100:.2f} cm", f"{e * 100:.1f} %") for k, (b, p, e) in err.items()})
+    assert err["iso"][0] == body and err["iso"][1] < 0.01 and err["iso"][2] < 0.03
+    assert err["K_f"][0] != body or err["K_f"][2] >= 0.1
+
+
 def test_tracker_averages_the_fixed_point_over_the_episode_and_resists_one_off_switches():
     """Residual noise of the size seen in the graph (~0.05 N m per component, seeded):
     the episode mean of the points beats a single tick's isolation; a body that wins

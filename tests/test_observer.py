@@ -115,8 +115,9 @@ class ExternalReference:
 def step_run(body: str, point_i: np.ndarray, f_t: np.ndarray, t_end: float):
     """PD-held arm, idle VSCMGs and thrusters, a step force from T_ON; residual and filtered truth.
 
-    Returns (t, r, s, ref, detected) per tick after the first: residuals, true
-    external forces, Eq. 21 applied to the truth exactly (the same exp(-K dt)
+    Returns (t, r, s, ref, detected) per tick after the first: residuals (with the
+    isolation's f_ext_t_iso_hat as rows 13-15), true external forces (rows 13-15:
+    f_ext_t again), Eq. 21 applied to the truth exactly (the same exp(-K dt)
     pole, the trapezoid of the true signal over each tick) and Eq. 22. The
     plant holds a scripted force over whole substeps from T_ON, so the step
     starts exactly on the tick boundary.
@@ -126,19 +127,21 @@ def step_run(body: str, point_i: np.ndarray, f_t: np.ndarray, t_end: float):
                             numerics="python"))
     truth_of = ExternalReference(body, point_i, f_t)
     q_hold = BASE_SCENARIO.initial.joint_positions
-    a = np.exp(-run.obs._K * run.sim.dt)
-    s_prev = np.zeros(13)
-    ref, out = np.zeros(13), []
+    K = np.concatenate([run.obs._K, np.full(3, CFG.K_f_isolation)])
+    a = np.exp(-K * run.sim.dt)
+    s_prev = np.zeros(16)
+    ref, out = np.zeros(16), []
     while not run.sim.finished:
         on = run.sim.t + 0.5 * run.sim.dt >= T_ON       # force active over this tick
         if on and not s_prev.any():
-            s_prev = truth_of(run.truth)
+            s_prev = np.tile(truth_of(run.truth), 2)[:16]
         run.hold_arm(q_hold)
         tr = run.step()
-        s = truth_of(tr) if on else np.zeros(13)
+        s = np.tile(truth_of(tr), 2)[:16] if on else np.zeros(16)
         ref = a * ref + (1 - a) * 0.5 * (s_prev + s)
         s_prev = s
-        out.append((tr.t, run.obs.r.copy(), s, ref.copy(), run.obs.detect().collision))
+        out.append((tr.t, np.concatenate([run.obs.r, run.obs.f_ext_t_iso_hat]), s, ref.copy(),
+                    run.obs.detect().collision))
     return run, out
 
 
@@ -169,14 +172,16 @@ def at(out, t):
 
 @pytest.mark.parametrize("name,block,K", [("f_ext_t", slice(0, 3), CFG.K_f),
                                           ("m_ext_c", slice(3, 6), CFG.K_m),
-                                          ("tau_ext_star", slice(6, 13), CFG.K_tau)])
+                                          ("tau_ext_star", slice(6, 13), CFG.K_tau),
+                                          ("f_ext_t_iso", slice(13, 16), CFG.K_f_isolation)])
 def test_step_wrench_gives_the_first_order_response(paper_step, name, block, K):
     """(a) Eq. 21: each residual is the first-order filter of the true external force.
 
     Over [T_ON, T_ON + 5/K]: |r - ref| <= 2e-5 max|s| (ref: Eq. 21 applied to
     the truth with the observer's pole; what differs is the trapezoid on the
     state terms with the arm nearly still; measured 2.5e-10 (f), 1.5e-6 (m),
-    4.5e-6 (tau)). At T_ON + 5/K: |r - s| <= 2.5e-2 |s|: e^-5 = 0.67 % of the
+    4.5e-6 (tau); f_ext_t_iso_hat, Eq. 20a at K_f_isolation for the isolation, like
+    f). At T_ON + 5/K: |r - s| <= 2.5e-2 |s|: e^-5 = 0.67 % of the
     step still to come plus the filter's lag behind s, which drifts as the
     PD-held arm gives under the force and the base turns (measured 0.67 % (f,
     constant in world), 1.05 % (m), 1.62 % (tau)).

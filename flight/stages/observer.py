@@ -207,7 +207,7 @@ class ObserverStage:
         if detection is not None and detection.collision:
             if not masked:
                 iso = self.tracker.update(self.dyn, sample.R_tb, obs.m_ext_c_hat,
-                                          obs.tau_ext_star_hat, True, obs.f_ext_t_hat)
+                                          obs.tau_ext_star_hat, True, obs.f_ext_t_iso_hat)
                 body, point, force = iso.body, iso.point_i, iso.f_ext_t
             if body == "none":
                 force = obs.f_ext_t_hat              # detected, not isolated: Eq. 20a
