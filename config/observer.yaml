@@ -33,7 +33,7 @@
                                     # over all 13 residuals, which sees the weak directions near the base (ISOLATION.md);
                                     # false: the paper's fit of m_ext_c_hat and tau_ext_star_hat alone
         residual_sigma:             # [N, N m, N m] each residual's noise, its rows' weight 1/sigma (with force_residual);
-          f_ext_t: 1.5              # measured contact-free on calibration_nominal: f_ext_t at k_f_isolation 0.6-1.0 N,
+          f_ext_t: 0.8              # measured contact-free on calibration_nominal: f_ext_t at k_f_isolation 0.60-1.04 N,
           m_ext_c: 0.025            # m_ext_c 0.008-0.023 N m, tau* 0.042-0.046 N m (std per component)
           tau_ext_star: 0.045
       sensor_faults:                # sensor-fault detection before the residuals (flight/fdir.py), all ours
