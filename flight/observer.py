@@ -12,6 +12,15 @@ and, for the isolation only (ours), f_ext_t_iso_hat: Eq. 20a again at the gain
 K_f_isolation (that of the other two), so that the isolation's fit of all
 three sees one transient after an onset (at K_f the force lags them).
 
+An estimate's correction is not a force (ours): Eq. 20a takes h_t_t = m v_c from
+the velocity KF, whose camera updates (3 Hz) move v_b in one sample by the
+correction dv (0.3-17 mm/s while the KF converges). e_k would read it as a
+force m dv / dt for that sample, i.e. a spike of (1 - a) m dv / dt in f_ext_t_hat
+(up to ~50 N at K_f_isolation, decaying at K). So at a sample where the KF
+corrected v_b, told by the drop of its covariance's trace (propagation only grows
+it, a measurement update lowers it), the force part of e_k is held from the
+sample before (the force is taken as constant over that tick).
+
 A grasp (Sect. VII, beyond the paper's runs) is a planned contact at the end
 effector: the wrist F/T sensor's wrench w_e enters the integrands of all three
 as a known external force, Gamma^-T J_e^T w_e (Eq. 11-12 inverted, J_e the
@@ -111,6 +120,8 @@ class ObserverInputs:
     m_b: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [N m] thruster torque about B
     wrist: np.ndarray | None = None   # (6,) [N, N m] wrist F/T sensor in ee: force at the ee
                                       # origin, torque; None: no grasp (no sensor)
+    P_v_b: np.ndarray | None = None   # (3, 3) [m^2/s^2] covariance of v_b (the KF's P_vv);
+                                      # None: unknown (no correction seen)
 
 
 @dataclass(frozen=True)
@@ -175,6 +186,8 @@ class MomentumObserver:
         self._prev: _Sample | None = None
         self.r = np.zeros(6 + N_JOINTS)
         self.f_ext_t_iso_hat = np.zeros(3)   # [N] Eq. 20a at K_f_isolation, world
+        self._e_f = np.zeros(3)              # [N] force part of the last sample's e
+        self._trace_P: float | None = None   # [m^2/s^2] tr P_v_b of the last sample
         self._detected = np.zeros(3 + N_JOINTS, dtype=bool)   # Eq. 22 of the compiled update
         if self._core is not None:
             self._core.reset()
@@ -215,10 +228,11 @@ class MomentumObserver:
 
     def update(self, t: float, u: ObserverInputs) -> None:
         """Advance the residuals to the sample at time t [s] (see the module docstring)."""
+        corrected = self._v_b_corrected(u.P_v_b)
         if self._core is not None:
             self.r, self._detected, self.f_ext_t_iso_hat = self._core.update(
                 t, u.q_arm, u.qd_arm, u.omega_b, u.R_tb, u.v_b, u.tau, u.f_b, u.m_b, u.gamma,
-                u.gamma_dot, u.omega_w, u.wrist)
+                u.gamma_dot, u.omega_w, u.wrist, corrected)
             return
         dyn = self.dyn
         dyn.update(u.q_arm, u.gamma)
@@ -238,10 +252,18 @@ class MomentumObserver:
         if not dt > 0.0:
             raise ValueError(f"observer samples must advance in time: t={t} after {prev.t}")
         e = (p - prev.p) / dt - 0.5 * (prev.beta(u) + now.beta(u))
+        if corrected:
+            e[F_] = self._e_f                  # an estimate's correction is not a force
+        self._e_f = e[F_].copy()
         a = np.exp(-self._K * dt)
         self.r = a * self.r + (1.0 - a) * e
         a_iso = np.exp(-self.cfg.K_f_isolation * dt)
         self.f_ext_t_iso_hat = a_iso * self.f_ext_t_iso_hat + (1.0 - a_iso) * e[F_]
+
+    def _v_b_corrected(self, P_v_b: np.ndarray | None) -> bool:
+        """Has the velocity KF corrected v_b since the last sample (tr P_v_b dropped)?"""
+        last, self._trace_P = self._trace_P, None if P_v_b is None else float(np.trace(P_v_b))
+        return last is not None and self._trace_P is not None and self._trace_P < last
 
     def detect(self) -> Detection:
         """Eq. 22 on m_ext_c_hat and tau_ext_star_hat: |r_k| >= epsilon_k."""

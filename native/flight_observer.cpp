@@ -66,16 +66,18 @@ class MomentumObserver {
     has_last_ = false;
     r_.setZero();
     f_iso_.setZero();
+    e_f_.setZero();
   }
 
   // MomentumObserver.update, then detect: the residual r, which of its m_ext_c and
-  // tau_ext_star components reach their thresholds (Eq. 22), and f_ext_t_iso_hat.
+  // tau_ext_star components reach their thresholds (Eq. 22), and f_ext_t_iso_hat. v_corrected:
+  // v_b was corrected by the velocity KF since the last sample (its force part of e is held).
   std::tuple<VectorXd, BoolVector, Vec3> update(
       double t, const Ref<const VectorXd>& q_arm, const Ref<const VectorXd>& qd_arm,
       const Vec3& omega_b, const Mat3& R_tb, const Vec3& v_b, const Ref<const VectorXd>& tau,
       const Vec3& f_b, const Vec3& m_b, const Ref<const VectorXd>& gamma,
       const Ref<const VectorXd>& gamma_dot, const Ref<const VectorXd>& omega_w,
-      const std::optional<Vector6>& wrist) {
+      const std::optional<Vector6>& wrist, bool v_corrected) {
     const Index n = dyn_.n_arm(), k = dyn_.n_gimbals();
     if (qd_arm.size() != n || tau.size() != n || gamma_dot.size() != k || omega_w.size() != k)
       throw std::invalid_argument("MomentumObserver.update: qd_arm and tau need n_arm, "
@@ -93,8 +95,10 @@ class MomentumObserver {
                                   .format(t, prev.t).c_str());
       // e_k = (p_k - p_{k-1}) / dt - beta_k (trapezoid in the state, inputs held);
       // r_k = a r_{k-1} + (1 - a) e_k, a = exp(-K dt)
-      const VectorXd e = (now.p - prev.p) / dt -
-                         0.5 * (prev.beta(f_b, m_b, tau) + now.beta(f_b, m_b, tau));
+      VectorXd e = (now.p - prev.p) / dt -
+                   0.5 * (prev.beta(f_b, m_b, tau) + now.beta(f_b, m_b, tau));
+      if (v_corrected) e.head<3>() = e_f_;   // an estimate's correction is not a force
+      e_f_ = e.head<3>();
       const Eigen::ArrayXd a = (-K_ * dt).array().exp();
       r_ = (a * r_.array() + (1.0 - a) * e.array()).matrix();
       const double a_iso = std::exp(-K_f_isolation_ * dt);
@@ -160,6 +164,7 @@ class MomentumObserver {
   Vec3 p_je_;
   VectorXd r_;
   Vec3 f_iso_ = Vec3::Zero();   // [N] f_ext_t_iso_hat, world
+  Vec3 e_f_ = Vec3::Zero();     // [N] the force part of the last sample's e
   bool has_last_ = false;
   Sample last_;   // the last sample, the next one's previous
 };
@@ -178,7 +183,7 @@ void bind_flight_observer(nb::module_& m) {
       .def("update", &MomentumObserver::update, nb::arg("t"), nb::arg("q_arm"), nb::arg("qd_arm"),
            nb::arg("omega_b"), nb::arg("R_tb"), nb::arg("v_b"), nb::arg("tau"), nb::arg("f_b"),
            nb::arg("m_b"), nb::arg("gamma"), nb::arg("gamma_dot"), nb::arg("omega_w"),
-           nb::arg("wrist").none())
+           nb::arg("wrist").none(), nb::arg("v_corrected"))
       .def_prop_ro("p", &MomentumObserver::p);
 }
 

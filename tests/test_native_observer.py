@@ -5,7 +5,8 @@ isolation.py, fdir.py).
 The stateful run: the reference plant runs 6 s (1200 ticks) with the arm, the gimbals and the
 wheels driven by seeded random commands and scripted forces on link 5, the base and link 3,
 then link 5 again straight after link 3. Its truth with Table 3's sensor noise (SensorSuite),
-noisy estimates and a commanded base force feed two observer stages
+noisy estimates (the velocity's corrected at 3 Hz) and a commanded base force feed two
+observer stages
 (flight/stages/observer.py, what the observer node runs), reference and compiled: encoder
 check, observer, detection, tracker. Faults as the stage meets them: a joint sample with a NaN
 for a few ticks (every residual suspended, then restarted), a VSCMG sample with a NaN
@@ -50,6 +51,7 @@ VSCMG_INVALID = range(260, 290)     # ticks of a VSCMG sample with a NaN (the sa
 RESTART = 900                       # tick of a restart (the stage's, after a non-finite output)
 STUCK = (1040, 2)                   # encoder of joint 3 stuck from this tick (arm moving)
 WRIST_INVALID = range(300, 306)     # ticks of a wrist sample with a NaN (the grasp run)
+CAMERA_TICKS = 67                   # the velocity estimate corrected every 67 ticks (3 Hz)
 RESIDUALS = ("f_ext_t_hat", "m_ext_c_hat", "tau_ext_star_hat", "f_ext_t_iso_hat")
 MOMENTA = ("h_t_t", "h_c_Omega_r", "h_j")
 TERMS = ("p_bc_b", "J_v_bar", "M_star", "I_c_Omega")
@@ -73,6 +75,12 @@ def _forces() -> list[ScriptedForce]:
             ScriptedForce("link5_again", "link_5", link5, 1.5 * PAPER_FORCE, 4.3, 0.6)]
 
 
+def _correction(tick: int) -> np.ndarray:
+    """[m/s] the velocity estimate's offset, stepping where its covariance drops (a camera
+    update every CAMERA_TICKS: the observer holds the force part of that sample)."""
+    return 3e-3 * np.sin(np.array([1.0, 2.0, 3.0]) * (tick // CAMERA_TICKS))
+
+
 def _stage_inputs(tick: int, tr, m, f_b: np.ndarray | None, rng) -> ObserverStageInputs:
     """The stage's inputs: sensor readings, estimates as noisy as the graph's, the command."""
     q = m.q_m.copy()
@@ -86,9 +94,9 @@ def _stage_inputs(tick: int, tr, m, f_b: np.ndarray | None, rng) -> ObserverStag
         vscmg=Joints(position=np.concatenate([gimbal, m.wheel_angles_m]),
                      velocity=np.concatenate([m.gimbal_rates_m, m.wheel_speeds_m])),
         attitude=quat_multiply(tr.q[3:7], rotvec_to_quat(rng.normal(0.0, 1e-4, 3))),
-        twist=TwistEstimate(v_b=tr.v[0:3] + rng.normal(0.0, 1e-3, 3),
+        twist=TwistEstimate(v_b=tr.v[0:3] + rng.normal(0.0, 1e-3, 3) + _correction(tick),
                             omega_b=tr.v[3:6] + rng.normal(0.0, 1e-4, 3),
-                            covariance=np.eye(6) * 1e-8),
+                            covariance=np.eye(6) * 1e-8 * (1 + tick % CAMERA_TICKS)),
         base_wrench=None if f_b is None else Wrench("base", f_b, np.zeros(3)))
 
 

@@ -10,6 +10,7 @@ RK4 error (~1e-9). Tolerances below are stated with the measured figures.
 from __future__ import annotations
 
 import copy
+from dataclasses import replace
 
 import numpy as np
 import pinocchio as pin
@@ -196,11 +197,11 @@ def test_step_wrench_gives_the_first_order_response(paper_step, name, block, K):
           f"|r - s| / |s| at 5 tau = {final:.2e}")
     assert follow <= 2e-5 * scale
     assert final <= 2.5e-2
-    # largest component at one time constant against 1 - e^-1 (the discretisation is exact;
-    # the drift of s as the arm gives adds up to ~1e-3)
+    # largest component at the first sample from one time constant on, against 1 - e^-K(t - T_ON)
+    # (the discretisation is exact; the drift of s as the arm gives adds up to ~1e-3)
     k = int(np.argmax(np.abs(s5[block])))
     t1, r1, s1, _, _ = at(out, T_ON + 1.0 / K)
-    assert r1[block][k] / s1[block][k] == pytest.approx(1.0 - np.exp(-1.0), abs=2e-3)
+    assert r1[block][k] / s1[block][k] == pytest.approx(1.0 - np.exp(-K * (t1 - T_ON)), abs=2e-3)
 
 
 def test_detection_rises_with_the_step_only(paper_step):
@@ -236,6 +237,66 @@ def test_zero_residual_while_arm_vscmgs_and_thrusters_move():
     assert joint_speed > 5.0 and np.abs(tr.gimbal_rates).max() > 0.1
     assert peak[0:3].max() < 1e-4 and peak[3:6].max() < 1e-4 and peak[6:].max() < 0.05
     assert not detected
+
+
+JUMP_TICK = 20                        # the sample where the velocity estimate is corrected
+DV_T = np.array([2.0e-3, -4.0e-3, 3.0e-3])   # [m/s] the correction, world (a camera update's
+                                             # size while the KF converges)
+
+
+def velocity_jump_run(covariance_drops: bool, dv_t: np.ndarray = DV_T,
+                      forces=()) -> tuple[np.ndarray, float]:
+    """The plant with the arm held (and ``forces``), the v_b estimate offset by ``dv_t``
+    (world: a constant offset of h_t_t) from JUMP_TICK on; P_v_b constant, or dropping at
+    JUMP_TICK (a measurement update).
+    Returns [f_ext_t_hat, f_ext_t_iso_hat] per sample, and the tick [s]."""
+    run = PlantRun(make_sim(duration=0.2, joint_velocities=np.zeros(7), forces=forces,
+                            numerics="python"))
+    q_hold, out = BASE_SCENARIO.initial.joint_positions, []
+    while not run.sim.finished:
+        run.hold_arm(q_hold)
+        f_b, m_b = thruster_average(run.sim)
+        run.sim.step()
+        run.truth = tr = run.sim.truth()
+        jumped = run.sim.tick >= JUMP_TICK
+        P_v_b = np.eye(3) * (1e-6 if jumped and covariance_drops else 1e-4)
+        dv_b = quat_to_matrix(tr.q[3:7]).T @ dv_t if jumped else np.zeros(3)
+        run.obs.update(tr.t, replace(ideal_inputs(tr, f_b, m_b), P_v_b=P_v_b,
+                                     v_b=tr.v[0:3] + dv_b))
+        out.append(np.concatenate([run.obs.f_ext_t_hat, run.obs.f_ext_t_iso_hat]))
+    return np.array(out), run.sim.dt
+
+
+def test_a_velocity_estimate_correction_is_not_a_force():
+    """The velocity KF's update moves v_b by DV_T in one sample: m v_c jumps by m DV_T,
+    which Eq. 20a's e_k would read as a force m DV_T / dt for that sample (ours, module
+    docstring). Where P_v_b drops, the observer holds e's force part: both force residuals
+    stay at the quiet plant's level, < 1e-3 N (test_zero_residual: < 1e-4 N). Where the
+    covariance does not drop, the jump goes through: the first sample's residual is
+    (1 - a) m |DV_T| / dt, to 1 % (the quiet plant's residual beside it, 1e-4 N against
+    ~5-20 N)."""
+    (held, dt), (passed, _) = velocity_jump_run(True), velocity_jump_run(False)
+    print(f"max |f|: held {np.abs(held).max():.2e} N, passed {np.abs(passed).max():.2f} N")
+    assert np.abs(held).max() < 1e-3
+    m = FlightDynamics(ROBOT, ACT.vscmg).m
+    k = JUMP_TICK - 1                                 # the sample at JUMP_TICK
+    for rows, K in ((slice(0, 3), CFG.K_f), (slice(3, 6), CFG.K_f_isolation)):
+        expected = (1.0 - np.exp(-K * dt)) * m * np.linalg.norm(DV_T) / dt
+        assert np.linalg.norm(passed[k, rows]) == pytest.approx(expected, rel=1e-2)
+
+
+def test_a_held_sample_keeps_the_force_of_the_sample_before():
+    """Under the paper's force on link 5 from t = 0 (the residuals rising), a correction held
+    at JUMP_TICK leaves both force residuals where a run without any correction has them,
+    to 1e-4 of the force: the held sample repeats the one before, and the force's momentum
+    rate changes over one tick only as the PD-held arm gives (measured 1e-13)."""
+    push = [ScriptedForce("push", "link_5", link5_pushing_point(), PAPER_FORCE, 0.0, 10.0)]
+    (held, _), (plain, _) = (velocity_jump_run(True, forces=push),
+                             velocity_jump_run(False, np.zeros(3), forces=push))
+    worst = np.abs(held - plain).max() / np.linalg.norm(PAPER_FORCE)
+    print(f"largest difference {worst:.1e} of |f|, residual at the jump "
+          f"{np.linalg.norm(plain[JUMP_TICK - 1, 3:6]):.2f} N")
+    assert worst < 1e-4
 
 
 def test_momenta_are_the_plants_true_momenta():
