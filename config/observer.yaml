@@ -10,9 +10,10 @@
                                     # comes from the 3 Hz camera through the velocity KF (Sect. IV)
         k_m: 20.0                   # m_ext_c (Eq. 72), paper (Sect. VI.A: 20 s^-1)
         k_tau: 20.0                 # tau_ext_star (Eq. 20c), paper (Sect. VI.A: 20 s^-1)
-        k_f_isolation: 20.0         # f_ext_t again (Eq. 20a), for the isolation's fit only (force_residual), ours:
-                                    # at k_m and k_tau, so that after an onset its transient is theirs (at k_f
-                                    # it lags them for ~1 s and pulls the fitted point off)
+        k_f_isolation: 15.0         # f_ext_t again (Eq. 20a), for the isolation's fit only (force_residual), ours:
+                                    # near k_m and k_tau, so that after an onset its transient is nearly theirs (at
+                                    # k_f it lags them for ~1 s and pulls the fitted point off); 20 isolates the base
+                                    # better in the sweep, but misses the grasp case's 1.4 cm (README)
       thresholds:                   # epsilon_k of Eq. 22 [N m], ours (the paper gives none): about
                                     # 10x the residual noise from Table 3's 0.2 N m torque sensors
                                     # filtered at K = 20 s^-1 (~0.045 N m), above the PWM force
@@ -33,8 +34,10 @@
                                     # over all 13 residuals, which sees the weak directions near the base (ISOLATION.md);
                                     # false: the paper's fit of m_ext_c_hat and tau_ext_star_hat alone
         residual_sigma:             # [N, N m, N m] each residual's noise, its rows' weight 1/sigma (with force_residual);
-          f_ext_t: 0.8              # measured contact-free on calibration_nominal: f_ext_t at k_f_isolation 0.60-1.04 N,
-          m_ext_c: 0.025            # m_ext_c 0.008-0.023 N m, tau* 0.042-0.046 N m (std per component)
+          f_ext_t: 0.8              # contact-free on calibration_nominal (std per component): f_ext_t at k_f_isolation
+                                    # 0.23-0.26 N (the KF's corrections held, flight/observer.py), more in contact
+                                    # (chosen on the sweep: 0.5 and 0.8 N measured, README);
+          m_ext_c: 0.025            # measured: m_ext_c 0.008-0.023 N m, tau* 0.042-0.046 N m
           tau_ext_star: 0.045
       sensor_faults:                # sensor-fault detection before the residuals (flight/fdir.py), all ours
         encoder_window: 0.1         # [s] encoder increment vs the integrated joint-velocity sensor over this window
