@@ -14,6 +14,9 @@
                                     # near k_m and k_tau, so that after an onset its transient is nearly theirs (at
                                     # k_f it lags them for ~1 s and pulls the fitted point off); 20 isolates the base
                                     # better in the sweep, but misses the grasp case's 1.4 cm (README)
+      hold_v_b_corrections: true    # ours: at a sample where the velocity KF corrected v_b (a camera update: its
+                                    # covariance drops), Eq. 20a's integrand keeps the force of the sample before,
+                                    # since the correction is not a force (flight/observer.py); false: Eq. 20a as is
       thresholds:                   # epsilon_k of Eq. 22 [N m], ours (the paper gives none): about
                                     # 10x the residual noise from Table 3's 0.2 N m torque sensors
                                     # filtered at K = 20 s^-1 (~0.045 N m), above the PWM force

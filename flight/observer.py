@@ -19,7 +19,8 @@ force m dv / dt for that sample, i.e. a spike of (1 - a) m dv / dt in f_ext_t_ha
 (up to ~50 N at K_f_isolation, decaying at K). So at a sample where the KF
 corrected v_b, told by the drop of its covariance's trace (propagation only grows
 it, a measurement update lowers it), the force part of e_k is held from the
-sample before (the force is taken as constant over that tick).
+sample before (the force is taken as constant over that tick);
+``hold_v_b_corrections: false`` gives Eq. 20a as it is.
 
 A grasp (Sect. VII, beyond the paper's runs) is a planned contact at the end
 effector: the wrist F/T sensor's wrench w_e enters the integrands of all three
@@ -77,6 +78,7 @@ class ObserverConfig:
     K_m: float                  # [1/s] Eq. 72 gain
     K_tau: float                # [1/s] Eq. 20c gain
     K_f_isolation: float        # [1/s] Eq. 20a's gain for the isolation's f_ext_t_hat (ours)
+    hold_v_b_corrections: bool  # the force part of e_k held where the KF corrected v_b (ours)
     threshold_m: np.ndarray     # (3,) [N m] Eq. 22 epsilon for m_ext_c_hat
     threshold_tau: np.ndarray   # (7,) [N m] Eq. 22 epsilon for tau_ext_star_hat
     isolation: IsolationConfig
@@ -88,6 +90,7 @@ class ObserverConfig:
         cfg = ObserverConfig(
             K_f=g.number("k_f", gt=0), K_m=g.number("k_m", gt=0), K_tau=g.number("k_tau", gt=0),
             K_f_isolation=g.number("k_f_isolation", gt=0),
+            hold_v_b_corrections=f.flag("hold_v_b_corrections"),
             threshold_m=th.vector("m_ext_c", 3, gt=0),
             threshold_tau=th.vector("tau_ext_star", N_JOINTS, gt=0),
             isolation=IsolationConfig.from_fields(f.sub("isolation")),
@@ -228,7 +231,7 @@ class MomentumObserver:
 
     def update(self, t: float, u: ObserverInputs) -> None:
         """Advance the residuals to the sample at time t [s] (see the module docstring)."""
-        corrected = self._v_b_corrected(u.P_v_b)
+        corrected = self._v_b_corrected(u.P_v_b) and self.cfg.hold_v_b_corrections
         if self._core is not None:
             self.r, self._detected, self.f_ext_t_iso_hat = self._core.update(
                 t, u.q_arm, u.qd_arm, u.omega_b, u.R_tb, u.v_b, u.tau, u.f_b, u.m_b, u.gamma,

@@ -12,7 +12,8 @@ sides; ``/control/mode`` is kept as its values in order; ``/diagnostics`` is
 left out (wall-clock dependent counters).
 
 Here the stages run the same scenarios in one loop (tools/loop.py) with the
-Python reference numerics and the configuration that graph had: the paper's isolation
+Python reference numerics and the configuration that graph had: Eq. 20a as it is
+(``hold_v_b_corrections: false``), the paper's isolation
 (``isolation.force_residual: false``; the fit with f_ext_t_hat came later) and the velocity
 KF's cold bias prior (0, σ = rms(b_a,0); the calibrated one came later); each tick's
 payloads, encoded by the topics'
@@ -56,16 +57,16 @@ def _scenario(name: str, duration: float | None, tmp: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def reference_config(tmp_path_factory) -> Path:
-    """config/ as the reference's graph had it: the paper's isolation fit (Eq. 24-30 on
-    m_ext_c_hat and tau_ext_star_hat only) with the outer-surface rule among ties only, the
-    velocity KF's cold bias prior."""
+    """config/ as the reference's graph had it: Eq. 20a without the velocity corrections held,
+    the paper's isolation fit (Eq. 24-30 on m_ext_c_hat and tau_ext_star_hat only) with the
+    outer-surface rule among ties only, the velocity KF's cold bias prior."""
     config = tmp_path_factory.mktemp("reference_config") / "config"
     shutil.copytree(CONFIG_DIR, config)
     observer = config / "observer.yaml"
     text = observer.read_text()
-    for key in ("force_residual", "outer_surface"):    # ours, after the reference
+    for key in ("force_residual", "outer_surface", "hold_v_b_corrections"):  # ours, later
         text, n = re.subn(rf"^(\s*{key}:\s*)true", r"\g<1>false", text, count=1, flags=re.M)
-        assert n == 1, f"config/observer.yaml: isolation.{key} not found"
+        assert n == 1, f"config/observer.yaml: {key} not found"
     observer.write_text(text)
     cold = cold_prior(load_velocity_kf(config / "estimators.yaml"), load_sensors())
     estimators = config / "estimators.yaml"
