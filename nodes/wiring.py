@@ -9,21 +9,20 @@ nodes subscribe and publish from this table, the one-loop runner
 (``tools/loop.py``: compute floor, campaigns, scenario tests) hands the
 payloads from stage to stage by it, and the containers' buses carry what it
 says each container produces.
+
+The stages are named by ``module:class`` and imported when first used, so a
+process imports only the stages it runs (the simulator container never loads
+the flight stages' filterpy and scipy, about a second of start-up).
 """
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass, fields
+from functools import cache
 from typing import Any
 
-from flight.stages.allocator import AllocatorInputs, AllocatorStage
-from flight.stages.controller import ControllerStage, ControllerStageInputs
-from flight.stages.estimators import (AttitudeEKFInputs, AttitudeEKFStage, VelocityKFInputs,
-                                      VelocityKFStage)
-from flight.stages.observer import ObserverStage, ObserverStageInputs
 from msgs_py import topics as T
 from sim_bridge.health import HealthLog, InputError
-from sim_bridge.scene import SceneInputs, SceneStage
-from sim_bridge.stages import PlantStage, SensorsInputs, SensorsStage
 
 
 @dataclass(frozen=True)
@@ -33,12 +32,27 @@ class Port:
     previous: bool = False  # an input taken one tick later (the value held over the step)
 
 
+@cache
+def _resolve(path: str) -> type:
+    """The class a ``module:class`` path names (imported on first use)."""
+    module, name = path.split(":")
+    return getattr(importlib.import_module(module), name)
+
+
 @dataclass(frozen=True)
 class Wiring:
-    stage: type             # with from_config(section, health, numerics) and step(ns, inputs)
-    inputs_type: type | None    # the stage's input dataclass (None: the plant, commanded)
+    stage_path: str         # module:class with from_config(section, health, numerics), step(ns, inputs)
+    inputs_path: str | None     # module:class of the stage's input dataclass (None: the plant)
     inputs: tuple[Port, ...]
     outputs: tuple[Port, ...]
+
+    @property
+    def stage(self) -> type:
+        return _resolve(self.stage_path)
+
+    @property
+    def inputs_type(self) -> type | None:
+        return None if self.inputs_path is None else _resolve(self.inputs_path)
 
     def input_names(self) -> dict[str, str]:
         """Field -> topic name: what the stage's health log calls its inputs."""
@@ -94,7 +108,7 @@ def _ports(*pairs, previous: tuple[str, ...] = ()) -> tuple[Port, ...]:
 
 
 WIRING: dict[str, Wiring] = {
-    "plant": Wiring(PlantStage, None, _ports(
+    "plant": Wiring("sim_bridge.stages:PlantStage", None, _ports(
         ("thrusters", T.ACTUATORS_THRUSTERS), ("vscmg", T.ACTUATORS_VSCMG),
         ("joint_torques", T.ACTUATORS_JOINT_TORQUES), ("gripper", T.CONTROL_GRIPPER)), _ports(
         ("base_odom", T.TRUTH_BASE_ODOM), ("base_accel", T.TRUTH_BASE_ACCEL),
@@ -102,23 +116,26 @@ WIRING: dict[str, Wiring] = {
         ("wrist_wrench", T.TRUTH_WRIST_WRENCH), ("clock", T.CLOCK),
         ("com", T.TRUTH_COM), ("contact", T.TRUTH_CONTACT),
         ("contact_point", T.TRUTH_CONTACT_POINT), ("thrusters", T.TRUTH_THRUSTERS))),
-    "sensors": Wiring(SensorsStage, SensorsInputs, _ports(
+    "sensors": Wiring("sim_bridge.stages:SensorsStage", "sim_bridge.stages:SensorsInputs", _ports(
         ("base_odom", T.TRUTH_BASE_ODOM), ("base_accel", T.TRUTH_BASE_ACCEL),
         ("joint_states", T.TRUTH_JOINT_STATES), ("vscmg", T.TRUTH_VSCMG),
         ("wrist_wrench", T.TRUTH_WRIST_WRENCH)), _ports(
         ("star_tracker", T.SENSORS_STAR_TRACKER), ("imu", T.SENSORS_IMU),
         ("camera", T.SENSORS_CAMERA), ("joint_states", T.SENSORS_JOINT_STATES),
         ("vscmg", T.SENSORS_VSCMG), ("wrist_wrench", T.SENSORS_WRIST_WRENCH))),
-    "attitude_ekf": Wiring(AttitudeEKFStage, AttitudeEKFInputs, _ports(
+    "attitude_ekf": Wiring("flight.stages.estimators:AttitudeEKFStage",
+                           "flight.stages.estimators:AttitudeEKFInputs", _ports(
         ("imu", T.SENSORS_IMU), ("star_tracker", T.SENSORS_STAR_TRACKER)), _ports(
         ("angular_velocity", T.ESTIMATION_ANGULAR_VELOCITY),
         ("attitude", T.ESTIMATION_ATTITUDE))),
-    "velocity_kf": Wiring(VelocityKFStage, VelocityKFInputs, _ports(
+    "velocity_kf": Wiring("flight.stages.estimators:VelocityKFStage",
+                          "flight.stages.estimators:VelocityKFInputs", _ports(
         ("imu", T.SENSORS_IMU), ("angular_velocity", T.ESTIMATION_ANGULAR_VELOCITY),
         ("camera", T.SENSORS_CAMERA), previous=("angular_velocity",)), _ports(
         ("base_twist", T.ESTIMATION_BASE_TWIST),
         ("target_position", T.ESTIMATION_TARGET_POSITION))),
-    "observer": Wiring(ObserverStage, ObserverStageInputs, _ports(
+    "observer": Wiring("flight.stages.observer:ObserverStage",
+                       "flight.stages.observer:ObserverStageInputs", _ports(
         ("joints", T.SENSORS_JOINT_STATES), ("vscmg", T.SENSORS_VSCMG),
         ("attitude", T.ESTIMATION_ATTITUDE), ("twist", T.ESTIMATION_BASE_TWIST),
         ("base_wrench", T.ACTUATORS_BASE_WRENCH), ("wrist_wrench", T.SENSORS_WRIST_WRENCH),
@@ -128,7 +145,8 @@ WIRING: dict[str, Wiring] = {
         ("residual_momentum", T.OBSERVER_RESIDUAL_MOMENTUM),
         ("residual_force", T.OBSERVER_RESIDUAL_FORCE),
         ("contact_point", T.OBSERVER_CONTACT_POINT))),
-    "controller": Wiring(ControllerStage, ControllerStageInputs, _ports(
+    "controller": Wiring("flight.stages.controller:ControllerStage",
+                         "flight.stages.controller:ControllerStageInputs", _ports(
         ("joints", T.SENSORS_JOINT_STATES), ("attitude", T.ESTIMATION_ATTITUDE),
         ("twist", T.ESTIMATION_BASE_TWIST), ("target_position", T.ESTIMATION_TARGET_POSITION),
         ("status", T.OBSERVER_STATUS), ("contact", T.OBSERVER_CONTACT),
@@ -136,7 +154,8 @@ WIRING: dict[str, Wiring] = {
         ("generalized_forces", T.CONTROL_GENERALIZED_FORCES),
         ("setpoint", T.CONTROL_SETPOINT), ("mode", T.CONTROL_MODE),
         ("gripper", T.CONTROL_GRIPPER))),
-    "allocator": Wiring(AllocatorStage, AllocatorInputs, _ports(
+    "allocator": Wiring("flight.stages.allocator:AllocatorStage",
+                        "flight.stages.allocator:AllocatorInputs", _ports(
         ("generalized_forces", T.CONTROL_GENERALIZED_FORCES),
         ("joints", T.SENSORS_JOINT_STATES), ("attitude", T.ESTIMATION_ATTITUDE),
         ("twist", T.ESTIMATION_BASE_TWIST), ("vscmg", T.SENSORS_VSCMG)), _ports(
@@ -145,7 +164,7 @@ WIRING: dict[str, Wiring] = {
     # The flight software's outputs as of the tick before: the scene of tick k is drawn
     # once the plant's truth of k is in, while the flight software computes k (never waited
     # for: no stage takes the markers).
-    "scene": Wiring(SceneStage, SceneInputs, _ports(
+    "scene": Wiring("sim_bridge.scene:SceneStage", "sim_bridge.scene:SceneInputs", _ports(
         ("base_odom", T.TRUTH_BASE_ODOM), ("joint_states", T.TRUTH_JOINT_STATES),
         ("com", T.TRUTH_COM), ("contact", T.TRUTH_CONTACT),
         ("contact_point", T.TRUTH_CONTACT_POINT), ("estimated_contact", T.OBSERVER_CONTACT),
