@@ -9,18 +9,18 @@ Three residuals, each the first-order filter (Eq. 21) of an external force:
   dT/dq of T = 1/2 omega_breve^T M* omega_breve (Appendix A.8-A.10).
 
 and, for the isolation only (ours), f_ext_t_iso_hat: Eq. 20a again at the gain
-K_f_isolation (that of the other two), so that the isolation's fit of all
-three sees one transient after an onset (at K_f the force lags them).
+K_f_isolation (near that of the other two), so that the isolation's fit of all
+three sees nearly one transient after an onset (at K_f the force lags them).
 
 An estimate's correction is not a force (ours): Eq. 20a takes h_t_t = m v_c from
 the velocity KF, whose camera updates (3 Hz) move v_b in one sample by the
 correction dv (0.3-17 mm/s while the KF converges). e_k would read it as a
 force m dv / dt for that sample, i.e. a spike of (1 - a) m dv / dt in f_ext_t_hat
-(up to ~50 N at K_f_isolation, decaying at K). So at a sample where the KF
-corrected v_b, told by the drop of its covariance's trace (propagation only grows
-it, a measurement update lowers it), the force part of e_k is held from the
-sample before (the force is taken as constant over that tick);
-``hold_v_b_corrections: false`` gives Eq. 20a as it is.
+(54 N at K = 20 s^-1 after the KF's first update at rest, decaying at K). So at a
+sample where the KF corrected v_b, told by the drop of its covariance's trace
+(propagation only grows it, a measurement update lowers it), the force part of
+e_k is held from the sample before (the force is taken as constant over that
+tick); ``hold_v_b_corrections: false`` gives Eq. 20a as it is.
 
 A grasp (Sect. VII, beyond the paper's runs) is a planned contact at the end
 effector: the wrist F/T sensor's wrench w_e enters the integrands of all three
