@@ -283,7 +283,10 @@ def test_a_killed_node_ends_the_launch_within_seconds_and_the_bag_keeps_every_ti
     clock = ticks(T.CLOCK.name)                  # best effort: a sample may be lost under load
     assert clock and set(clock) <= set(ticks(T.TRUTH_BASE_ODOM.name))
     for topic in (T.ESTIMATION_ATTITUDE.name, T.CONTROL_GENERALIZED_FORCES.name):
-        assert _hole_free(ticks(topic), end=995_000_000), topic    # every tick up to the kill
+        stamps = ticks(topic)                                           # every tick up to the kill
+        assert _hole_free(stamps, end=995_000_000), (
+            f"{topic}: first {stamps[:1]}, missing "
+            f"{sorted(set(range(stamps[0] if stamps else 0, 995_000_001, TICK)) - set(stamps))[:10]}")
 
 
 def _hole_free(stamps: list[int], end: int, skip=()) -> bool:
