@@ -175,12 +175,10 @@ class ObserverStage:
         if faults:
             return None, faults, masked
         angles, rates = vs
-        P_v_b = u.twist.covariance[0:3, 0:3]
-        known = not u.twist.v_b_held and bool((np.diag(P_v_b) >= 0.0).all())   # held: -1
+        P_v_b = None if u.twist.v_b_held else u.twist.covariance[0:3, 0:3]   # held: no P
         return ObserverInputs(q_arm=q, qd_arm=qd, omega_b=twist[1], R_tb=R_tb, v_b=twist[0],
                               tau=tau, f_b=f_b, gamma=angles[:k], gamma_dot=rates[:k],
-                              omega_w=rates[k:], wrist=wrist,
-                              P_v_b=P_v_b if known else None), faults, masked
+                              omega_w=rates[k:], wrist=wrist, P_v_b=P_v_b), faults, masked
 
     # ------------------------------------------------------------------ tick
     def _restart(self) -> None:
