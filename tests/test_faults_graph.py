@@ -286,14 +286,19 @@ def test_a_killed_node_ends_the_launch_within_seconds_and_the_bag_keeps_every_ti
         stamps = ticks(topic)                                           # every tick up to the kill
         assert _hole_free(stamps, end=995_000_000), (
             f"{topic}: first {stamps[:1]}, missing "
-            f"{sorted(set(range(stamps[0] if stamps else 0, 995_000_001, TICK)) - set(stamps))[:10]}")
+            f"{sorted(set(_expected(stamps, 995_000_000)) - set(stamps))[:10]}")
 
 
 def _hole_free(stamps: list[int], end: int, skip=()) -> bool:
     """Every tick from the first recorded one (early: the recorder's subscriptions match the
     publishers within DDS discovery, a few ticks on a loaded host) to ``end``, but ``skip``."""
-    return (bool(stamps) and stamps[0] <= 500_000_000 and stamps ==
-            [ns for ns in range(stamps[0], end + 1, TICK) if ns not in skip])
+    return bool(stamps) and stamps[0] <= 500_000_000 and stamps == _expected(stamps, end, skip)
+
+
+def _expected(stamps: list[int], end: int, skip=()) -> list[int]:
+    """Every tick from the first recorded one to ``end``, but ``skip``."""
+    start = stamps[0] if stamps else 0
+    return [ns for ns in range(start, end + 1, TICK) if ns not in skip]
 
 
 def test_without_the_launcher_the_graph_degrades_safely_around_a_dead_node(tmp_path):
