@@ -289,10 +289,10 @@ def test_the_isolations_force_residual_keeps_pace_with_the_others(body):
     """``force_residual`` fits f_ext_t_hat with m_ext_c_hat and tau_ext_star_hat; at
     K_f (5 s^-1) it lags them (20 s^-1) after an onset, so T_ON + 5/K_m into a 12 N
     push its rows ask for ~28 % less force than theirs (e^-1.25 - e^-5) and the fit is
-    pulled off. At K_f_isolation (= K_m) all rows have the same transient: point error
-    <= 1 cm, force error <= 3 % as for the paper's fit above (measured 0.01 cm, 0.7 / 0.8 %),
-    against a force error >= 10 % with the K_f residual (measured 24.9 / 14.9 %, the point
-    2.9 / 0.4 cm off).
+    pulled off. At K_f_isolation (15 s^-1, near K_m) the rows' transients nearly agree: point
+    error <= 1 cm, force error <= 3 % as for the paper's fit above (measured 0.04 / 0.02 cm,
+    2.3 / 1.5 %), against a force error >= 10 % with the K_f residual (measured 27.2 / 15.7 %,
+    the point 0.8 / 0.4 cm off).
     """
     rng = np.random.default_rng(11)
     dyn0, _, _ = state(Q_NOMINAL)
