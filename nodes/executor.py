@@ -105,22 +105,23 @@ class LeanExecutor(Executor):
       and, every :data:`EVENT_POLL_PERIOD`, QoS event handlers (incompatible-QoS
       warnings ...).
     * Taken at every wake-up, before the messages that woke the loop, and at
-      every poll (only when the executor spins a single node, see below):
-      the node's sim-time ``/clock`` subscription (rclpy's ``TimeSource``;
+      every poll: the node's sim-time ``/clock`` subscription (rclpy's
+      ``TimeSource``, when the executor spins a single node: a container's
+      nodes share one subscription, :func:`nodes.transport.share_sim_clock`;
       ``/clock`` goes out first in each tick, so the node's clock is current
       when its inputs are handled), and the conditional subscriptions
-      (:func:`wake_only_when`, the tick inputs of
-      :func:`nodes.transport.subscribe_inputs`) while their predicate is
-      false. A node then wakes once per tick, for the input that completes
-      it, instead of once per upstream node and once more for the clock: a
-      wake-up of a process (scheduler, cold caches) costs far more than an
-      empty take. A sim-time timer fires up to :data:`POLL_PERIOD` late when
-      nothing else arrives. The nodes of a container (several in one
-      executor) never block on one another: there, every subscription is
-      simply in the wait set.
+      (:func:`wake_only_when`: the tick inputs of
+      :func:`nodes.transport.subscribe_payloads`, the plant's commands) while
+      their predicate is false. A process then wakes once per tick, for the
+      input that completes it, instead of once per message and once more for
+      the clock: a wait on Fast DDS costs far more than an empty take. A
+      sim-time timer fires up to :data:`POLL_PERIOD` late when nothing else
+      arrives.
     * After each wait, the messages on the container's
       :class:`~nodes.transport.LocalBus` (``bus``), :data:`BUS_BATCH` at
-      most. The wait does not block while the bus holds messages.
+      most. The wait does not block while the bus holds messages; before
+      each wait, the bus's deferred DDS messages go out
+      (:meth:`~nodes.transport.LocalBus.flush`).
 
     Single-threaded: callback groups are not consulted. Coroutine callbacks
     and ``create_task`` work as in rclpy (run as tasks until done).
@@ -156,13 +157,13 @@ class LeanExecutor(Executor):
         subs, lazy, conditional, events, waitables = [], [], [], [], []
         timers, services, clients, guards = [], [], [], []
         nodes = self.get_nodes()
-        alone = len(nodes) == 1      # polled and conditional subscriptions only then
+        alone = len(nodes) == 1      # a TimeSource's /clock taken lazily only then
         for node in nodes:
             clock_sub = getattr(getattr(node, "_time_source", None), "_clock_sub", None)
             for sub in node.subscriptions:
                 entry = (sub.handle.take_message, sub.msg_type, sub.raw, sub.callback,
                          sub._callback_type is Subscription.CallbackType.WithMessageInfo)
-                needed = getattr(sub, "wake_when", None) if alone else None
+                needed = getattr(sub, "wake_when", None)
                 if sub is clock_sub and alone:
                     lazy.append((sub.handle, entry))
                 elif needed is not None:
@@ -227,8 +228,10 @@ class LeanExecutor(Executor):
         wait = POLL_PERIOD if timeout_sec is None or timeout_sec < 0 else timeout_sec
         wait = max(0.0, min(wait, self._next_poll - now))
         bus = self.bus
-        if bus is not None and bus.queue:
-            wait = 0.0
+        if bus is not None:
+            bus.flush()         # what only outside readers take, once the last batch is done
+            if bus.queue:
+                wait = 0.0
         ws = self._wait_set
         ws.clear_entities()
         for h in self._sub_handles:

@@ -43,6 +43,7 @@ from nodes.parameters import config_section
 from nodes.process import SCENARIO_END, main as run_main
 from nodes.recorder import GATE as RECORDER_GATE
 from nodes.recorder import NODE_NAME as RECORDER_NODE
+from nodes.tick_sync import Trigger
 from nodes.transport import LocalBus, TickOutputs, subscribe_raw
 from nodes.wiring import WIRING
 from sim_bridge.clock import Deadlines
@@ -84,8 +85,11 @@ class PlantNode(Node):
         ports = [p for p in self.wiring.inputs   # those this run sends (the gripper: with a grasp)
                  if p.field not in self.stage.absent_inputs]
         self.commands = [p.topic.name for p in ports]
+        #: the command that completes the ticks: only it wakes the spin loop (nodes/executor.py)
+        self.trigger = Trigger()
         for port in ports:
-            subscribe_raw(self, port.topic, self._command_cb(port, codecs[port.topic.name]), bus)
+            subscribe_raw(self, port.topic, self._command_cb(port, codecs[port.topic.name]), bus,
+                          wake=self._wakes(port.topic.name))
 
         self.timeouts = 0          # lockstep ticks stepped without their commands
         self._stalled: int | None = None   # of them, in a row, once the graph has answered
@@ -138,6 +142,7 @@ class PlantNode(Node):
             self.received[name] = ns
             if not self._all_commands_in():
                 return
+            self.trigger.completed(name, self.commands)
             if self._answered_at is None:
                 self._answered_at = time.monotonic()
             if not self._recorder_ready():
@@ -152,6 +157,14 @@ class PlantNode(Node):
                 self._advance(send=False)   # realtime, in time: step now, send when due
                 self._held = True
         return callback
+
+    def _wakes(self, name: str):
+        """Must a command on topic ``name`` wake the spin loop? (:meth:`Trigger.wakes`: the
+        trigger came for the current tick, another command is missing)"""
+        def wakes() -> bool:
+            return self.trigger.wakes(
+                name, lambda: self.received.get(self.trigger.key) == self.sim.stamp_ns)
+        return wakes
 
     def _recorder_ready(self) -> bool:
         """With ``wait_for_recorder``: the recorder's subscription of its gate topic (the one

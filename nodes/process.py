@@ -144,6 +144,8 @@ def run_nodes(build: Callable[[list[Node]], None], args: list[str] | None = None
         return 2
     finally:
         if rclpy.ok():
+            if bus is not None:
+                bus.flush()       # its deferred DDS messages (nodes/transport.py)
             flush(nodes)
         for node in nodes:
             node.destroy_node()

@@ -74,13 +74,15 @@ class StageNode(Node):
         for p in self.wiring.inputs:
             if p.field not in absent_inputs:
                 subscribe_payloads(self, p.topic, codecs[p.topic.name], self.sync, bus,
-                                   delay_ns=self.tick if p.previous else 0, accept=runs_at)
+                                   delay_ns=self.tick if p.previous else 0, accept=runs_at,
+                                   period_ns=self.tick)
         self.health.add_source(tick_sync_counters(self.sync))
         self.watchdog = Watchdog(self, self.health, self.sync, self.tick,
                                  stale_ticks * getattr(self.stage, "period_ticks", 1))
         self.answered_ns = -1            # last tick the node answered itself (inputs stale)
+        self.clock_ns = -1               # the last /clock taken
         if answers_stale:
-            subscribe_clock(self, self._on_clock, bus)
+            subscribe_clock(self, self._on_clock, bus, wake=self._behind)
         else:
             poll_clock(self, self._on_clock)
 
@@ -124,6 +126,14 @@ class StageNode(Node):
         if self.watchdog.check(ns):
             self.health.tick(ns)
 
+    def _behind(self) -> bool:
+        """Must /clock wake the spin loop? While the inputs are stale (the node answers
+        each clock tick) or once the node is behind the clock (its last clock neither fired
+        nor answered: inputs late); otherwise the next clock is taken when the tick's inputs
+        wake the loop."""
+        return self.watchdog.stale or self.clock_ns > max(self.sync.last_fired,
+                                                          self.answered_ns)
+
 
 class AnsweringNode(StageNode):
     """A stage node that answers the clock's ticks itself once its inputs are stale, so that
@@ -135,6 +145,7 @@ class AnsweringNode(StageNode):
 
     def _on_clock(self, ns: int) -> None:
         """Watchdog at the clock tick ``ns``: answer it if the inputs are stale."""
+        self.clock_ns = ns
         if self.watchdog.stale_tick(ns, self.answered_ns):
             self.answered_ns = ns
             self.publish(ns, self.answer_stale(ns))

@@ -35,9 +35,7 @@ class TickSync:
         self.last_fired = -1
         self.dropped_ticks = 0
         self.stale = 0
-        self.trigger: str | None = None
-        self._every_tick: set[str] | None = None   # inputs every fired tick had
-        self._fired = 0
+        self.learnt = Trigger()
 
     def add(self, key: str, ns: int, msg) -> None:
         """File input ``key``'s message for the tick of stamp ``ns`` [ns]."""
@@ -61,18 +59,38 @@ class TickSync:
         else:
             self.pending, self._expected = {}, {}
         self.last_fired = ns
-        keys = set(group)
-        self._every_tick = keys if self._every_tick is None else self._every_tick & keys
-        self._fired += 1
-        self.trigger = key if self._fired >= 2 and key in self._every_tick else None
+        self.learnt.completed(key, group)
         self.callback(ns, group)
+
+    @property
+    def trigger(self) -> str | None:
+        return self.learnt.key
 
     def wakes(self, key: str) -> bool:
         """Must a message of input ``key`` wake the spin loop now? (see the class docstring)"""
-        trigger = self.trigger
-        if trigger is None or key == trigger:
-            return True
-        for group in self.pending.values():
-            if trigger in group:
-                return True
-        return False
+        trigger = self.learnt.key
+        return self.learnt.wakes(key, lambda: any(trigger in g for g in self.pending.values()))
+
+
+class Trigger:
+    """The input that completes a set of inputs tick after tick (:class:`TickSync`, the
+    plant's commands), learnt from the sets completed so far: the one that completed the
+    last set, if every set so far had it (two sets at least); else None."""
+
+    def __init__(self) -> None:
+        self.key: str | None = None
+        self._every: set[str] | None = None    # inputs every completed set had
+        self._completed = 0
+
+    def completed(self, key: str, inputs) -> None:
+        """A set of ``inputs`` was completed by input ``key``'s message."""
+        keys = set(inputs)
+        self._every = keys if self._every is None else self._every & keys
+        self._completed += 1
+        self.key = key if self._completed >= 2 and key in self._every else None
+
+    def wakes(self, key: str, holding: Callable[[], bool]) -> bool:
+        """Must a message of input ``key`` wake the spin loop? Yes while nothing is learnt,
+        for the trigger, and for every input while ``holding()`` (an incomplete set holds the
+        trigger: another input came late, and the trigger follows whichever completes)."""
+        return self.key is None or key == self.key or holding()

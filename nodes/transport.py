@@ -52,12 +52,21 @@ class LocalBus:
     :func:`subscribe` callback of its topic in the container, in publication
     order; DDS still carries it when a subscriber outside the bus is matched
     (the other container, the recorder, ``freeflyer echo``) and, for late
-    joiners, always on a transient-local topic.
+    joiners, always on a transient-local topic. ``urgent``: the local topics
+    a graph node of another process takes (``tools/graph.py``), which the
+    graph waits for: they go out on DDS at once. Beside them (:meth:`defers`),
+    the others, read outside the graph only, are held (:meth:`defer`) until
+    the executor waits again (:meth:`flush`): the messages the lockstep waits
+    for are not queued behind the recorder's. A container of the whole graph
+    has nothing to put first: it holds nothing.
 
     A topic the bus does not carry comes over DDS on one subscription for the
     whole container (:meth:`subscribe_dds`, the first reader's node's), each
-    message handed to every reader in turn. A message, from the bus or DDS,
-    is decoded and checked once for all the readers that take it with the same
+    message handed to every reader in turn; it wakes the container's spin
+    loop only while one of its readers needs it to (the reader's ``wake``,
+    :func:`nodes.executor.wake_only_when`; a reader without one always does).
+    A message, from the bus or DDS, is decoded and checked once for all the
+    readers that take it with the same
     codec (:meth:`decoded`; :func:`msgs_py.codecs.topic_codecs` gives the nodes
     of a configuration the same codecs): they share its payload, which no
     stage changes, as the one-loop runner's stages do.
@@ -73,13 +82,17 @@ class LocalBus:
     path uses the stamps only.
     """
 
-    def __init__(self, local: Iterable[str]) -> None:
+    def __init__(self, local: Iterable[str], urgent: Iterable[str] = ()) -> None:
         self.local = frozenset(local)
+        self.urgent = frozenset(urgent)
+        self.held: deque[tuple[object, bytes]] = deque()   # (DDS publisher, bytes) deferred
         self.subscribers: dict[str, list[Callable[[bytes], None]]] = {}
         self.offered: set[str] = set()    # local topics a TickOutputs publishes
         self.queue: deque[tuple[Callable[[bytes], None], bytes]] = deque()
         self.outside: dict[str, list[Callable[[bytes], None]]] = {}   # DDS topic -> readers
         self._outside_qos: dict[str, QoSProfile] = {}
+        #: DDS topic -> its readers' wake predicates (None once a reader has none: always)
+        self._wakes: dict[str, list[Callable[[], bool]] | None] = {}
         self._decoded: dict[str, tuple] = {}   # topic -> (bytes, codec, result) of the last
 
     def carries(self, name: str) -> bool:
@@ -90,25 +103,36 @@ class LocalBus:
         self.subscribers.setdefault(name, []).append(receive)
 
     def subscribe_dds(self, node: Node, topic, receive: Callable[[bytes], None],
-                      qos: QoSProfile):
+                      qos: QoSProfile, wake: Callable[[], bool] | None = None):
         """``receive(bytes)`` for each message of ``topic``, which comes from outside the
         container: the container's one DDS subscription of it, made on the first call (on
-        ``node``, returned; None after), hands each message to every reader in turn. Every
-        reader must ask for the same ``qos`` (ValueError otherwise)."""
-        readers = self.outside.get(topic.name)
+        ``node``, returned; None after), hands each message to every reader in turn, and
+        wakes the spin loop while ``wake()`` of a reader is true (always if a reader gives
+        none). Every reader must ask for the same ``qos`` (ValueError otherwise)."""
+        name = topic.name
+        readers = self.outside.get(name)
         if readers is not None:
-            if qos != self._outside_qos[topic.name]:
-                raise ValueError(f"local bus: {topic.name} taken with two QoS profiles "
-                                 f"({self._outside_qos[topic.name]} and {qos})")
+            if qos != self._outside_qos[name]:
+                raise ValueError(f"local bus: {name} taken with two QoS profiles "
+                                 f"({self._outside_qos[name]} and {qos})")
             readers.append(receive)
+            wakes = self._wakes[name]
+            if wakes is not None:
+                self._wakes[name] = None if wake is None else wakes + [wake]
             return None
-        readers = self.outside[topic.name] = [receive]
-        self._outside_qos[topic.name] = qos
+        readers = self.outside[name] = [receive]
+        self._outside_qos[name] = qos
+        self._wakes[name] = None if wake is None else [wake]
 
         def fan_out(data: bytes) -> None:
             for reader in readers:
                 reader(data)
-        return node.create_subscription(topic.type, topic.relative, fan_out, qos, raw=True)
+
+        def needed() -> bool:
+            wakes = self._wakes[name]
+            return wakes is None or any(w() for w in wakes)
+        sub = node.create_subscription(topic.type, topic.relative, fan_out, qos, raw=True)
+        return wake_only_when(sub, needed)
 
     def decoded(self, name: str, codec, data: bytes, decode: Callable[[bytes], object]):
         """``decode(data)``, done once per message for the readers of topic ``name`` that
@@ -137,6 +161,21 @@ class LocalBus:
         for receive in self.subscribers.get(name, ()):
             self.queue.append((receive, data))
 
+    def defers(self, name: str) -> bool:
+        """Are local topic ``name``'s DDS messages held for :meth:`flush`?"""
+        return bool(self.urgent) and name not in self.urgent
+
+    def defer(self, pub, data: bytes) -> None:
+        """Publish ``data`` on DDS with ``pub`` at the next :meth:`flush`."""
+        self.held.append((pub, data))
+
+    def flush(self) -> None:
+        """Publish the deferred messages on DDS, in order."""
+        held = self.held
+        while held:
+            pub, data = held.popleft()
+            pub.publish(data)
+
     def deliver(self, limit: int) -> int:
         """Hand over queued messages (those published meanwhile included) until the queue is
         empty or ``limit`` went; returns how many."""
@@ -156,14 +195,15 @@ class TickOutputs:
         self.pub = {t.name: node.create_publisher(t.type, t.relative, t.qos) for t in topics}
         self.codecs = {t.name: codecs[t.name] for t in topics}
         self._bus = bus
-        #: topic -> (its publisher, latched, on the bus)
+        #: topic -> (its publisher, latched, on the bus, held for the bus's flush)
         self._route = {}
         for t in topics:
             on_bus = bus is not None and bus.carries(t.name)
             if on_bus:
                 bus.offer(t.name)
-            self._route[t.name] = (self.pub[t.name],
-                                   t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL, on_bus)
+            latched = t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+            self._route[t.name] = (self.pub[t.name], latched, on_bus,
+                                   on_bus and not latched and bus.defers(t.name))
         self.sent: list[tuple[str, bytes]] = []
         self.sent_ns = -1
 
@@ -185,12 +225,15 @@ class TickOutputs:
                 self._send(name, data)
 
     def _send(self, name: str, data: bytes) -> None:
-        pub, latched, on_bus = self._route[name]
+        pub, latched, on_bus, held = self._route[name]
         if not on_bus:
             pub.publish(data)
             return
         self._bus.publish(name, data)
-        if latched or pub.get_subscription_count():
+        if held:
+            if pub.get_subscription_count():
+                self._bus.defer(pub, data)
+        elif latched or pub.get_subscription_count():
             pub.publish(data)
 
 
@@ -204,15 +247,18 @@ class Rejected:
 
 
 def subscribe_payloads(node: Node, topic, codec, sync: TickSync, bus: LocalBus | None = None,
-                       delay_ns: int = 0, accept: Callable[[int], bool] | None = None) -> None:
+                       delay_ns: int = 0, accept: Callable[[int], bool] | None = None,
+                       period_ns: int = 0) -> None:
     """Feed a catalog topic's payloads, decoded by ``codec``, into ``sync`` under the topic's
     name, by stamp (plus ``delay_ns``: an input a node takes one tick later, e.g. the command
     held over the step). An unusable payload goes in as :class:`Rejected` (the tick still
     completes; the node counts it); bytes that do not decode are logged and dropped. With
     ``accept``, a message is dropped undecoded unless ``accept(stamp + delay_ns)`` (a stage
     that runs on some ticks only). On ``bus`` if it carries the topic, else over DDS, where
-    only the input that completes the ticks wakes the spin loop (:meth:`TickSync.wakes`)."""
+    only the input that completes the ticks wakes the spin loop (:meth:`TickSync.wakes`),
+    and with ``accept`` only if its next message (``period_ns`` after the last) is taken."""
     name, logger = topic.name, node.get_logger()
+    last = [-1]       # stamp of the last message (with accept)
 
     def decode(data: bytes):
         """(stamp, payload or Rejected), or the DecodeError of bytes that do not decode."""
@@ -228,39 +274,46 @@ def subscribe_payloads(node: Node, topic, codec, sync: TickSync, bus: LocalBus |
             return ns, Rejected(exc)
 
     def receive(data: bytes) -> None:
-        if accept is not None and not accept(_stamp_of(data) + delay_ns):
-            return
+        if accept is not None:
+            last[0] = _stamp_of(data)
+            if not accept(last[0] + delay_ns):
+                return
         got = decode(data) if bus is None else bus.decoded(name, codec, data, decode)
         if isinstance(got, DecodeError):
             logger.error(f"{name}: message dropped: {got}", throttle_duration_sec=1.0)
             return
         sync.add(name, got[0] + delay_ns, got[1])
 
-    sub = subscribe_raw(node, topic, receive, bus)
-    if sub is not None:
-        wake_only_when(sub, lambda: sync.wakes(name))
+    def wakes() -> bool:
+        if accept is not None and last[0] >= 0 and not accept(last[0] + period_ns + delay_ns):
+            return False
+        return sync.wakes(name)
+    subscribe_raw(node, topic, receive, bus, wake=wakes)
 
 
 def subscribe_raw(node: Node, topic, receive: Callable[[bytes], None],
-                  bus: LocalBus | None = None, qos: QoSProfile | None = None):
+                  bus: LocalBus | None = None, qos: QoSProfile | None = None,
+                  wake: Callable[[], bool] | None = None):
     """``receive(bytes)`` for each message of a catalog topic (QoS ``qos``, default the
     topic's): on ``bus`` if it carries the topic, else over DDS, on the container's one
-    subscription of it if there is a bus (:meth:`LocalBus.subscribe_dds`). Returns the DDS
-    subscription made, if one was."""
+    subscription of it if there is a bus (:meth:`LocalBus.subscribe_dds`). A DDS message
+    wakes the spin loop only while ``wake()`` is true, if given (:func:`wake_only_when`).
+    Returns the DDS subscription made, if one was."""
     qos = topic.qos if qos is None else qos
     if bus is None:
-        return node.create_subscription(topic.type, topic.relative, receive, qos, raw=True)
+        sub = node.create_subscription(topic.type, topic.relative, receive, qos, raw=True)
+        return sub if wake is None else wake_only_when(sub, wake)
     if bus.carries(topic.name):
         bus.subscribe(topic.name, receive)
         return None
-    return bus.subscribe_dds(node, topic, receive, qos)
+    return bus.subscribe_dds(node, topic, receive, qos, wake)
 
 
 def subscribe_clock(node: Node, callback: Callable[[int], None],
-                    bus: LocalBus | None = None) -> None:
+                    bus: LocalBus | None = None, wake: Callable[[], bool] | None = None) -> None:
     """``callback(ns)`` with the time of every /clock message (:data:`CLOCK_QOS`), on the
     container's one subscription of it with a ``bus``; bytes that do not decode are logged
-    and dropped."""
+    and dropped. ``wake``: as for :func:`subscribe_raw`."""
     codec, logger = ClockCodec(), node.get_logger()
 
     def receive(data: bytes) -> None:
@@ -270,16 +323,18 @@ def subscribe_clock(node: Node, callback: Callable[[int], None],
             logger.error(f"{T.CLOCK.name}: message dropped: {exc}", throttle_duration_sec=1.0)
             return
         callback(ns)
-    subscribe_raw(node, T.CLOCK, receive, bus, CLOCK_QOS)
+    subscribe_raw(node, T.CLOCK, receive, bus, CLOCK_QOS, wake)
 
 
 def share_sim_clock(node: Node, bus: LocalBus) -> None:
     """A container's node on simulation time takes /clock from the container's one
     subscription (:func:`subscribe_clock`) instead of one of its own (rclpy's TimeSource
-    makes one per node): the node's clock is set from it, as the TimeSource would."""
+    makes one per node): the node's clock is set from it, as the TimeSource would, at the
+    spin loop's next wake-up (as a lone node's TimeSource, :mod:`nodes.executor`)."""
     clock = node.get_clock()
     detach_time_source(node)
-    subscribe_clock(node, lambda ns: clock.set_ros_time_override(_ros_time(ns)), bus)
+    subscribe_clock(node, lambda ns: clock.set_ros_time_override(_ros_time(ns)), bus,
+                    wake=lambda: False)
 
 
 @lru_cache(maxsize=1)

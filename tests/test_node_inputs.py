@@ -327,12 +327,14 @@ def test_controller_answers_stale_ticks_itself_in_safe(make):
     for k in range(4):
         c.feed(T.CLOCK.name, clock_msg(k * TICK))
         _tick(c, k)
+        assert not c.subs[T.CLOCK.name].wake_when()  # in step: the next clock waits (executor)
     c.take()
     # Tick 4 onwards: the observer is silent. Clock 4 and 5: waiting; clock 6 = 3 ticks past 3.
     for k in (4, 5):
         _tick(c, k, skip=(T.OBSERVER_STATUS.name,))
         c.feed(T.CLOCK.name, clock_msg(k * TICK))
         assert c.take(T.CONTROL_GENERALIZED_FORCES.name) == []
+        assert c.subs[T.CLOCK.name].wake_when()      # behind the clock: it wakes the loop
     c.feed(T.CLOCK.name, clock_msg(6 * TICK))
     (gf,) = c.take(T.CONTROL_GENERALIZED_FORCES.name)
     assert stamp_ns(gf.header.stamp) == 6 * TICK and not any(gf.effort)   # zero commands
@@ -443,6 +445,25 @@ def test_diagnostics_once_per_second_and_at_once_on_a_level_change(make):
     # t = 0 (first report), 0.335 s (WARN: camera rejected), 1 s (periodic, WARN: that
     # period's rejection), 1.005 s (OK at once: the rejection has expired), 2 s (periodic).
     assert reports == [(0, OK), (67, WARN), (200, WARN), (201, OK), (400, OK)]
+
+
+def test_only_the_command_that_completes_the_plants_ticks_wakes_its_spin_loop(make):
+    """nodes/executor.py takes the other commands at that wake-up, before it."""
+    plant = make("plant")
+    wakes = {t.name: plant.subs[t.name].wake_when for t in COMMAND_TOPICS}
+    last = COMMAND_TOPICS[-1].name
+    for _ in range(2):                       # nothing learnt yet: every command wakes
+        assert all(w() for w in wakes.values())
+        _answer(plant, plant.node.sim.stamp_ns)
+    assert wakes[last]() and not any(w() for name, w in wakes.items() if name != last)
+    ns = plant.node.sim.stamp_ns             # the trigger first: the others must wake now
+    plant.feed(last, valid(last, ns))
+    assert all(w() for w in wakes.values())
+    for topic in COMMAND_TOPICS[:-1]:
+        plant.feed(topic.name, valid(topic.name, ns))
+    assert plant.node.sim.stamp_ns > ns                  # stepped; the trigger follows the
+    now_last = COMMAND_TOPICS[-2].name                   # command that completed the tick
+    assert wakes[now_last]() and not any(w() for name, w in wakes.items() if name != now_last)
 
 
 @pytest.fixture

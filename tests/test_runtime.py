@@ -24,7 +24,7 @@ from std_msgs.msg import Header, String
 from nodes.executor import (POLL_PERIOD, RCLPY_SERIES, LeanExecutor, check_rclpy_version,
                             wake_only_when)
 from nodes.process import spin_all
-from nodes.tick_sync import TickSync
+from nodes.tick_sync import TickSync, Trigger
 from msgs_py.codecs import LocatedCodec, VectorCodec
 from nodes.transport import LocalBus, TickOutputs, subscribe_payloads, subscribe_raw
 from sim_bridge.signals import Located
@@ -288,6 +288,28 @@ def test_subscribe_payloads_wakes_only_for_the_trigger_once_learnt(ctx):
         node.destroy_node()
 
 
+def test_an_input_of_a_stage_that_skips_ticks_wakes_only_before_a_tick_it_takes(ctx):
+    """With ``accept`` (every other tick here), the message after the last one taken must be
+    one the stage takes for it to wake the loop (a 25 Hz scene of a 200 Hz graph)."""
+    from rclpy.serialization import serialize_message
+    node = Node("skipper", context=ctx)
+    fired = []
+    sync = TickSync(lambda ns: ("/skip_a",), lambda ns, g: fired.append(ns))
+    topic = type("Topic", (), {"name": "/skip_a", "relative": "skip_a", "type": PointStamped,
+                               "qos": QOS})
+    subscribe_payloads(node, topic, VectorCodec(PointStamped, ""), sync,
+                       accept=lambda ns: ns % (2 * TICK) == 0, period_ns=TICK)
+    (sub,) = node.subscriptions
+    try:
+        assert sub.wake_when()                       # nothing taken yet
+        for k in range(4):
+            sub.callback(serialize_message(stamped(k * TICK)))
+            assert sub.wake_when() == (k % 2 == 1)   # the next tick is taken after odd ones
+        assert fired == [0, 2 * TICK]
+    finally:
+        node.destroy_node()
+
+
 def test_spin_all_returns_when_a_node_is_finished_and_on_shutdown(ctx):
     node = Node("finisher", context=ctx)
     node.finished = False
@@ -393,6 +415,82 @@ def test_tick_outputs_go_on_the_bus_and_on_dds_only_for_outside_subscribers_or_l
         ex.shutdown()
         for n in (pub_node, local, outside):
             n.destroy_node()
+
+
+def test_outputs_only_outside_readers_take_wait_on_the_bus_until_it_would_wait(ctx):
+    """The urgent topic (a graph node elsewhere takes it) goes on DDS at once; the other one
+    is held by the bus and sent, in order, when the executor would wait."""
+    bus = LocalBus({"/bus_urgent", "/bus_outside"}, urgent={"/bus_urgent"})
+    urgent, outside = (type("Topic", (), {"name": f"/bus_{n}", "relative": f"bus_{n}",
+                                          "type": PointStamped, "qos": QOS})
+                       for n in ("urgent", "outside"))
+    codec = LocatedCodec()
+    pub_node, reader = Node("held_pub", context=ctx), Node("held_reader", context=ctx)
+    got = []
+    for t in (urgent, outside):
+        reader.create_subscription(PointStamped, t.name,
+                                   lambda m, n=t.name: got.append((n, m.header.frame_id)), QOS)
+    out = TickOutputs(pub_node, (urgent, outside), {urgent.name: codec, outside.name: codec}, bus)
+    ex = LeanExecutor(context=ctx, bus=bus)
+    ex.add_node(reader)
+    try:
+        assert spin_until(ex, lambda: all(p.get_subscription_count() == 1
+                                          for p in out.pub.values()))
+        out.publish(TICK, outside.name, Located("o1", np.zeros(3)))
+        out.publish(TICK, urgent.name, Located("u1", np.zeros(3)))
+        out.publish(TICK, outside.name, Located("o2", np.zeros(3)))
+        assert [pub for pub, _ in bus.held] == [out.pub[outside.name]] * 2   # urgent: sent
+        ex.spin_once(timeout_sec=0.0)                       # flushed before the wait
+        assert not bus.held
+        assert spin_until(ex, lambda: len(got) == 3)
+        assert [f for n, f in got if n == outside.name] == ["o1", "o2"]
+    finally:
+        ex.shutdown()
+        for n in (pub_node, reader):
+            n.destroy_node()
+
+
+def test_a_dds_topic_of_a_container_wakes_while_one_of_its_readers_needs_it(ctx):
+    bus = LocalBus(())
+    node = Node("bus_wakes", context=ctx)
+    topic = type("Topic", (), {"name": "/bus_in", "relative": "bus_in", "type": Header, "qos": QOS})
+    needs = {"a": False, "b": False}
+    try:
+        sub = subscribe_raw(node, topic, lambda m: None, bus, wake=lambda: needs["a"])
+        assert subscribe_raw(node, topic, lambda m: None, bus, wake=lambda: needs["b"]) is None
+        assert not sub.wake_when()
+        needs["b"] = True
+        assert sub.wake_when()
+        needs["b"] = False
+        subscribe_raw(node, topic, lambda m: None, bus)       # a reader that always needs it
+        assert sub.wake_when()
+    finally:
+        node.destroy_node()
+
+
+def test_trigger_is_the_input_that_completes_every_set_and_only_it_wakes():
+    t = Trigger()
+    t.completed("b", ("a", "b", "slow"))          # one set: nothing learnt yet
+    assert t.key is None and t.wakes("a", lambda: False)
+    t.completed("b", ("a", "b"))
+    assert t.key == "b" and t.wakes("b", lambda: False) and not t.wakes("a", lambda: False)
+    assert t.wakes("a", lambda: True)             # the trigger came first: every input wakes
+    t.completed("slow", ("a", "b", "slow"))      # not in every set: never the trigger
+    assert t.key is None
+
+
+def test_the_sim_sends_at_once_what_the_flight_computer_takes_and_holds_the_truth():
+    from tools.graph import DEPLOYMENTS
+    sim, flight = DEPLOYMENTS["sim-flight"]
+    assert sim.urgent_topics() == {"/clock", "/sensors/imu", "/sensors/star_tracker",
+                                   "/sensors/camera", "/sensors/joint_states",
+                                   "/sensors/vscmg", "/sensors/wrist_wrench"}
+    assert {"/actuators/thrusters", "/actuators/vscmg", "/actuators/joint_torques",
+            "/control/gripper"} <= flight.urgent_topics()
+    assert not any(t.startswith(("/truth/", "/estimation/")) for t in
+                   sim.urgent_topics() | flight.urgent_topics())
+    (one,) = DEPLOYMENTS["one"]
+    assert one.urgent_topics() == set()
 
 
 # ----------------------------------------------------------------------- main

@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyError as exc:
         print(f"[container] {exc.args[0]}", file=sys.stderr, flush=True)
         return 2
-    bus = LocalBus(process.local_topics())
+    bus = LocalBus(process.local_topics(), process.urgent_topics())
     recorder: list[RecorderNode] = []
 
     def build_all(nodes: list[Node]) -> None:
@@ -84,8 +84,10 @@ def main(argv: list[str] | None = None) -> int:
         nodes += build(process, bus)
 
     def finish() -> None:
-        for r in recorder:            # what the last ticks sent, before the bag is closed
+        if recorder:                  # what the last ticks sent, before the bag is closed
             bus.deliver(len(bus.queue))
+        bus.flush()                   # the deferred DDS messages, before the process ends
+        for r in recorder:
             r.drain()
 
     return run_nodes(build_all, [process.name] + argv[cut:], name=process.name, bus=bus,

@@ -82,6 +82,19 @@ class Process:
         producers = {spec.producer for spec in self.nodes}
         return frozenset(t.name for t in CATALOG.values() if t.producer in producers)
 
+    def urgent_topics(self) -> frozenset[str]:
+        """Of :meth:`local_topics`, those a graph node of another process takes (its tick
+        inputs, and /clock for the nodes on simulation time): the graph waits for them, where
+        only outside readers (the recorder, a live view) take the others."""
+        from msgs_py import topics as T
+        from nodes.wiring import WIRING
+        others = [spec for spec in GRAPH if spec not in self.nodes]
+        taken = {port.topic.name for spec in others if spec.name in WIRING
+                 for port in WIRING[spec.name].inputs}
+        if any(spec.sim_time for spec in others):
+            taken.add(T.CLOCK.name)
+        return self.local_topics() & taken
+
 
 #: ``freeflyer launch --processes NAME``: the graph's nodes grouped into processes.
 #: * ``per-node``: every node its own process (its entry script).
