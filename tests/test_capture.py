@@ -19,13 +19,15 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+import yaml
 
 from msgs_py import topics as T
 from msgs_py.bag import read_topics
 from test_collision import _series, _xyz, launch
 from tools.analysis.command import analyze
 from tools.analysis.grasp import ESCAPE_S, EePoses, pose_errors
-from tools.loop import Loop
+from sim_bridge.config import CONFIG_DIR
+from tools.loop import Loop, scenario_section
 
 DT = 0.005        # [s] control tick
 TOPICS = (T.TRUTH_BASE_ODOM, T.TRUTH_JOINT_STATES, T.TRUTH_COM, T.TRUTH_WRIST_WRENCH,
@@ -133,10 +135,10 @@ def test_hold_ee_escapes_with_the_end_effector_kept(runs):
     assert np.linalg.norm(cap.com[-1] - cap.com[k0]) > 0.12      # of hold_ee's 0.15 m
     assert angle(cap.com_est) < 20.0
     assert pos_est < 0.01 and ori_est < 1.0 and ori < 1.0
-    # The true position also carries the navigation's error: the base position is the
-    # camera's (5 mm, correlated over 1 s, Table 3), which the controller follows; so do the
-    # CoM's true direction and the end effector's drift to the end of the run.
-    assert pos < 0.02 and angle(cap.com) < 20.0 and pos_end < 0.03
+    # The true position also carries the drift of the navigation's base position over the
+    # escape, which the controller follows (converged before the grasp: the scenario's
+    # 8.5 s); so do the CoM's true direction and the end effector's drift to the end.
+    assert pos < 0.01 and angle(cap.com) < 20.0 and pos_end < 0.03
     assert np.abs(cap.wrist_true[k0:, :3]).max() < 20.0         # the target kept, not yanked
 
 
@@ -183,7 +185,9 @@ def test_analyze_reports_the_planned_contact_apart(runs, tmp_path):
     run, cap, bag = runs["capture_collision_hold"]
     res = analyze(bag, tmp_path / "analysis", figures=False)
     g = res.metrics.grasp
-    assert g is not None and g.held_ticks > 0.8 * len(cap.t)
+    close = scenario_section(yaml.safe_load(
+        (CONFIG_DIR / "scenarios" / "capture_collision_hold.yaml").read_text()))["grasp"]["close"]
+    assert g is not None and g.held_ticks > 0.95 * (cap.t >= close).sum()   # held to the end
     assert 0.03 < g.sensor_force_error_rms_N < 0.15          # 0.05 N per axis, and the bias
     pos, ori = cap.ee_errors(cap.ee_true, run.k_detect, run.k_detect + round(ESCAPE_S / DT) + 1)
     assert g.ee_position_error_m == pytest.approx(pos, rel=1e-9)

@@ -1,16 +1,19 @@
 # Beyond the paper (Sect. VII): an unexpected collision while the end effector holds a
-# planned contact. The end effector grasps a 20 kg target (t = 0.5 s) and carries it along
+# planned contact. The end effector grasps a 20 kg target (t = 8.5 s) and carries it along
 # +y; link 4 meets a small obstacle on its way. The wrist F/T sensor's wrench enters the
 # observer's residuals (Eq. 20a-c), so only the unexpected contact is detected and isolated.
 # Reaction release: the gripper opens at the detection (the target floats free), then the
 # robot escapes as in the paper's scenario (Eq. 35, 59-61).
-# All sensor noise and actuator non-idealities are on.
+# All sensor noise and actuator non-idealities are on. The robot first holds its pose for
+# 8.5 s, as it would approach a target with its navigation converged: the velocity KF's
+# accelerometer bias and the camera's correlated error (Eq. 77) need seconds, and the base
+# position estimate is what holds the end effector in the target's frame.
 /**:
   ros__parameters:
     scenario:
       name: capture_collision_release
       description: "Holding a 20 kg target, link 4 hits an obstacle; reaction release: the gripper opens, then the escape (Eq. 35, 59-61)"
-      duration: 4.0
+      duration: 12.0
       seed: 6
       initial_state:
         joint_positions: [0.0, 0.6, 0.0, -1.2, 0.0, 0.6, 0.0]
@@ -19,7 +22,7 @@
           mass: 20.0                   # [kg]
           inertia: [0.3, 0.3, 0.3]     # [kg m^2] principal, about its CoM
           com: [0.0, 0.0, 0.2]         # [m] its CoM in ee at t = 0 (beyond the tool tip)
-        close: 0.5                     # [s] the gripper closes
+        close: 8.5                     # [s] the gripper closes (ours: after the navigation converged)
       obstacles:
         post:
           type: sphere
@@ -36,4 +39,4 @@
           distance: 0.2                # [m]
           peak_speed: 0.05             # [m/s]
           acceleration: 0.05           # [m/s^2]
-          start: 0.8                   # [s]
+          start: 8.8                   # [s]
