@@ -103,7 +103,8 @@ END_LINE = re.compile(
     r"\[plant\]: scenario end at t=(?P<t>[\d.]+) s: (?P<ticks>\d+) ticks in (?P<wall>[\d.]+) s "
     r"wall \(real-time factor [\d.]+; (?P<stepping>[\d.]+) s from the first step: [\d.]+\); "
     r"lockstep timeouts (?P<timeouts>\d+), missed deadlines (?P<missed>\d+) \(skipped frames "
-    r"(?P<skipped>\d+)\)")
+    r"(?P<skipped>\d+)\), rejected commands \d+(?:, answer latency median (?P<answer_median>"
+    r"[\d.]+) ms, p99 (?P<answer_p99>[\d.]+) ms over (?P<answered>\d+) ticks)?")
 LOG_STAMP = re.compile(r"\[INFO\] \[(?P<epoch>\d+\.\d+)\] \[plant\]: scenario end")
 
 
@@ -318,6 +319,9 @@ def run_graph(scenario: Path, *, processes: str, bag: Path | None = None,
               "lockstep_timeouts": int(end["timeouts"]),
               "missed_deadlines_plant": int(end["missed"]),
               "skipped_frames_plant": int(end["skipped"]),
+              "answer_latency_plant": None if end["answered"] is None else {
+                  "median_ms": float(end["answer_median"]), "p99_ms": float(end["answer_p99"]),
+                  "n": int(end["answered"])},
               "nodes": sampler.per_node(t_first, t_end, int(end["ticks"])),
               "machine_busy_percent": sampler.machine_busy_percent(t_first, t_end),
               "loadavg_before": load_before,
@@ -588,9 +592,14 @@ def report(r: dict) -> None:
                   f"{run['late_ticks_bag']['late']} of {run['late_ticks_bag']['checked']}), "
                   f"lockstep timeouts {run['lockstep_timeouts']}, achieved factor "
                   f"{run['real_time_factor']:.2f}")
+            a = run.get("answer_latency_plant")
+            if a:
+                print(f"  end-to-end tick latency (the plant's tick out -> its commands in): "
+                      f"median {a['median_ms']:.2f} ms, p99 {a['p99_ms']:.2f} ms over {a['n']} "
+                      "ticks")
             g = run["latency"]["graph_plant_to_allocator"]
             if g["n"]:
-                print(f"  end-to-end tick latency (plant -> allocator): median "
+                print(f"  from the bag's publish times (plant -> allocator): median "
                       f"{g['median_ms']:.2f} ms, p99 {g['p99_ms']:.2f} ms over {g['n']} ticks")
         print(f"highest rate factor with 0 missed deadlines ({mode_label}): {rt['best_rate']} "
               "(tried "

@@ -96,6 +96,10 @@ class PlantNode(Node):
         self.exit_code = 0
         self.deadlines: Deadlines | None = None   # realtime, from the start of the pacing
         self._answered_at: float | None = None    # [s wall] the current tick's commands all in
+        #: [s wall] per answered tick: its outputs sent -> its commands all in (the graph's
+        #: end-to-end latency, as the plant sees it; tick 0's re-sends excluded; in real time
+        #: the ticks answered before their deadline, the others being missed deadlines)
+        self.answer_latencies: list[float] = []
         self._held = False         # realtime: the next tick integrated, its outputs not yet sent
         self.rejected = 0          # unusable command messages
         self.health.add_source(lambda: {"lockstep_timeouts": self.timeouts,
@@ -145,6 +149,8 @@ class PlantNode(Node):
             self.trigger.completed(name, self.commands)
             if self._answered_at is None:
                 self._answered_at = time.monotonic()
+                if ns > 0:
+                    self.answer_latencies.append(self._answered_at - self._published_at)
             if not self._recorder_ready():
                 return
             if self.cfg.mode == "lockstep":
@@ -286,9 +292,18 @@ class PlantNode(Node):
             f"first step: {self.sim.t / max(stepping, 1e-9):.2f}); lockstep timeouts "
             f"{self.timeouts}, missed deadlines {self.missed_deadlines} (skipped frames "
             f"{self.skipped_frames}), rejected commands "
-            f"{self.rejected}")
+            f"{self.rejected}{self._latency_text()}")
         self.ended = True
         self.finished = self.cfg.exit_at_end
+
+    def _latency_text(self) -> str:
+        """``, answer latency median M ms, p99 P ms over N ticks`` (none answered: empty)."""
+        lat = sorted(self.answer_latencies)
+        if not lat:
+            return ""
+        median, p99 = lat[len(lat) // 2], lat[min(len(lat) - 1, int(0.99 * len(lat)))]
+        return (f", answer latency median {median * 1e3:.3f} ms, p99 {p99 * 1e3:.3f} ms over "
+                f"{len(lat)} ticks")
 
     # --------------------------------------------------------------- outputs
     def _publish_tick(self, send: bool = True) -> None:

@@ -466,6 +466,20 @@ def test_only_the_command_that_completes_the_plants_ticks_wakes_its_spin_loop(ma
     assert wakes[now_last]() and not any(w() for name, w in wakes.items() if name != now_last)
 
 
+def test_the_plant_times_each_answer_from_its_tick_sent_to_its_last_command(make, monkeypatch):
+    """The graph's end-to-end latency as the plant sees it (its end line; bench/graph.py)."""
+    now = [100.0]
+    monkeypatch.setattr("nodes.plant.time.monotonic", lambda: now[0])
+    plant = make("plant")
+    node = plant.node
+    _answer(plant, 0)                       # tick 0: re-sent at start-up, not counted
+    for delay in (0.002, 0.004, 0.001):
+        now[0] += delay
+        _answer(plant, node.sim.stamp_ns)
+    assert node.answer_latencies == pytest.approx([0.002, 0.004, 0.001], abs=1e-12)
+    assert node._latency_text() == ", answer latency median 2.000 ms, p99 4.000 ms over 3 ticks"
+
+
 @pytest.fixture
 def realtime_plant(make, monkeypatch):
     """The plant in real-time mode on a made-up wall clock (``now[0]``, seconds): its pacing
