@@ -67,7 +67,8 @@ void FlightModel::update(const Ref<const VectorXd>& q_arm, const Ref<const Vecto
   auto& [model, data, data_dT, q] = *pin_;
   ConfigurationTerms& t = terms_;
   q.segment(7, n_arm_) = q_arm;
-  pinocchio::crba(model, data, q, pinocchio::Convention::LOCAL);   // as pin.crba
+  // as pin.crba; q as the Ref libpinocchio_default instantiates crba for
+  pinocchio::crba(model, data, Ref<const VectorXd>(q), pinocchio::Convention::LOCAL);
   MatrixXd& M = t.M;
   M = data.M;
   M.triangularView<Eigen::StrictlyLower>() = M.transpose();

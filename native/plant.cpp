@@ -429,9 +429,15 @@ class PlantCore {
       pinocchio::integrate(model_, x_q, dx, out);
       return;
     }
+    // Plain vectors, the argument types libpinocchio_default instantiates (blocks would
+    // instantiate integrate's joint visitors here again: minutes of compile).
     const auto nq = model_.nq, nv = model_.nv;
-    pinocchio::integrate(model_, x_q.head(nq), dx.head(nv), out.head(nq));
-    pinocchio::integrate(target_model_, x_q.tail(7), dx.tail(6), out.tail(7));
+    const VectorXd q_r = x_q.head(nq), dq_r = dx.head(nv), q_g = x_q.tail(7), dq_g = dx.tail(6);
+    VectorXd out_r(nq), out_g(7);
+    pinocchio::integrate(model_, q_r, dq_r, out_r);
+    pinocchio::integrate(target_model_, q_g, dq_g, out_g);
+    out.head(nq) = out_r;
+    out.tail(7) = out_g;
   }
 
   // grasp.py Target.engagement: up over the closing time from close, down from the opening.
@@ -477,8 +483,11 @@ class PlantCore {
       f_target = Force(f_g, R_g.transpose() * -wrist_m_ + lever.cross(f_g));
     }
     target_fext_[1] = f_target;
-    return pinocchio::aba(target_model_, *target_data_, q_g, v_g, Vector6::Zero().eval(),
-                          target_fext_);
+    // q, v, tau as the Refs libpinocchio_default instantiates aba for (a Vector6 tau or
+    // VectorXd arguments would instantiate its joint visitors here again: minutes of compile)
+    using CRef = Ref<const VectorXd>;
+    return pinocchio::aba(target_model_, *target_data_, CRef(q_g), CRef(v_g),
+                          CRef(VectorXd::Zero(6)), target_fext_);
   }
 
   // plant.py PlantSim.acceleration (with a target: on the stacked state).
@@ -496,7 +505,8 @@ class PlantCore {
       a[gimbal_v_[k]] = (rate_cmd_[k] - v[gimbal_v_[k]]) / servo_T_;
     for (Eigen::Index k = 0; k < wheel_v_.size(); ++k) a[wheel_v_[k]] = wheel_acc_[k];
     const VectorXd b = pinocchio::rnea(model_, data_, q, v, a, fext_);
-    pinocchio::crba(model_, data_, q, pinocchio::Convention::LOCAL);   // as pin.crba
+    // as pin.crba; q as the Ref libpinocchio_default instantiates crba for
+    pinocchio::crba(model_, data_, Ref<const VectorXd>(q), pinocchio::Convention::LOCAL);
     llt_.compute(data_.M.topLeftCorner(n_free_, n_free_).selfadjointView<Eigen::Upper>());
     if (llt_.info() != Eigen::Success)
       throw std::runtime_error("mass matrix not positive definite");
