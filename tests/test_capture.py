@@ -19,7 +19,6 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-import yaml
 
 from msgs_py import topics as T
 from msgs_py.bag import read_topics
@@ -27,7 +26,8 @@ from test_collision import _series, _xyz, launch
 from tools.analysis.command import analyze
 from tools.analysis.grasp import ESCAPE_S, EePoses, pose_errors
 from sim_bridge.config import CONFIG_DIR
-from tools.loop import Loop, scenario_section
+from sim_bridge.schema import load_scenario
+from tools.loop import Loop
 
 DT = 0.005        # [s] control tick
 TOPICS = (T.TRUTH_BASE_ODOM, T.TRUTH_JOINT_STATES, T.TRUTH_COM, T.TRUTH_WRIST_WRENCH,
@@ -185,8 +185,7 @@ def test_analyze_reports_the_planned_contact_apart(runs, tmp_path):
     run, cap, bag = runs["capture_collision_hold"]
     res = analyze(bag, tmp_path / "analysis", figures=False)
     g = res.metrics.grasp
-    close = scenario_section(yaml.safe_load(
-        (CONFIG_DIR / "scenarios" / "capture_collision_hold.yaml").read_text()))["grasp"]["close"]
+    close = load_scenario(CONFIG_DIR / "scenarios" / "capture_collision_hold.yaml").grasp.close
     assert g is not None and g.held_ticks > 0.95 * (cap.t >= close).sum()   # held to the end
     assert 0.03 < g.sensor_force_error_rms_N < 0.15          # 0.05 N per axis, and the bias
     pos, ori = cap.ee_errors(cap.ee_true, run.k_detect, run.k_detect + round(ESCAPE_S / DT) + 1)
