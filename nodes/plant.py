@@ -30,6 +30,7 @@ and ``scenario.*`` (a file of config/scenarios/, mandatory).
 from __future__ import annotations
 
 import time
+from array import array
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -99,7 +100,7 @@ class PlantNode(Node):
         #: [s wall] per answered tick: its outputs sent -> its commands all in (the graph's
         #: end-to-end latency, as the plant sees it; tick 0's re-sends excluded; in real time
         #: the ticks answered before their deadline, the others being missed deadlines)
-        self.answer_latencies: list[float] = []
+        self.answer_latencies = array("d")     # 8 bytes a tick
         self._held = False         # realtime: the next tick integrated, its outputs not yet sent
         self.rejected = 0          # unusable command messages
         self.health.add_source(lambda: {"lockstep_timeouts": self.timeouts,

@@ -80,7 +80,7 @@ class StageNode(Node):
         self.watchdog = Watchdog(self, self.health, self.sync, self.tick,
                                  stale_ticks * getattr(self.stage, "period_ticks", 1))
         self.answered_ns = -1            # last tick the node answered itself (inputs stale)
-        self.clock_ns = -1               # the last /clock taken
+        self.clock_ns = -1               # the last /clock taken (answering nodes)
         if answers_stale:
             subscribe_clock(self, self._on_clock, bus, wake=self._behind)
         else:
@@ -126,14 +126,6 @@ class StageNode(Node):
         if self.watchdog.check(ns):
             self.health.tick(ns)
 
-    def _behind(self) -> bool:
-        """Must /clock wake the spin loop? While the inputs are stale (the node answers
-        each clock tick) or once the node is behind the clock (its last clock neither fired
-        nor answered: inputs late); otherwise the next clock is taken when the tick's inputs
-        wake the loop."""
-        return self.watchdog.stale or self.clock_ns > max(self.sync.last_fired,
-                                                          self.answered_ns)
-
 
 class AnsweringNode(StageNode):
     """A stage node that answers the clock's ticks itself once its inputs are stale, so that
@@ -150,6 +142,14 @@ class AnsweringNode(StageNode):
             self.answered_ns = ns
             self.publish(ns, self.answer_stale(ns))
             self.health.tick(ns)
+
+    def _behind(self) -> bool:
+        """Must /clock wake the spin loop? While the inputs are stale (the node answers
+        each clock tick) or once the node is behind the clock (its last clock neither fired
+        nor answered: inputs late); otherwise the next clock is taken when the tick's inputs
+        wake the loop."""
+        return self.watchdog.stale or self.clock_ns > max(self.sync.last_fired,
+                                                          self.answered_ns)
 
     def answer_stale(self, ns: int):
         """The outputs answering a tick whose inputs are stale."""
