@@ -83,6 +83,9 @@ class Codec:
     bytes (a container's bus, the one-loop runner) gets the same ``check``."""
 
     type: type
+    #: ``check(payload)`` is what ``decode(encode(ns, payload))`` gives (a container's bus then
+    #: hands its own nodes' payloads over without parsing their bytes: nodes/transport.py)
+    exact: bool = True
 
     def encode(self, ns: int, payload) -> bytes:
         raise NotImplementedError
@@ -389,6 +392,7 @@ class StatusCodec(Codec):
     the residual components above threshold, then ``sensor_fault`` and ``suppressed``."""
 
     type = DiagnosticArray
+    exact = False           # the components' values go as text (4 significant digits)
 
     def __init__(self, name: str = "collision_observer", hardware_id: str = "freeflyer"):
         self.name, self.hardware_id = name, hardware_id
@@ -438,6 +442,7 @@ class MarkersCodec(Codec):
     contacts it shows); decoded by the general decoder (no node takes the markers)."""
 
     type = MarkerArray
+    exact = False           # colours and scales go as float32
     KINDS = {"arrow": MarkerMsg.ARROW, "cube": MarkerMsg.CUBE, "sphere": MarkerMsg.SPHERE,
              "cylinder": MarkerMsg.CYLINDER}
     _NAMES = {v: k for k, v in KINDS.items()}

@@ -69,7 +69,11 @@ class LocalBus:
     readers that take it with the same
     codec (:meth:`decoded`; :func:`msgs_py.codecs.topic_codecs` gives the nodes
     of a configuration the same codecs): they share its payload, which no
-    stage changes, as the one-loop runner's stages do.
+    stage changes, as the one-loop runner's stages do. On the bus, the
+    payload a node published is handed over with its bytes when its codec is
+    exact (``Codec.exact``: the check of the payload is what decoding its
+    bytes gives), so only the check runs, as in rclcpp's intra-process
+    delivery of the message itself.
 
     The container's executor calls :meth:`deliver` after each wait
     (:class:`nodes.executor.LeanExecutor`): it hands over the queued messages,
@@ -94,6 +98,9 @@ class LocalBus:
         #: DDS topic -> its readers' wake predicates (None once a reader has none: always)
         self._wakes: dict[str, list[Callable[[], bool]] | None] = {}
         self._decoded: dict[str, tuple] = {}   # topic -> (bytes, codec, result) of the last
+        #: topic -> (bytes, codec, (stamp, payload)) of the last message a node of the container
+        #: published with an exact codec (``Codec.exact``): its readers skip parsing the bytes
+        self._handed: dict[str, tuple] = {}
 
     def carries(self, name: str) -> bool:
         """Is topic ``name`` produced inside the container (so delivered on the bus)?"""
@@ -134,13 +141,17 @@ class LocalBus:
         sub = node.create_subscription(topic.type, topic.relative, fan_out, qos, raw=True)
         return wake_only_when(sub, needed)
 
-    def decoded(self, name: str, codec, data: bytes, decode: Callable[[bytes], object]):
-        """``decode(data)``, done once per message for the readers of topic ``name`` that
-        use the same ``codec`` (the result kept until the topic's next message)."""
+    def decoded(self, name: str, codec, data: bytes, decode: Callable[..., object]):
+        """``decode(data, parsed)``, done once per message for the readers of topic ``name``
+        that use the same ``codec`` (the result kept until the topic's next message).
+        ``parsed``: the (stamp, payload) the bytes encode when a node of the container
+        published them with that exact codec (:meth:`publish`), else None."""
         last = self._decoded.get(name)
         if last is not None and last[0] is data and last[1] is codec:
             return last[2]
-        result = decode(data)
+        handed = self._handed.get(name)
+        result = decode(data, handed[2] if handed is not None and handed[0] is data
+                        and handed[1] is codec else None)
         self._decoded[name] = (data, codec, result)
         return result
 
@@ -157,7 +168,11 @@ class LocalBus:
             raise ValueError(f"local bus: {', '.join(unfed)} subscribed on the bus but not "
                              "published on it by a node of the container (use TickOutputs)")
 
-    def publish(self, name: str, data: bytes) -> None:
+    def publish(self, name: str, data: bytes, codec=None, parsed: tuple | None = None) -> None:
+        """Queue ``data`` for the container's readers of ``name``; ``parsed``, the (stamp,
+        payload) ``codec`` encoded in it, is handed to them too if the codec is exact."""
+        if parsed is not None and codec.exact:
+            self._handed[name] = (data, codec, parsed)
         for receive in self.subscribers.get(name, ()):
             self.queue.append((receive, data))
 
@@ -215,7 +230,7 @@ class TickOutputs:
         data = self.codecs[name].encode(ns, payload)
         self.sent.append((name, data))
         if send:
-            self._send(name, data)
+            self._send(name, data, (ns, payload))
 
     def repeat(self, ns: int) -> None:
         """Send the tick's outputs (again, if they went already), only if they are those of
@@ -224,12 +239,12 @@ class TickOutputs:
             for name, data in self.sent:
                 self._send(name, data)
 
-    def _send(self, name: str, data: bytes) -> None:
+    def _send(self, name: str, data: bytes, parsed: tuple | None = None) -> None:
         pub, latched, on_bus, held = self._route[name]
         if not on_bus:
             pub.publish(data)
             return
-        self._bus.publish(name, data)
+        self._bus.publish(name, data, self.codecs[name], parsed)
         if held:
             if pub.get_subscription_count():
                 self._bus.defer(pub, data)
@@ -260,10 +275,11 @@ def subscribe_payloads(node: Node, topic, codec, sync: TickSync, bus: LocalBus |
     name, logger = topic.name, node.get_logger()
     last = [-1]       # stamp of the last message (with accept)
 
-    def decode(data: bytes):
-        """(stamp, payload or Rejected), or the DecodeError of bytes that do not decode."""
+    def decode(data: bytes, parsed: tuple | None = None):
+        """(stamp, payload or Rejected), or the DecodeError of bytes that do not decode;
+        ``parsed``: the (stamp, payload) they encode, if known (:meth:`LocalBus.decoded`)."""
         try:
-            ns, payload = codec.parse(data, name)
+            ns, payload = codec.parse(data, name) if parsed is None else parsed
         except DecodeError as exc:
             return exc
         except InputError as exc:        # readable but unusable (e.g. wrong names)

@@ -135,6 +135,28 @@ def test_codec_bytes_are_the_messages_and_decode_back(name, codec, payload, msg)
         assert ns == NS and _equal(back, payload), name
 
 
+@pytest.mark.parametrize("name,codec,payload,msg", CASES, ids=[c[0] for c in CASES])
+def test_an_exact_codec_checks_a_payload_to_what_its_bytes_decode_to(name, codec, payload, msg):
+    """``Codec.exact``: a container's bus hands such payloads over without their bytes parsed
+    (nodes/transport.py), so the check must give exactly the decoded payload; the held
+    twist's marked covariance included."""
+    if not codec.exact:
+        pytest.skip(f"{type(codec).__name__} is not exact")
+    assert _equal(codec.check(payload, "/t"), codec.decode(codec.encode(NS, payload), "/t")[1])
+
+
+def test_the_codecs_whose_bytes_round_payloads_are_not_exact():
+    held = TwistEstimate(V, W, np.eye(6) * 1e-6, v_b_held=True)
+    c = TwistCodec()
+    assert c.exact and _equal(c.check(held, "/t"), c.decode(c.encode(NS, held), "/t")[1])
+    s = StatusCodec()
+    status = ObserverStatus(contact=True, message="link_5", components=(("tau_ext_star.joint_3",
+                                                                         0.615535542),))
+    assert not s.exact
+    assert s.decode(s.encode(NS, status), "/t")[1].components[0][1] == 0.6155
+    assert not MarkersCodec.exact
+
+
 def test_held_twist_parts_are_marked_on_the_covariance_and_read_back():
     t = TwistEstimate(V, W, np.eye(6) * 1e-6, v_b_held=True)
     _, back = TwistCodec().decode(TwistCodec().encode(NS, t), "/t")

@@ -25,7 +25,7 @@ from nodes.executor import (POLL_PERIOD, RCLPY_SERIES, LeanExecutor, check_rclpy
                             wake_only_when)
 from nodes.process import spin_all
 from nodes.tick_sync import TickSync, Trigger
-from msgs_py.codecs import LocatedCodec, VectorCodec
+from msgs_py.codecs import LocatedCodec, StatusCodec, VectorCodec
 from nodes.transport import LocalBus, TickOutputs, subscribe_payloads, subscribe_raw
 from sim_bridge.signals import Located
 
@@ -376,6 +376,30 @@ def test_local_bus_delivers_in_order_what_callbacks_publish_too_up_to_the_limit(
     assert got == [("relay", b"1"), ("second", b"1"), ("relay", b"2"), ("second", b"2"),
                    ("b", b"1'")]
     assert bus.deliver(limit=5) == 1 and got[-1] == ("b", b"2'") and not bus.queue
+
+
+def test_local_bus_hands_a_published_payload_to_its_readers_when_the_codec_is_exact():
+    """A reader's decode gets the (stamp, payload) the bytes encode, and skips parsing them,
+    only for the very bytes a node published with that exact codec; others are parsed."""
+    bus, codec, seen = LocalBus({"/a"}), LocatedCodec(), []
+
+    def decode(data, parsed=None):
+        seen.append(parsed)
+        return parsed if parsed is not None else codec.decode(data, "/a")
+    payload = Located("link_3", np.array([0.1, 0.2, 0.3]))
+    data = codec.encode(TICK, payload)
+    bus.publish("/a", data, codec, (TICK, payload))
+    assert bus.decoded("/a", codec, data, decode) == (TICK, payload)
+    assert bus.decoded("/a", codec, data, decode) == (TICK, payload)   # once for all readers
+    assert seen == [(TICK, payload)]
+    other = codec.encode(2 * TICK, payload)            # bytes not published with a payload
+    ns, back = bus.decoded("/a", codec, other, decode)
+    assert seen[-1] is None and ns == 2 * TICK and back.frame == "link_3"
+    assert bus.decoded("/a", LocatedCodec(), data, decode)[0] == TICK and seen[-1] is None
+    status = StatusCodec()                              # not exact: always parsed
+    bus.publish("/a", data, status, (TICK, payload))
+    bus.decoded("/a", codec, codec.encode(3 * TICK, payload), decode)
+    assert seen[-1] is None
 
 
 def test_tick_outputs_go_on_the_bus_and_on_dds_only_for_outside_subscribers_or_latched(ctx):
