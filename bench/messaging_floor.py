@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from common import write_results  # noqa: E402
+from msgs_py import topics as T  # noqa: E402
 from msgs_py.topics import CATALOG  # noqa: E402
 from tools.graph import DEPLOYMENTS, TIMEKEEPER  # noqa: E402
 
@@ -80,8 +81,8 @@ def plan(deployment: str, recorder: bool) -> dict[str, dict]:
                     takes.add(name)
             nodes.append({"name": spec.name, "publishes": mine, "waits": waits,
                           "period": min((periods[n] for n in mine), default=1)})
-        if any(s.sim_time for s in proc.nodes) and producer["/clock"][0] != proc.name:
-            takes.add("/clock")
+        if any(s.sim_time for s in proc.nodes) and producer[T.CLOCK.name][0] != proc.name:
+            takes.add(T.CLOCK.name)
         external = {t for node in nodes for t in node["waits"] if producer[t][0] != proc.name}
         out[proc.name] = {"nodes": nodes, "takes": sorted(takes | external),
                           "waits": sorted(external), "urgent": sorted(urgent)}
@@ -198,6 +199,7 @@ def role(name: str, deployment: str, recorder: bool, ticks: int) -> None:
                       "missing": {t: -(-ticks // periods[t]) - n for t, n in got.items()
                                   if n < -(-ticks // periods[t]) and not p["nodes"]}}),
           flush=True)
+    executor.remove_node(node)        # as nodes/process.py: out of the wait set first
     executor.shutdown()
     node.destroy_node()
     rclpy.shutdown()
