@@ -54,6 +54,10 @@ LAUNCHER_VAR = "FREEFLYER_LAUNCHER_PID"
 _PR_SET_PDEATHSIG = 1          # linux/prctl.h
 #: [s wall] At most this long for a process's last messages to be acknowledged (:func:`flush`).
 FLUSH_TIMEOUT = 0.5
+#: [s wall] At most this long for a process's DDS teardown (:func:`destroy_nodes`), once its
+#: outputs are closed: Fast DDS deleting a participant can hang with the GIL held (seen here:
+#: ``destroy_node`` at 100 % CPU for minutes), and nothing would then stop the process.
+TEARDOWN_TIMEOUT = 10.0
 #: How the timekeeper's log line that the scenario is complete begins (nodes/plant.py); the
 #: launcher reads it, so that a plant that hangs in its shutdown still ends the run.
 SCENARIO_END = "scenario end at t="
@@ -147,10 +151,25 @@ def run_nodes(build: Callable[[list[Node]], None], args: list[str] | None = None
             if bus is not None:
                 bus.flush()       # its deferred DDS messages (nodes/transport.py)
             flush(nodes)
+        destroy_nodes(nodes)
+    return max((getattr(node, "exit_code", 0) for node in nodes), default=0)
+
+
+def destroy_nodes(nodes: list[Node], timeout: float = TEARDOWN_TIMEOUT) -> None:
+    """Close the nodes' outputs (``close_outputs``: the recorder finalizes its bag), then
+    destroy them and shut rclpy down within ``timeout`` [s wall]; past it faulthandler's
+    watchdog thread (C, no GIL needed) prints every thread's stack and exits with 1."""
+    for node in nodes:
+        close = getattr(node, "close_outputs", None)
+        if close is not None:
+            close()
+    faulthandler.dump_traceback_later(timeout, exit=True)
+    try:
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
-    return max((getattr(node, "exit_code", 0) for node in nodes), default=0)
+    finally:
+        faulthandler.cancel_dump_traceback_later()
 
 
 def flush(nodes, timeout: float = FLUSH_TIMEOUT) -> bool:

@@ -649,7 +649,13 @@ class RecorderNode(Node):
             self.stream.run(burst=0.0)
 
     def destroy_node(self):
-        """Finalize the bag (Ctrl-C, SIGTERM or the end of the spin loop)."""
+        """Finalize the bag (:meth:`close_outputs`, if not done yet), then the node."""
+        self.close_outputs()
+        return super().destroy_node()
+
+    def close_outputs(self) -> None:
+        """Finalize the bag (Ctrl-C, SIGTERM or the end of the spin loop), before the node's
+        DDS teardown (nodes.process.destroy_nodes); once."""
         stream, self.stream = getattr(self, "stream", None), None
         if stream is not None:
             stream.close()
@@ -663,7 +669,6 @@ class RecorderNode(Node):
                                            f"{s.path}' repairs it"), flush=True)
             if stream.drops:
                 print(f"[recorder] {DROPPED}{drops_text(stream.drops)}", flush=True)
-        return super().destroy_node()
 
 
 def main(args=None) -> int:

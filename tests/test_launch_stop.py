@@ -189,3 +189,34 @@ def test_the_nodes_and_the_recorder_stop_when_the_launcher_is_killed(tmp_path):
     assert not alive, f"still running 60 s after the launcher died: {alive}"
     info = read_info(bag)
     assert info.problem is None and info.message_count > 0     # the recorder closed its bag
+
+
+STUCK_TEARDOWN = """
+import os, sys, time
+from rclpy.node import Node
+from nodes import process
+
+class Stuck(Node):
+    def close_outputs(self):
+        print("outputs closed", flush=True)
+
+    def destroy_node(self):
+        print("tearing down", flush=True)
+        while True:         # as Fast DDS deleting a participant, seen hung at 100 % CPU
+            pass
+
+process.init_process()
+process.destroy_nodes([Stuck("stuck_teardown")], timeout=1.0)
+print("returned", flush=True)
+"""
+
+
+def test_a_process_whose_dds_teardown_hangs_exits_after_the_timeout_with_its_stacks():
+    """nodes.process.destroy_nodes: the outputs are closed first (the recorder's bag), then a
+    teardown that never returns ends the process (exit 1, every thread's stack printed) rather
+    than leaving it spinning with nobody to stop it."""
+    proc = subprocess.run([sys.executable, "-c", STUCK_TEARDOWN], capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 1, proc.stderr
+    assert proc.stdout.split() == ["outputs", "closed", "tearing", "down"]
+    assert "Timeout (0:00:01)" in proc.stderr and "destroy_node" in proc.stderr
