@@ -122,6 +122,7 @@ def role(name: str, deployment: str, recorder: bool, ticks: int) -> None:
     import rclpy
     from rclpy.node import Node
     from nodes.executor import LeanExecutor
+    from nodes.process import destroy_nodes
 
     p = plan(deployment, recorder)[name]
     periods = tick_topics()
@@ -201,8 +202,7 @@ def role(name: str, deployment: str, recorder: bool, ticks: int) -> None:
           flush=True)
     executor.remove_node(node)        # as nodes/process.py: out of the wait set first
     executor.shutdown()
-    node.destroy_node()
-    rclpy.shutdown()
+    destroy_nodes([node])
 
 
 def run(deployment: str, recorder: bool, ticks: int) -> dict:
