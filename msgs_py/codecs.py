@@ -386,19 +386,23 @@ class ClockCodec(Codec):
         return ns, ns
 
 
+def _as_text(value: float) -> str:
+    """A residual component's value as /observer/status carries it: 4 significant digits."""
+    return f"{value:.4g}"
+
+
 class StatusCodec(Codec):
     """/observer/status (diagnostic_msgs/DiagnosticArray, one status): payload
     :class:`ObserverStatus`. Level WARN exactly when a contact is detected (ICD); key/values:
     the residual components above threshold, then ``sensor_fault`` and ``suppressed``."""
 
     type = DiagnosticArray
-    exact = False           # the components' values go as text (4 significant digits)
 
     def __init__(self, name: str = "collision_observer", hardware_id: str = "freeflyer"):
         self.name, self.hardware_id = name, hardware_id
 
     def encode(self, ns: int, s: ObserverStatus) -> bytes:
-        values = [KeyValue(key=k, value=f"{v:.4g}") for k, v in s.components]
+        values = [KeyValue(key=k, value=_as_text(v)) for k, v in s.components]
         if s.sensor_fault is not None:
             values.append(KeyValue(key=SENSOR_FAULT_KEY, value=s.sensor_fault))
         if s.suppressed is not None:
@@ -424,9 +428,9 @@ class StatusCodec(Codec):
     def check(self, s: ObserverStatus | None, topic: str) -> ObserverStatus:
         if s is None:
             raise MessageError(f"{topic}: empty status array")
-        try:
+        try:        # the values as the message carries them (exact: the same from bytes)
             return ObserverStatus(s.contact, s.message,
-                                  tuple((k, float(v)) for k, v in s.components),
+                                  tuple((k, float(_as_text(float(v)))) for k, v in s.components),
                                   s.sensor_fault, s.suppressed)
         except ValueError:
             raise MessageError(f"{topic}: a residual component is not a number: "

@@ -145,15 +145,21 @@ def test_an_exact_codec_checks_a_payload_to_what_its_bytes_decode_to(name, codec
     assert _equal(codec.check(payload, "/t"), codec.decode(codec.encode(NS, payload), "/t")[1])
 
 
-def test_the_codecs_whose_bytes_round_payloads_are_not_exact():
+def test_checks_give_what_the_bytes_carry_where_they_round():
+    """The held twist's covariance is marked by the check as on the wire; a status's values
+    are checked to the 4 significant digits its text carries; the markers' float32 colours
+    are not (no node reads them): MarkersCodec is not exact."""
     held = TwistEstimate(V, W, np.eye(6) * 1e-6, v_b_held=True)
     c = TwistCodec()
     assert c.exact and _equal(c.check(held, "/t"), c.decode(c.encode(NS, held), "/t")[1])
     s = StatusCodec()
-    status = ObserverStatus(contact=True, message="link_5", components=(("tau_ext_star.joint_3",
-                                                                         0.615535542),))
-    assert not s.exact
-    assert s.decode(s.encode(NS, status), "/t")[1].components[0][1] == 0.6155
+    status = ObserverStatus(contact=True, message="link_5",
+                            components=(("tau_ext_star.joint_3", 0.615535542),
+                                        ("m_ext_c.x", -12345.678)))
+    assert s.exact
+    assert s.check(status, "/t") == s.decode(s.encode(NS, status), "/t")[1]
+    assert s.check(status, "/t").components == (("tau_ext_star.joint_3", 0.6155),
+                                                ("m_ext_c.x", -1.235e4))
     assert not MarkersCodec.exact
 
 

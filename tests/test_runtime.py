@@ -25,7 +25,7 @@ from nodes.executor import (POLL_PERIOD, RCLPY_SERIES, LeanExecutor, check_rclpy
                             wake_only_when)
 from nodes.process import spin_all
 from nodes.tick_sync import TickSync, Trigger
-from msgs_py.codecs import LocatedCodec, StatusCodec, VectorCodec
+from msgs_py.codecs import LocatedCodec, VectorCodec
 from nodes.transport import LocalBus, TickOutputs, subscribe_payloads, subscribe_raw
 from sim_bridge.signals import Located
 
@@ -396,10 +396,11 @@ def test_local_bus_hands_a_published_payload_to_its_readers_when_the_codec_is_ex
     ns, back = bus.decoded("/a", codec, other, decode)
     assert seen[-1] is None and ns == 2 * TICK and back.frame == "link_3"
     assert bus.decoded("/a", LocatedCodec(), data, decode)[0] == TICK and seen[-1] is None
-    status = StatusCodec()                              # not exact: always parsed
-    bus.publish("/a", data, status, (TICK, payload))
-    bus.decoded("/a", codec, codec.encode(3 * TICK, payload), decode)
-    assert seen[-1] is None
+    inexact = LocatedCodec()
+    inexact.exact = False                               # as MarkersCodec: always parsed
+    data = inexact.encode(3 * TICK, payload)
+    bus.publish("/a", data, inexact, (3 * TICK, payload))
+    assert bus.decoded("/a", inexact, data, decode)[0] == 3 * TICK and seen[-1] is None
 
 
 def test_tick_outputs_go_on_the_bus_and_on_dds_only_for_outside_subscribers_or_latched(ctx):
