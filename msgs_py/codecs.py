@@ -400,8 +400,20 @@ class StatusCodec(Codec):
 
     def __init__(self, name: str = "collision_observer", hardware_id: str = "freeflyer"):
         self.name, self.hardware_id = name, hardware_id
+        self._last: tuple | None = None     # (content, bytes) of the last status encoded
 
     def encode(self, ns: int, s: ObserverStatus) -> bytes:
+        """The status's bytes; a status with the last one's content (most ticks: no contact)
+        reuses its bytes with the stamp written over (CDR: the header's stamp first)."""
+        content = (s.contact, s.message, tuple((k, _as_text(v)) for k, v in s.components),
+                   s.sensor_fault, s.suppressed)
+        if self._last is None or self._last[0] != content:
+            self._last = (content, self._message_bytes(ns, s))
+        data = bytearray(self._last[1])
+        wire.write_stamp(data, ns)
+        return bytes(data)
+
+    def _message_bytes(self, ns: int, s: ObserverStatus) -> bytes:
         values = [KeyValue(key=k, value=_as_text(v)) for k, v in s.components]
         if s.sensor_fault is not None:
             values.append(KeyValue(key=SENSOR_FAULT_KEY, value=s.sensor_fault))

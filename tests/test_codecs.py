@@ -145,6 +145,26 @@ def test_an_exact_codec_checks_a_payload_to_what_its_bytes_decode_to(name, codec
     assert _equal(codec.check(payload, "/t"), codec.decode(codec.encode(NS, payload), "/t")[1])
 
 
+def test_a_status_like_the_last_reuses_its_bytes_with_its_own_stamp():
+    codec = StatusCodec()
+    quiet = ObserverStatus(contact=False, message="no contact")
+    hit = ObserverStatus(contact=True, message="link_5", components=(("m_ext_c.x", 1.25),))
+
+    def built(ns, level, message, values=()):
+        msg = DiagnosticArray(status=[DiagnosticStatus(
+            level=level, name="collision_observer", hardware_id="freeflyer", message=message,
+            values=[KeyValue(key=k, value=v) for k, v in values])])
+        msg.header.stamp = stamp(ns)
+        return cdr.encode(msg)
+    for ns, status, want in ((NS, quiet, built(NS, DiagnosticStatus.OK, "no contact")),
+                             (NS + 5_000_000, quiet, built(NS + 5_000_000, DiagnosticStatus.OK,
+                                                           "no contact")),
+                             (3 * NS + 7, hit, built(3 * NS + 7, DiagnosticStatus.WARN, "link_5",
+                                                     (("m_ext_c.x", "1.25"),))),
+                             (4 * NS, quiet, built(4 * NS, DiagnosticStatus.OK, "no contact"))):
+        assert codec.encode(ns, status) == want, ns
+
+
 def test_checks_give_what_the_bytes_carry_where_they_round():
     """The held twist's covariance is marked by the check as on the wire; a status's values
     are checked to the 4 significant digits its text carries; the markers' float32 colours
