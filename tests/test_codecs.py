@@ -135,13 +135,14 @@ def test_codec_bytes_are_the_messages_and_decode_back(name, codec, payload, msg)
         assert ns == NS and _equal(back, payload), name
 
 
-@pytest.mark.parametrize("name,codec,payload,msg", CASES, ids=[c[0] for c in CASES])
+EXACT = [c for c in CASES if c[1].exact]
+
+
+@pytest.mark.parametrize("name,codec,payload,msg", EXACT, ids=[c[0] for c in EXACT])
 def test_an_exact_codec_checks_a_payload_to_what_its_bytes_decode_to(name, codec, payload, msg):
     """``Codec.exact``: a container's bus hands such payloads over without their bytes parsed
     (nodes/transport.py), so the check must give exactly the decoded payload; the held
     twist's marked covariance included."""
-    if not codec.exact:
-        pytest.skip(f"{type(codec).__name__} is not exact")
     assert _equal(codec.check(payload, "/t"), codec.decode(codec.encode(NS, payload), "/t")[1])
 
 
