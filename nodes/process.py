@@ -56,8 +56,11 @@ _PR_SET_PDEATHSIG = 1          # linux/prctl.h
 FLUSH_TIMEOUT = 0.5
 #: [s wall] At most this long for a process's DDS teardown (:func:`destroy_nodes`), once its
 #: outputs are closed: Fast DDS deleting a participant can hang with the GIL held (seen here:
-#: ``destroy_node`` at 100 % CPU for minutes), and nothing would then stop the process.
-TEARDOWN_TIMEOUT = 10.0
+#: ``destroy_node`` at 100 % CPU for minutes). Longer than a live launcher takes to stop a
+#: hung node itself (tools/launch.py: END_GRACE, then SIGINT, SIGTERM and SIGKILL a STOP_GRACE
+#: apart), so this ends only the processes nobody is left to stop (their launcher killed, a
+#: node started alone).
+TEARDOWN_TIMEOUT = 30.0
 #: How the timekeeper's log line that the scenario is complete begins (nodes/plant.py); the
 #: launcher reads it, so that a plant that hangs in its shutdown still ends the run.
 SCENARIO_END = "scenario end at t="

@@ -14,12 +14,15 @@ module-level state of the nodes.
 from __future__ import annotations
 
 import signal
-import threading
 from contextlib import contextmanager
 from typing import Iterator
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-_STOP = threading.Event()      # a node process was asked to stop (note_stop)
+#: A node process was asked to stop (note_stop). A plain flag, not a threading.Event: a
+#: handler runs between two bytecodes of the main thread, also inside an Event's own lock
+#: (a second signal during the first's ``set``), and would wait for it forever (seen: a
+#: recorder hung in nested handlers after its launcher died).
+_STOP = [False]
 _FIRST: list[int] = []         # the first stop signal received, in a node or a tool
 
 
@@ -35,17 +38,17 @@ class Interrupted(KeyboardInterrupt):
 def note_stop(signum: int) -> None:
     """A node process's handler: stop (:func:`stop_requested`), the signal remembered."""
     _note_signal(signum)
-    _STOP.set()
+    _STOP[0] = True
 
 
 def stop_with_launcher() -> None:
     """A node process whose launcher is gone stops too (no signal)."""
-    _STOP.set()
+    _STOP[0] = True
 
 
 def stop_requested() -> bool:
     """SIGINT or SIGTERM received by a node process (:func:`note_stop`)."""
-    return _STOP.is_set()
+    return _STOP[0]
 
 
 def stop_signal() -> int | None:

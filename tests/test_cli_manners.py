@@ -154,3 +154,35 @@ def test_every_node_stops_on_sigint_and_sigterm(tmp_path):
     for p in procs:
         if p.name.startswith("recorder"):
             assert "[recorder] bag closed" in p.output(), p.name
+
+
+SIGNAL_STORM = """
+import signal, sys, time
+from nodes.signals import STOP_SIGNALS, note_stop, stop_requested
+for sig in STOP_SIGNALS:
+    signal.signal(sig, lambda signum, _frame: note_stop(signum))
+print("ready", flush=True)
+while not stop_requested():
+    time.sleep(0.001)
+end = time.monotonic() + 1.0
+while time.monotonic() < end:       # the storm goes on: every signal handled, none waited on
+    pass
+print("stopped", flush=True)
+"""
+
+
+def test_a_node_process_handles_a_storm_of_stop_signals_without_hanging():
+    """note_stop takes no lock: a signal that comes while the handler of the one before runs
+    (it runs between two bytecodes, inside whatever the main thread is doing) handles it
+    again and returns (a threading.Event's lock made a recorder hang for good)."""
+    import sys
+    proc = subprocess.Popen([sys.executable, "-c", SIGNAL_STORM], stdout=subprocess.PIPE,
+                            text=True)
+    assert proc.stdout.readline().strip() == "ready"
+    for _ in range(3000):
+        try:
+            proc.send_signal(signal.SIGTERM)
+        except ProcessLookupError:
+            break
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0 and out.strip() == "stopped"

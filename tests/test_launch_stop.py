@@ -214,7 +214,9 @@ print("returned", flush=True)
 def test_a_process_whose_dds_teardown_hangs_exits_after_the_timeout_with_its_stacks():
     """nodes.process.destroy_nodes: the outputs are closed first (the recorder's bag), then a
     teardown that never returns ends the process (exit 1, every thread's stack printed) rather
-    than leaving it spinning with nobody to stop it."""
+    than leaving it spinning with nobody to stop it; a live launcher stops it first."""
+    from nodes.process import TEARDOWN_TIMEOUT
+    assert TEARDOWN_TIMEOUT > launch.END_GRACE + 2 * launch.STOP_GRACE
     proc = subprocess.run([sys.executable, "-c", STUCK_TEARDOWN], capture_output=True,
                           text=True, timeout=60)
     assert proc.returncode == 1, proc.stderr
