@@ -52,8 +52,13 @@ WAIT_NOTICE = 2.0
 #: Set by ``freeflyer launch`` to its pid: a node it starts stops when it dies.
 LAUNCHER_VAR = "FREEFLYER_LAUNCHER_PID"
 _PR_SET_PDEATHSIG = 1          # linux/prctl.h
-#: [s wall] At most this long for a process's last messages to be acknowledged (:func:`flush`).
+#: [s wall] At most this long for a process's last messages to be acknowledged (:func:`flush`)
+#: when it was stopped (a signal: a reader may have died, and is waited for to the bound).
 FLUSH_TIMEOUT = 0.5
+#: [s wall] The same after a normal end (its node finished: the scenario's end): a recorder
+#: that lags the lockstep under load (seen: 0.2 s of ticks not yet taken in ``one``) still
+#: gets the last messages before the process exits. Within the launcher's END_GRACE.
+END_FLUSH_TIMEOUT = 5.0
 #: [s wall] At most this long for a process's DDS teardown (:func:`destroy_nodes`), once its
 #: outputs are closed: Fast DDS deleting a participant can hang with the GIL held (seen here:
 #: ``destroy_node`` at 100 % CPU for minutes). Longer than a live launcher takes to stop a
@@ -153,7 +158,7 @@ def run_nodes(build: Callable[[list[Node]], None], args: list[str] | None = None
         if rclpy.ok():
             if bus is not None:
                 bus.flush()       # its deferred DDS messages (nodes/transport.py)
-            flush(nodes)
+            flush(nodes, FLUSH_TIMEOUT if stop_requested() else END_FLUSH_TIMEOUT)
         destroy_nodes(nodes)
     return max((getattr(node, "exit_code", 0) for node in nodes), default=0)
 

@@ -655,7 +655,11 @@ class RecorderNode(Node):
 
     def close_outputs(self) -> None:
         """Finalize the bag (Ctrl-C, SIGTERM or the end of the spin loop), before the node's
-        DDS teardown (nodes.process.destroy_nodes); once."""
+        DDS teardown (nodes.process.destroy_nodes); once. What the subscriptions still hold
+        is written first: DDS acknowledged it to the publishers, which may be gone (a
+        recorder that lags the graph is stopped after it)."""
+        if getattr(self, "stream", None) is not None:
+            self.drain()
         stream, self.stream = getattr(self, "stream", None), None
         if stream is not None:
             stream.close()

@@ -222,3 +222,32 @@ def test_a_process_whose_dds_teardown_hangs_exits_after_the_timeout_with_its_sta
     assert proc.returncode == 1, proc.stderr
     assert proc.stdout.split() == ["outputs", "closed", "tearing", "down"]
     assert "Timeout (0:00:01)" in proc.stderr and "destroy_node" in proc.stderr
+
+
+FLUSH_AT_END = """
+import sys
+from rclpy.node import Node
+from nodes import process, signals
+
+class Done(Node):
+    finished = True               # the scenario's end: spin_all returns at once
+
+process.flush = lambda nodes, timeout: print("flush", timeout, flush=True) or True
+if sys.argv[1] == "stopped":
+    signals.note_stop(15)
+process.run_nodes(lambda nodes: nodes.append(Done("flush_at_end")))
+"""
+
+
+@pytest.mark.parametrize("how", ["ended", "stopped"])
+def test_a_process_waits_longer_for_its_last_acknowledgements_after_a_normal_end(how):
+    """After the scenario's end the last messages get END_FLUSH_TIMEOUT to be acknowledged (a
+    recorder lagging under load takes them); a stopped process, whose readers may be dead,
+    FLUSH_TIMEOUT."""
+    from nodes.process import END_FLUSH_TIMEOUT, FLUSH_TIMEOUT
+    proc = subprocess.run([sys.executable, "-c", FLUSH_AT_END, how], capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    want = END_FLUSH_TIMEOUT if how == "ended" else FLUSH_TIMEOUT
+    assert proc.stdout.split() == ["flush", str(want)]
+    assert launch.END_GRACE > END_FLUSH_TIMEOUT > FLUSH_TIMEOUT
