@@ -658,10 +658,10 @@ class RecorderNode(Node):
         DDS teardown (nodes.process.destroy_nodes); once. What the subscriptions still hold
         is written first: DDS acknowledged it to the publishers, which may be gone (a
         recorder that lags the graph is stopped after it)."""
-        if getattr(self, "stream", None) is not None:
-            self.drain()
-        stream, self.stream = getattr(self, "stream", None), None
+        stream = getattr(self, "stream", None)
         if stream is not None:
+            self.drain()
+            self.stream = None
             stream.close()
             s = self.writer.close()
             files = f" in {len(s.files)} files" if len(s.files) > 1 else ""
