@@ -6,8 +6,9 @@ BIN       := $(VENV)/bin
 STAMP     := $(VENV)/.installed-stamp
 NATIVE    := $(wildcard native/*.cpp native/*.hpp) native/CMakeLists.txt
 # What the compiled numerics are built with (pinned in constraints.txt); installed first so
-# that the package builds in the venv itself (no second copy of pin in an isolated build env).
-BUILD_DEPS := scikit-build-core nanobind pin cmeel-eigen cmeel-urdfdom-headers cmake ninja
+# that the package builds in the venv itself (no second copy of pin in an isolated build env);
+# wheel: the venv's setuptools needs it to build the sdist-only pins (empy) without isolation.
+BUILD_DEPS := wheel scikit-build-core nanobind pin cmeel-eigen cmeel-urdfdom-headers cmake ninja
 SCENARIO  ?= config/scenarios/collision_reaction.yaml
 DEMO_BAG  ?= bags/demo_collision_reaction
 # Foxglove's TypeScript decoders for tests/test_bag_compat.py (Node optional: the test skips).
