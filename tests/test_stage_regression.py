@@ -21,13 +21,24 @@ codecs (byte for byte what ``msgs_py.cdr`` gives, tests/test_codecs.py), must
 hash the same (``/scene/markers``, which came later, aside). The graph's nodes
 run these very stages (tests/test_observer_validation.py compares a graph's bag
 with the loop).
+
+A byte-for-byte digest sees the last bit of every float, and the reference's
+machine had no AVX-512: numpy's AVX-512 loops (exp, sin, cos) and OpenBLAS's
+SkylakeX kernels (its small products) round differently in the last bits from
+their AVX2 ones, and every topic's digest then differs (seen on a Sapphire
+Rapids host). The loop therefore runs in a child process with the reference's
+arithmetic (``REFERENCE_ARITHMETIC``: numpy's X86_V4 dispatch off, OpenBLAS's
+Haswell kernels), which any x86-64 host with AVX2 gives.
 """
 from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -42,6 +53,9 @@ from tools.loop import Loop
 
 REFERENCE = json.loads((Path(__file__).parent / "data" / "stage_reference.json").read_text())
 FROM_NS = 250_000_000
+#: The reference's arithmetic, read by numpy and OpenBLAS when they load (module docstring).
+REFERENCE_ARITHMETIC = {"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
+                        "OPENBLAS_CORETYPE": "Haswell"}
 
 
 def _scenario(name: str, duration: float | None, tmp: Path) -> Path:
@@ -79,6 +93,20 @@ def reference_config(tmp_path_factory) -> Path:
 
 def _digests(scenario: Path, missing: dict[str, set[int]], config: Path
              ) -> tuple[dict, list[str]]:
+    """Each topic's (ticks, digest) of the loop's payloads, and the mode changes, from a child
+    process with the reference's arithmetic."""
+    env = os.environ | REFERENCE_ARITHMETIC
+    args = [sys.executable, __file__, str(scenario), str(config),
+            json.dumps({t: sorted(ns) for t, ns in missing.items()})]
+    run = subprocess.run(args, env=env, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    got, modes = json.loads(run.stdout)
+    return {t: tuple(v) for t, v in got.items()}, modes
+
+
+def _loop_digests(scenario: Path, missing: dict[str, set[int]], config: Path
+                  ) -> tuple[dict, list[str]]:
+    """What :func:`_digests` gives, in this process."""
     codecs = topic_codecs(load_actuators())
     hashes = {name: hashlib.sha256() for name in codecs}
     ticks = dict.fromkeys(codecs, 0)
@@ -112,3 +140,10 @@ def test_stages_give_the_graphs_messages(name, tmp_path, reference_config):
     assert not differ, f"{name}: {differ}"
     # The graph publishes the initial mode at start-up too; the loop gives the changes.
     assert modes == ref["modes"][1:]
+
+
+if __name__ == "__main__":          # the child of _digests: scenario, config, missing stamps
+    got, modes = _loop_digests(Path(sys.argv[1]), {t: set(ns) for t, ns in
+                                                   json.loads(sys.argv[3]).items()},
+                               Path(sys.argv[2]))
+    print(json.dumps([got, modes]))
