@@ -151,14 +151,17 @@ def cluster():
             client.wait_for_workers(2, timeout=START_TIMEOUT)
         yield address, workers
     finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        # the workers first, while the scheduler still answers their goodbye (stopped together,
+        # a worker could wait for the gone scheduler until the 20 s below: seen under load)
+        for group in (workers, procs[:1]):
+            for p in group:
+                p.terminate()
+            for p in group:
+                try:
+                    p.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
 
 
 @pytest.fixture(scope="module")
