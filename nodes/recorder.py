@@ -49,8 +49,8 @@ What it does, as ``ros2 bag record`` does (the bag format is :mod:`msgs_py.bag`'
   commands only, so that a slow disk or a dead recorder cannot stall or stop
   the flight software. DDS then drops the oldest queued messages of a topic;
   the recorder counts them per topic from the gaps in each publisher's
-  sequence numbers (reliable topics with one publisher: a best-effort topic
-  such as ``/clock`` loses messages by design), reports them on
+  sequence numbers (topics with one publisher; a best-effort topic such as
+  ``/clock`` also loses messages in transport, by design, counted alike), reports them on
   ``/diagnostics`` (``dropped.<topic>``, WARN) and in its closing line
   (:data:`DROPPED`), which ``freeflyer launch`` repeats at its end.
 * A failed write (disk full, I/O error: ``msgs_py.bag.BagWriteError``) stops
@@ -258,7 +258,6 @@ class _Sub:
     msg_class: type
     channel: int           # 0: taken for the simulation time only, not written
     stamp_at: int          # offset of the simulation time in the payload (0: none, msgs_py.cdr)
-    reliable: bool         # its drops are counted (best effort loses by design)
     first_seq: int = 0     # publication sequence number of the first message taken
     last_seq: int = 0      # and of the last
     several: bool = False  # several publishers: their numbers interleave, drops not counted
@@ -304,8 +303,7 @@ class RawStream(Waitable):
     # ------------------------------------------------------------ entities
     def add(self, topic: str, msg_class, qos: QoSProfile, channel: int) -> None:
         handle = raw_subscription(self.node, msg_class, topic, qos)
-        self.subs.append(_Sub(topic, handle, msg_class, channel, stamp_offset(msg_class) or 0,
-                              qos.reliability == ReliabilityPolicy.RELIABLE))
+        self.subs.append(_Sub(topic, handle, msg_class, channel, stamp_offset(msg_class) or 0))
 
     def remove(self, topic: str) -> None:
         """Unsubscribe from ``topic`` (a live viewer's client unsubscribed)."""
@@ -371,7 +369,7 @@ class RawStream(Waitable):
         A publisher numbers its messages 1, 2, 3 ...: a jump means the messages between
         were lost to this subscription (its queue of ``recorder.queue_depth`` overflowed,
         or the publisher's history moved on before the recorder took them: it fell
-        behind), counted in :meth:`_count_drops`. Not a jump after the first message: DDS
+        behind; best effort: lost in transport too), counted in :meth:`_count_drops`. Not a jump after the first message: DDS
         matches each side on its own, and a first message can come before the publisher
         has matched the subscription, which it then sends nothing until it does."""
         take, cls, channel, at = s.handle.take_message, s.msg_class, s.channel, s.stamp_at
@@ -402,7 +400,7 @@ class RawStream(Waitable):
                 write(channel, t, data, info["source_timestamp"], seq)
         self.sim_ns, s.first_seq, s.last_seq = sim_ns, first, last
         self.taken += n
-        if skipped and s.reliable and not s.several:
+        if skipped and not s.several:
             self._count_drops(s, skipped)
         return n
 

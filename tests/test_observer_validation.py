@@ -92,8 +92,8 @@ def _same_ticks(multi: dict, composed: dict, drops: tuple[dict, dict] = ({}, {})
     one they share (the late-match window at the start: a 3 Hz topic's first sample, or a few
     ticks), or as many as the recorder of the bag that misses them reported dropped
     (``drops``: per bag, by topic; a CPU-starved recorder falls behind the lockstep by design,
-    nodes/recorder.py); /clock is best effort (``T.CLOCK_QOS``, as ROS has it), so a loaded
-    host may drop one anywhere."""
+    nodes/recorder.py); /clock is best effort (``T.CLOCK_QOS``, as ROS has it): a loaded
+    host may lose one anywhere, which the recorder counts dropped too."""
     assert len(multi) >= 30 and set(composed) == set(multi)
     for topic, msgs in multi.items():
         both = sorted(set(msgs) & set(composed[topic]))

@@ -15,6 +15,7 @@
 """
 from __future__ import annotations
 
+import copy
 import io
 import resource
 import shutil
@@ -26,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from rclpy.qos import ReliabilityPolicy
 
 from graph_harness import BIN, Harness
 from msgs_py import bag
@@ -61,11 +63,14 @@ def tick_message(k: int):
 
 
 class Publisher:
-    """The test's publisher of TOPIC and its view of the recorder's /diagnostics."""
+    """The test's publisher of TOPIC (with its catalog QoS, or ``reliability``) and its view
+    of the recorder's /diagnostics."""
 
-    def __init__(self):
+    def __init__(self, reliability: ReliabilityPolicy | None = None):
         self.h = Harness("recorder_faults")
-        self.pub = self.h.node.create_publisher(TOPIC.type, TOPIC.name, TOPIC.qos)
+        qos = copy.copy(TOPIC.qos)
+        qos.reliability = reliability or qos.reliability
+        self.pub = self.h.node.create_publisher(TOPIC.type, TOPIC.name, qos)
         self.reports = []
         self.h.node.create_subscription(T.DIAGNOSTICS.type, T.DIAGNOSTICS.name,
                                         self.on_diagnostics, T.DIAGNOSTICS.qos)
@@ -147,15 +152,19 @@ def written_so_far(path: Path) -> int:
 
 
 # ------------------------------------------------------------ a starved recorder
-def test_a_starved_recorder_counts_every_message_it_dropped(tmp_path):
+@pytest.mark.parametrize("reliability", [ReliabilityPolicy.RELIABLE,
+                                         ReliabilityPolicy.BEST_EFFORT],
+                         ids=["reliable", "best_effort"])
+def test_a_starved_recorder_counts_every_message_it_dropped(tmp_path, reliability):
     """Frozen (SIGSTOP) while 300 messages are published: what its queue (5) and the
     publisher's history (10) could not hold is lost; every message is in the bag or
     counted dropped, on /diagnostics and in the recorder's closing line. The graph's
     lockstep never waits for the recorder (nodes/recorder.py says why), so counting is
-    what the recorder can do."""
+    what the recorder can do. Best effort (the recorder's subscription follows the
+    publisher, as for /clock): what the transport lost is counted alike."""
     path = tmp_path / "starved"
     rec = recorder(path, "recorder.queue_depth:=5", "recorder.max_bag_duration:=0.2")
-    p = Publisher()
+    p = Publisher(reliability)
     try:
         assert p.matched(), "the recorder did not subscribe"
         p.send(20, period=0.01)
