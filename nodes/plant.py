@@ -24,11 +24,17 @@ commands of the allocator. Time model (BRIEF.md, "Time"):
   observer gets the allocator's base wrench of each tick.
 * open loop (scenario ``open_loop: true``): no command is expected.
 
+Two graphs in one ROS domain and namespace would take each other's messages
+(a stall, or a run driven by the other plant's ticks): a second publisher of
+``/clock`` (another plant, ``freeflyer replay --clock``) ends the run at
+once, exit code 1, with the publishers and the domain named.
+
 Parameters: ``plant.*`` (config/plant.yaml), ``robot.*``, ``actuators.*``
 and ``scenario.*`` (a file of config/scenarios/, mandatory).
 """
 from __future__ import annotations
 
+import os
 import time
 from array import array
 
@@ -54,6 +60,7 @@ from sim_bridge.schema import ActuatorsConfig, PlantConfig, RobotConfig, Scenari
 from sim_bridge.stages import PlantStage
 
 STARTUP_RESEND_PERIOD = 0.25   # [s wall] re-send tick 0 until the graph answers it
+ALONE_CHECK_PERIOD = 0.5       # [s wall] look for another publisher of our /clock
 
 
 class PlantNode(Node):
@@ -122,6 +129,7 @@ class PlantNode(Node):
                               self._lockstep_watchdog, clock=self._wall)
         else:
             self.create_timer(0.0, self._advance, clock=self._wall)   # open loop: flat out
+        self.create_timer(ALONE_CHECK_PERIOD, self._check_alone, clock=self._wall)
         self.get_logger().info(
             f"scenario '{self.scenario.name}' ({self.scenario.duration:g} s), mode "
             f"{self.cfg.mode}{' open loop' if not self.expect_commands else ''}, "
@@ -244,6 +252,22 @@ class PlantNode(Node):
             f"graph stalled at t={self.sim.t:.3f} s: no {self._missing()} for "
             f"{self._stalled} ticks in a row ({self.cfg.lockstep_timeout:g} s each, "
             f"stall_limit {self.cfg.stall_limit}); ending the run")
+        self.exit_code = 1
+        self.ended = True
+        self.finished = True
+
+    def _check_alone(self) -> None:
+        """End the run (exit code 1) if another node publishes our /clock (module docstring)."""
+        name = self.out.pub[T.CLOCK.name].topic_name
+        if self.ended or self.count_publishers(name) <= 1:
+            return
+        nodes = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                       for i in self.get_publishers_info_by_topic(name))
+        self.get_logger().error(
+            f"{name} has {len(nodes)} publishers ({', '.join(nodes)}) in ROS_DOMAIN_ID="
+            f"{os.environ.get('ROS_DOMAIN_ID', '0')}: another graph (or a replay with --clock) "
+            f"shares this domain and namespace, and the two would take each other's "
+            f"messages; give each run its own ROS_DOMAIN_ID or --namespace. Ending the run")
         self.exit_code = 1
         self.ended = True
         self.finished = True

@@ -9,6 +9,7 @@ import pytest
 from rclpy.node import Node
 
 from graph_harness import FakeAllocator, Harness, finish, node_process
+from msgs_py import topics as T
 from nodes.recorder import GATE, NODE_NAME as RECORDER_NODE
 from sim_bridge.config import CONFIG_DIR
 
@@ -92,3 +93,21 @@ def test_the_plant_waits_for_the_recorder_not_for_any_reader_of_the_gate_topic()
         assert sorted(alloc.odom) == [k * 5_000_000 for k in range(round(0.5 * 200) + 1)]
     finally:
         h.close()
+
+
+def test_a_second_clock_publisher_ends_the_run_with_the_domain_named():
+    """Another graph's plant in this ROS domain and namespace (here the test's own /clock
+    publisher, there first; no allocator, so the plant waits at tick 0 and cannot end by
+    itself first): the plant ends at once with exit code 1 and says why, instead of taking
+    the other graph's messages (seen so: a stall at lockstep_timeout per tick)."""
+    h = Harness()
+    try:
+        h.node.create_publisher(T.CLOCK.type, T.CLOCK.name, T.CLOCK.qos)
+        proc = node_process("plant", LOCKSTEP)
+        h.spin_until(lambda: proc.poll() is not None, timeout=20.0)
+        code, out = finish(proc, timeout=5.0)
+    finally:
+        h.close()
+    assert code == 1, out
+    assert "/clock has 2 publishers (/plant, /test_harness) in ROS_DOMAIN_ID=" in out, out
+    assert "another graph (or a replay with --clock) shares this domain and namespace" in out
