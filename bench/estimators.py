@@ -45,7 +45,8 @@ def read_outputs(ekf: AttitudeEKF, kf: VelocityKF) -> tuple:
 
 def run(seconds: float, kf_cfg, label: str, numerics: str) -> dict:
     sensors = load_sensors()
-    suite = SensorSuite(sensors, seed=1, control_rate=RATE)
+    # the reference suite: its gyro and accelerometer are sampled alone
+    suite = SensorSuite(sensors, seed=1, control_rate=RATE, numerics_choice="python")
     ekf = AttitudeEKF(load_attitude_ekf(), sensors, numerics)
     kf, rates = VelocityKF(kf_cfg, sensors, numerics), RateCorrector()
     tick, dt = tick_ns(RATE), tick_s(RATE)

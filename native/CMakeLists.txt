@@ -41,7 +41,7 @@ function(freeflyer_module target package)
   install(TARGETS ${target} LIBRARY DESTINATION ${package})
 endfunction()
 
-freeflyer_module(plant_native sim_bridge plant.cpp)
+freeflyer_module(plant_native sim_bridge plant.cpp sensors.cpp)
 freeflyer_module(flight_native flight flight_module.cpp flight_dynamics.cpp flight_observer.cpp
                  flight_isolation.cpp flight_fdir.cpp flight_controller.cpp flight_allocation.cpp
                  nnls.cpp flight_estimators.cpp)

@@ -33,6 +33,7 @@
 #include <pinocchio/spatial/explog.hpp>
 
 #include "model.hpp"
+#include "sensors.hpp"
 
 namespace nb = nanobind;
 using namespace ff;
@@ -551,7 +552,8 @@ class PlantCore {
 }  // namespace
 
 NB_MODULE(_native, m) {
-  m.doc() = "The plant's control tick, compiled (sim_bridge/plant.py is the reference).";
+  m.doc() = "The plant's control tick and the sensor models, compiled (sim_bridge/plant.py "
+            "and sensors.py are the reference).";
   // The nodes freeze their objects out of the garbage collector (nodes.runtime.spin_all), so
   // instances are still alive when the interpreter unloads the module: not a leak to report.
   nanobind::set_leak_warnings(false);
@@ -574,4 +576,5 @@ NB_MODULE(_native, m) {
       .def("latch", &PlantCore::latch)
       .def("step", &PlantCore::step)
       .def("truth", &PlantCore::truth);
+  bind_sensors(m);
 }

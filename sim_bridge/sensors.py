@@ -20,6 +20,11 @@
 Every noise process draws from its own stream, spawned from one seed
 (``scenario seed``, ``sensors.seed_offset``), so a run is reproducible and a
 change to one sensor leaves the others' samples unchanged.
+
+With the compiled numerics (``sim_bridge.numerics``) the per-tick sensors run
+in C++ (native/sensors.cpp) on the same streams' numbers, drawn
+``BLOCK`` ticks at a time (the numbers drawn tick by tick, in the same order):
+the same measurements. The star tracker and the camera (3 Hz) stay here.
 """
 from __future__ import annotations
 
@@ -27,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_bridge import numerics
 from sim_bridge.clock import due, tick_ns, tick_s
 from sim_bridge.rotations import euler_xyz_to_quat, quat_multiply, quat_to_matrix
 from sim_bridge.schema import SensorsConfig
@@ -34,6 +40,13 @@ from sim_bridge.schema import SensorsConfig
 STREAMS = ("gyro_noise", "gyro_bias", "accel_noise", "accel_bias", "star_tracker", "camera",
            "encoders", "joint_velocity", "joint_torque", "tachometers", "wrist_noise",
            "wrist_bias")
+#: The streams of the compiled sensors (native/sensors.cpp numbers them so): those of every
+#: tick, then the wrist's (a scenario with a grasp).
+NATIVE_STREAMS = ("gyro_noise", "gyro_bias", "accel_noise", "accel_bias", "encoders",
+                  "joint_velocity", "joint_torque", "tachometers")
+WRIST_STREAMS = ("wrist_noise", "wrist_bias")
+#: [ticks] of random numbers the compiled sensors are handed at a time, per stream
+BLOCK = 256
 
 
 @dataclass
@@ -106,9 +119,11 @@ class RandomWalkBias:
 
 
 class SensorSuite:
-    """All sensors of the robot; :meth:`sample` is called once per tick, in order."""
+    """All sensors of the robot; :meth:`sample` is called once per tick, in order
+    (``numerics_choice``: compiled or the Python reference, see the module docstring)."""
 
-    def __init__(self, cfg: SensorsConfig, seed: int, control_rate: float):
+    def __init__(self, cfg: SensorsConfig, seed: int, control_rate: float,
+                 numerics_choice: str | None = None):
         self.cfg = cfg
         self.dt = tick_s(control_rate)
         self.tick = tick_ns(control_rate)
@@ -131,9 +146,39 @@ class SensorSuite:
         self.wrist_noise_std = np.repeat([w["sigma_force"], w["sigma_torque"]], 3)
         self.wrist_bias_step = np.repeat([w["sigma_bias_force"], w["sigma_bias_torque"]],
                                          3) * np.sqrt(self.dt)
+        self._core = _native_core(self) if numerics.use_native(numerics_choice) else None
+        self._ticks_left = self._wrist_left = 0   # in the compiled sensors' blocks
+        if self._core is not None:     # the state is the core's: none left here to go stale
+            self.gyro.bias = self.accel.bias = self.wrist_bias = None
+
+    @property
+    def gyro_bias(self) -> np.ndarray:
+        """b_omega now (Eq. 74)."""
+        return self.gyro.bias if self._core is None else self._core.gyro_bias()
+
+    @property
+    def accel_bias(self) -> np.ndarray:
+        """b_a now (Eq. 74)."""
+        return self.accel.bias if self._core is None else self._core.accel_bias()
+
+    def _refill(self, names: tuple[str, ...], widths: tuple[int, ...]) -> None:
+        """The next BLOCK ticks of the streams ``names`` for the compiled sensors (the joint
+        torque sensors' uniforms in [0, 1), standard normals for the others)."""
+        for name, width in zip(names, widths):
+            rng = self.rng[name]
+            block = (rng.random((BLOCK, width)) if name == "joint_torque"
+                     else rng.standard_normal((BLOCK, width)))
+            self._core.refill((NATIVE_STREAMS + WRIST_STREAMS).index(name), block)
 
     def wrist(self, force_e: np.ndarray, torque_e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The wrist F/T sensor: y = x + b + eta (per sample), then one bias random-walk step."""
+        if self._core is not None:
+            if not self._wrist_left:
+                self._refill(WRIST_STREAMS, (6, 6))
+                self._wrist_left = BLOCK
+            self._wrist_left -= 1
+            y = self._core.wrist(force_e, torque_e)
+            return y[:3], y[3:]
         y = (np.concatenate([force_e, torque_e]) + self.wrist_bias
              + self.rng["wrist_noise"].normal(0.0, self.wrist_noise_std))
         self.wrist_bias = self.wrist_bias + self.rng["wrist_bias"].normal(0.0,
@@ -152,6 +197,18 @@ class SensorSuite:
         k = x.gimbal_angles.size
         wrist = ((None, None) if x.wrist_force_e is None
                  else self.wrist(x.wrist_force_e, x.wrist_torque_e))
+        if self._core is not None:
+            if not self._ticks_left:
+                self._refill(NATIVE_STREAMS, (3, 3, 3, 3, n, n, n, 4 * k))
+                self._ticks_left = BLOCK
+                ends = np.cumsum([0, 3, 3, n, n, n, k, k, k, k])
+                self._parts = [slice(a, b) for a, b in zip(ends[:-1], ends[1:])]
+            self._ticks_left -= 1
+            y = self._core.sample(x.omega_b, x.specific_force_b, x.q, x.qd, x.tau,
+                                  x.gimbal_angles, x.gimbal_rates, x.wheel_angles,
+                                  x.wheel_speeds)
+            omega, accel, q, qd, tau, ga, gr, wa, ws = [y[p] for p in self._parts]
+            return Measurements(omega, accel, st, cam, q, qd, tau, ga, gr, wa, ws, *wrist)
         return Measurements(
             omega_m=self.gyro.measure(x.omega_b),
             accel_m=self.accel.measure(x.specific_force_b),
@@ -169,3 +226,22 @@ class SensorSuite:
             wheel_speeds_m=x.wheel_speeds + rng["tachometers"].normal(
                 0.0, tach["sigma_wheel_speed"], k),
             wrist_force_m=wrist[0], wrist_torque_m=wrist[1])
+
+
+def _native_core(suite: SensorSuite):
+    """The compiled sensors (native/sensors.cpp) with ``suite``'s noise parameters and initial
+    biases."""
+    native = numerics.native_module("sim_bridge._native")
+    cfg, tach = suite.cfg, suite.cfg.tachometers
+    return native.SensorCore(
+        gyro_noise_std=suite.gyro.noise_std, gyro_bias_step=suite.gyro.bias_step,
+        gyro_bias=suite.gyro.bias, accel_noise_std=suite.accel.noise_std,
+        accel_bias_step=suite.accel.bias_step, accel_bias=suite.accel.bias,
+        encoder_sigma=cfg.encoders["sigma"], joint_velocity_sigma=cfg.joint_velocity["sigma"],
+        torque_half_width=suite.torque_half_width,
+        tachometer_sigmas=np.array([tach["sigma_gimbal_angle"], tach["sigma_gimbal_rate"],
+                                    tach["sigma_wheel_angle"], tach["sigma_wheel_speed"]],
+                                   dtype=float),
+        wrist_noise_std=suite.wrist_noise_std.astype(float),
+        wrist_bias_step=suite.wrist_bias_step.astype(float),
+        wrist_bias=suite.wrist_bias.astype(float))

@@ -151,9 +151,10 @@ class SensorsOutputs:
 
 class SensorsStage:
     def __init__(self, cfg: SensorsConfig, plant: PlantConfig, vscmg_count: int,
-                 scenario: ScenarioConfig, health: HealthLog | None = None):
+                 scenario: ScenarioConfig, health: HealthLog | None = None,
+                 numerics: str | None = None):
         self.cfg, self.n_vscmg = cfg, vscmg_count
-        self.suite = SensorSuite(cfg, scenario.seed, plant.control_rate)
+        self.suite = SensorSuite(cfg, scenario.seed, plant.control_rate, numerics)
         self.faults = SensorFaults(scenario)
         self.health = health or HealthLog()
         self.wrist = scenario.grasp is not None     # the wrist F/T sensor is fitted
@@ -170,7 +171,7 @@ class SensorsStage:
         return cls(SensorsConfig.from_fields(section("sensors")),
                    PlantConfig.from_fields(section("plant")),
                    ActuatorsConfig.from_fields(section("actuators")).vscmg.count,
-                   ScenarioConfig.from_fields(section("scenario")), health)
+                   ScenarioConfig.from_fields(section("scenario")), health, numerics)
 
     def step(self, ns: int, u: SensorsInputs) -> SensorsOutputs:
         if any(x is None for x in (u.base_odom, u.base_accel, u.joint_states, u.vscmg)):

@@ -147,8 +147,8 @@ def measure(traj: Trajectory, seed: int, sensors=SENSORS) -> Run:
     suite = SensorSuite(sensors, seed=seed, control_rate=1.0 / traj.dt)
     om, ac, st, cam, bg, ba = [], [], [], [], [], []
     for k in range(traj.t.size):
-        bg.append(suite.gyro.bias.copy())
-        ba.append(suite.accel.bias.copy())
+        bg.append(suite.gyro_bias.copy())
+        ba.append(suite.accel_bias.copy())
         m = suite.sample(k * traj.tick_ns, traj.signals(k))
         om.append(m.omega_m)
         ac.append(m.accel_m)
@@ -286,17 +286,18 @@ def constant_rate_samples(seed: int, duration: float, omega_b: np.ndarray,
 
     Yields (k, omega_m, q_meas or None, true gyro bias inside omega_m, true q_tb)
     per tick, from the SensorSuite's own gyro and star-tracker models (the
-    other sensors are not sampled: this keeps a 600 s run to a few seconds).
+    other sensors are not sampled: this keeps a 600 s run to a few seconds; the reference
+    suite, whose models can be sampled one by one).
     """
     from sim_bridge.clock import due, tick_ns
     from sim_bridge.rotations import euler_xyz_to_quat, quat_multiply, rotvec_to_quat
-    suite = SensorSuite(sensors, seed=seed, control_rate=rate)
+    suite = SensorSuite(sensors, seed=seed, control_rate=rate, numerics_choice="python")
     tick = tick_ns(rate)
     st_rate = sensors.star_tracker["rate"]
     dq = rotvec_to_quat(np.asarray(omega_b) / rate)
     q = np.asarray(q0_tb, dtype=float) / np.linalg.norm(q0_tb)
     for k in range(int(round(duration * rate)) + 1):
-        bias = suite.gyro.bias.copy()
+        bias = suite.gyro_bias.copy()
         omega_m = suite.gyro.measure(omega_b)
         q_meas = None
         if due(k * tick, st_rate, tick):

@@ -3,7 +3,7 @@
 Independent answers: scipy's matrix exponential for the closed-form rotation
 integrals, scipy's chi-square quantile for the gate, a filterpy
 ``KalmanFilter`` on the linear error-state model for the MEKF itself, and the
-truth of the plant and of the SensorSuite (its ``gyro.bias``) for the Monte
+truth of the plant and of the SensorSuite (its ``gyro_bias``) for the Monte
 Carlo. Every figure quoted in a docstring was measured with the seeds below.
 """
 from __future__ import annotations
