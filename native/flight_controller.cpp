@@ -18,6 +18,7 @@
 #include "flight_model.hpp"
 #include "linalg.hpp"
 #include "pyfields.hpp"
+#include "results.hpp"
 
 namespace nb = nanobind;
 using Eigen::MatrixXd;
@@ -250,8 +251,8 @@ void bind_flight_controller(nb::module_& m) {
            nb::arg("model"), nb::arg("ee_joint"), nb::arg("R_je"), nb::arg("p_je"), nb::arg("cfg"),
            nb::arg("axis"), nb::keep_alive<1, 2>())
       .def("initial_setpoints", &ControllerCore::initial_setpoints)
-      .def("state", &ControllerCore::state)
-      .def("control", &ControllerCore::control)
+      .def("state", numpy_results(&ControllerCore::state))
+      .def("control", numpy_results(&ControllerCore::control))
       .def("escape_setpoints", &ControllerCore::escape_setpoints);
 }
 

@@ -33,6 +33,7 @@
 #include <pinocchio/spatial/explog.hpp>
 
 #include "model.hpp"
+#include "results.hpp"
 #include "sensors.hpp"
 
 namespace nb = nanobind;
@@ -574,7 +575,7 @@ NB_MODULE(_native, m) {
       .def("set_grasp", &PlantCore::set_grasp)
       .def("release", &PlantCore::release)
       .def("latch", &PlantCore::latch)
-      .def("step", &PlantCore::step)
-      .def("truth", &PlantCore::truth);
+      .def("step", numpy_results(&PlantCore::step))
+      .def("truth", numpy_results(&PlantCore::truth));
   bind_sensors(m);
 }

@@ -14,6 +14,7 @@
 #include <nanobind/eigen/dense.h>
 
 #include "linalg.hpp"
+#include "results.hpp"
 #include "sensors.hpp"
 
 namespace nb = nanobind;
@@ -153,8 +154,8 @@ void ff::bind_sensors(nb::module_& m) {
            nb::arg("torque_half_width"), nb::arg("tachometer_sigmas"),
            nb::arg("wrist_noise_std"), nb::arg("wrist_bias_step"), nb::arg("wrist_bias"))
       .def("refill", &SensorCore::refill)
-      .def("sample", &SensorCore::sample)
-      .def("wrist", &SensorCore::wrist)
+      .def("sample", numpy_results(&SensorCore::sample))
+      .def("wrist", numpy_results(&SensorCore::wrist))
       .def("gyro_bias", &SensorCore::gyro_bias)
       .def("accel_bias", &SensorCore::accel_bias)
       .def("wrist_bias", &SensorCore::wrist_bias);
