@@ -148,6 +148,7 @@ class SensorSuite:
                                          3) * np.sqrt(self.dt)
         self._core = _native_core(self) if numerics.use_native(numerics_choice) else None
         self._ticks_left = self._wrist_left = 0   # in the compiled sensors' blocks
+        self._parts: list[slice] = []   # of the compiled sample's vector: omega_m ... wheels
         if self._core is not None:     # the state is the core's: none left here to go stale
             self.gyro.bias = self.accel.bias = self.wrist_bias = None
 
