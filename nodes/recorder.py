@@ -50,7 +50,8 @@ What it does, as ``ros2 bag record`` does (the bag format is :mod:`msgs_py.bag`'
   the flight software. DDS then drops the oldest queued messages of a topic;
   the recorder counts them per topic from the gaps in each publisher's
   sequence numbers (topics with one publisher; a best-effort topic such as
-  ``/clock`` also loses messages in transport, by design, counted alike), reports them on
+  ``/clock`` also loses messages in transport, by design, counted alike),
+  reports them on
   ``/diagnostics`` (``dropped.<topic>``, WARN) and in its closing line
   (:data:`DROPPED`), which ``freeflyer launch`` repeats at its end.
 * A failed write (disk full, I/O error: ``msgs_py.bag.BagWriteError``) stops
@@ -369,9 +370,10 @@ class RawStream(Waitable):
         A publisher numbers its messages 1, 2, 3 ...: a jump means the messages between
         were lost to this subscription (its queue of ``recorder.queue_depth`` overflowed,
         or the publisher's history moved on before the recorder took them: it fell
-        behind; best effort: lost in transport too), counted in :meth:`_count_drops`. Not a jump after the first message: DDS
-        matches each side on its own, and a first message can come before the publisher
-        has matched the subscription, which it then sends nothing until it does."""
+        behind; best effort: lost in transport too), counted in :meth:`_count_drops`.
+        Not a jump after the first message: DDS matches each side on its own, and a first
+        message can come before the publisher has matched the subscription, which it then
+        sends nothing until it does."""
         take, cls, channel, at = s.handle.take_message, s.msg_class, s.channel, s.stamp_at
         write = self.writer.write
         sim_ns, first, last, skipped = self.sim_ns, s.first_seq, s.last_seq, 0
