@@ -163,7 +163,8 @@ void bind_flight_allocation(nb::module_& m) {
   nb::class_<AllocatorCore>(m, "AllocatorCore")
       .def(nb::init<FlightModel&, nb::handle, nb::handle>(), nb::arg("model"),
            nb::arg("thrusters"), nb::arg("steering"), nb::keep_alive<1, 2>())
-      .def("allocate", numpy_results(&AllocatorCore::allocate), nb::arg("R_tb"), nb::arg("f_t"), nb::arg("m_star"),
+      .def("allocate", numpy_results(&AllocatorCore::allocate), nb::arg("R_tb"), nb::arg("f_t"),
+           nb::arg("m_star"),
            nb::arg("omega_b"), nb::arg("gamma"), nb::arg("omega_w"), nb::arg("period_start"),
            nb::arg("carry").noconvert(), nb::arg("held").noconvert());
   // scipy.optimize.nnls(A, b, maxiter): (x, rnorm); the kernel of ThrusterAllocator.forces.

@@ -79,7 +79,8 @@ void bind_flight_fdir(nb::module_& m) {
       .def(nb::init<double, double, double, int>(), nb::arg("encoder_window"),
            nb::arg("encoder_threshold"), nb::arg("hold_time"), nb::arg("n_joints"))
       .def("reset", &EncoderCheck::reset)
-      .def("update", numpy_results(&EncoderCheck::update), nb::arg("t"), nb::arg("q_m"), nb::arg("qd_m"))
+      .def("update", numpy_results(&EncoderCheck::update), nb::arg("t"), nb::arg("q_m"),
+           nb::arg("qd_m"))
       .def("flagged", &EncoderCheck::flagged, nb::arg("t"))
       // copies of the check's state (fdir.py attributes of the same names)
       .def_prop_ro("last_bad", [](const EncoderCheck& c) -> VectorXd { return c.last_bad(); })

@@ -181,7 +181,8 @@ void bind_flight_observer(nb::module_& m) {
            nb::arg("ee_joint"), nb::arg("R_je"), nb::arg("p_je"),
            nb::keep_alive<1, 2>())   // the model outlives the observer
       .def("reset", &MomentumObserver::reset)
-      .def("update", numpy_results(&MomentumObserver::update), nb::arg("t"), nb::arg("q_arm"), nb::arg("qd_arm"),
+      .def("update", numpy_results(&MomentumObserver::update), nb::arg("t"), nb::arg("q_arm"),
+           nb::arg("qd_arm"),
            nb::arg("omega_b"), nb::arg("R_tb"), nb::arg("v_b"), nb::arg("tau"), nb::arg("f_b"),
            nb::arg("m_b"), nb::arg("gamma"), nb::arg("gamma_dot"), nb::arg("omega_w"),
            nb::arg("wrist").none(), nb::arg("v_corrected"))
