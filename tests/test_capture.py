@@ -1,8 +1,10 @@
 """An unexpected collision while the end effector holds a planned contact (issue 19, Sect. VII).
 
 The three capture scenarios run through the real graph (``freeflyer launch
-SCENARIO --bag``, all noise and actuator non-idealities on); the assertions
-read the bags. A fourth run, through the stages in one loop, holds the grasp
+SCENARIO --bag --processes one --record-in-process``, all noise and actuator
+non-idealities on); the assertions read the bags. Every deployment records the
+same messages in lockstep (tests/test_observer_validation.py), so the one
+process, a third of the default deployment's CPU, gives these figures too. A fourth run, through the stages in one loop, holds the grasp
 while a constant force pushes link 4 for 1 s (tests/scenarios/capture_push_link4.yaml,
 as the paper's observer validation pushes link 5): the isolation figures need
 a contact that lasts beyond the residual's transient, which an escape ends.
@@ -85,7 +87,7 @@ def runs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("capture")
     out = {}
     for name in ("capture_no_collision", "capture_collision_hold", "capture_collision_release"):
-        run = launch(name, tmp)
+        run = launch(name, tmp, "--processes", "one", "--record-in-process")
         out[name] = (run, Capture(tmp / name), tmp / name)
     return out
 
