@@ -261,8 +261,10 @@ class PlantNode(Node):
         name = self.out.pub[T.CLOCK.name].topic_name
         if self.ended or self.count_publishers(name) <= 1:
             return
+        # (a publisher seen before its node's name has come: rclpy's _NODE_NAME_UNKNOWN_)
         nodes = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-                       for i in self.get_publishers_info_by_topic(name))
+                       if not i.node_name.startswith("_NODE_NAME_UNKNOWN") else
+                       "a node not yet named" for i in self.get_publishers_info_by_topic(name))
         self.get_logger().error(
             f"{name} has {len(nodes)} publishers ({', '.join(nodes)}) in ROS_DOMAIN_ID="
             f"{os.environ.get('ROS_DOMAIN_ID', '0')}: another graph (or a replay with --clock) "

@@ -1,6 +1,7 @@
 """The plant node through DDS: lockstep determinism, time-outs, open loop (few, short)."""
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -109,5 +110,7 @@ def test_a_second_clock_publisher_ends_the_run_with_the_domain_named():
     finally:
         h.close()
     assert code == 1, out
-    assert "/clock has 2 publishers (/plant, /test_harness) in ROS_DOMAIN_ID=" in out, out
+    # the other node's name comes with discovery, which a loaded host may not have finished
+    assert re.search(r"/clock has 2 publishers \(/plant, (/test_harness|a node not yet named)\) "
+                     r"in ROS_DOMAIN_ID=", out), out
     assert "another graph (or a replay with --clock) shares this domain and namespace" in out
