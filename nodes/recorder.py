@@ -51,8 +51,7 @@ What it does, as ``ros2 bag record`` does (the bag format is :mod:`msgs_py.bag`'
   the recorder counts them per topic from the gaps in each publisher's
   sequence numbers (topics with one publisher; a best-effort topic such as
   ``/clock`` also loses messages in transport, by design, counted alike),
-  reports them on
-  ``/diagnostics`` (``dropped.<topic>``, WARN) and in its closing line
+  reports them on ``/diagnostics`` (``dropped.<topic>``, WARN) and in its closing line
   (:data:`DROPPED`), which ``freeflyer launch`` repeats at its end.
 * A failed write (disk full, I/O error: ``msgs_py.bag.BagWriteError``) stops
   the recording: one ERROR line (:data:`FAILED`: the file, the error, the last

@@ -24,12 +24,9 @@ import yaml
 
 from native_compare import require
 from sim_bridge.config import CONFIG_DIR
-from sim_bridge.health import HealthLog
 from sim_bridge.schema import load_sensors
 from sim_bridge.sensors import BLOCK, SensorSuite, TrueSignals
-from sim_bridge.stages import SensorsStage
-from tools.graph import GRAPH
-from tools.loop import document_loop, node_sections, scenario_section
+from tools.loop import Loop, scenario_section
 
 require("sim_bridge._native")
 
@@ -80,20 +77,17 @@ def test_the_compiled_stage_gives_the_references_outputs_in_the_loop(scenario, t
     scenario_section(doc)["duration"] = LOOP_SECONDS[scenario]
     path = tmp_path / "scenario.yaml"
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    files = [CONFIG_DIR / f for f in next(s for s in GRAPH if s.name == "sensors").params]
-    reference = SensorsStage.from_config(node_sections("sensors", files + [path]), HealthLog(),
-                                         "python")
-    ticks = []
-    with document_loop(doc, numerics="native") as loop:
-        compiled = loop.stages["sensors"]
-        assert compiled.suite._core is not None and reference.suite._core is None
-        compiled_step = compiled.step
+    loop = Loop(path, numerics="native")
+    compiled = loop.stages["sensors"]
+    reference = Loop(path, numerics="python").stages["sensors"]   # built as the loop builds it
+    assert compiled.suite._core is not None and reference.suite._core is None
+    compiled_step, ticks = compiled.step, []
 
-        def both(ns, inputs):
-            out = compiled_step(ns, inputs)
-            _equal(reference.step(ns, inputs), out, f"{scenario} at {ns * 1e-9:.3f} s")
-            ticks.append(ns)
-            return out
-        compiled.step = both
-        loop.run()
+    def both(ns, inputs):
+        out = compiled_step(ns, inputs)
+        _equal(reference.step(ns, inputs), out, f"{scenario} at {ns * 1e-9:.3f} s")
+        ticks.append(ns)
+        return out
+    compiled.step = both
+    loop.run()
     assert len(ticks) == round(LOOP_SECONDS[scenario] * 200) + 1
