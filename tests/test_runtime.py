@@ -505,13 +505,16 @@ def test_trigger_is_the_input_that_completes_every_set_and_only_it_wakes():
 
 
 def test_the_sim_sends_at_once_what_the_flight_computer_takes_and_holds_the_truth():
-    from tools.graph import DEPLOYMENTS
+    from tools.graph import DEPLOYMENTS, GRAPH, lockstep_nodes
     sim, flight = DEPLOYMENTS["sim-flight"]
     assert sim.urgent_topics() == {"/clock", "/sensors/imu", "/sensors/star_tracker",
                                    "/sensors/camera", "/sensors/joint_states",
                                    "/sensors/vscmg", "/sensors/wrist_wrench"}
-    assert {"/actuators/thrusters", "/actuators/vscmg", "/actuators/joint_torques",
-            "/control/gripper"} <= flight.urgent_topics()
+    assert flight.urgent_topics() == {"/actuators/thrusters", "/actuators/vscmg",
+                                      "/actuators/joint_torques", "/control/gripper"}
+    # The scene draws the flight software's outputs of the tick before: off the lockstep's
+    # path (it waits for the plant's commands, and so for every node but the scene).
+    assert lockstep_nodes() == {spec.name for spec in GRAPH} - {"scene"}
     assert not any(t.startswith(("/truth/", "/estimation/")) for t in
                    sim.urgent_topics() | flight.urgent_topics())
     (one,) = DEPLOYMENTS["one"]

@@ -83,17 +83,35 @@ class Process:
         return frozenset(t.name for t in CATALOG.values() if t.producer in producers)
 
     def urgent_topics(self) -> frozenset[str]:
-        """Of :meth:`local_topics`, those a graph node of another process takes (its tick
-        inputs, and /clock for the nodes on simulation time): the graph waits for them, where
-        only outside readers (the recorder, a live view) take the others."""
+        """Of :meth:`local_topics`, those the lockstep waits for in another process: the tick
+        inputs of its nodes there (:func:`lockstep_nodes`), and /clock if a node there is on
+        simulation time. Only readers off the lockstep's path take the others (the recorder,
+        a live view, the scene: it draws the flight software's outputs of the tick before)."""
         from msgs_py import topics as T
         from nodes.wiring import WIRING
         others = [spec for spec in GRAPH if spec not in self.nodes]
-        taken = {port.topic.name for spec in others if spec.name in WIRING
+        waited = lockstep_nodes()
+        taken = {port.topic.name for spec in others if spec.name in waited
                  for port in WIRING[spec.name].inputs}
         if any(spec.sim_time for spec in others):
             taken.add(T.CLOCK.name)
         return self.local_topics() & taken
+
+
+def lockstep_nodes() -> frozenset[str]:
+    """The nodes the lockstep waits for: the timekeeper (the plant, which steps once its
+    commands are in) and, again and again, the producers of the inputs of those found."""
+    from nodes.wiring import WIRING
+    producer = {port.topic.name: spec.name for spec in GRAPH if spec.name in WIRING
+                for port in WIRING[spec.name].outputs}
+    found, todo = set(), [TIMEKEEPER]
+    while todo:
+        name = todo.pop()
+        if name not in found:
+            found.add(name)
+            todo += [producer[p.topic.name] for p in WIRING[name].inputs
+                     if p.topic.name in producer]
+    return frozenset(found)
 
 
 #: ``freeflyer launch --processes NAME``: the graph's nodes grouped into processes.
