@@ -36,6 +36,11 @@ def check_namespace(namespace: str) -> str:
     return namespace
 
 
+def is_token(text: str) -> bool:
+    """Is ``text`` one token of a name (letters, digits and '_', not starting with a digit)?"""
+    return _TOKEN.fullmatch(text) is not None
+
+
 def resolve(name: str, namespace: str = DEFAULT) -> str:
     """The absolute name of ``name`` (relative, or a default-namespace name such as the
     ICD's ``/truth/base_odom``) in ``namespace``: ``/robot2/truth/base_odom``."""

@@ -34,6 +34,15 @@ What it does, as ``ros2 bag record`` does (the bag format is :mod:`msgs_py.bag`'
   before the first), within a tick of when it was published if the recorder
   keeps up. Publish time = the DDS source timestamp (wall clock, ns since the
   epoch), as rosbag2 writes it.
+* Bundles: a container of a launch (``tools/container.py``) sends the
+  messages of its tick topics in one DDS message per wait of its
+  spin loop (:mod:`msgs_py.bundle`), on ``/_record/<container>``, instead of
+  one per topic and tick. With ``recorder.bundles`` (the containers) and
+  ``recorder.bundled`` (their nodes as producers), the recorder subscribes to
+  those bundles instead of the topics they carry, and writes each message to
+  its topic's channel, with the publish time and the sequence number the
+  container gave it (the per-topic count, so drops are counted as for a
+  topic of its own). ``freeflyer launch`` passes both.
 * Chunks are closed at ``recorder.chunk_size`` bytes or when their first
   message is ``recorder.chunk_period`` wall seconds old, and written and
   flushed at once: SIGKILL loses at most the open chunk (about that long);
@@ -74,7 +83,8 @@ record``; 0: one file), ``expect`` (producers whose topics are matched before
 the gate topic is subscribed: ``freeflyer launch`` passes the graph's),
 ``expect_with`` (the scenario's features, ``grasp``: a topic published only
 with a feature the scenario lacks is not waited for), ``expect_timeout``
-[s wall].
+[s wall], ``bundles`` (containers whose bundles are taken) and ``bundled``
+(producers whose tick topics come in them).
 """
 from __future__ import annotations
 
@@ -91,7 +101,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from rclpy.waitable import NumberOfEntities, Waitable
 
-from msgs_py import bag, names
+from msgs_py import bag, bundle, names
 from msgs_py import topics as T
 from msgs_py.cdr import leading_stamp_ns, stamp_offset
 from msgs_py.introspect import message_class
@@ -110,7 +120,7 @@ SERVICE_EVENT_SUFFIX = "/_service_event"
 FAILED = "recording failed: "
 DROPPED = "DROPPED: "
 NODE_NAME = "recorder"
-GATE = T.TRUTH_CONTACT   # the plant's plant.wait_for_recorder waits for our subscription of it
+GATE = bundle.GATE       # the plant's plant.wait_for_recorder waits for our subscription of it
 GATE_POLL = 0.01      # [s wall] the expected publishers' match is checked this often
 
 
@@ -128,6 +138,8 @@ class RecorderOptions:
     expect: tuple[str, ...]    # producers whose topics are matched before the gate opens
     expect_with: tuple[str, ...]   # the scenario's features (Topic.only_with) whose topics are too
     expect_timeout: float      # [s wall]
+    bundles: tuple[str, ...]   # containers whose bundles are taken (msgs_py.bundle)
+    bundled: tuple[str, ...]   # producers whose bundled topics come in them, not on their own
     max_bag_size: int          # [bytes] per file, then the next (0: one file)
     max_bag_duration: float    # [s simulated] per file, then the next (0: one file)
 
@@ -182,15 +194,15 @@ def read_options(node: Node) -> RecorderOptions:
                 or kind is int and value != int(value)):
             raise ConfigError(f"{where}.{name}: must be {kind.__name__}, got {value!r}")
         values[name] = kind(value)
-    for name in ("include", "exclude", "expect", "expect_with"):
+    for name in ("include", "exclude", "expect", "expect_with", "bundles", "bundled"):
         value = node.declare_parameter(f"recorder.{name}", None, any_type).value
         if isinstance(value, str):
             value = [value]
         if value is None:
             value = []
         if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
-            what = {"expect": "producers", "expect_with": "scenario features"}.get(
-                name, "glob patterns")
+            what = {"expect": "producers", "expect_with": "scenario features",
+                    "bundles": "containers", "bundled": "producers"}.get(name, "glob patterns")
             raise ConfigError(f"{where}.{name}: must be a list of {what}, got {value!r}")
         values[name] = tuple(value)
     opts = RecorderOptions(**{**values, "bag": values["bag"] or default_bag_name()})
@@ -203,10 +215,18 @@ def read_options(node: Node) -> RecorderOptions:
         if not getattr(opts, name) > 0:
             raise ConfigError(f"{where}.{name}: must be > 0, got {getattr(opts, name)}")
     producers = {t.producer for t in T.CATALOG.values()}
-    unknown = sorted(set(opts.expect) - producers)
-    if unknown:
-        raise ConfigError(f"{where}.expect: unknown producers {unknown} "
-                          f"(the catalog's: {', '.join(sorted(producers))})")
+    for name in ("expect", "bundled"):
+        unknown = sorted(set(getattr(opts, name)) - producers)
+        if unknown:
+            raise ConfigError(f"{where}.{name}: unknown producers {unknown} "
+                              f"(the catalog's: {', '.join(sorted(producers))})")
+    bad = [c for c in opts.bundles if not names.is_token(c)]
+    if bad:
+        raise ConfigError(f"{where}.bundles: container names are letters, digits and '_', "
+                          f"not starting with a digit; got {bad}")
+    if bool(opts.bundles) != bool(opts.bundled):
+        raise ConfigError(f"{where}.bundles and .bundled: give both or neither (got "
+                          f"{list(opts.bundles)} and {list(opts.bundled)})")
     unknown = sorted(set(opts.expect_with) - T.FEATURES)
     if unknown:
         raise ConfigError(f"{where}.expect_with: unknown scenario features {unknown} "
@@ -253,14 +273,25 @@ def summary(recorded: list[tuple[str, QoSProfile]], namespace: str = names.DEFAU
 
 @dataclass
 class _Sub:
+    """A recorded topic: its own subscription, or a topic that comes in a bundle (``carriers``,
+    the bundles' subscriptions; msgs_py.bundle); or a bundle's subscription (``members``)."""
     topic: str
-    handle: object         # nodes.executor.raw_subscription (not a Node subscription)
+    handle: object         # nodes.executor.raw_subscription (not a Node subscription), or None
     msg_class: type
     channel: int           # 0: taken for the simulation time only, not written
     stamp_at: int          # offset of the simulation time in the payload (0: none, msgs_py.cdr)
     first_seq: int = 0     # publication sequence number of the first message taken
     last_seq: int = 0      # and of the last
     several: bool = False  # several publishers: their numbers interleave, drops not counted
+    carriers: "list[_Sub] | None" = None      # the bundles it may come in
+    members: "dict[int, _Sub] | None" = None  # a bundle: the topics it may carry, by catalog index
+
+    def publishers(self) -> int:
+        """Publishers matched (for a topic in bundles: the bundles'; one container
+        publishes it)."""
+        if self.carriers is None:
+            return self.handle.get_publisher_count()
+        return min(1, sum(b.handle.get_publisher_count() for b in self.carriers))
 
 
 class RawStream(Waitable):
@@ -304,6 +335,20 @@ class RawStream(Waitable):
     def add(self, topic: str, msg_class, qos: QoSProfile, channel: int) -> None:
         handle = raw_subscription(self.node, msg_class, topic, qos)
         self.subs.append(_Sub(topic, handle, msg_class, channel, stamp_offset(msg_class) or 0))
+
+    def add_bundle(self, topic: str, qos: QoSProfile, members: dict[int, _Sub]) -> None:
+        """Subscribe to a container's bundle ``topic``, which may carry ``members`` (catalog
+        index -> the topic's entry, made by :meth:`member`)."""
+        carrier = _Sub(topic, raw_subscription(self.node, bundle.TYPE, topic, qos), bundle.TYPE,
+                       0, 0, members=members)
+        for m in members.values():
+            m.carriers.append(carrier)
+        self.subs.append(carrier)
+
+    @staticmethod
+    def member(name: str, msg_class, channel: int) -> _Sub:
+        """The entry of catalog topic ``name`` for the bundles that carry it (:meth:`add_bundle`)."""
+        return _Sub(name, None, msg_class, channel, stamp_offset(msg_class) or 0, carriers=[])
 
     def remove(self, topic: str) -> None:
         """Unsubscribe from ``topic`` (a live viewer's client unsubscribed)."""
@@ -363,8 +408,33 @@ class RawStream(Waitable):
             self.failed(exc)
 
     def _drain(self, s: _Sub) -> int:
-        """Take every queued message of one subscription; per message: one take,
-        an 8-byte stamp read, a sequence-number check, one record append. Returns how many.
+        """Take every queued message of one subscription (a bundle's: each message it
+        carries) and write it (:meth:`_record`). Returns how many messages."""
+        take, cls, record, n = s.handle.take_message, s.msg_class, self._record, 0
+        if s.members is None:
+            while (got := take(cls, True)) is not None:
+                data, info = got
+                record(s, data, info["publication_sequence_number"] or 0,
+                       info["source_timestamp"])
+                n += 1
+        else:
+            members = s.members
+            while (got := take(cls, True)) is not None:
+                try:
+                    for index, seq, published, data in bundle.unpack(got[0]):
+                        member = members.get(index)
+                        if member is not None:   # (else subscribed to on its own: taken there)
+                            record(member, data, seq, published)
+                            n += 1
+                except ValueError as exc:
+                    self.node.get_logger().error(f"{s.topic}: bundle dropped: {exc}",
+                                                 throttle_duration_sec=1.0)
+        self.taken += n
+        return n
+
+    def _record(self, s: _Sub, data, seq: int, published: int) -> None:
+        """One message of ``s``: a sequence-number check, an 8-byte stamp read, one record
+        append.
 
         A publisher numbers its messages 1, 2, 3 ...: a jump means the messages between
         were lost to this subscription (its queue of ``recorder.queue_depth`` overflowed,
@@ -373,42 +443,28 @@ class RawStream(Waitable):
         Not a jump after the first message: DDS matches each side on its own, and a first
         message can come before the publisher has matched the subscription, which it then
         sends nothing until it does."""
-        take, cls, channel, at = s.handle.take_message, s.msg_class, s.channel, s.stamp_at
-        write = self.writer.write
-        sim_ns, first, last, skipped = self.sim_ns, s.first_seq, s.last_seq, 0
-        n = 0
-        while True:
-            got = take(cls, True)
-            if got is None:
-                break
-            data, info = got
-            n += 1
-            seq = info["publication_sequence_number"] or 0
-            if seq > last + 1 and last > first:
-                skipped += seq - last - 1
-            elif not first:
-                first = seq
-            last = seq
-            if at and len(data) >= at + 8:
-                t = leading_stamp_ns(data, at)
-                if t > sim_ns:
-                    sim_ns = t
-                elif t < 0:
-                    t = 0
-            else:
-                t = sim_ns
-            if channel:
-                write(channel, t, data, info["source_timestamp"], seq)
-        self.sim_ns, s.first_seq, s.last_seq = sim_ns, first, last
-        self.taken += n
-        if skipped and not s.several:
-            self._count_drops(s, skipped)
-        return n
+        last = s.last_seq
+        if seq > last + 1 and last > s.first_seq:
+            self._count_drops(s, seq - last - 1)
+        elif not s.first_seq:
+            s.first_seq = seq
+        s.last_seq = seq
+        at = s.stamp_at
+        if at and len(data) >= at + 8:
+            t = leading_stamp_ns(data, at)
+            if t > self.sim_ns:
+                self.sim_ns = t
+            elif t < 0:
+                t = 0
+        else:
+            t = self.sim_ns
+        if s.channel:
+            self.writer.write(s.channel, t, data, published, seq)
 
     def _count_drops(self, s: _Sub, n: int) -> None:
         """``n`` messages skipped on ``s``: dropped if it has one publisher (several number
         their messages each: their interleaved numbers say nothing, no longer counted)."""
-        if s.handle.get_publisher_count() > 1:
+        if s.several or s.publishers() > 1:
             s.several = True
             return
         self.drops[s.topic] = self.drops.get(s.topic, 0) + n
@@ -451,7 +507,35 @@ class RecorderNode(Node):
             f"<= {self.opts.chunk_size} B or {self.opts.chunk_period:g} s); topics: "
             f"{', '.join(self.opts.include) or 'all'}"
             f"{' except ' + ', '.join(self.opts.exclude) if self.opts.exclude else ''}")
-        self._discover(self._subscribe_catalog() if self.opts.catalog else [])
+        #: catalog name -> its entry, for the topics that come in a bundle
+        self._bundled: dict[str, _Sub] = {}
+        recorded = self._subscribe_bundles()
+        self._discover(recorded + (self._subscribe_catalog() if self.opts.catalog else []))
+
+    def _subscribe_bundles(self) -> list[tuple[str, QoSProfile]]:
+        """Subscribe to the bundles of ``recorder.bundles`` (:mod:`msgs_py.bundle`); the topics
+        they carry (the bundled topics of the ``recorder.bundled`` producers) get their
+        channels now (if selected) and no subscription of their own. Returns those recorded
+        (name, the bundle's QoS)."""
+        if not self.opts.bundles:
+            return []
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.opts.queue_depth,
+                         reliability=bundle.QOS.reliability, durability=bundle.QOS.durability)
+        recorded = []
+        for topic in T.CATALOG.values():
+            if topic.producer not in self.opts.bundled or not bundle.bundled(topic):
+                continue
+            name = topic.resolved(self.namespace)
+            self.known.add(name)
+            record = self.opts.selects(name)       # if not, taken for the simulation time only
+            channel = self.writer.add_topic(name, topic.type_name, [topic.qos]) if record else 0
+            self._bundled[topic.name] = self.stream.member(name, topic.type, channel)
+            recorded += [(name, qos)] * record
+        members = {bundle.INDEX[n]: m for n, m in self._bundled.items()}
+        for container in self.opts.bundles:
+            self.stream.add_bundle(names.resolve(bundle.relative(container), self.namespace),
+                                   qos, members)
+        return recorded
 
     def _subscribe_catalog(self) -> list[tuple[str, QoSProfile]]:
         """Subscribe to every selected catalog topic before its publisher appears; returns
@@ -474,9 +558,12 @@ class RecorderNode(Node):
                 continue
             if not self.opts.selects(name) and topic is not T.CLOCK:
                 continue
-            recorded += self._subscribe_known(topic)
+            entry = self._bundled.get(topic.name)
+            if entry is None:
+                recorded += self._subscribe_known(topic)
+                entry = self.stream.subs[-1]
             if topic.producer in expected and topic.only_with in ("",) + self.opts.expect_with:
-                self._waiting[topic.name] = self.stream.subs[-1]
+                self._waiting[topic.name] = entry
         if expected:
             self.get_logger().info(f"waiting for the publishers of {len(self._waiting)} topics "
                                    f"before subscribing to {self._gate}")
@@ -511,7 +598,7 @@ class RecorderNode(Node):
         their outputs for a repeated tick), and the plant waits for this gate: its first
         message here proves the match on both sides, so the bag holds it from tick 0."""
         unmatched = sorted(t for t, s in self._waiting.items()
-                           if s.handle.get_publisher_count() == 0
+                           if s.publishers() == 0
                            or T.CATALOG[t].rate_hz == T.TICK_RATE and not s.first_seq)
         late = time.monotonic() >= self._gate_deadline
         if unmatched and not late:

@@ -12,6 +12,7 @@
 """
 from __future__ import annotations
 
+import time
 from collections import deque
 from functools import lru_cache
 from struct import Struct
@@ -22,6 +23,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 
+from msgs_py import bundle
 from msgs_py import topics as T
 from msgs_py.cdr import DecodeError
 from msgs_py.codecs import ClockCodec
@@ -59,6 +61,14 @@ class LocalBus:
     the executor waits again (:meth:`flush`): the messages the lockstep waits
     for are not queued behind the recorder's. A container of the whole graph
     has nothing to put first: it holds nothing.
+
+    The launch's recorder takes the container's tick messages in one bundle per
+    wait (:mod:`msgs_py.bundle`): once :meth:`record_on` has made the bundle's
+    publisher, :meth:`record` adds each message of a :func:`bundle.bundled`
+    local topic, numbered per topic, while a subscriber of the bundle is
+    matched, and :meth:`flush` sends them (a container that holds nothing:
+    also before each hand-over, :meth:`deliver`). A topic's own DDS messages
+    then go only to its other readers.
 
     A topic the bus does not carry comes over DDS on one subscription for the
     whole container (:meth:`subscribe_dds`, the first reader's node's), each
@@ -101,6 +111,12 @@ class LocalBus:
         #: topic -> (bytes, codec, (stamp, payload)) of the last message a node of the container
         #: published with an exact codec (``Codec.exact``): its readers skip parsing the bytes
         self._handed: dict[str, tuple] = {}
+        self.recorded = frozenset(n for n in self.local
+                                  if n in T.CATALOG and bundle.bundled(T.CATALOG[n]))
+        self._bundle_pub = None           # the bundle's publisher (record_on)
+        self._recording = False           # its subscription count > 0 at the last flush
+        self._sequence = dict.fromkeys(self.recorded, 0)    # topic -> messages so far
+        self._parts: list[bytes] = []     # the bundle being gathered (bundle.pack)
 
     def carries(self, name: str) -> bool:
         """Is topic ``name`` produced inside the container (so delivered on the bus)?"""
@@ -184,18 +200,47 @@ class LocalBus:
         """Publish ``data`` on DDS with ``pub`` at the next :meth:`flush`."""
         self.held.append((pub, data))
 
+    def record_on(self, node: Node, container: str) -> None:
+        """Make the bundle's publisher (:mod:`msgs_py.bundle`), on ``node``: the recorder's
+        topic of container ``container``."""
+        self._bundle_pub = node.create_publisher(bundle.TYPE, bundle.relative(container),
+                                                 bundle.QOS)
+
+    def records(self, name: str) -> bool:
+        """Do local topic ``name``'s messages go to the recorder in the bundle?"""
+        return name in self.recorded
+
+    def record(self, name: str, data: bytes) -> None:
+        """Number a message of a recorded topic (:meth:`records`) and, while the bundle has a
+        subscriber, add it to the bundle :meth:`flush` sends, stamped with the time now."""
+        sequence = self._sequence[name] = self._sequence[name] + 1
+        if self._recording:
+            self._parts += bundle.entry(name, sequence, time.time_ns(), data)
+
     def flush(self) -> None:
-        """Publish the deferred messages on DDS, in order."""
+        """Publish the deferred messages on DDS, in order, then the bundle."""
         held = self.held
         while held:
             pub, data = held.popleft()
             pub.publish(data)
+        if self._bundle_pub is not None:
+            if self._parts:
+                self._send_bundle()
+            self._recording = self._bundle_pub.get_subscription_count() > 0
+
+    def _send_bundle(self) -> None:
+        self._bundle_pub.publish(bundle.pack(self._parts))
+        self._parts = []
 
     def deliver(self, limit: int) -> int:
         """Hand over queued messages (those published meanwhile included) until the queue is
-        empty or ``limit`` went; returns how many."""
-        queue, n = self.queue, 0
+        empty or ``limit`` went; returns how many. A container that holds nothing (the whole
+        graph) sends the bundle before each hand-over: what a node published is in the bag
+        even if the next one kills the process."""
+        queue, n, each = self.queue, 0, not self.urgent
         while queue and n < limit:
+            if each and self._parts:
+                self._send_bundle()
             receive, data = queue.popleft()
             n += 1
             receive(data)
@@ -210,7 +255,8 @@ class TickOutputs:
         self.pub = {t.name: node.create_publisher(t.type, t.relative, t.qos) for t in topics}
         self.codecs = {t.name: codecs[t.name] for t in topics}
         self._bus = bus
-        #: topic -> (its publisher, latched, on the bus, held for the bus's flush)
+        #: topic -> (its publisher, latched, on the bus, held for the bus's flush, recorded in
+        #: the bus's bundle)
         self._route = {}
         for t in topics:
             on_bus = bus is not None and bus.carries(t.name)
@@ -218,7 +264,8 @@ class TickOutputs:
                 bus.offer(t.name)
             latched = t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
             self._route[t.name] = (self.pub[t.name], latched, on_bus,
-                                   on_bus and not latched and bus.defers(t.name))
+                                   on_bus and not latched and bus.defers(t.name),
+                                   on_bus and bus.records(t.name))
         self.sent: list[tuple[str, bytes]] = []
         self.sent_ns = -1
 
@@ -240,11 +287,13 @@ class TickOutputs:
                 self._send(name, data)
 
     def _send(self, name: str, data: bytes, parsed: tuple | None = None) -> None:
-        pub, latched, on_bus, held = self._route[name]
+        pub, latched, on_bus, held, recorded = self._route[name]
         if not on_bus:
             pub.publish(data)
             return
         self._bus.publish(name, data, self.codecs[name], parsed)
+        if recorded:
+            self._bus.record(name, data)
         if held:
             if pub.get_subscription_count():
                 self._bus.defer(pub, data)

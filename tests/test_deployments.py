@@ -182,7 +182,15 @@ def test_run_gives_the_recorder_only_the_users_arguments(tmp_path):
     extra.write_text("recorder:\n  ros__parameters: {}\n")
     cmd = launch.run_command("freeflyer-recorder", [extra], extra=["-p", "recorder.bag:=x"])
     assert cmd[1:] == ["--ros-args", "--params-file", str(extra), "-p", "recorder.bag:=x"]
-    launched = launch.node_command(RECORDER, LaunchOptions(scenario=SCENARIO, bag=tmp_path))
     graph = ",".join(spec.producer for spec in GRAPH)     # the topics it waits for
-    assert launched[1:] == ["--ros-args", "-p", f"recorder.bag:={tmp_path}",
-                            "-p", "recorder.catalog:=true", "-p", f"recorder.expect:=[{graph}]"]
+    per_node = ["--ros-args", "-p", f"recorder.bag:={tmp_path}",
+                "-p", "recorder.catalog:=true", "-p", f"recorder.expect:=[{graph}]"]
+    launched = launch.node_command(RECORDER, LaunchOptions(scenario=SCENARIO, bag=tmp_path,
+                                                           processes="per-node"))
+    assert launched[1:] == per_node
+    # The containers' tick topics come in their bundles (msgs_py/bundle.py).
+    launched = launch.node_command(RECORDER, LaunchOptions(scenario=SCENARIO, bag=tmp_path))
+    assert launched[1:] == per_node + [
+        "-p", "recorder.bundles:=[sim,flight]",
+        "-p", "recorder.bundled:=[plant,sensors,scene,attitude-ekf,velocity-kf,observer,"
+              "controller,allocator]"]

@@ -310,7 +310,8 @@ def test_without_the_launcher_the_graph_degrades_safely_around_a_dead_node(tmp_p
     SAFE and answers each clock tick with zero commands; the allocator, one tick later,
     commands zero; the run reaches its end. A mode request meanwhile is refused."""
     bag = tmp_path / "degraded"
-    opts = LaunchOptions(scenario=SCENARIOS / "fault_node_crash.yaml", bag=bag)
+    opts = LaunchOptions(scenario=SCENARIOS / "fault_node_crash.yaml", bag=bag,
+                         processes="per-node")     # each node alone, as started below
     procs: dict[str, subprocess.Popen] = {}
     logs = {}
     h = Harness("fault_test")

@@ -88,7 +88,7 @@ def _catalog(args) -> int:
 
 def _topics(args) -> int:
     from tools.inspect import topic_list
-    for name, type_name in topic_list(args.wait):
+    for name, type_name in topic_list(args.wait, args.include_hidden_topics):
         print(f"{name} [{type_name}]" if args.show_types else name)
     return 0
 
@@ -336,6 +336,8 @@ def _add_graph_commands(sub) -> None:
     p = _command(sub, "topics", help="list the live topics (like ros2 topic list -t)")
     p.add_argument("--no-types", dest="show_types", action="store_false")
     p.add_argument("--wait", type=float, default=2.0, help="discovery time [s]")
+    p.add_argument("--include-hidden-topics", action="store_true",
+                   help="also the hidden ones (/_...: the containers' record bundles)")
     p.set_defaults(func=_topics)
     p = _command(sub, "echo", help="print a live topic (YAML documents, or CSV)")
     p.add_argument("topic")

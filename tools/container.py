@@ -41,8 +41,9 @@ from tools.graph import Process, find_process
 
 def build(process: Process, bus: LocalBus, context=None) -> list[Node]:
     """The container's nodes, in graph order, each handed ``bus`` (checked once built:
-    :meth:`LocalBus.check`), those on simulation time sharing the container's /clock; the
-    nodes are destroyed again if one fails to build."""
+    :meth:`LocalBus.check`), those on simulation time sharing the container's /clock, the
+    first publishing the recorder's bundle (:meth:`LocalBus.record_on`); the nodes are
+    destroyed again if one fails to build."""
     nodes: list[Node] = []
     try:
         for spec in process.nodes:
@@ -53,6 +54,7 @@ def build(process: Process, bus: LocalBus, context=None) -> list[Node]:
             if spec.sim_time:
                 share_sim_clock(nodes[-1], bus)
         bus.check()
+        bus.record_on(nodes[0], process.name)
     except BaseException:
         for node in nodes:
             node.destroy_node()
@@ -79,7 +81,10 @@ def main(argv: list[str] | None = None) -> int:
         if a.record:       # first, so that it has subscribed before anything is published
             recorder.append(RecorderNode(parameter_overrides=[
                 Parameter("recorder.bag", Parameter.Type.STRING, a.record),
-                Parameter("recorder.catalog", Parameter.Type.BOOL, True)]))
+                Parameter("recorder.catalog", Parameter.Type.BOOL, True),
+                Parameter("recorder.bundles", Parameter.Type.STRING_ARRAY, [process.name]),
+                Parameter("recorder.bundled", Parameter.Type.STRING_ARRAY,
+                          process.producers())]))
             nodes += recorder
         nodes += build(process, bus)
 

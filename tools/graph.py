@@ -76,10 +76,14 @@ class Process:
     nodes: tuple[NodeSpec, ...]
     container: bool = True
 
+    def producers(self) -> list[str]:
+        """The process's nodes as the catalog's ``Topic.producer`` names them."""
+        return [spec.producer for spec in self.nodes]
+
     def local_topics(self) -> frozenset[str]:
         """The catalog topics produced by a node of this process (its bus carries them)."""
         from msgs_py.topics import CATALOG   # here: the CLI reads this module at every start
-        producers = {spec.producer for spec in self.nodes}
+        producers = set(self.producers())
         return frozenset(t.name for t in CATALOG.values() if t.producer in producers)
 
     def urgent_topics(self) -> frozenset[str]:

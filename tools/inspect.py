@@ -16,6 +16,7 @@ import numpy as np
 import yaml
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 
 from msgs_py.convert import stamp_ns
 from msgs_py.introspect import flatten, get_field, message_class, to_data
@@ -43,8 +44,9 @@ def _spin_for(executor, seconds: float, until=lambda: False) -> None:
         executor.spin_once(timeout_sec=0.05)
 
 
-def topic_list(wait: float = DISCOVERY_WAIT) -> list[tuple[str, str]]:
-    """(name, type) of every topic in the graph.
+def topic_list(wait: float = DISCOVERY_WAIT, hidden: bool = False) -> list[tuple[str, str]]:
+    """(name, type) of every topic in the graph; the hidden ones (``/_...``: a container's
+    record bundle, msgs_py/bundle.py) only with ``hidden``, as ``ros2 topic list``.
 
     Discovery runs until another node's topics have been seen and the list has
     not grown for ``wait`` seconds (Fast DDS on loopback takes 1-3 s to announce
@@ -63,7 +65,8 @@ def topic_list(wait: float = DISCOVERY_WAIT) -> list[tuple[str, str]]:
                 last_change = time.monotonic()
             elif seen - own and time.monotonic() - last_change >= wait:
                 break         # another node's topics seen, and nothing new for `wait` s
-        found = [(name, ", ".join(types)) for name, types in node.get_topic_names_and_types()]
+        found = [(name, ", ".join(types)) for name, types in node.get_topic_names_and_types()
+                 if hidden or not topic_or_service_is_hidden(name)]
         node.destroy_node()
     return sorted(found)
 

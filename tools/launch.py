@@ -218,7 +218,13 @@ def node_command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
     if spec is RECORDER and opts.bag is not None:
         expect = ",".join(spec.producer for spec in GRAPH)
         args += ["-p", f"recorder.bag:={opts.bag}", "-p", "recorder.catalog:=true",
-                 "-p", f"recorder.expect:=[{expect}]"] + split_args(opts)
+                 "-p", f"recorder.expect:=[{expect}]"]
+        containers = [p for p in DEPLOYMENTS[opts.processes] if p.container]
+        if containers:      # their tick messages come in their bundles (msgs_py/bundle.py)
+            bundled = ",".join(name for p in containers for name in p.producers())
+            args += ["-p", f"recorder.bundles:=[{','.join(p.name for p in containers)}]",
+                     "-p", f"recorder.bundled:=[{bundled}]"]
+        args += split_args(opts)
         features = scenario_features(opts) if opts.scenario else []
         if features:
             args += ["-p", f"recorder.expect_with:=[{','.join(features)}]"]
