@@ -55,12 +55,12 @@ class LocalBus:
     order; DDS still carries it when a subscriber outside the bus is matched
     (the other container, the recorder, ``freeflyer echo``) and, for late
     joiners, always on a transient-local topic. ``urgent``: the local topics
-    a graph node of another process takes (``tools/graph.py``), which the
-    graph waits for: they go out on DDS at once. Beside them (:meth:`defers`),
-    the others, read outside the graph only, are held (:meth:`defer`) until
-    the executor waits again (:meth:`flush`): the messages the lockstep waits
-    for are not queued behind the recorder's. A container of the whole graph
-    has nothing to put first: it holds nothing.
+    the lockstep waits for in another process (``tools/graph.py``): they go
+    out on DDS at once. Beside them (:meth:`defers`), the others, read off
+    the lockstep's path only (transient-local ones too), are held
+    (:meth:`defer`) until the executor waits again (:meth:`flush`): the
+    messages the lockstep waits for are not queued behind the others. A
+    container of the whole graph has nothing to put first: it holds nothing.
 
     The launch's recorder takes the container's tick messages in one bundle per
     wait (:mod:`msgs_py.bundle`): once :meth:`record_on` has made the bundle's
@@ -264,8 +264,7 @@ class TickOutputs:
                 bus.offer(t.name)
             latched = t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
             self._route[t.name] = (self.pub[t.name], latched, on_bus,
-                                   on_bus and not latched and bus.defers(t.name),
-                                   on_bus and bus.records(t.name))
+                                   on_bus and bus.defers(t.name), on_bus and bus.records(t.name))
         self.sent: list[tuple[str, bytes]] = []
         self.sent_ns = -1
 
@@ -294,11 +293,11 @@ class TickOutputs:
         self._bus.publish(name, data, self.codecs[name], parsed)
         if recorded:
             self._bus.record(name, data)
-        if held:
-            if pub.get_subscription_count():
+        if latched or pub.get_subscription_count():   # (latched: kept for late joiners)
+            if held:
                 self._bus.defer(pub, data)
-        elif latched or pub.get_subscription_count():
-            pub.publish(data)
+            else:
+                pub.publish(data)
 
 
 class Rejected:

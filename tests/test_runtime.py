@@ -445,10 +445,10 @@ def test_tick_outputs_go_on_the_bus_and_on_dds_only_for_outside_subscribers_or_l
 def test_outputs_only_outside_readers_take_wait_on_the_bus_until_it_would_wait(ctx):
     """The urgent topic (a graph node elsewhere takes it) goes on DDS at once; the other one
     is held by the bus and sent, in order, when the executor would wait."""
-    bus = LocalBus({"/bus_urgent", "/bus_outside"}, urgent={"/bus_urgent"})
-    urgent, outside = (type("Topic", (), {"name": f"/bus_{n}", "relative": f"bus_{n}",
-                                          "type": PointStamped, "qos": QOS})
-                       for n in ("urgent", "outside"))
+    bus = LocalBus({"/bus_urgent", "/bus_outside", "/bus_kept"}, urgent={"/bus_urgent"})
+    urgent, outside, kept = (type("Topic", (), {"name": f"/bus_{n}", "relative": f"bus_{n}",
+                                                "type": PointStamped, "qos": qos})
+                             for n, qos in (("urgent", QOS), ("outside", QOS), ("kept", LATCHED)))
     codec = LocatedCodec()
     pub_node, reader = Node("held_pub", context=ctx), Node("held_reader", context=ctx)
     got = []
@@ -469,6 +469,16 @@ def test_outputs_only_outside_readers_take_wait_on_the_bus_until_it_would_wait(c
         assert not bus.held
         assert spin_until(ex, lambda: len(got) == 3)
         assert [f for n, f in got if n == outside.name] == ["o1", "o2"]
+        # A transient-local topic off the lockstep's path: held too, and sent even with no
+        # subscriber (kept for a late joiner).
+        latched = TickOutputs(pub_node, (kept,), {kept.name: codec}, bus)
+        latched.publish(TICK, kept.name, Located("k1", np.zeros(3)))
+        assert [pub for pub, _ in bus.held] == [latched.pub[kept.name]]
+        ex.spin_once(timeout_sec=0.0)
+        reader.create_subscription(PointStamped, kept.name,
+                                   lambda m: got.append((kept.name, m.header.frame_id)),
+                                   LATCHED)
+        assert spin_until(ex, lambda: (kept.name, "k1") in got)
     finally:
         ex.shutdown()
         for n in (pub_node, reader):
