@@ -140,10 +140,10 @@ def run_stream(rate: float, seconds: float, workdir: Path, label: str,
     import rclpy
     from rclpy.node import Node
 
-    from nodes.process import ensure_localhost_discovery
+    from nodes.process import ensure_dds_environment
     from msgs_py import bag
     env = dict(os.environ)
-    ensure_localhost_discovery(env)
+    ensure_dds_environment(env)
     bag_path = workdir / f"{label}.mcap"
     stream = plant_stream()
     names = [t.name for t, _ in stream]
@@ -156,7 +156,7 @@ def run_stream(rate: float, seconds: float, workdir: Path, label: str,
                "-p", f"recorder.include:={json.dumps(names)}"]
     rec = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                            env=env)
-    ensure_localhost_discovery()
+    ensure_dds_environment()
     rclpy.init()
     node = Node("bench_stream")
     pubs = [(node.create_publisher(t.type, t.name, t.qos), data) for t, data in stream]

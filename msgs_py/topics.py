@@ -31,6 +31,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import (AccelStamped, PointStamped, QuaternionStamped,
@@ -61,6 +62,10 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 LATE_JOINER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: The Fast DDS profile every node process loads (nodes.process.ensure_dds_environment): what it
+#: sets beyond the ROS QoS above, and why, is in the file.
+DDS_PROFILE = Path(__file__).with_name("fastdds.xml")
 
 TICK_RATE = 200.0   # [Hz] nominal; the plant's control_rate in config/plant.yaml sets the tick
 

@@ -1,8 +1,10 @@
 """A node process: loopback discovery, signals, the one ``main()`` of every node, the spin loop.
 
-* :func:`ensure_localhost_discovery` sets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
-  when it is unset. Every entry point calls it (through :func:`main`) before
-  ``rclpy.init``: DDS discovery must never leave the machine.
+* :func:`ensure_dds_environment` sets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
+  when it is unset, and the project's Fast DDS profile (``msgs_py/fastdds.xml``:
+  heartbeats every 100 ms) when no profile is set. Every entry point calls it
+  (through :func:`main`) before ``rclpy.init``: DDS discovery must never leave
+  the machine.
 * :func:`init_process` handles SIGINT / SIGTERM itself (:func:`stop_requested`,
   :mod:`nodes.signals`: the one module-level state, since a signal is
   process-wide); a tool's :func:`ros_session` turns them into
@@ -37,12 +39,15 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from msgs_py.topics import DDS_PROFILE
 from nodes.executor import SHUTDOWN_ERRORS, LeanExecutor
 from nodes.signals import (STOP_SIGNALS, interruptible, note_stop, stop_requested,
                            stop_with_launcher)
 from sim_bridge.config import ConfigError
 
 DISCOVERY_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+#: Fast DDS 2.x's variable for its XML profiles (ours: msgs_py.topics.DDS_PROFILE).
+PROFILES_VAR = "FASTRTPS_DEFAULT_PROFILES_FILE"
 #: Makes a node print the stacks of all its threads (:func:`main`; the launcher's last resort).
 STACK_DUMP_SIGNAL = signal.SIGUSR1
 
@@ -71,11 +76,14 @@ TEARDOWN_TIMEOUT = 30.0
 SCENARIO_END = "scenario end at t="
 
 
-def ensure_localhost_discovery(env: dict | None = None) -> None:
-    """Keep DDS discovery on loopback unless the user explicitly chose otherwise."""
+def ensure_dds_environment(env: dict | None = None) -> None:
+    """Keep DDS discovery on loopback, and take the project's Fast DDS profile, unless the
+    user explicitly chose otherwise."""
     env = os.environ if env is None else env
     if not env.get(DISCOVERY_VAR):
         env[DISCOVERY_VAR] = "LOCALHOST"
+    if not env.get(PROFILES_VAR):
+        env[PROFILES_VAR] = str(DDS_PROFILE)
 
 
 @contextmanager
@@ -83,7 +91,7 @@ def ros_session(args: list[str] | None = None) -> Iterator[None]:
     """rclpy initialised on loopback-only discovery for a tool, SIGINT and SIGTERM as
     :class:`nodes.signals.Interrupted` (rclpy's own handlers would shut the context
     down under a call, ``ExternalShutdownException``); shut down on exit."""
-    ensure_localhost_discovery()
+    ensure_dds_environment()
     with interruptible():
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         try:
@@ -102,7 +110,7 @@ def init_process(args: list[str] | None = None) -> None:
     thread. SIGUSR1 prints every thread's stack (from C, without the GIL): the launcher
     sends it to a node that ignored SIGINT and SIGTERM before killing it.
     """
-    ensure_localhost_discovery()
+    ensure_dds_environment()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     for sig in STOP_SIGNALS:
         signal.signal(sig, lambda signum, _frame: note_stop(signum))

@@ -1,9 +1,12 @@
-"""Every entry point keeps DDS on loopback: ROS_AUTOMATIC_DISCOVERY_RANGE is set before rclpy.init."""
+"""Every entry point keeps DDS on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE set before rclpy.init) and
+takes the project's Fast DDS profile."""
 from __future__ import annotations
 
 import importlib
 import io
 import os
+import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -43,29 +46,49 @@ def test_node_entry_point_sets_localhost_before_init(script, monkeypatch):
 
 
 def test_an_explicit_choice_is_respected(monkeypatch):
-    from nodes.process import ensure_localhost_discovery
-    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
-    ensure_localhost_discovery(env)
-    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
+    from msgs_py.topics import DDS_PROFILE
+    from nodes.process import PROFILES_VAR, ensure_dds_environment
+    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", PROFILES_VAR: "/mine.xml"}
+    ensure_dds_environment(env)
+    assert env == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", PROFILES_VAR: "/mine.xml"}
     env = {}
-    ensure_localhost_discovery(env)
-    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    ensure_dds_environment(env)
+    assert env == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", PROFILES_VAR: str(DDS_PROFILE)}
 
 
-def test_launcher_gives_children_localhost(monkeypatch):
+def test_fast_dds_reads_the_projects_profile_without_an_error():
+    """A process that creates a reliable publisher with the profile (msgs_py/fastdds.xml):
+    Fast DDS parses it without its XMLPARSER errors (which a broken profile prints, and is
+    then ignored: the writers would keep their 3 s heartbeat)."""
+    from msgs_py.topics import DDS_PROFILE
+    from nodes.process import PROFILES_VAR
+    code = ("import rclpy; from rclpy.node import Node; from std_msgs.msg import String; "
+            "rclpy.init(); n = Node('profile_check'); n.create_publisher(String, 'p', 10); "
+            "n.destroy_node(); rclpy.shutdown(); print('created')")
+    env = {**os.environ, PROFILES_VAR: str(DDS_PROFILE)}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == "created", out.stderr
+    assert "XMLPARSER" not in out.stderr and "Error" not in out.stderr, out.stderr
+
+
+def test_launcher_gives_children_localhost_and_the_dds_profile(monkeypatch):
+    from msgs_py.topics import DDS_PROFILE
+    from nodes.process import PROFILES_VAR
     from tools import launch
     monkeypatch.delenv("ROS_AUTOMATIC_DISCOVERY_RANGE", raising=False)
+    monkeypatch.delenv(PROFILES_VAR, raising=False)
     captured = {}
 
     def fake_start(spec, opts, env, out, reports=None):
-        captured[spec.name] = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
+        captured[spec.name] = (env.get("ROS_AUTOMATIC_DISCOVERY_RANGE"), env.get(PROFILES_VAR))
         raise _Stop
 
     monkeypatch.setattr(launch, "start", fake_start)
     with pytest.raises(_Stop):
         launch.launch(launch.LaunchOptions(
             scenario=REPO / "config" / "scenarios" / "plant_free_drift.yaml"))
-    assert set(captured.values()) == {"LOCALHOST"}
+    assert set(captured.values()) == {("LOCALHOST", str(DDS_PROFILE))}
 
 
 @pytest.mark.parametrize("argv", [["topics"], ["echo", "/clock"], ["hz", "/clock"]])

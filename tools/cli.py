@@ -224,8 +224,8 @@ def _run(args) -> int:
     except LaunchError as exc:
         print(f"freeflyer run: {exc}", file=sys.stderr)
         return 2
-    from nodes.process import ensure_localhost_discovery
-    ensure_localhost_discovery()
+    from nodes.process import ensure_dds_environment
+    ensure_dds_environment()
     print("freeflyer run: " + " ".join(cmd), flush=True)
     os.execvp(cmd[0], cmd)
 

@@ -60,7 +60,7 @@ from typing import Sequence
 from msgs_py import names
 from msgs_py.bag import BagError
 from nodes.process import (LAUNCHER_VAR, SCENARIO_END, STACK_DUMP_SIGNAL,
-                           ensure_localhost_discovery)
+                           ensure_dds_environment)
 from nodes.recorder import DROPPED, FAILED
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import ScenarioConfig, load_run, load_scenario
@@ -396,7 +396,7 @@ def _run(opts: LaunchOptions, scenario: ScenarioConfig, out: Console) -> int:
     crashes = {f.node: f.name for f in scenario.faults if f.type == "node_crash"}
     processes = DEPLOYMENTS[opts.processes]
     env = dict(os.environ)
-    ensure_localhost_discovery(env)
+    ensure_dds_environment(env)
     env[LAUNCHER_VAR] = str(os.getpid())      # the nodes stop if this process dies
     groups = ", ".join(p.name if not p.container else
                        f"{p.name} ({', '.join(s.name for s in p.nodes)})" for p in processes)

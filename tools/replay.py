@@ -370,7 +370,7 @@ def replay(opts: ReplayOptions, out=sys.stdout) -> int:
     a topic or an option is bad, or when the wait for subscribers times out.
     """
     plan = make_plan(opts)
-    from nodes.process import ensure_localhost_discovery
+    from nodes.process import ensure_dds_environment
     from nodes.signals import stop_signal
 
     def say(text: str) -> None:
@@ -378,7 +378,7 @@ def replay(opts: ReplayOptions, out=sys.stdout) -> int:
         out.flush()
 
     sync_types = {s: _sync_type(s, plan.bag) for s in opts.sync}
-    ensure_localhost_discovery()
+    ensure_dds_environment()
     with _replay_node() as (node, executor):
         session = _Session(node, executor, plan, opts, say)
         session.announce()
