@@ -25,7 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import nnls
 
 from flight.dynamics import FlightDynamics
 from sim_bridge import numerics
@@ -79,6 +78,7 @@ class ThrusterAllocator:
 
     def forces(self, f_b: np.ndarray) -> np.ndarray:
         """Non-negative thrusts [N] giving f_b with zero torque, scaled into [0, f_max]."""
+        from scipy.optimize import nnls   # (here: the compiled allocator has its own)
         u, _ = nnls(self.A, np.concatenate([f_b, np.zeros(3)]))
         peak = u.max(initial=0.0)
         if peak > self.cfg.f_max:

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg.lapack import dgesv
 
 from sim_bridge import numerics
 from sim_bridge.model import ARM_Q, build_model
@@ -125,6 +124,7 @@ class FlightDynamics:
         self.M_star = M[3:, 3:] - M_w_t @ M_t_w / m                     # Eq. 33
         self.I_c = self.M_star[0:3, 0:3]                                # Eq. 13
         self.I_c_J_w_bar = self.M_star[0:3, 3:]
+        from scipy.linalg.lapack import dgesv   # (here: the compiled kernels need no scipy)
         _, _, self.J_w_bar, info = dgesv(self.I_c, self.I_c_J_w_bar)    # Eq. 14
         if info != 0:
             raise np.linalg.LinAlgError(f"I_c singular (LAPACK info {info})")

@@ -72,7 +72,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from flight.attitude_ekf import (ESTIMATORS_FILE, NOISE_MODELS, SERIES_BELOW, CoreState,
                                  all_finite, chi2_quantile, markov_factor, rotation_integrals)
@@ -206,6 +205,9 @@ class VelocityKF:
                 max_angular_rate=cfg.max_angular_rate,
                 max_specific_force=cfg.max_specific_force, series_below=SERIES_BELOW)
         else:
+            # filterpy only here: it imports scipy.stats (0.6 s), which the compiled filter
+            # does without
+            from filterpy.kalman import KalmanFilter
             self.kf = KalmanFilter(dim_x=n, dim_z=3, dim_u=3)
             self.kf.H, self.kf.R = self.H, self.R
             self.ready = False

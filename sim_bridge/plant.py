@@ -33,7 +33,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg.lapack import dposv
 
 from sim_bridge import numerics
 from sim_bridge.contact import ContactModel, normal_force
@@ -300,6 +299,7 @@ class PlantSim:
         a[self._wheel_v] = self._wheel_acc
         b = pin.rnea(model, data, q, v, a, fext)    # h - J^T F + M[:, p] a_p
         M_ff = pin.crba(model, data, q)[FREE_V, FREE_V]   # upper triangle filled
+        from scipy.linalg.lapack import dposv   # (here: the compiled plant needs no scipy)
         _, a[FREE_V], info = dposv(M_ff, self._u - b[FREE_V], lower=0)   # Cholesky, upper part
         if info != 0:
             raise np.linalg.LinAlgError(f"mass matrix not positive definite (LAPACK info {info})")
