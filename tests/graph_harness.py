@@ -32,6 +32,15 @@ ACT = load_actuators()
 BIN = Path(sys.executable).parent
 
 
+def spin_until(executor, done, limit: int = 200) -> bool:
+    """Spin ``executor`` (50 ms waits, ``limit`` at most) until ``done()``; its last value."""
+    for _ in range(limit):
+        if done():
+            return True
+        executor.spin_once(timeout_sec=0.05)
+    return done()
+
+
 def wait_for(condition, timeout: float, what: str) -> None:
     """Poll ``condition()`` every 50 ms until true; AssertionError naming ``what`` after
     ``timeout`` [s wall]."""

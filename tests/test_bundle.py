@@ -8,12 +8,10 @@ import time
 
 import numpy as np
 import pytest
-import rclpy
-from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 
-from graph_harness import BIN, Harness
+from graph_harness import BIN, Harness, spin_until
 from msgs_py import bag, bundle
 from msgs_py import topics as T
 from msgs_py.codecs import LocatedCodec
@@ -75,12 +73,6 @@ def test_the_bundle_carries_the_tick_topics_but_not_the_gate_nor_what_changes_ra
 
 
 # ------------------------------------------------------------------ the bus
-@pytest.fixture
-def ctx():
-    context = Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.try_shutdown(context=context)
 
 
 def test_the_bus_sends_its_recorded_messages_in_one_bundle_when_it_would_wait(ctx):
@@ -122,12 +114,6 @@ def test_the_bus_sends_its_recorded_messages_in_one_bundle_when_it_would_wait(ct
             n.destroy_node()
 
 
-def spin_until(executor, done, limit: int = 200) -> bool:
-    for _ in range(limit):
-        if done():
-            return True
-        executor.spin_once(timeout_sec=0.05)
-    return done()
 
 
 # ------------------------------------------------------------------ the recorder

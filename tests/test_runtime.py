@@ -15,12 +15,12 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.srv import GetParameters
 from rclpy.clock import Clock, ClockType
-from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header, String
 
+from graph_harness import spin_until
 from nodes.executor import (POLL_PERIOD, RCLPY_SERIES, LeanExecutor, check_rclpy_version,
                             wake_only_when)
 from nodes.process import spin_all
@@ -135,12 +135,6 @@ def test_ticksync_never_learns_an_input_that_is_not_in_every_tick():
 
 
 # ------------------------------------------------------------ executor tests
-@pytest.fixture
-def ctx():
-    context = Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.try_shutdown(context=context)
 
 
 def stamped(ns: int) -> PointStamped:
@@ -148,12 +142,6 @@ def stamped(ns: int) -> PointStamped:
                                                  nanosec=ns % 1_000_000_000)))
 
 
-def spin_until(executor, done, limit: int = 200) -> bool:
-    for _ in range(limit):
-        if done():
-            return True
-        executor.spin_once(timeout_sec=0.05)
-    return done()
 
 
 def test_every_queued_message_is_taken_in_one_wake_up(ctx):
