@@ -358,7 +358,11 @@ def test_without_the_launcher_the_graph_degrades_safely_around_a_dead_node(tmp_p
     # Unanswered: the ticks the plant timed out on (1.000, 1.005 by the controller, and
     # 1.010 by the allocator); every other tick was answered.
     gf = r.by_stamp(T.CONTROL_GENERALIZED_FORCES.name)
-    assert _hole_free(sorted(gf), 2_000_000_000, skip=(1_000_000_000, 1_005_000_000))
+    stamps, skip = sorted(gf), (1_000_000_000, 1_005_000_000)
+    assert _hole_free(stamps, 2_000_000_000, skip=skip), (
+        f"first {stamps[:1]}, missing "
+        f"{sorted(set(_expected(stamps, 2_000_000_000, skip)) - set(stamps))[:10]}; "
+        f"the recorder: {log[RECORDER.name][-1500:]}")
     assert all(not any(gf[ns].effort) for ns in gf if ns >= 1_010_000_000)
     for topic in COMMAND_TOPICS:
         cmds = r.by_stamp(topic.name)
