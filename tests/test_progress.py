@@ -36,6 +36,24 @@ def test_a_run_shorter_than_a_period_ends_with_its_line():
         "[launch] t 1.00 / 1.00 s (100%) | NOMINAL | no contact"]
 
 
+def test_a_run_that_ends_before_the_reader_heard_the_graph_ends_at_the_plants_time():
+    """The launcher's reader can match the graph's topics after a short run has ended: the
+    last line then gives the end time from the plant's end line, not "waiting"."""
+    console = Console(io.StringIO(), tty=False)
+    progress = Progress(console, lambda: Figures(None, "NOMINAL", None), 1.0, period=2.0)
+    progress.poll(100.0)
+    progress.final(100.6, end_s=1.0)
+    assert console.out.getvalue().splitlines() == [
+        "[launch] t 1.00 / 1.00 s (100%) | NOMINAL | contact -"]
+
+
+def test_the_launch_reads_the_plants_end_time():
+    from tools.launch import RunReports
+    reports = RunReports()
+    reports.read("[sim/plant] [INFO] [1797.1] [plant]: scenario end at t=16.000 s: 3200 ticks")
+    assert reports.ended_s == 16.0 and reports.ended_at is not None
+
+
 def test_on_a_terminal_the_status_is_redrawn_below_each_node_line():
     console = Console(io.StringIO(), tty=True)
     console.status("[launch] t 1.00")

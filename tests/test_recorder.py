@@ -172,7 +172,8 @@ def test_the_recorder_reports_its_health_on_diagnostics_and_records_it(run):
     assert taken[-1] > taken[0] > 0
     assert written == sorted(written) and written[-1] > 0
     assert all(w <= t for w, t in zip(written, taken))
-    assert all(st.level == b"\x00" and st.message == "ok" for st in reports)
+    assert all(st.level == b"\x00" and st.message == "ok" for st in reports), \
+        sorted({(st.level, st.message) for st in reports})
     assert all(int(v["topics"]) >= len(PLANT_TOPICS) for v in values)
 
 

@@ -302,10 +302,12 @@ class RunReports:
     failure: str | None = None
     drops: str | None = None
     ended_at: float | None = None   # [s, time.monotonic] the plant's SCENARIO_END line
+    ended_s: float | None = None    # [s simulated] the time it gives
 
     def read(self, line: str) -> None:
         if SCENARIO_END in line and f"[{TIMEKEEPER}]" in line and self.ended_at is None:
             self.ended_at = time.monotonic()
+            self.ended_s = float(line.split(SCENARIO_END, 1)[1].split(" ", 1)[0])
         if "[recorder]" not in line:
             return
         if FAILED in line and self.failure is None:
@@ -440,7 +442,7 @@ def _run(opts: LaunchOptions, scenario: ScenarioConfig, out: Console) -> int:
             died = [r for r in ended if not (_keeps_time(r) and r.proc.returncode == 0)
                     and not (run_on and _records(r))]
             if keeper_done and progress is not None:
-                progress.final(time.monotonic())
+                progress.final(time.monotonic(), reports.ended_s)
             if keeper_done or died:
                 break
             if progress is not None:

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import os
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from msgs_py import names
 
@@ -99,13 +99,17 @@ class Progress:
         self._next: float | None = None
         self._last: tuple[float, float] | None = None     # (wall, sim) of the last line
 
-    def poll(self, wall: float) -> None:
+    def poll(self, wall: float, end_s: float | None = None) -> None:
+        """The line if one is due; ``end_s``: the simulated time the run ended at (the
+        plant's end line), shown if the graph has told nothing later."""
         if self._next is None:
             self._next = wall + self.period
         if wall < self._next:
             return
         self._next = wall + self.period
         now = self.read()
+        if end_s is not None and (now.sim_s is None or now.sim_s < end_s):
+            now = replace(now, sim_s=end_s)
         rtf = None
         if now.sim_s is not None and self._last is not None and wall > self._last[0]:
             rtf = (now.sim_s - self._last[1]) / (wall - self._last[0])
@@ -113,11 +117,12 @@ class Progress:
             self._last = (wall, now.sim_s)
         self.console.status(progress_line(now, self.duration_s, rtf))
 
-    def final(self, wall: float) -> None:
+    def final(self, wall: float, end_s: float | None = None) -> None:
         """The line at the run's end, whenever the last one was (a short run may end before
-        its first period)."""
+        its first period, even before the launcher's reader has matched the graph's topics:
+        ``end_s``, the plant's end time, then gives the time)."""
         self._next = wall
-        self.poll(wall)
+        self.poll(wall, end_s)
 
 
 class Monitor:
