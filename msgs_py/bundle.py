@@ -34,14 +34,18 @@ from __future__ import annotations
 from struct import Struct, error as StructError
 from typing import Iterator
 
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import UInt8MultiArray
 
 from msgs_py import topics as T
 
 TYPE = UInt8MultiArray
-#: A bundle per wait of the container's loop: one or a few ticks. The writer's history, as the
-#: tick topics' (msgs_py.topics.DATA_QOS): what a recorder that falls behind can still take.
-QOS = T.DATA_QOS
+#: The writer's history is what a recorder that falls behind can still take: the tick topics
+#: keep 100 ticks (msgs_py.topics.DATA_QOS), and a container sends a bundle per wait of its
+#: loop (about one a tick) or, holding nothing (the whole graph), one per node and tick
+#: (eight): 1000 bundles keep 0.5 s or more.
+QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                 reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 #: The topic the launch's recorder subscribes to last, once the expected publishers have
 #: matched; the plant waits for that subscription (nodes/plant.py). Never bundled.
 GATE = T.TRUTH_CONTACT
