@@ -33,8 +33,11 @@ from sim_bridge.health import InputError
 
 _TIME = Struct("<iI")       # builtin_interfaces/Time after the 4-byte encapsulation
 #: /clock as the nodes take it: best effort as the publisher, but a queue deep enough that a
-#: busy node does not skip a tick (the catalog's depth 1 would; the watchdogs count ticks).
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+#: busy node does not skip a tick (the catalog's depth 1 would; the watchdogs count ticks):
+#: 100 ticks, as the data topics' writers keep. Seen with 10: a controller answering the
+#: clock in SAFE mode while the allocator answered the lockstep (off its path), starved for
+#: about 65 ms in a loaded suite, lost the oldest three ticks of its queue.
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                        reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)
 

@@ -307,8 +307,9 @@ def test_without_the_launcher_the_graph_degrades_safely_around_a_dead_node(tmp_p
     nodes is taken for a time-out while nine processes share two cores with other work: a
     1 s limit expired on ticks the controller answered, on a host at load 8-10); the
     controller, 3 ticks past its last complete tick, goes
-    SAFE and answers each clock tick with zero commands; the allocator, one tick later,
-    commands zero; the run reaches its end. A mode request meanwhile is refused."""
+    SAFE and answers each clock tick with zero commands, also after 0.2 s stopped (its /clock
+    queue holds the ticks it missed); the allocator, one tick later, commands zero; the run
+    reaches its end. A mode request meanwhile is refused."""
     bag = tmp_path / "degraded"
     opts = LaunchOptions(scenario=SCENARIOS / "fault_node_crash.yaml", bag=bag,
                          processes="per-node")     # each node alone, as started below
@@ -330,6 +331,12 @@ def test_without_the_launcher_the_graph_degrades_safely_around_a_dead_node(tmp_p
             procs[spec.name] = subprocess.Popen(cmd, stdout=logs[spec.name].open("w"),
                                                 stderr=subprocess.STDOUT)
         plant = procs["plant"]
+        # Starved while it answers the clock in SAFE (the allocator answers the lockstep, which
+        # goes on without it): 0.2 s stopped, 40 ticks, it still answers every one after.
+        assert h.spin_until(lambda: clock[0] >= 1.2e9 or plant.poll() is not None, 120.0)
+        procs["controller"].send_signal(signal.SIGSTOP)
+        h.spin_until(lambda: False, 0.2)
+        procs["controller"].send_signal(signal.SIGCONT)
         assert h.spin_until(lambda: clock[0] >= 1.5e9 or plant.poll() is not None, 120.0)
         request.publish(String(data="HOLD"))
         h.spin_until(lambda: plant.poll() is not None, 120.0)
