@@ -251,3 +251,29 @@ def test_a_process_waits_longer_for_its_last_acknowledgements_after_a_normal_end
     want = END_FLUSH_TIMEOUT if how == "ended" else FLUSH_TIMEOUT
     assert proc.stdout.split() == ["flush", str(want)]
     assert launch.END_GRACE > END_FLUSH_TIMEOUT > FLUSH_TIMEOUT
+
+
+def _catches(pid: int, signum: int) -> bool:
+    """Has process ``pid`` a handler for ``signum`` (its SigCgt mask, /proc)?"""
+    try:
+        status = open(f"/proc/{pid}/status").read()
+    except FileNotFoundError:
+        return False
+    caught = int(next(line for line in status.splitlines() if line.startswith("SigCgt:"))
+                 .split()[1], 16)
+    return bool(caught >> (signum - 1) & 1)
+
+
+def test_a_container_stopped_while_it_imports_exits_143_without_a_traceback():
+    """SIGTERM the moment a container can take it, while it is still importing rclpy and the
+    nodes (a launch stopped as it starts): 143, as a stopped node, and no traceback."""
+    import signal
+    import time
+    proc = subprocess.Popen([sys.executable, "-m", "tools.container", "flight"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 30.0
+    while not _catches(proc.pid, signal.SIGTERM) and time.monotonic() < deadline:
+        time.sleep(0.001)
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=30.0)
+    assert proc.returncode == 128 + signal.SIGTERM and "Traceback" not in out, out

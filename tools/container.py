@@ -28,15 +28,29 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 
-from rclpy.node import Node
-from rclpy.parameter import Parameter
 
-from nodes.process import run_nodes
-from nodes.recorder import RecorderNode
-from nodes.transport import LocalBus, share_sim_clock
-from tools.graph import Process, find_process
+def _stopped_while_importing(signum: int, _frame) -> None:
+    sys.exit(128 + signum)
+
+
+if __name__ == "__main__":
+    # Stopped while still importing (a launch stopped as it starts: its processes get SIGINT
+    # before the second's imports are done): exit 130 / 143 as a stopped node, not with the
+    # traceback of an interrupted import. The nodes' own handling replaces this when rclpy
+    # is initialised (nodes.process.init_process, before the nodes are built).
+    for _signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(_signum, _stopped_while_importing)
+
+from rclpy.node import Node  # noqa: E402 (after the handlers above)
+from rclpy.parameter import Parameter  # noqa: E402
+
+from nodes.process import run_nodes  # noqa: E402
+from nodes.recorder import RecorderNode  # noqa: E402
+from nodes.transport import LocalBus, share_sim_clock  # noqa: E402
+from tools.graph import Process, find_process  # noqa: E402
 
 
 def build(process: Process, bus: LocalBus, context=None) -> list[Node]:
