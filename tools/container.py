@@ -17,8 +17,9 @@ are set from the container's one /clock subscription
 (:func:`nodes.transport.share_sim_clock`).
 
 With ``--record BAG`` the process hosts the recorder node too (``freeflyer
-launch --processes one --record-in-process``): Fast DDS hands it the messages
-within the process, no transport. Faster than a recorder process, but a crash
+launch --processes one --record-in-process``): Fast DDS hands it the container's
+record bundles (``msgs_py/bundle.py``) within the process, no transport. Faster
+than a recorder process, but a crash
 of this process then also loses the bag's open chunk (``freeflyer bag
 recover`` repairs the rest), where a separate recorder loses nothing.
 
