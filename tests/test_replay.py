@@ -249,9 +249,16 @@ def test_start_paused_replay_waits_for_the_resume_service(small_bag, tmp_path):
         assert client.wait_for_service(timeout_sec=30.0), service
         time.sleep(0.5)
         assert proc.poll() is None                    # still paused: not done
-        future = client.call_async(Trigger.Request())
-        rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
-        assert future.result() is not None and future.result().success
+        # rmw_fastrtps sends a response only once the service has matched the client's
+        # response reader, waiting 100 ms at most (ros2/rmw_fastrtps#390, #467): on a loaded
+        # host the answer can be lost. The call is asked again then (resume is idempotent);
+        # that the replay resumed is its own line, asserted below.
+        for _ in range(3):
+            future = client.call_async(Trigger.Request())
+            rclpy.spin_until_future_complete(node, future, timeout_sec=5.0)
+            if future.result() is not None or proc.poll() is not None:
+                break
+        assert future.result() is None or future.result().success
         out, _ = proc.communicate(timeout=30.0)
     finally:
         node.destroy_node()
