@@ -29,7 +29,7 @@ def check_namespace(namespace: str) -> str:
     if namespace == DEFAULT:
         return namespace
     tokens = namespace.split("/")
-    if not namespace.startswith("/") or not all(_TOKEN.fullmatch(t) for t in tokens[1:]):
+    if not namespace.startswith("/") or not all(is_token(t) for t in tokens[1:]):
         raise NamespaceError(f"namespace {namespace!r}: must be '/' or absolute, '/' then "
                              "tokens of letters, digits and '_' (not starting with a "
                              "digit), separated by '/', e.g. /robot2")

@@ -51,7 +51,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from nodes.process import run_nodes  # noqa: E402
 from nodes.recorder import RecorderNode  # noqa: E402
 from nodes.transport import LocalBus, share_sim_clock  # noqa: E402
-from tools.graph import Process, find_process  # noqa: E402
+from tools.graph import Process, find_process, record_bundles  # noqa: E402
 
 
 def build(process: Process, bus: LocalBus, context=None) -> list[Node]:
@@ -96,10 +96,9 @@ def main(argv: list[str] | None = None) -> int:
         if a.record:       # first, so that it has subscribed before anything is published
             recorder.append(RecorderNode(parameter_overrides=[
                 Parameter("recorder.bag", Parameter.Type.STRING, a.record),
-                Parameter("recorder.catalog", Parameter.Type.BOOL, True),
-                Parameter("recorder.bundles", Parameter.Type.STRING_ARRAY, [process.name]),
-                Parameter("recorder.bundled", Parameter.Type.STRING_ARRAY,
-                          process.producers())]))
+                Parameter("recorder.catalog", Parameter.Type.BOOL, True)] + [
+                Parameter(f"recorder.{name}", Parameter.Type.STRING_ARRAY, values)
+                for name, values in record_bundles((process,)).items()]))
             nodes += recorder
         nodes += build(process, bus)
 

@@ -102,6 +102,15 @@ class Process:
         return self.local_topics() & taken
 
 
+def record_bundles(processes: tuple[Process, ...]) -> dict[str, list[str]]:
+    """The recorder's ``recorder.bundles`` and ``recorder.bundled`` for a run of ``processes``:
+    the containers among them, whose tick topics come in their record bundles
+    (msgs_py/bundle.py), and their nodes as producers (both empty: no container)."""
+    containers = [p for p in processes if p.container]
+    return {"bundles": [p.name for p in containers],
+            "bundled": [name for p in containers for name in p.producers()]}
+
+
 def lockstep_nodes() -> frozenset[str]:
     """The nodes the lockstep waits for: the timekeeper (the plant, which steps once its
     commands are in) and, again and again, the producers of the inputs of those found."""

@@ -66,7 +66,7 @@ from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import ScenarioConfig, load_run, load_scenario
 from tools.bag import check_bag_path
 from tools.graph import (DEFAULT_DEPLOYMENT, DEPLOYMENTS, FOXGLOVE, GRAPH, RECORDER, TIMEKEEPER,
-                         NodeSpec, Process)
+                         NodeSpec, Process, record_bundles)
 from tools.progress import Console, Progress
 
 STOP_GRACE = 5.0   # [s] per escalation step (SIGINT -> SIGTERM -> SIGKILL)
@@ -219,11 +219,9 @@ def node_command(spec: NodeSpec, opts: LaunchOptions) -> list[str]:
         expect = ",".join(spec.producer for spec in GRAPH)
         args += ["-p", f"recorder.bag:={opts.bag}", "-p", "recorder.catalog:=true",
                  "-p", f"recorder.expect:=[{expect}]"]
-        containers = [p for p in DEPLOYMENTS[opts.processes] if p.container]
-        if containers:      # their tick messages come in their bundles (msgs_py/bundle.py)
-            bundled = ",".join(name for p in containers for name in p.producers())
-            args += ["-p", f"recorder.bundles:=[{','.join(p.name for p in containers)}]",
-                     "-p", f"recorder.bundled:=[{bundled}]"]
+        for name, values in record_bundles(DEPLOYMENTS[opts.processes]).items():
+            if values:
+                args += ["-p", f"recorder.{name}:=[{','.join(values)}]"]
         args += split_args(opts)
         features = scenario_features(opts) if opts.scenario else []
         if features:
