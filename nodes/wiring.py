@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass, fields
-from functools import cache
+from functools import cache, cached_property
 from typing import Any
 
 from msgs_py import topics as T
@@ -30,6 +30,11 @@ class Port:
     field: str              # the stage's input or output field
     topic: T.Topic
     previous: bool = False  # an input taken one tick later (the value held over the step)
+
+    @cached_property
+    def key(self) -> tuple[str, bool]:
+        """(topic name, previous): what a tick's checks are kept by (:func:`checked`)."""
+        return self.topic.name, self.previous
 
 
 @cache
@@ -64,18 +69,27 @@ class Wiring:
         each checked as its node would decode it (``Codec.check``: an unusable one is
         rejected and counted, and None; None too where a topic has none). ``cache``: the
         checks of this tick so far, shared by the stages that read a topic."""
-        return self.inputs_type(**{p.field: checked(p, previous if p.previous else current,
-                                                     codecs, health, cache)
-                                   for p in self.inputs})
+        return self._inputs_type(**{p.field: checked(p, previous if p.previous else current,
+                                                      codecs, health, cache)
+                                    for p in self.inputs})
 
     def by_topic(self, outputs) -> dict[str, Any]:
         """A stage's outputs by topic name (the ones it gives this tick: not None)."""
         out = {}
-        for p in self.outputs:
-            value = getattr(outputs, p.field)
+        for field, name in self._output_names:
+            value = getattr(outputs, field)
             if value is not None:
-                out[p.topic.name] = value
+                out[name] = value
         return out
+
+    # Looked up once (the one-loop runner calls the two above for every stage and tick).
+    @cached_property
+    def _inputs_type(self) -> type | None:
+        return self.inputs_type
+
+    @cached_property
+    def _output_names(self) -> tuple[tuple[str, str], ...]:
+        return tuple((p.field, p.topic.name) for p in self.outputs)
 
 
 def checked(port: Port, payloads: dict[str, Any], codecs: dict[str, Any], health: HealthLog,
@@ -84,11 +98,11 @@ def checked(port: Port, payloads: dict[str, Any], codecs: dict[str, Any], health
     rejected, counted and None; None too where the topic has none). ``cache`` keeps each
     check's result (the payload or the InputError) for the other readers of the tick:
     the check is pure, each reader still counts its own rejection."""
-    name = port.topic.name
+    key = port.key
+    name = key[0]
     payload = payloads.get(name)
     if payload is None:
         return None
-    key = (name, port.previous)
     result = cache.get(key) if cache is not None else None
     if result is None:
         try:

@@ -49,12 +49,16 @@ def reason(exc: Exception | str) -> str:
     return "invalid"
 
 
+_F64 = np.dtype(float)       # an array of it needs no np.asarray (the checks' fast path)
+
+
 def bounded(values, what: str, limit: float = MAX_ABS) -> np.ndarray:
     """``values`` as an array if every entry is finite and within ±limit, else InputError."""
-    arr = np.asarray(values, dtype=float)
+    arr = values if type(values) is np.ndarray and values.dtype is _F64 else \
+        np.asarray(values, dtype=float)
     # The good path in plain Python (a few values: cheaper than numpy's reductions): the sum
     # is finite only if every value is, and then the extremes compare as numbers.
-    v = arr.ravel().tolist()
+    v = arr.tolist() if arr.ndim == 1 else arr.ravel().tolist()
     if v and not (math.isfinite(sum(v)) and max(v) <= limit and min(v) >= -limit):
         if not np.isfinite(arr).all():
             raise InputError(f"{what}: non-finite value {arr.tolist()}")
@@ -65,9 +69,10 @@ def bounded(values, what: str, limit: float = MAX_ABS) -> np.ndarray:
 def finite(*arrays) -> bool:
     """True if every value of every array is finite (the check before publishing)."""
     for a in arrays:
-        arr = np.asarray(a, dtype=float)
+        arr = a if type(a) is np.ndarray and a.dtype is _F64 else np.asarray(a, dtype=float)
         # A finite sum says all are finite (as in bounded); an infinite one may be an overflow.
-        if not math.isfinite(sum(arr.ravel().tolist())) and not np.isfinite(arr).all():
+        v = arr.tolist() if arr.ndim == 1 else arr.ravel().tolist()
+        if not math.isfinite(sum(v)) and not np.isfinite(arr).all():
             return False
     return True
 

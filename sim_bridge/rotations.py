@@ -16,7 +16,7 @@ def skew(v: np.ndarray) -> np.ndarray:
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = q
+    x, y, z, w = q.tolist() if isinstance(q, np.ndarray) else q   # floats: numpy scalars are slow
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],

@@ -178,7 +178,7 @@ class SensorsStage:
             return self._outputs(self._invalid(ns))   # no truth, no measurement
         n, o = self.n_vscmg, u.base_odom
         wrist = u.wrist_wrench if self.wrist else None
-        nan = np.full(3, np.nan)           # the wrist's truth missing: its invalid marker
+        nan = np.full(3, np.nan) if self.wrist else None   # the wrist's truth missing: invalid
         truth = TrueSignals(
             q_tb=o.q_tb, p_tb_t=o.p_tb_t, omega_b=o.omega_b, specific_force_b=u.base_accel.linear,
             q=u.joint_states.position, qd=u.joint_states.velocity, tau=u.joint_states.effort,

@@ -119,18 +119,20 @@ class Loop:
         cost = dict.fromkeys(("plant",) + ORDER, 0.0)
         commands = WIRING["plant"].inputs
         previous: dict[str, Any] = {}
+        # (name, wiring, stage, health, runs_at or None) in ORDER, looked up once
+        order = [(name, WIRING[name], self.stages[name], self.health[name],
+                  self.runs_at.get(name)) for name in ORDER]
         t_start = clock()
         current = WIRING["plant"].by_topic(plant.outputs())
         while True:
             ns = sim.stamp_ns
             checks: dict = {}          # this tick's payload checks, for every reader
-            for name in ORDER:
-                if name in self.runs_at and not self.runs_at[name](ns):
+            for name, wiring, stage, health, runs_at in order:
+                if runs_at is not None and not runs_at(ns):
                     continue                  # not one of its ticks: its node takes nothing
-                wiring, t0 = WIRING[name], clock() if timed else 0.0
-                inputs = wiring.make_inputs(current, previous, self.codecs, self.health[name],
-                                            checks)
-                current.update(wiring.by_topic(self.stages[name].step(ns, inputs)))
+                t0 = clock() if timed else 0.0
+                inputs = wiring.make_inputs(current, previous, self.codecs, health, checks)
+                current.update(wiring.by_topic(stage.step(ns, inputs)))
                 if timed:
                     cost[name] += clock() - t0
             if on_tick is not None:

@@ -119,7 +119,9 @@ class VelocityKFStage:
         self.kf = VelocityKF(cfg, sensors, numerics)
         self.slow_inputs = {"camera": sensors.camera["rate"]}               # [Hz]
         self.max_rate, self.max_accel = cfg.max_angular_rate, cfg.max_specific_force
-        self.gyro_var = sensors.gyro["sigma_noise"] ** 2 * sensors.rate   # per-sample variance
+        gyro_var = sensors.gyro["sigma_noise"] ** 2 * sensors.rate        # per-sample variance
+        self._cov = np.zeros((6, 6))          # the twist's covariance but the v_b block
+        self._cov[3:6, 3:6] = np.eye(3) * gyro_var
         self.rates = RateCorrector()
         self.health = health or HealthLog()
         self.health.add_source(lambda: {f"kf.{k}": v for k, v in self.kf.rejected.items()}
@@ -168,9 +170,8 @@ class VelocityKFStage:
             kf.update(u.camera)
         if not (kf.ready and finite(kf.v_b, kf.p_bt, kf.P[3:6, 3:6])):
             return VelocityKFOutputs()
-        cov = np.zeros((6, 6))
+        cov = self._cov.copy()                      # gyro white noise per sample (omega_b)
         cov[0:3, 0:3] = kf.P[3:6, 3:6]              # v_b block of the filter
-        cov[3:6, 3:6] = np.eye(3) * self.gyro_var   # gyro white noise per sample
         twist = TwistEstimate(kf.v_b, self.omega, cov, v_b_held=accel is None,
                               omega_b_held=omega is None)
         return VelocityKFOutputs(twist, kf.p_bt)
