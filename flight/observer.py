@@ -265,7 +265,8 @@ class MomentumObserver:
 
     def _v_b_corrected(self, P_v_b: np.ndarray | None) -> bool:
         """Has the velocity KF corrected v_b since the last sample (tr P_v_b dropped)?"""
-        last, self._trace_P = self._trace_P, None if P_v_b is None else sum(P_v_b.diagonal().tolist())
+        trace = None if P_v_b is None else sum(P_v_b.diagonal().tolist())
+        last, self._trace_P = self._trace_P, trace
         return last is not None and self._trace_P is not None and self._trace_P < last
 
     def detect(self) -> Detection:
