@@ -67,6 +67,12 @@ def relative(container: str) -> str:
     return f"_record/{container}"
 
 
+def tick_relative(container: str) -> str:
+    """The tick bundle topic of container ``container`` (what it sends the other container
+    of its deployment, nodes/transport.py: LocalBus.tick_on), relative."""
+    return f"_tick/{container}"
+
+
 def bundled(topic: T.Topic) -> bool:
     """Does a container send ``topic``'s messages to the recorder in its bundle?"""
     return topic.rate_hz is not None and topic is not GATE
@@ -96,7 +102,7 @@ def unpack(data: bytes) -> Iterator[tuple[int, int, int, memoryview]]:
         raise ValueError(f"bundle of {len(data)} bytes: shorter than its header") from None
     end = _HEAD.size + length
     if encapsulation != _ENCAPSULATION or dims != 0 or not end <= len(data) < end + 4:
-        raise ValueError(f"not a record bundle (encapsulation {encapsulation.hex()}, "
+        raise ValueError(f"not a bundle (encapsulation {encapsulation.hex()}, "
                          f"{dims} layout dimensions, data {length} of {len(data)} bytes)")
     view, at = memoryview(data), _HEAD.size
     while at < end:

@@ -73,6 +73,17 @@ class LocalBus:
     also before each hand-over, :meth:`deliver`). A topic's own DDS messages
     then go only to its other readers.
 
+    Between the two containers of a deployment the launch asks for tick
+    bundles too (``exported``, ``imported``: ``tools/graph.py``): once
+    :meth:`tick_on` has made them, the local topics the other container takes
+    (:meth:`export`) go to it in one message per wait, the first thing
+    :meth:`flush` sends, instead of one DDS message each, and the topics it
+    sends this one (``imported``) come out of its bundle to their readers here,
+    on no subscription of their own. Each is still published on its own for
+    any other reader (``freeflyer echo``, a live view) and, transient local,
+    for late joiners; a container started without tick bundles takes them as
+    topics (a simulator of the user's, hardware in the loop).
+
     A topic the bus does not carry comes over DDS on one subscription for the
     whole container (:meth:`subscribe_dds`, the first reader's node's), each
     message handed to every reader in turn; it wakes the container's spin
@@ -99,9 +110,14 @@ class LocalBus:
     path uses the stamps only.
     """
 
-    def __init__(self, local: Iterable[str], urgent: Iterable[str] = ()) -> None:
+    def __init__(self, local: Iterable[str], urgent: Iterable[str] = (),
+                 exported: Iterable[str] = (), imported: Iterable[str] = ()) -> None:
         self.local = frozenset(local)
         self.urgent = frozenset(urgent)
+        self.exported = frozenset(exported)     # sent in the tick bundle (tick_on)
+        self.imported = frozenset(imported)     # taken from the other's tick bundle
+        self._tick_pub = None                   # the tick bundle's publisher (tick_on)
+        self._tick_parts: list[bytes] = []      # the tick bundle being gathered
         self.held: deque[tuple[object, bytes]] = deque()   # (DDS publisher, bytes) deferred
         self.subscribers: dict[str, list[Callable[[bytes], None]]] = {}
         self.offered: set[str] = set()    # local topics a TickOutputs publishes
@@ -137,6 +153,9 @@ class LocalBus:
         none). Every reader must ask for the same ``qos`` (ValueError otherwise)."""
         name = topic.name
         readers = self.outside.get(name)
+        if readers is None and name in self.imported:   # from the other's tick bundle
+            self.outside[name], self._outside_qos[name], self._wakes[name] = [receive], qos, None
+            return None
         if readers is not None:
             if qos != self._outside_qos[name]:
                 raise ValueError(f"local bus: {name} taken with two QoS profiles "
@@ -209,6 +228,35 @@ class LocalBus:
         self._bundle_pub = node.create_publisher(bundle.TYPE, bundle.relative(container),
                                                  bundle.QOS)
 
+    def tick_on(self, node: Node, container: str, peers: Iterable[str]) -> None:
+        """Make the tick bundles, on ``node``: this container's (``_tick/<container>``,
+        :meth:`export`) and a subscription of each peer container's, whose entries go to
+        the readers of the imported topics (an entry of another topic is skipped)."""
+        self._tick_pub = node.create_publisher(bundle.TYPE, bundle.tick_relative(container),
+                                               bundle.QOS)
+        logger = node.get_logger()
+
+        def take(data: bytes) -> None:
+            try:
+                entries = list(bundle.unpack(data))
+            except ValueError as exc:
+                logger.error(f"tick bundle dropped: {exc}")
+                return
+            for index, _, _, view in entries:
+                for receive in self.outside.get(bundle.NAMES[index], ()):
+                    receive(bytes(view))
+        for peer in peers:
+            node.create_subscription(bundle.TYPE, bundle.tick_relative(peer), take,
+                                     bundle.QOS, raw=True)
+
+    def exports(self, name: str) -> bool:
+        """Does local topic ``name`` go to the other container in the tick bundle?"""
+        return name in self.exported
+
+    def export(self, name: str, data: bytes) -> None:
+        """Add a message of an exported topic (:meth:`exports`) to the tick bundle."""
+        self._tick_parts += bundle.entry(name, 0, 0, data)
+
     def records(self, name: str) -> bool:
         """Do local topic ``name``'s messages go to the recorder in the bundle?"""
         return name in self.recorded
@@ -221,7 +269,11 @@ class LocalBus:
             self._parts += bundle.entry(name, sequence, time.time_ns(), data)
 
     def flush(self) -> None:
-        """Publish the deferred messages on DDS, in order, then the bundle."""
+        """Publish the tick bundle, the deferred messages on DDS, in order, then the record
+        bundle."""
+        if self._tick_parts and self._tick_pub is not None:   # (made once the nodes are)
+            self._tick_pub.publish(bundle.pack(self._tick_parts))
+            self._tick_parts = []
         held = self.held
         while held:
             pub, data = held.popleft()
@@ -259,15 +311,17 @@ class TickOutputs:
         self.codecs = {t.name: codecs[t.name] for t in topics}
         self._bus = bus
         #: topic -> (its publisher, latched, on the bus, held for the bus's flush, recorded in
-        #: the bus's bundle)
+        #: the bus's bundle, sent in its tick bundle)
         self._route = {}
         for t in topics:
             on_bus = bus is not None and bus.carries(t.name)
             if on_bus:
                 bus.offer(t.name)
             latched = t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+            exported = on_bus and bus.exports(t.name)
             self._route[t.name] = (self.pub[t.name], latched, on_bus,
-                                   on_bus and bus.defers(t.name), on_bus and bus.records(t.name))
+                                   on_bus and (exported or bus.defers(t.name)),
+                                   on_bus and bus.records(t.name), exported)
         self.sent: list[tuple[str, bytes]] = []
         self.sent_ns = -1
 
@@ -289,13 +343,15 @@ class TickOutputs:
                 self._send(name, data)
 
     def _send(self, name: str, data: bytes, parsed: tuple | None = None) -> None:
-        pub, latched, on_bus, held, recorded = self._route[name]
+        pub, latched, on_bus, held, recorded, exported = self._route[name]
         if not on_bus:
             pub.publish(data)
             return
         self._bus.publish(name, data, self.codecs[name], parsed)
         if recorded:
             self._bus.record(name, data)
+        if exported:            # the other container's; on its own only for other readers
+            self._bus.export(name, data)
         if latched or pub.get_subscription_count():   # (latched: kept for late joiners)
             if held:
                 self._bus.defer(pub, data)

@@ -1,5 +1,6 @@
-"""The record bundle (msgs_py/bundle.py): its wire format, a container's bus sending it, and
-the recorder writing what it carries to the topics' own channels."""
+"""The bundles (msgs_py/bundle.py): their wire format, a container's bus sending its record
+bundle, the recorder writing what it carries to the topics' own channels, and the tick
+bundle between the two containers of sim-flight."""
 from __future__ import annotations
 
 import signal
@@ -46,8 +47,8 @@ def test_a_bundle_is_a_uint8_multi_array_whose_entries_read_back_padded_as_dds_d
 
 @pytest.mark.parametrize("cut, error", [
     (lambda d: d[:10], "shorter than its header"),
-    (lambda d: b"\x00\x00" + d[2:], "not a record bundle"),
-    (lambda d: d[:-8], "not a record bundle"),                    # data length beyond its end
+    (lambda d: b"\x00\x00" + d[2:], "not a bundle"),
+    (lambda d: d[:-8], "not a bundle"),                    # data length beyond its end
     (lambda d: d[:16] + d[16:20], "an entry's header"),
 ])
 def test_a_broken_bundle_is_refused_saying_where(cut, error):
@@ -115,6 +116,65 @@ def test_the_bus_sends_its_recorded_messages_in_one_bundle_when_it_would_wait(ct
 
 
 
+# ------------------------------------------------------------------ the tick bundle
+def test_a_container_sends_the_other_its_topics_in_one_tick_bundle_per_wait(ctx):
+    """Container ``box_a`` exports two topics, ``box_b`` imports them: b takes them from a's
+    tick bundle (one message per wait, the entries in publication order, as DDS delivers them)
+    on no subscription of the topics; a reader outside the pair still gets a topic it
+    subscribes to on its own, and a broken tick bundle reaches no reader."""
+    urgent, held = T.TRUTH_COM, T.TRUTH_CONTACT_POINT
+    names = {urgent.name, held.name}
+    bus_a = LocalBus(names, urgent={urgent.name}, exported=names)
+    bus_b = LocalBus((), imported=names)
+    node_a, node_b, outside = (Node(n, context=ctx) for n in ("box_a", "box_b", "outsider"))
+    codec = LocatedCodec()
+    out = TickOutputs(node_a, (urgent, held), {urgent.name: codec, held.name: codec}, bus_a)
+    got: list[tuple[str, bytes]] = []
+    for topic in (urgent, held):
+        assert bus_b.subscribe_dds(node_b, topic, lambda d, n=topic.name: got.append((n, d)),
+                                   topic.qos) is None
+    bus_a.tick_on(node_a, "box_a", ["box_b"])
+    bus_b.tick_on(node_b, "box_b", ["box_a"])
+    on_its_own: list[bytes] = []
+    outside.create_subscription(urgent.type, urgent.name, on_its_own.append, urgent.qos,
+                                raw=True)
+    ex_a, ex_b = LeanExecutor(context=ctx, bus=bus_a), LeanExecutor(context=ctx, bus=bus_b)
+    ex_a.add_node(node_a)
+    ex_a.add_node(outside)
+    ex_b.add_node(node_b)
+
+    def spin(done) -> bool:
+        for _ in range(200):
+            if done():
+                return True
+            ex_a.spin_once(timeout_sec=0.02)
+            ex_b.spin_once(timeout_sec=0.02)
+        return done()
+    try:
+        assert {s.topic_name for s in node_b.subscriptions} == {"/_tick/box_a"}
+        assert spin(lambda: bus_a._tick_pub.get_subscription_count() == 1
+                    and out.pub[urgent.name].get_subscription_count() == 1)
+        sent = []
+        for k in (1, 2):
+            for topic, frame in ((held, f"h{k}"), (urgent, f"u{k}")):
+                out.publish(k * TICK, topic.name, Located(frame, np.full(3, k)))
+                sent.append((topic.name, codec.encode(k * TICK, Located(frame, np.full(3, k)))))
+        assert spin(lambda: len(got) == 4 and len(on_its_own) == 2)
+        assert got == [(n, d + b"\x00" * (-len(d) % 4)) for n, d in sent]
+        assert [deserialize_message(d, urgent.type).header.frame_id for d in on_its_own] == [
+            "u1", "u2"]
+        node_a.create_publisher(bundle.TYPE, "/_tick/box_a", bundle.QOS).publish(
+            b"\x00\x01\x00\x00" + bytes(12) + b"junk")
+        for _ in range(25):                    # 1 s for the broken bundle to arrive
+            ex_a.spin_once(timeout_sec=0.02)
+            ex_b.spin_once(timeout_sec=0.02)
+        assert len(got) == 4
+    finally:
+        ex_a.shutdown()
+        ex_b.shutdown()
+        for n in (node_a, node_b, outside):
+            n.destroy_node()
+
 
 # ------------------------------------------------------------------ the recorder
 TOPIC = T.SENSORS_JOINT_STATES
@@ -159,7 +219,7 @@ def test_the_recorder_writes_a_bundles_messages_to_their_topics_and_counts_the_g
             rec.kill()
         h.close()
     assert rec.returncode == 0 and "Traceback" not in out, out
-    assert out.count("/_record/testbox: bundle dropped: not a record bundle") == 1, out
+    assert out.count("/_record/testbox: bundle dropped: not a bundle") == 1, out
     got = [(m.log_time, m.sequence, m.publish_time) for m in bag.iter_raw(path, [TOPIC.name])]
     assert got == [(T0 + j * TICK, seq, ns) for j, seq, ns in sent]
     assert len(got) == 37

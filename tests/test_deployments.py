@@ -162,6 +162,62 @@ def test_in_the_flight_container_local_topics_come_on_the_bus_and_the_sensors_ov
     assert all(n.get_parameter("use_sim_time").value for n in nodes.values())
 
 
+@pytest.fixture
+def bundled(request):
+    """A sim-flight container built as the launch starts it: with tick bundles."""
+    process = find_process(request.param)
+    ctx = Context()
+    rclpy.init(context=ctx, args=[process.name] + ros_args(
+        process.nodes, LaunchOptions(scenario=SCENARIO)))
+    bus = container.make_bus(process, tick_bundles=True)
+    nodes = container.build(process, bus, context=ctx)
+    yield {n.get_name(): n for n in nodes}, bus
+    for node in nodes:
+        node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.parametrize("bundled", ["flight"], indirect=True)
+def test_with_tick_bundles_the_flight_computer_takes_the_simulators_topics_from_its_bundle(
+        bundled):
+    nodes, bus = bundled
+    taken = {s.topic_name for n in nodes.values() for s in n.subscriptions}
+    assert "/_tick/sim" in taken
+    for topic in (T.SENSORS_JOINT_STATES, T.SENSORS_VSCMG, T.SENSORS_IMU, T.SENSORS_CAMERA,
+                  T.CLOCK):
+        assert topic.name not in taken and bus.outside[topic.name], topic.name
+    assert len(bus.outside[T.SENSORS_JOINT_STATES.name]) == 3   # observer, controller, allocator
+    assert T.CONTROL_MODE_REQUEST.name in taken                  # a user's: on DDS
+    assert bus.exported == {t.name for t in COMMAND_TOPICS} | {
+        T.CONTROL_GRIPPER.name, T.CONTROL_SETPOINT.name, T.OBSERVER_CONTACT.name,
+        T.OBSERVER_CONTACT_POINT.name}
+    published = {p.topic_name for n in nodes.values() for p in n.publishers}
+    assert "/_tick/flight" in published and T.ACTUATORS_THRUSTERS.name in published
+
+
+@pytest.mark.parametrize("bundled", ["sim"], indirect=True)
+def test_with_tick_bundles_the_simulator_takes_the_commands_from_the_flight_bundle(bundled):
+    nodes, bus = bundled
+    taken = {s.topic_name for n in nodes.values() for s in n.subscriptions}
+    assert "/_tick/flight" in taken
+    assert not taken & ({t.name for t in COMMAND_TOPICS} | {
+        T.OBSERVER_CONTACT.name, T.OBSERVER_CONTACT_POINT.name, T.CONTROL_SETPOINT.name})
+    assert bus.exported == {T.CLOCK.name} | {t.name for t in T.CATALOG.values()
+                                             if t.producer == "sensors"}
+
+
+def test_the_launch_asks_sim_flight_for_tick_bundles_unless_told_topics():
+    opts = LaunchOptions(scenario=SCENARIO)
+    for process in DEPLOYMENTS["sim-flight"]:
+        assert "--tick-bundles" in command(process, opts)
+        assert "--tick-bundles" not in command(
+            process, LaunchOptions(scenario=SCENARIO, tick_bundles=False))
+    assert "--tick-bundles" not in command(DEPLOYMENTS["one"][0], opts)
+    args = cli.build_parser().parse_args(["launch", str(SCENARIO),
+                                          "--topics-between-containers"])
+    assert args.topics_between_containers
+
+
 @pytest.mark.parametrize("built", ["sim"], indirect=True)
 def test_in_the_sim_container_the_truth_comes_on_the_bus_and_the_commands_over_dds(built):
     nodes, bus = built

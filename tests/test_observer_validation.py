@@ -6,7 +6,8 @@ midsection of link 5 from t = 1.5 s for 1 s. The assertions read the bag of the
 run (the default deployment, sim-flight): the observer's outputs and the plant's
 truth (for the comparison only). Every deployment must record the same ticks: the
 per-node graph (every message over DDS) the same messages on every tick topic as
-sim-flight (two containers on their LocalBus, DDS between them), ``--processes one``
+sim-flight (two containers on their LocalBus, DDS between them: their tick bundles, or the
+topics one by one), ``--processes one``
 the same bytes as per-node; with ``--record-in-process`` too, but for the trailing
 padding Fast DDS's transports add (compared re-encoded by ``msgs_py.cdr``).
 """
@@ -228,6 +229,16 @@ def test_sim_flight_gives_the_per_node_messages_on_every_tick_topic(run, per_nod
     _same_ticks(_tick_topics(per_node[0], canonical=True), _tick_topics(run[3], canonical=True),
                 (per_node[1], parse_drops(run[1])))
     assert _modes(run[3]) == _modes(per_node[0]) == ["HOLD"]
+
+
+def test_sim_flight_with_topics_between_its_containers_gives_the_same_ticks(per_node, tmp_path):
+    """``--topics-between-containers``: the flight computer takes the simulator's topics one
+    by one (as from a simulator of the user's), not in the tick bundle: the same ticks."""
+    code, out = _launch(tmp_path / "topics", "--topics-between-containers")
+    assert code == 0, out
+    _same_ticks(_tick_topics(per_node[0], canonical=True),
+                _tick_topics(tmp_path / "topics", canonical=True), (per_node[1], parse_drops(out)))
+    assert _modes(tmp_path / "topics") == _modes(per_node[0])
 
 
 def test_one_process_gives_the_same_bytes_on_every_tick_topic(per_node, tmp_path):

@@ -3,7 +3,7 @@
 Subcommands:
 
 * ``launch SCENARIO.yaml [--processes per-node|sim-flight|one] [--realtime [--rate R]]
-  [--record-in-process] [--max-bag-size B] [--max-bag-duration S]
+  [--record-in-process] [--topics-between-containers] [--max-bag-size B] [--max-bag-duration S]
   [--keep-running-on-record-error] [--foxglove [--foxglove-port N] [--foxglove-host ADDR]]
   [-p NODE:PARAM:=VALUE] [--params-file NODE=FILE] [--set SECTION.FIELD=VALUE]
   [--namespace NS] [--quiet]``: run the node graph (``--composed``: ``--processes one``).
@@ -60,6 +60,7 @@ def _launch(args) -> int:
     opts = LaunchOptions(scenario=scenario, realtime=args.realtime, rate=args.rate,
                          processes=args.processes, bag=bag,
                          record_in_process=args.record_in_process,
+                         tick_bundles=not args.topics_between_containers,
                          foxglove=args.foxglove or args.foxglove_port is not None
                          or args.foxglove_host is not None,
                          foxglove_port=args.foxglove_port, foxglove_host=args.foxglove_host,
@@ -313,6 +314,10 @@ def _add_graph_commands(sub) -> None:
     p.add_argument("--record-in-process", action="store_true",
                    help="with --processes one: record in that process (faster; a crash of "
                         "it also loses the bag's open chunk)")
+    p.add_argument("--topics-between-containers", action="store_true",
+                   help="sim-flight: the containers take each other's topics one by one "
+                        "over DDS, as from hardware in the loop (default: one tick bundle "
+                        "per tick and direction)")
     _add_split_options(p)
     p.add_argument("--keep-running-on-record-error", action="store_true",
                    help="a failed recording (disk full ...) does not stop the run: the graph "

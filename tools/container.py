@@ -23,7 +23,11 @@ than a recorder process, but a crash
 of this process then also loses the bag's open chunk (``freeflyer bag
 recover`` repairs the rest), where a separate recorder loses nothing.
 
-    python -m tools.container NAME [--record BAG] --ros-args ...
+Started by ``freeflyer launch``, the two containers of ``sim-flight`` send each other their
+topics in tick bundles (``--tick-bundles``, :class:`nodes.transport.LocalBus`); a container
+started without it takes them as topics, from a simulator of the user's too.
+
+    python -m tools.container NAME [--record BAG] [--tick-bundles] --ros-args ...
 """
 from __future__ import annotations
 
@@ -54,11 +58,21 @@ from nodes.transport import LocalBus, share_sim_clock  # noqa: E402
 from tools.graph import Process, find_process, record_bundles  # noqa: E402
 
 
+def make_bus(process: Process, tick_bundles: bool = False) -> LocalBus:
+    """The container's bus; with ``tick_bundles``, sending the topics the other containers of
+    its deployment take in its tick bundle and taking theirs from their bundles
+    (:meth:`LocalBus.tick_on`, made by :func:`build`)."""
+    peers = process.peers() if tick_bundles else ()
+    return LocalBus(process.local_topics(), process.urgent_topics(),
+                    process.exported_topics() if peers else (),
+                    frozenset().union(*(p.exported_topics() for p in peers)))
+
+
 def build(process: Process, bus: LocalBus, context=None) -> list[Node]:
     """The container's nodes, in graph order, each handed ``bus`` (checked once built:
     :meth:`LocalBus.check`), those on simulation time sharing the container's /clock, the
-    first publishing the recorder's bundle (:meth:`LocalBus.record_on`); the nodes are
-    destroyed again if one fails to build."""
+    first publishing the recorder's bundle (:meth:`LocalBus.record_on`) and the tick bundles
+    if the bus sends them; the nodes are destroyed again if one fails to build."""
     nodes: list[Node] = []
     try:
         for spec in process.nodes:
@@ -70,6 +84,8 @@ def build(process: Process, bus: LocalBus, context=None) -> list[Node]:
                 share_sim_clock(nodes[-1], bus)
         bus.check()
         bus.record_on(nodes[0], process.name)
+        if bus.exported:
+            bus.tick_on(nodes[0], process.name, [p.name for p in process.peers()])
     except BaseException:
         for node in nodes:
             node.destroy_node()
@@ -83,13 +99,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m tools.container")
     parser.add_argument("name", help="a container of tools/graph.py (sim, flight, graph)")
     parser.add_argument("--record", metavar="BAG", help="record every topic here, in this process")
+    parser.add_argument("--tick-bundles", action="store_true",
+                        help="send the other container of the deployment its topics in one "
+                             "message per tick, and take its own so (both containers need it)")
     a = parser.parse_args(argv[:cut])
     try:
         process = find_process(a.name)
     except KeyError as exc:
         print(f"[container] {exc.args[0]}", file=sys.stderr, flush=True)
         return 2
-    bus = LocalBus(process.local_topics(), process.urgent_topics())
+    bus = make_bus(process, a.tick_bundles)
     recorder: list[RecorderNode] = []
 
     def build_all(nodes: list[Node]) -> None:

@@ -91,15 +91,29 @@ class Process:
         inputs of its nodes there (:func:`lockstep_nodes`), and /clock if a node there is on
         simulation time. Only readers off the lockstep's path take the others (the recorder,
         a live view, the scene: it draws the flight software's outputs of the tick before)."""
+        return self._taken_elsewhere(lockstep_nodes())
+
+    def exported_topics(self) -> frozenset[str]:
+        """Of :meth:`local_topics`, those a node of another process takes: its tick inputs
+        there, and /clock if a node there is on simulation time (what a container sends the
+        other in its tick bundle, msgs_py/bundle.py)."""
+        return self._taken_elsewhere(None)
+
+    def _taken_elsewhere(self, among: frozenset[str] | None) -> frozenset[str]:
         from msgs_py import topics as T
         from nodes.wiring import WIRING
         others = [spec for spec in GRAPH if spec not in self.nodes]
-        waited = lockstep_nodes()
-        taken = {port.topic.name for spec in others if spec.name in waited
+        taken = {port.topic.name for spec in others if among is None or spec.name in among
                  for port in WIRING[spec.name].inputs}
         if any(spec.sim_time for spec in others):
             taken.add(T.CLOCK.name)
         return self.local_topics() & taken
+
+    def peers(self) -> tuple["Process", ...]:
+        """The other containers of this container's deployment (the simulator's is the
+        flight computer, and back; none for a container of the whole graph)."""
+        group = next(g for g in DEPLOYMENTS.values() if self in g)
+        return tuple(p for p in group if p is not self and p.container)
 
 
 def record_bundles(processes: tuple[Process, ...]) -> dict[str, list[str]]:

@@ -106,6 +106,7 @@ class LaunchOptions:
     rate: float = 1.0
     processes: str = DEFAULT_DEPLOYMENT   # a key of tools.graph.DEPLOYMENTS
     record_in_process: bool = False   # --processes one: that process records too
+    tick_bundles: bool = True     # sim-flight: the containers' topics to each other in bundles
     bag: Path | None = None   # record every topic there (None: no recorder)
     config_dir: Path = CONFIG_DIR
     params_files: tuple[Path, ...] = ()   # more parameter files, after the scenario
@@ -238,7 +239,8 @@ def command(process: Process, opts: LaunchOptions) -> list[str]:
     if not process.container:
         return node_command(process.nodes[0], opts)
     record = ["--record", str(opts.bag)] if opts.records_in_process else []
-    return ([sys.executable, "-m", "tools.container", process.name] + record
+    ticks = ["--tick-bundles"] if opts.tick_bundles and process.peers() else []
+    return ([sys.executable, "-m", "tools.container", process.name] + record + ticks
             + ros_args(process.nodes, opts) + (split_args(opts) if record else []))
 
 
