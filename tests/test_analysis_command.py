@@ -48,6 +48,15 @@ def test_outputs_written(result):
     assert "| m̂_ext,c RMS without contact" in report
 
 
+def test_two_drawing_processes_write_the_same_files(result, synthetic, tmp_path):
+    """``jobs=2`` (the CLI's default on two CPUs): the figures drawn by forked processes are
+    the serial run's, byte for byte, and so are the metrics and the report."""
+    res = command.analyze(synthetic, tmp_path / "two", jobs=2)
+    assert res.figures.keys() == result.figures.keys()
+    for name in [*figures.FIGURES.values(), "metrics.json", "report.md"]:
+        assert (res.out / name).read_bytes() == (result.out / name).read_bytes(), name
+
+
 def test_the_scene_still_is_the_first_frame_showing_the_contact(synthetic):
     """The report's scene still: the first /scene/markers frame at or after the first contact
     that carries a contact arrow (the scene runs at 25 Hz, the contact starts between frames),

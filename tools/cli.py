@@ -34,6 +34,7 @@ command without a traceback: exit code 130 or 143 (:func:`main`).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -445,6 +446,8 @@ def _add_analysis_commands(sub) -> None:
                         "directory; an .mp4 name needs ffmpeg)")
     p.add_argument("--animate-fps", type=float, default=10.0, metavar="N",
                    help="animation frames per simulated second (default 10)")
+    p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1), metavar="N",
+                   help="processes drawing the figures (default: 2, or 1 on one CPU)")
     p.set_defaults(func=_analyze)
     p = _command(sub, "calibrate-thresholds",
                        help="suggest detection thresholds from a contact-free run")

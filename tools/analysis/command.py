@@ -57,9 +57,10 @@ def analyze(bag: str | Path, out: str | Path | None = None, compare: str | Path 
             merge_gap: float = 0.0, observer_config: str | Path = CONFIG_DIR / "observer.yaml",
             figures: bool = True, progress: Callable[[str], None] = lambda s: None,
             actuators_config: str | Path = CONFIG_DIR / "actuators.yaml",
-            animate: str | None = None, animate_fps: float = 10.0) -> AnalysisResult:
-    """Analyse ``bag`` into ``out`` (metrics.json, report.md, figures; with ``animate`` the
-    scene animation, a file name relative to ``out``)."""
+            animate: str | None = None, animate_fps: float = 10.0,
+            jobs: int = 1) -> AnalysisResult:
+    """Analyse ``bag`` into ``out`` (metrics.json, report.md, figures, drawn by ``jobs``
+    processes; with ``animate`` the scene animation, a file name relative to ``out``)."""
     out = Path(out) if out is not None else default_out(bag)
     if animate is not None:
         from tools.analysis.animation import check_writable
@@ -82,7 +83,7 @@ def analyze(bag: str | Path, out: str | Path | None = None, compare: str | Path 
     if figures:
         progress("drawing figures")
         try:
-            figs = make_figures(Inputs(run, metrics, params, geometry, other), out)
+            figs = make_figures(Inputs(run, metrics, params, geometry, other), out, jobs)
         except ImportError as exc:          # matplotlib missing: metrics and report only
             progress(f"no figures: {exc}")
     if animate is not None:
@@ -115,7 +116,7 @@ def main(args) -> int:
     try:
         res = analyze(args.bag, args.out, args.compare, args.merge_gap,
                       args.observer_config, progress=progress, animate=args.animate,
-                      animate_fps=args.animate_fps)
+                      animate_fps=args.animate_fps, jobs=args.jobs)
     except (BagError, AnalysisError, OSError, RuntimeError) as exc:
         print(f"freeflyer analyze: {exc}", file=sys.stderr)
         return 2

@@ -416,17 +416,42 @@ def draw(key: str, x: Inputs) -> Drawing | None:
         return DRAW[key](plt, x)
 
 
-def make_figures(x: Inputs, out: Path) -> dict[str, FigureFile]:
-    """Write the figures that the bag's topics allow into ``out``; {figure key: file}."""
+def make_figures(x: Inputs, out: Path, jobs: int = 1) -> dict[str, FigureFile]:
+    """Write the figures that the bag's topics allow into ``out``; {figure key: file}.
+    ``jobs`` > 1: drawn by that many processes forked from this one (each inherits ``x``),
+    the scene (the slowest: it reads its markers from the bag) first."""
+    global _DRAWING
+    _DRAWING = (x, out)
+    try:
+        if jobs > 1:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+            order = sorted(FIGURES, key=lambda key: key != "scene")
+            with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork")) as pool:
+                captions = dict(zip(order, pool.map(_draw, order)))
+        else:
+            captions = {key: _draw(key) for key in FIGURES}
+    finally:
+        _DRAWING = None
+    return {key: FigureFile(out / name, captions[key]) for key, name in FIGURES.items()
+            if captions[key] is not None}
+
+
+#: (inputs, output directory) of the figures being drawn (make_figures: a forked drawer
+#: inherits them)
+_DRAWING: tuple[Inputs, Path] | None = None
+
+
+def _draw(key: str) -> str | None:
+    """Draw figure ``key`` of :data:`_DRAWING` into its file; its caption (None: the bag's
+    topics do not allow it)."""
     import matplotlib
+    x, out = _DRAWING
     plt = pyplot()
-    written: dict[str, FigureFile] = {}
     with matplotlib.rc_context(STYLE):
-        for key, name in FIGURES.items():
-            drawing = DRAW[key](plt, x)
-            if drawing is None:
-                continue
-            drawing.figure.savefig(out / name)
-            plt.close(drawing.figure)
-            written[key] = FigureFile(out / name, drawing.caption)
-    return written
+        drawing = DRAW[key](plt, x)
+        if drawing is None:
+            return None
+        drawing.figure.savefig(out / FIGURES[key])
+        plt.close(drawing.figure)
+    return drawing.caption
