@@ -1,4 +1,5 @@
-"""A container's record bundle: many tick messages to the launch's recorder in one DDS message.
+"""A container's bundles: many tick messages in one DDS message, to the launch's recorder (the
+record bundle) or to the other container (the tick bundle).
 
 A container (``tools/container.py``) publishes most of its nodes' tick
 messages for the recorder alone: the truth topics, the estimates, the
@@ -17,8 +18,14 @@ subscription of it, nodes/plant.py). A topic published on change
 (``/control/mode``) goes on its own: it is transient local, for a reader that
 comes after its one message, and the bundle is not.
 
-The topic is hidden (a leading underscore: ``ros2 topic list`` and the
-recorder's discovery skip it). Its type is ``std_msgs/UInt8MultiArray``
+The two containers of ``sim-flight`` send each other, the same way, the
+topics the other takes: each its *tick bundle* on ``_tick/<container>``
+(:func:`tick_relative`; entries numbered 0 and stamped 0, which the taker does
+not read), from which the other hands each message to its readers as if it
+had come alone (``LocalBus.tick_on``).
+
+The topics are hidden (a leading underscore: ``ros2 topic list`` and the
+recorder's discovery skip them). Their type is ``std_msgs/UInt8MultiArray``
 with no layout; its data is the entries, each
 
     uint16 topic (index in the catalog, :data:`NAMES`), uint32 sequence number (the topic's

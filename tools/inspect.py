@@ -46,7 +46,7 @@ def _spin_for(executor, seconds: float, until=lambda: False) -> None:
 
 def topic_list(wait: float = DISCOVERY_WAIT, hidden: bool = False) -> list[tuple[str, str]]:
     """(name, type) of every topic in the graph; the hidden ones (``/_...``: a container's
-    record bundle, msgs_py/bundle.py) only with ``hidden``, as ``ros2 topic list``.
+    record and tick bundles, msgs_py/bundle.py) only with ``hidden``, as ``ros2 topic list``.
 
     Discovery runs until another node's topics have been seen and the list has
     not grown for ``wait`` seconds (Fast DDS on loopback takes 1-3 s to announce
