@@ -20,6 +20,7 @@ from analysis_bag import (DETECT, DT, EP_A, EP_B, EP_C, ISO_5, ISO_6, MODES, STA
                           true_force, write_bag)
 from msgs_py import bag, convert
 from msgs_py import topics as T
+from sim_bridge.schema import JOINT_NAMES
 from tools.analysis import load, thrusters
 from tools.analysis import metrics as M
 
@@ -206,6 +207,46 @@ def test_thruster_residual_rms_over_the_contact_free_ticks(metrics):
     assert tr["rms_residual_Nm"] == pytest.approx(np.sqrt(np.mean(m ** 2, axis=0)).tolist())
     assert tr["rms_without_thruster_part_Nm"] == pytest.approx(
         np.sqrt(np.mean(rest ** 2, axis=0)).tolist())
+
+
+def _same_runs(a: load.Run, b: load.Run) -> None:
+    """Every series of two runs equal: stamps, values (bit for bit, NaN where NaN), frames,
+    publish times; and the status, modes and scenario."""
+    for name, x in vars(a).items():
+        y = getattr(b, name)
+        if isinstance(x, load.Series):
+            np.testing.assert_array_equal(x.ns, y.ns, err_msg=name)
+            np.testing.assert_array_equal(x.v, y.v, err_msg=name)
+            assert (x.frames is None) == (y.frames is None) and (
+                x.frames is None or list(x.frames) == list(y.frames)), name
+            np.testing.assert_array_equal(x.pub_ns, y.pub_ns, err_msg=name)
+        elif name != "bag":
+            assert repr(x) == repr(y), name
+
+
+def test_the_series_read_from_bytes_are_the_messages_series(synthetic):
+    """load_run parses the series topics' bytes with their codecs (msgs_py/codecs.py): the
+    same run as from the deserialized ROS messages (run_from_messages)."""
+    _same_runs(load.load_run(synthetic), load.run_from_messages(
+        synthetic, bag.iter_messages(synthetic, load.ANALYSIS_TOPICS)))
+
+
+def test_a_joint_state_the_codec_refuses_is_read_from_its_message(tmp_path):
+    """Joint names in another order, one missing: the codec refuses the bytes, the message
+    gives each known joint's value and NaN for the missing one, as before."""
+    path = tmp_path / "renamed.mcap"
+    names = list(reversed(JOINT_NAMES[1:]))           # joint_1 missing, the rest reversed
+    with bag.BagWriter(path) as w:
+        clock = w.add_topic(T.CLOCK.name, T.CLOCK.type_name)
+        js = w.add_topic(T.TRUTH_JOINT_STATES.name, T.TRUTH_JOINT_STATES.type_name)
+        for k in range(3):
+            w.write(clock, k * TICK, serialize_message(convert.clock_msg(k * TICK)), k)
+            w.write(js, k * TICK, serialize_message(convert.joint_state_msg(
+                k * TICK, names, [float(j) for j in range(len(names))], [], [])), k)
+    run = load.load_run(path)
+    _same_runs(run, load.run_from_messages(path, bag.iter_messages(path, load.ANALYSIS_TOPICS)))
+    assert math.isnan(run.joints.v[0, 0])
+    np.testing.assert_array_equal(run.joints.v[0, 1:], np.arange(len(names))[::-1])
 
 
 def test_no_thruster_topics_no_thruster_part(tmp_path):

@@ -42,15 +42,16 @@ is reported, never raised; a path that is not a bag raises :class:`BagError`
 with a one-line message.
 """
 from msgs_py.bag.layout import BagError, BagLayout, BagWriteError, bag_files, layout_for_writing
-from msgs_py.bag.reader import (BagInfo, BagMessage, McapFile, RawMessage, TopicInfo,
-                                bag_namespace, iter_messages, iter_raw, read_info, read_topics)
+from msgs_py.bag.reader import (BagInfo, BagMessage, Deserializer, McapFile, RawMessage,
+                                TopicInfo, bag_namespace, iter_messages, iter_raw, read_info,
+                                read_topics)
 from msgs_py.bag.rosbag2 import INFINITE_NS, parse_qos_profiles, qos_dict
 from msgs_py.bag.schema import MessageDefinition, interface_file, message_definition, type_hash
 from msgs_py.bag.writer import (DEFAULT_CHUNK_PERIOD, DEFAULT_CHUNK_SIZE, LIBRARY, BagWriter,
                                 WriteSummary)
 
 __all__ = ["BagError", "BagInfo", "BagLayout", "BagMessage", "BagWriteError", "BagWriter",
-           "DEFAULT_CHUNK_PERIOD", "DEFAULT_CHUNK_SIZE", "INFINITE_NS", "LIBRARY", "McapFile",
+           "DEFAULT_CHUNK_PERIOD", "Deserializer", "DEFAULT_CHUNK_SIZE", "INFINITE_NS", "LIBRARY", "McapFile",
            "MessageDefinition", "RawMessage", "TopicInfo", "WriteSummary", "bag_files",
            "bag_namespace", "interface_file", "iter_messages", "iter_raw", "layout_for_writing",
            "message_definition", "parse_qos_profiles", "qos_dict", "read_info", "read_topics",

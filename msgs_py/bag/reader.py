@@ -349,19 +349,28 @@ def iter_messages(path: str | Path, topics: Iterable[str] | None = None,
                   namespace: str = names.DEFAULT) -> Iterator[BagMessage]:
     """Deserialized ROS messages of ``topics`` with their log times (see :func:`iter_raw`);
     BagError for a type that is not installed."""
-    from rclpy.serialization import deserialize_message
-
-    from msgs_py.introspect import message_class
-    classes: dict[str, type] = {}
+    message = Deserializer(path)
     for raw in iter_raw(path, topics, order, problems, namespace):
-        cls = classes.get(raw.type_name)
+        yield BagMessage(raw.topic, raw.log_time, message(raw), raw.publish_time)
+
+
+class Deserializer:
+    """The ROS message of a :class:`RawMessage` of bag ``path`` (each type's class looked up
+    once; BagError naming the topic for a type that is not installed)."""
+
+    def __init__(self, path: str | Path):
+        from rclpy.serialization import deserialize_message
+        self.path, self._deserialize, self._classes = path, deserialize_message, {}
+
+    def __call__(self, raw: RawMessage) -> object:
+        cls = self._classes.get(raw.type_name)
         if cls is None:
+            from msgs_py.introspect import message_class
             try:
-                cls = classes[raw.type_name] = message_class(raw.type_name)
+                cls = self._classes[raw.type_name] = message_class(raw.type_name)
             except ValueError as exc:
-                raise BagError(f"{path}: {raw.topic}: {exc}") from None
-        yield BagMessage(raw.topic, raw.log_time, deserialize_message(raw.data, cls),
-                         raw.publish_time)
+                raise BagError(f"{self.path}: {raw.topic}: {exc}") from None
+        return self._deserialize(raw.data, cls)
 
 
 def read_topics(path: str | Path, topics: Iterable[str],

@@ -20,13 +20,15 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Iterator, Sequence
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
 from msgs_py import topics as T
-from msgs_py.bag import BagMessage, bag_namespace, iter_messages
-from msgs_py.convert import stamp_ns
+from msgs_py.bag import BagMessage, Deserializer, RawMessage, bag_namespace, iter_raw
+from msgs_py.cdr import DecodeError
+from msgs_py.codecs import JointsCodec, topic_codecs
+from msgs_py.convert import MessageError, stamp_ns
 from sim_bridge.config import CONFIG_DIR
 from sim_bridge.schema import JOINT_NAMES, load_actuators
 from sim_bridge.thrusters import ThrusterCluster
@@ -168,20 +170,37 @@ def thruster_geometry(path: str | Path = CONFIG_DIR / "actuators.yaml") -> Thrus
 
 # ================================================================== reading
 class _Collector:
-    """Accumulates one topic's samples keyed by stamp (first copy's values)."""
+    """Accumulates one topic's samples keyed by stamp (first copy's values): ``values`` of the
+    ROS message, or, faster, ``parsed`` of the payload its ``codec`` parses from the bytes
+    (msgs_py/codecs.py, about 5x cheaper than a rosidl message; the same float64s)."""
 
-    def __init__(self, k: int, frames: bool, values: Callable):
+    def __init__(self, k: int, frames: bool, values: Callable, codec=None,
+                 parsed: Callable | None = None):
         self.k, self.has_frames, self.values_of = k, frames, values
+        self.codec, self.parsed = codec, parsed
         self.values: dict[int, tuple] = {}
         self.pub_last: dict[int, int] = {}
         self.pub_first = 0
 
     def add(self, ns: int, msg, pub: int) -> None:
+        self._add(ns, pub, lambda: (self.values_of(msg),
+                                    msg.header.frame_id if self.has_frames else None))
+
+    def add_bytes(self, topic: str, data: bytes, pub: int) -> bool:
+        """Add a message from its bytes; False if the codec does not take them (another
+        layout, entries or names: then :meth:`add` the message)."""
+        try:
+            ns, payload = self.codec.parse(data, topic)
+        except (MessageError, DecodeError):
+            return False
+        self._add(ns, pub, lambda: self.parsed(payload))
+        return True
+
+    def _add(self, ns: int, pub: int, value: Callable[[], tuple]) -> None:
         if not self.values and not self.pub_first:
             self.pub_first = pub
         if ns not in self.values:
-            frame = msg.header.frame_id if self.has_frames else None
-            self.values[ns] = (self.values_of(msg), frame)
+            self.values[ns] = value()
         self.pub_last[ns] = pub
 
     def series(self) -> Series:
@@ -217,25 +236,37 @@ def _pose(msg) -> tuple[float, ...]:
 
 
 def _collectors(thruster_names: Sequence[str]) -> dict[str, _Collector]:
-    """One collector per stamped series topic: its width, frame_id kept or not, its values."""
-    c = {t.name: _Collector(3, True, lambda m: _xyz(m.wrench.force))
-         for t in (T.TRUTH_CONTACT, T.OBSERVER_CONTACT)}
-    c.update({t.name: _Collector(3, True, lambda m: _xyz(m.point))
-              for t in (T.TRUTH_CONTACT_POINT, T.OBSERVER_CONTACT_POINT)})
-    c[T.CLOCK.name] = _Collector(1, False, lambda m: (stamp_ns(m.clock) * 1e-9,))
-    c[T.TRUTH_COM.name] = _Collector(3, False, lambda m: _xyz(m.point))
-    c[T.TRUTH_BASE_ODOM.name] = _Collector(7, False, _pose)
-    c[T.TRUTH_JOINT_STATES.name] = _Collector(
-        len(JOINT_NAMES), False, lambda m: _named_values(m, "position", JOINT_NAMES))
-    c[T.TRUTH_THRUSTERS.name] = _Collector(
-        len(thruster_names), False, lambda m: _named_values(m, "effort", thruster_names))
-    c[T.ACTUATORS_BASE_WRENCH.name] = _Collector(3, False, lambda m: _xyz(m.wrench.force))
-    c.update({t.name: _Collector(6, False, lambda m: _xyz(m.wrench.force) + _xyz(m.wrench.torque))
-              for t in (T.TRUTH_WRIST_WRENCH, T.SENSORS_WRIST_WRENCH)})
-    c[T.OBSERVER_RESIDUAL_MOMENTUM.name] = _Collector(3, False, lambda m: _xyz(m.vector))
-    c[T.OBSERVER_RESIDUAL_JOINTS.name] = _Collector(
-        len(JOINT_NAMES), False, lambda m: _named_values(m, "effort", JOINT_NAMES))
-    return c
+    """One collector per stamped series topic: its width, frame_id kept or not, its values
+    from the message and, parsed by its codec, from the payload (the same values)."""
+    codecs = topic_codecs(None) | {T.TRUTH_THRUSTERS.name: JointsCodec(thruster_names, "effort")}
+
+    def col(topic: T.Topic, k: int, frames: bool, values: Callable, parsed: Callable):
+        return topic.name, _Collector(k, frames, values, codecs[topic.name], parsed)
+    force = (lambda m: _xyz(m.wrench.force), lambda w: (tuple(w.force.tolist()), w.frame))
+    point = (lambda m: _xyz(m.point), lambda p: (tuple(p.v.tolist()), p.frame))
+    vector = (lambda m: _xyz(m.vector), lambda v: (tuple(v.tolist()), None))
+    return dict([
+        *(col(t, 3, True, *force) for t in (T.TRUTH_CONTACT, T.OBSERVER_CONTACT)),
+        *(col(t, 3, True, *point) for t in (T.TRUTH_CONTACT_POINT, T.OBSERVER_CONTACT_POINT)),
+        col(T.CLOCK, 1, False, lambda m: (stamp_ns(m.clock) * 1e-9,),
+            lambda ns: ((ns * 1e-9,), None)),
+        col(T.TRUTH_COM, 3, False, point[0], vector[1]),
+        col(T.TRUTH_BASE_ODOM, 7, False, _pose,
+            lambda o: (tuple(o.p_tb_t.tolist() + o.q_tb.tolist()), None)),
+        col(T.TRUTH_JOINT_STATES, len(JOINT_NAMES), False,
+            lambda m: _named_values(m, "position", JOINT_NAMES),
+            lambda j: (tuple(j.position.tolist()), None)),
+        col(T.TRUTH_THRUSTERS, len(thruster_names), False,
+            lambda m: _named_values(m, "effort", thruster_names),
+            lambda j: (tuple(j.effort.tolist()), None)),
+        col(T.ACTUATORS_BASE_WRENCH, 3, False, force[0], lambda w: (force[1](w)[0], None)),
+        *(col(t, 6, False, lambda m: _xyz(m.wrench.force) + _xyz(m.wrench.torque),
+              lambda w: (tuple(w.force.tolist() + w.torque.tolist()), None))
+          for t in (T.TRUTH_WRIST_WRENCH, T.SENSORS_WRIST_WRENCH)),
+        col(T.OBSERVER_RESIDUAL_MOMENTUM, 3, False, *vector),
+        col(T.OBSERVER_RESIDUAL_JOINTS, len(JOINT_NAMES), False,
+            lambda m: _named_values(m, "effort", JOINT_NAMES),
+            lambda j: (tuple(j.effort.tolist()), None))])
 
 
 def _status_entry(msg) -> tuple[bool, str, list[str]] | None:
@@ -262,6 +293,15 @@ class _Reading:
     scenario: str = ""
     counts: dict[str, int] = field(default_factory=lambda: {t.name: 0 for t in READ_TOPICS})
     plant_logger: str = "plant"    # the plant's logger in the run's namespace (/rosout is global)
+
+    def take_raw(self, raw: RawMessage, message: Deserializer) -> None:
+        """File one bag message from its bytes (a series topic's parsed by its codec when it
+        takes them, else the ROS message)."""
+        col = self.series.get(raw.topic)
+        if col is not None and col.add_bytes(raw.topic, raw.data, raw.publish_time):
+            self.counts[raw.topic] += 1
+        else:
+            self.take(BagMessage(raw.topic, raw.log_time, message(raw), raw.publish_time))
 
     def take(self, m) -> None:
         """File one bag message."""
@@ -297,16 +337,14 @@ def load_run(bag: str | Path, progress: Callable[[str], None] = lambda s: None,
     bag = Path(bag)
     problems: list[str] = []
     namespace = bag_namespace(bag, T.CATALOG)       # a namespaced run's: read there
-
-    def counted(messages: Iterable[BagMessage]) -> Iterator[BagMessage]:
-        n = 0
-        for n, m in enumerate(messages, 1):
-            if n % 20000 == 0:
-                progress(f"read {n} messages (t = {m.log_time * 1e-9:.2f} s)")
-            yield m
-        progress(f"read {n} messages")
-    messages = iter_messages(bag, ANALYSIS_TOPICS, problems=problems, namespace=namespace)
-    return run_from_messages(bag, counted(messages), thruster_names, problems, namespace)
+    reading, message, n = _reading(thruster_names, namespace), Deserializer(bag), 0
+    for n, raw in enumerate(iter_raw(bag, ANALYSIS_TOPICS, problems=problems,
+                                     namespace=namespace), 1):
+        if n % 20000 == 0:
+            progress(f"read {n} messages (t = {raw.log_time * 1e-9:.2f} s)")
+        reading.take_raw(raw, message)
+    progress(f"read {n} messages")
+    return _run(bag, reading, problems)
 
 
 def run_from_messages(bag: Path, messages: Iterable[BagMessage],
@@ -316,12 +354,16 @@ def run_from_messages(bag: Path, messages: Iterable[BagMessage],
     time; in log-time order; the catalog's names): a bag's, or a run's own as it records
     them. ``bag`` names the run (its scenario when no ``/rosout`` line of the plant in
     ``namespace`` does)."""
-    names = thruster_names if thruster_names is not None else thruster_geometry().names
-    plant_logger = ".".join(namespace.strip("/").split("/") + ["plant"]).strip(".")
-    reading = _Reading(_collectors(names), plant_logger=plant_logger)
+    reading = _reading(thruster_names, namespace)
     for m in messages:
         reading.take(m)
     return _run(Path(bag), reading, problems if problems is not None else [])
+
+
+def _reading(thruster_names: Sequence[str] | None, namespace: str) -> _Reading:
+    names = thruster_names if thruster_names is not None else thruster_geometry().names
+    plant_logger = ".".join(namespace.strip("/").split("/") + ["plant"]).strip(".")
+    return _Reading(_collectors(names), plant_logger=plant_logger)
 
 
 def _run(bag: Path, reading: _Reading, problems: list[str]) -> Run:
