@@ -422,6 +422,7 @@ def make_figures(x: Inputs, out: Path, jobs: int = 1) -> dict[str, FigureFile]:
     the scene (the slowest: it reads its markers from the bag) first."""
     global _DRAWING
     _DRAWING = (x, out)
+    pyplot()                    # imported once, before the drawers fork (each inherits it)
     try:
         if jobs > 1:
             import multiprocessing
