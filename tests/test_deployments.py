@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import signal
+from contextlib import contextmanager
 
 import pytest
 import rclpy
@@ -121,19 +122,36 @@ def test_find_process_knows_the_containers_only():
 
 
 # --------------------------------------------------------- a container, built here
-@pytest.fixture
-def built(request):
+@contextmanager
+def _container(name: str, tick_bundles: bool):
     """The nodes of a sim-flight container built on a private context, with its bus."""
-    process = find_process(request.param)
+    process = find_process(name)
     ctx = Context()
     rclpy.init(context=ctx, args=[process.name] + ros_args(
         process.nodes, LaunchOptions(scenario=SCENARIO)))
-    bus = container.LocalBus(process.local_topics())
+    bus = container.make_bus(process, tick_bundles)
     nodes = container.build(process, bus, context=ctx)
-    yield {n.get_name(): n for n in nodes}, bus
-    for node in nodes:
-        node.destroy_node()
-    rclpy.try_shutdown(context=ctx)
+    try:
+        yield {n.get_name(): n for n in nodes}, bus
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture
+def built(request):
+    """A container taking the other's topics one by one (started alone, or
+    ``--topics-between-containers``)."""
+    with _container(request.param, tick_bundles=False) as got:
+        yield got
+
+
+@pytest.fixture
+def bundled(request):
+    """A container as the launch starts it: with tick bundles."""
+    with _container(request.param, tick_bundles=True) as got:
+        yield got
 
 
 def _dds_topics(node) -> set[str]:
@@ -160,21 +178,6 @@ def test_in_the_flight_container_local_topics_come_on_the_bus_and_the_sensors_ov
     # a user's topic stays on DDS; every node is on simulation time
     assert T.CONTROL_MODE_REQUEST.name in _dds_topics(nodes["controller"])
     assert all(n.get_parameter("use_sim_time").value for n in nodes.values())
-
-
-@pytest.fixture
-def bundled(request):
-    """A sim-flight container built as the launch starts it: with tick bundles."""
-    process = find_process(request.param)
-    ctx = Context()
-    rclpy.init(context=ctx, args=[process.name] + ros_args(
-        process.nodes, LaunchOptions(scenario=SCENARIO)))
-    bus = container.make_bus(process, tick_bundles=True)
-    nodes = container.build(process, bus, context=ctx)
-    yield {n.get_name(): n for n in nodes}, bus
-    for node in nodes:
-        node.destroy_node()
-    rclpy.try_shutdown(context=ctx)
 
 
 @pytest.mark.parametrize("bundled", ["flight"], indirect=True)
