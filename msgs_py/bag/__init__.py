@@ -51,8 +51,8 @@ from msgs_py.bag.writer import (DEFAULT_CHUNK_PERIOD, DEFAULT_CHUNK_SIZE, LIBRAR
                                 WriteSummary)
 
 __all__ = ["BagError", "BagInfo", "BagLayout", "BagMessage", "BagWriteError", "BagWriter",
-           "DEFAULT_CHUNK_PERIOD", "Deserializer", "DEFAULT_CHUNK_SIZE", "INFINITE_NS", "LIBRARY", "McapFile",
-           "MessageDefinition", "RawMessage", "TopicInfo", "WriteSummary", "bag_files",
+           "DEFAULT_CHUNK_PERIOD", "DEFAULT_CHUNK_SIZE", "Deserializer", "INFINITE_NS", "LIBRARY",
+           "McapFile", "MessageDefinition", "RawMessage", "TopicInfo", "WriteSummary", "bag_files",
            "bag_namespace", "interface_file", "iter_messages", "iter_raw", "layout_for_writing",
            "message_definition", "parse_qos_profiles", "qos_dict", "read_info", "read_topics",
            "type_hash"]
