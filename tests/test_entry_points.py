@@ -152,6 +152,15 @@ def test_record_in_process_needs_processes_one_and_a_bag(extra, capsys):
         capsys.readouterr().err
 
 
+@pytest.mark.parametrize("processes", ["per-node", "one"])
+def test_topics_between_containers_needs_sim_flight(processes, capsys):
+    from tools import cli
+    scenario = str(REPO / "config" / "scenarios" / "plant_free_drift.yaml")
+    assert cli.main(["launch", scenario, "--processes", processes,
+                     "--topics-between-containers"]) == 2
+    assert "--topics-between-containers needs --processes sim-flight" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("processes,first,records", [("sim-flight", "recorder", False),
                                                      ("per-node", "recorder", False),
                                                      ("one", "graph", True)])

@@ -136,6 +136,9 @@ class LaunchOptions:
             raise LaunchError("--record-in-process needs --processes one (or --composed) and "
                               "a bag (not --no-record): only a process that hosts every node "
                               "can record without a recorder process")
+        if not self.tick_bundles and self.processes != "sim-flight":
+            raise LaunchError("--topics-between-containers needs --processes sim-flight: only "
+                              "its two containers send each other tick bundles")
         try:
             names.check_namespace(self.namespace)
         except names.NamespaceError as exc:
