@@ -108,7 +108,7 @@ from msgs_py.introspect import message_class
 from nodes.health import ERROR, WARN, Health
 from nodes.executor import raw_subscription
 from nodes.process import WAIT_NOTICE, main as run_main
-from nodes.signals import stop_requested
+from nodes.signals import script as console_script, stop_requested
 from sim_bridge.config import ConfigError
 
 BURST = 1.0           # [s wall] longest lean-loop run before the executor gets the hand back
@@ -765,5 +765,8 @@ def main(args=None) -> int:
     return run_main(RecorderNode, args)
 
 
+script = console_script(main)      # freeflyer-recorder: the bag finished, the process ends
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    script()

@@ -13,9 +13,11 @@ module-level state of the nodes.
 """
 from __future__ import annotations
 
+import os
 import signal
+import sys
 from contextlib import contextmanager
-from typing import Iterator
+from typing import Callable, Iterator, NoReturn
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 #: A node process was asked to stop (note_stop). A plain flag, not a threading.Event: a
@@ -77,3 +79,24 @@ def interruptible() -> Iterator[None]:
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
+
+
+def exit_now(code: int) -> NoReturn:
+    """End the process with ``code`` at once, its work done and what it wrote closed (a
+    command's ``main`` returned: bags finished, rclpy shut down): without the interpreter's
+    teardown, in which Fast DDS's static destructors sleep 100 ms and join their threads,
+    0.15-0.2 s at the end of each process of a launch, one after the other."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):    # a closed or broken pipe: nothing more to say
+            pass
+    os._exit(code)
+
+
+def script(main: Callable[..., int]) -> Callable[..., NoReturn]:
+    """A console script's entry (pyproject.toml): ``main(args)``, then :func:`exit_now` with
+    its exit code. ``main`` itself returns, for a caller in the same process (tests)."""
+    def run(args: list[str] | None = None) -> NoReturn:
+        exit_now(main(args))
+    return run

@@ -45,6 +45,20 @@ def test_node_entry_point_sets_localhost_before_init(script, monkeypatch):
     assert seen["range"] == "LOCALHOST"
 
 
+def test_a_console_script_ends_its_process_with_mains_code_and_its_output_flushed():
+    """nodes.signals.script: main's code is the process's, what it printed is out (the
+    interpreter's teardown skipped: os._exit)."""
+    code = ("from nodes.signals import script\n"
+            "def main(args):\n"
+            "    print('done', args, end='')\n"
+            "    return 3\n"
+            "script(main)(['a'])\n"
+            "print('not reached')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=REPO, timeout=60)
+    assert (out.returncode, out.stdout) == (3, "done ['a']"), out
+
+
 def test_an_explicit_choice_is_respected(monkeypatch):
     from msgs_py.topics import DDS_PROFILE
     from nodes.process import PROFILES_VAR, ensure_dds_environment

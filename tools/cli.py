@@ -39,6 +39,7 @@ import sys
 import time
 from pathlib import Path
 
+from nodes.signals import script as console_script
 from sim_bridge.config import CONFIG_DIR, ConfigError
 
 
@@ -572,5 +573,10 @@ def main(argv: list[str] | None = None) -> int:
     return 128 + signum if signum is not None and code in (0, 130) else code
 
 
+#: The ``freeflyer`` console script: :func:`main`, then the process ends at once
+#: (:func:`nodes.signals.exit_now`).
+script = console_script(main)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    script()
