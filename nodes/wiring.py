@@ -55,8 +55,10 @@ class Wiring:
     def stage(self) -> type:
         return _resolve(self.stage_path)
 
-    @property
+    @cached_property
     def inputs_type(self) -> type | None:
+        """The stage's input dataclass, resolved once (the one-loop runner builds one for
+        every stage and tick)."""
         return None if self.inputs_path is None else _resolve(self.inputs_path)
 
     def input_names(self) -> dict[str, str]:
@@ -69,9 +71,9 @@ class Wiring:
         each checked as its node would decode it (``Codec.check``: an unusable one is
         rejected and counted, and None; None too where a topic has none). ``cache``: the
         checks of this tick so far, shared by the stages that read a topic."""
-        return self._inputs_type(**{p.field: checked(p, previous if p.previous else current,
-                                                      codecs, health, cache)
-                                    for p in self.inputs})
+        return self.inputs_type(**{p.field: checked(p, previous if p.previous else current,
+                                                     codecs, health, cache)
+                                   for p in self.inputs})
 
     def by_topic(self, outputs) -> dict[str, Any]:
         """A stage's outputs by topic name (the ones it gives this tick: not None)."""
@@ -82,13 +84,9 @@ class Wiring:
                 out[name] = value
         return out
 
-    # Looked up once (the one-loop runner calls the two above for every stage and tick).
-    @cached_property
-    def _inputs_type(self) -> type | None:
-        return self.inputs_type
-
     @cached_property
     def _output_names(self) -> tuple[tuple[str, str], ...]:
+        """(field, topic name) of the outputs, made once (by_topic runs every stage and tick)."""
         return tuple((p.field, p.topic.name) for p in self.outputs)
 
 

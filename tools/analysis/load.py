@@ -259,7 +259,8 @@ def _collectors(thruster_names: Sequence[str]) -> dict[str, _Collector]:
         col(T.TRUTH_THRUSTERS, len(thruster_names), False,
             lambda m: _named_values(m, "effort", thruster_names),
             lambda j: (tuple(j.effort.tolist()), None)),
-        col(T.ACTUATORS_BASE_WRENCH, 3, False, force[0], lambda w: (force[1](w)[0], None)),
+        col(T.ACTUATORS_BASE_WRENCH, 3, False, force[0],
+            lambda w: (tuple(w.force.tolist()), None)),
         *(col(t, 6, False, lambda m: _xyz(m.wrench.force) + _xyz(m.wrench.torque),
               lambda w: (tuple(w.force.tolist() + w.torque.tolist()), None))
           for t in (T.TRUTH_WRIST_WRENCH, T.SENSORS_WRIST_WRENCH)),
