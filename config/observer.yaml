@@ -17,6 +17,11 @@
       hold_v_b_corrections: true    # ours: at a sample where the velocity KF corrected v_b (a camera update: its
                                     # covariance drops), Eq. 20a's integrand keeps the force of the sample before,
                                     # since the correction is not a force (flight/observer.py); false: Eq. 20a as is
+      thrust: pwm_model             # ours: the base force and torque of the integrands (Eq. 11 inverted) are the
+                                    # thrusters' over each tick, modelled from the valve on-times the allocator
+                                    # commanded (PWM, valve delay, rise and fall of config/actuators.yaml: a pulse
+                                    # or nothing in a 5 ms tick, 2 N rms off f_b); allocated: the allocator's
+                                    # f_b held over the tick, no thruster torque (the paper)
       thresholds:                   # epsilon_k of Eq. 22 [N m], ours (the paper gives none): about
                                     # 10x the residual noise from Table 3's 0.2 N m torque sensors
                                     # filtered at K = 20 s^-1 (~0.045 N m), above the PWM force
@@ -31,6 +36,10 @@
                                     # a joint axis); then outer surface, most normal incidence
         switch_ticks: 5             # over a contact episode the per-tick points are averaged on the tracked body;
                                     # another body replaces it after winning this many ticks in a row
+        episode_mean: equal         # every tick's point alike in the episode's mean; force_weighted: each by its
+                                    # fitted force squared |f|^2 (the line of action is off by ~sigma_m/|f|: the
+                                    # inverse-variance mean), better near the base in the sweep (README) but the
+                                    # capture case's point then reaches 1.44 cm 0.25 s after the onset (> 1.4)
         outer_surface: true         # a candidate point buried in another body (not on the robot's outer surface)
                                     # loses to any candidate on it; false: that rule among tied candidates only
         force_residual: true        # fit f_ext_t_hat (Eq. 20a) too, beyond the paper: a weighted least squares

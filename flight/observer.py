@@ -65,9 +65,11 @@ from flight.dynamics import FlightDynamics, decoupled_forces
 from flight.fdir import SensorFaultConfig
 from flight.isolation import IsolationConfig
 from sim_bridge import numerics
+from sim_bridge.clock import tick_ns
 from sim_bridge.config import CONFIG_DIR, Fields, load_section
 from sim_bridge.rotations import skew
-from sim_bridge.schema import N_JOINTS
+from sim_bridge.schema import N_JOINTS, ThrusterConfig
+from sim_bridge.thrusters import ThrusterCluster
 
 F_, M_, TAU = slice(0, 3), slice(3, 6), slice(6, 6 + N_JOINTS)   # blocks of the stacked residual
 
@@ -79,6 +81,8 @@ class ObserverConfig:
     K_tau: float                # [1/s] Eq. 20c gain
     K_f_isolation: float        # [1/s] Eq. 20a's gain for the isolation's f_ext_t_hat (ours)
     hold_v_b_corrections: bool  # the force part of e_k held where the KF corrected v_b (ours)
+    thrust: str                 # the base wrench of the integrands: "pwm_model" (ThrustModel) or
+                                # "allocated" (the allocator's f_b, no thruster torque)
     threshold_m: np.ndarray     # (3,) [N m] Eq. 22 epsilon for m_ext_c_hat
     threshold_tau: np.ndarray   # (7,) [N m] Eq. 22 epsilon for tau_ext_star_hat
     isolation: IsolationConfig
@@ -91,6 +95,7 @@ class ObserverConfig:
             K_f=g.number("k_f", gt=0), K_m=g.number("k_m", gt=0), K_tau=g.number("k_tau", gt=0),
             K_f_isolation=g.number("k_f_isolation", gt=0),
             hold_v_b_corrections=f.flag("hold_v_b_corrections"),
+            thrust=f.text("thrust", choices=THRUST_INPUTS),
             threshold_m=th.vector("m_ext_c", 3, gt=0),
             threshold_tau=th.vector("tau_ext_star", N_JOINTS, gt=0),
             isolation=IsolationConfig.from_fields(f.sub("isolation")),
@@ -125,6 +130,43 @@ class ObserverInputs:
                                       # origin, torque; None: no grasp (no sensor)
     P_v_b: np.ndarray | None = None   # (3, 3) [m^2/s^2] covariance of v_b (the KF's P_vv);
                                       # None: unknown (no correction seen)
+
+
+#: Where the observer's base wrench comes from (ObserverConfig.thrust).
+THRUST_INPUTS = ("pwm_model", "allocated")
+
+
+class ThrustModel:
+    """The thrusters' wrench over each tick as the flight software models it (ours).
+
+    The allocator asks for f_b and modulates it (Table 2: 50 ms PWM periods,
+    valve delay, first-order rise and fall, a dead-zone): over one 5 ms tick
+    the thrust is a pulse or nothing, 2 N rms off f_b when holding a pose,
+    and e_k of Eq. 20a, 72, 20c takes the difference for an external force
+    (the paper's Fig. 8 shows it in m_ext_c_hat; in f_ext_t_hat it is
+    ~0.35 N rms at K = 15 s^-1, the base's isolation error, a few cm through
+    the lever arm to C). So the observer integrates its own thruster model
+    (:class:`sim_bridge.thrusters.ThrusterCluster`, the parameters of
+    ``config/actuators.yaml``) under the valve on-times it commanded: the mean
+    force and torque about B over the tick, exact but for thruster faults.
+    """
+
+    def __init__(self, cfg: ThrusterConfig, control_rate: float):
+        self.cfg, self.control_rate = cfg, control_rate
+        self.tick = tick_ns(control_rate)
+        self.pwm_ticks = max(1, round(cfg.pwm_period * control_rate))   # as the plant's
+        self.reset()
+
+    def reset(self) -> None:
+        self.cluster = ThrusterCluster(self.cfg)
+
+    def step(self, ns: int, on_times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(f_b, m_b) [N, N m], base: the mean over the tick from ``ns`` under the valve
+        on-times [s] commanded at ``ns`` (latched if a PWM period starts there)."""
+        t = ns * 1e-9
+        if (ns // self.tick) % self.pwm_ticks == 0:
+            self.cluster.latch(t, on_times)
+        return self.cluster.mean_wrench(t, (ns + self.tick) * 1e-9)
 
 
 @dataclass(frozen=True)

@@ -230,7 +230,8 @@ SENSORS_VSCMG = _t(
 ACTUATORS_THRUSTERS = _t(
     "actuators/thrusters", JointState, "allocator", TICK_RATE,
     "thruster_i: effort = commanded valve on-time [s] in the PWM period starting at the "
-    "stamp's period boundary (read by the plant at each period start)", public=False)
+    "stamp's period boundary (read by the plant at each period start, and by the observer's "
+    "thrust model)", public=False)
 ACTUATORS_VSCMG = _t(
     "actuators/vscmg", JointState, "allocator", TICK_RATE,
     "vscmg_i: velocity = commanded gimbal rate [rad/s], effort = commanded wheel "
@@ -263,7 +264,8 @@ ESTIMATION_ANGULAR_VELOCITY = _t(
 ACTUATORS_BASE_WRENCH = _t(
     "actuators/base_wrench", WrenchStamped, "allocator", TICK_RATE,
     "frame base: force = base force f_b allocated to the thrusters, torque = m_b asked of the "
-    "VSCMGs, for the tick of the stamp (the observer's commanded f_b)", public=False,
+    "VSCMGs, for the tick of the stamp (the observer's f_b with observer.thrust: allocated)",
+    public=False,
     qos=LATE_JOINER_QOS)
 DIAGNOSTICS = _t(
     "diagnostics", DiagnosticArray, "every node", 1.0,

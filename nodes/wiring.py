@@ -150,8 +150,8 @@ WIRING: dict[str, Wiring] = {
                        "flight.stages.observer:ObserverStageInputs", _ports(
         ("joints", T.SENSORS_JOINT_STATES), ("vscmg", T.SENSORS_VSCMG),
         ("attitude", T.ESTIMATION_ATTITUDE), ("twist", T.ESTIMATION_BASE_TWIST),
-        ("base_wrench", T.ACTUATORS_BASE_WRENCH), ("wrist_wrench", T.SENSORS_WRIST_WRENCH),
-        previous=("base_wrench",)), _ports(
+        ("base_wrench", T.ACTUATORS_BASE_WRENCH), ("thrusters", T.ACTUATORS_THRUSTERS),
+        ("wrist_wrench", T.SENSORS_WRIST_WRENCH), previous=("base_wrench", "thrusters")), _ports(
         ("status", T.OBSERVER_STATUS), ("contact", T.OBSERVER_CONTACT),
         ("residual_joints", T.OBSERVER_RESIDUAL_JOINTS),
         ("residual_momentum", T.OBSERVER_RESIDUAL_MOMENTUM),

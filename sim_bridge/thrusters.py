@@ -29,6 +29,12 @@ def _segment(t, target, f0, t0, tau):
     return target + (f0 - target) * np.exp(-(t - t0) / tau)
 
 
+def _segment_integral(a, b, target, f0, t0, tau):
+    """The integral of :func:`_segment` from ``a`` to ``b`` (within the segment)."""
+    return target * (b - a) + (f0 - target) * tau * (np.exp(-(a - t0) / tau)
+                                                     - np.exp(-(b - t0) / tau))
+
+
 class ThrusterCluster:
     """State of the 12 valves and thrust levels; time in seconds since the run start."""
 
@@ -97,6 +103,24 @@ class ThrusterCluster:
             self._f0[decayed] = 0.0
             f[decayed] = 0.0
         return f
+
+    def mean_wrench(self, t_a: float, t_b: float) -> tuple[np.ndarray, np.ndarray]:
+        """Mean force and torque about the base origin, in base, over [t_a, t_b] (t_a at or
+        after the last time asked): each thruster's force integrated in closed form, segment
+        by segment, the valve events in between applied."""
+        if self.idle:
+            return _ZERO3, _ZERO3
+        self._advance(t_a)
+        total, t = np.zeros_like(self._f0), t_a
+        while self._events and self._events[0][0] <= t_b:
+            te = self._events[0][0]
+            total += _segment_integral(t, te, self._target, self._f0, self._t0, self._tau)
+            self._advance(te)
+            t = te
+        total += _segment_integral(t, t_b, self._target, self._f0, self._t0, self._tau)
+        self.forces(t_b)            # the decayed thrusts zeroed, as the plant's sampling does
+        f = total / (t_b - t_a)
+        return self.force_map @ f, self.torque_map @ f
 
     def wrench(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Total force and torque about the base origin, in base, at time ``t``."""

@@ -171,7 +171,7 @@ def test_in_the_flight_container_local_topics_come_on_the_bus_and_the_sensors_ov
     assert len(bus.outside[T.CLOCK.name]) == 7     # five clocks, two watchdogs that answer
     # produced in the container: on the bus, no DDS subscription of the container
     inside = {T.ESTIMATION_ATTITUDE.name, T.ESTIMATION_BASE_TWIST.name,
-              T.ACTUATORS_BASE_WRENCH.name, T.ESTIMATION_ANGULAR_VELOCITY.name,
+              T.ACTUATORS_THRUSTERS.name, T.ESTIMATION_ANGULAR_VELOCITY.name,
               T.CONTROL_GENERALIZED_FORCES.name, T.OBSERVER_STATUS.name}
     assert inside <= set(bus.subscribers)
     assert not inside & set().union(*(_dds_topics(n) for n in nodes.values()))

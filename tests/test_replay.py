@@ -7,7 +7,7 @@ channel metadata, grouping by log time, the paced loop on an injected clock,
 Through DDS (one recorded run shared by the checks): the paper's observer
 validation, shortened to 1.8 s (the force starts at 1.5 s), runs with
 ``freeflyer launch --bag``. Its ``/sensors/*``, ``/estimation/*``
-and ``/actuators/base_wrench`` are then replayed with ``--rate max --sync``
+and ``/actuators/thrusters`` (the valve on-times) are then replayed with ``--rate max --sync``
 into two fresh observers at once: one with the shipped parameters (its
 outputs must equal the recorded ones, message for message) and one with
 ``config/observer_retuned_example.yaml`` (thresholds doubled; its outputs
@@ -43,7 +43,7 @@ OUTPUTS = (T.OBSERVER_RESIDUAL_MOMENTUM, T.OBSERVER_RESIDUAL_JOINTS, T.OBSERVER_
            T.OBSERVER_STATUS, T.OBSERVER_CONTACT, T.OBSERVER_CONTACT_POINT)
 #: The observer's inputs (nodes/observer.py INPUTS and PREVIOUS): each must reach both observers.
 INPUTS = tuple(t.name for t in (T.SENSORS_JOINT_STATES, T.SENSORS_VSCMG, T.ESTIMATION_ATTITUDE,
-                                T.ESTIMATION_BASE_TWIST, T.ACTUATORS_BASE_WRENCH))
+                                T.ESTIMATION_BASE_TWIST, T.ACTUATORS_THRUSTERS))
 RETUNED = CONFIG_DIR / "observer_retuned_example.yaml"
 PREFIX = "/retuned"
 TICKS = set(range(0, 1_800_000_001, TICK))     # the shortened run's 361 ticks [ns]

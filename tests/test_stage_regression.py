@@ -13,7 +13,7 @@ left out (wall-clock dependent counters).
 
 Here the stages run the same scenarios in one loop (tools/loop.py) with the
 Python reference numerics and the configuration that graph had: Eq. 20a as it is
-(``hold_v_b_corrections: false``), the paper's isolation
+(``hold_v_b_corrections: false``) with the allocated f_b (``thrust: allocated``), the paper's isolation
 (``isolation.force_residual: false``; the fit with f_ext_t_hat came later) and the velocity
 KF's cold bias prior (0, σ = rms(b_a,0); the calibrated one came later); each tick's
 payloads, encoded by the topics'
@@ -72,8 +72,8 @@ def _scenario(name: str, duration: float | None, tmp: Path) -> Path:
 @pytest.fixture(scope="module")
 def reference_config(tmp_path_factory) -> Path:
     """config/ as the reference's graph had it: Eq. 20a without the velocity corrections held,
-    the paper's isolation fit (Eq. 24-30 on m_ext_c_hat and tau_ext_star_hat only) with the
-    outer-surface rule among ties only, the velocity KF's cold bias prior."""
+    the allocated f_b in the integrands, the paper's isolation fit (Eq. 24-30 on m_ext_c_hat
+    and tau_ext_star_hat only) with the outer-surface rule among ties only, the velocity KF's cold bias prior."""
     config = tmp_path_factory.mktemp("reference_config") / "config"
     shutil.copytree(CONFIG_DIR, config)
     observer = config / "observer.yaml"
@@ -81,6 +81,9 @@ def reference_config(tmp_path_factory) -> Path:
     for key in ("force_residual", "outer_surface", "hold_v_b_corrections"):  # ours, later
         text, n = re.subn(rf"^(\s*{key}:\s*)true", r"\g<1>false", text, count=1, flags=re.M)
         assert n == 1, f"config/observer.yaml: {key} not found"
+    text, n = re.subn(r"^(\s*thrust:\s*)pwm_model", r"\g<1>allocated", text, count=1,
+                      flags=re.M)                                    # ours, later
+    assert n == 1, "config/observer.yaml: thrust not found"
     observer.write_text(text)
     cold = cold_prior(load_velocity_kf(config / "estimators.yaml"), load_sensors())
     estimators = config / "estimators.yaml"

@@ -62,3 +62,37 @@ def test_a_pair_gives_a_pure_force_through_the_base_origin():
     force, torque = th.wrench(0.03)
     assert force[0] == pytest.approx(2 * CFG.f_max, rel=1e-4) and np.allclose(force[1:], 0)
     assert np.allclose(torque, 0.0, atol=1e-12)
+
+
+def _quadrature_mean(cmds: list[np.ndarray], t_a: float, t_b: float) -> np.ndarray:
+    """Mean thrust of each unit over [t_a, t_b] by the midpoint rule at 0.1 us, on a second
+    cluster latched alike (forces() is evaluated forward in time)."""
+    th, period, n = ThrusterCluster(CFG), CFG.pwm_period, 50_000
+    for j, cmd in enumerate(cmds):
+        th.latch(j * period, cmd)
+    h = (t_b - t_a) / n
+    return sum(th.forces(t_a + (i + 0.5) * h) for i in range(n)) / n
+
+
+def test_mean_wrench_is_the_integral_of_the_thrust_over_each_tick():
+    # Two PWM periods of pulses: full duty (open across the period boundary), one ending in
+    # the next period's valve delay, short ones; each 5 ms tick's mean against a quadrature
+    # of forces() at 0.1 us (midpoint rule: error ~ h^2 f'' ~ 1e-8 of f_max, far below the
+    # 1e-6 tolerance; the segments' kinks at valve events cost at most h f_max / tick).
+    rng = np.random.default_rng(3)
+    cmds = [rng.uniform(0.0, CFG.pwm_period, 12) for _ in range(2)]
+    cmds[0][0] = cmds[1][0] = CFG.pwm_period            # open through both periods
+    cmds[0][1] = CFG.pwm_period - 0.5 * CFG.valve_delay  # closes inside the next period
+    th, tick, period = ThrusterCluster(CFG), 0.005, CFG.pwm_period
+    checked = 0
+    for k in range(2 * round(period / tick) + 4):        # past the last pulse's fall
+        t_a = k * tick
+        if abs(t_a / period - round(t_a / period)) < 1e-9 and round(t_a / period) < 2:
+            th.latch(t_a, cmds[round(t_a / period)])
+        force, torque = th.mean_wrench(t_a, t_a + tick)
+        if k % 4 == 1:                                   # a quarter of the ticks (time)
+            f = _quadrature_mean(cmds, t_a, t_a + tick)
+            np.testing.assert_allclose(force, th.force_map @ f, atol=1e-6 * CFG.f_max)
+            np.testing.assert_allclose(torque, th.torque_map @ f, atol=1e-6 * CFG.f_max)
+            checked += 1
+    assert checked >= 5

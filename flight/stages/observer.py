@@ -3,8 +3,10 @@
 Each tick: the momentum residuals of Eq. 20a, 72, 20c
 (:class:`flight.observer.MomentumObserver`) from the encoders, joint
 velocities, torque sensors, VSCMG tachometers, the attitude and velocity
-estimates and the base force the allocator commanded for the previous tick
-(the one held over the step just ended); detection by Eq. 22; while a contact
+estimates and the thrusters' wrench over the step just ended, modelled from
+the valve on-times the allocator commanded for it (``thrust: pwm_model``,
+:class:`flight.observer.ThrustModel`; ``allocated``: the base force it asked
+for, the paper's); detection by Eq. 22; while a contact
 is detected, isolation (Eq. 26-30, averaged over the episode by
 :class:`flight.isolation.ContactTracker`) and the force (Eq. 25). A contact
 detected but not isolated reports the translational residual f̂_ext,t
@@ -38,16 +40,20 @@ import numpy as np
 from flight.dynamics import FlightDynamics
 from flight.fdir import EncoderCheck
 from flight.isolation import ContactTracker, Isolator
-from flight.observer import Detection, MomentumObserver, ObserverConfig, ObserverInputs
+from flight.observer import (Detection, MomentumObserver, ObserverConfig, ObserverInputs,
+                             ThrustModel)
 from sim_bridge.config import Fields, MissingSection
 from sim_bridge.health import WARN, HealthLog, InputError, bounded, finite
 from sim_bridge.rotations import quat_to_matrix
-from sim_bridge.schema import (JOINT_NAMES, ActuatorsConfig, RobotConfig, ScenarioConfig,
-                               VscmgConfig)
+from sim_bridge.schema import (JOINT_NAMES, ActuatorsConfig, PlantConfig, RobotConfig,
+                               ScenarioConfig, VscmgConfig)
 from sim_bridge.signals import Joints, Located, ObserverStatus, TwistEstimate, Wrench
 
 #: The health log's flag naming the sensor faults flagged now.
 SENSOR_FAULT_FLAG = "sensor_fault"
+#: The fault of an unusable base-wrench input, by input.
+_COMMAND_FAULT = {"base_wrench": "commanded base force invalid",
+                  "thrusters": "thruster commands invalid"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,6 +64,7 @@ class ObserverStageInputs:
     attitude: np.ndarray | None        # R_tb as (x, y, z, w)
     twist: TwistEstimate | None        # v_b, omega_b
     base_wrench: Wrench | None = None  # the allocator's f_b of the previous tick (none at tick 0)
+    thrusters: Joints | None = None    # effort: the valve on-times [s] of the previous tick
     wrist_wrench: Wrench | None = None  # the wrist F/T sensor, in ee (a scenario with a grasp)
 
 
@@ -76,11 +83,13 @@ class ObserverOutputs:
 class ObserverStage:
     def __init__(self, cfg: ObserverConfig, robot: RobotConfig, vscmg: VscmgConfig,
                  health: HealthLog | None = None, numerics: str | None = None,
-                 wrist: bool = False):
-        """``wrist``: the wrist F/T sensor is fitted (the scenario has a grasp)."""
+                 wrist: bool = False, thrust: ThrustModel | None = None):
+        """``wrist``: the wrist F/T sensor is fitted (the scenario has a grasp); ``thrust``:
+        the thrusters' model (``cfg.thrust`` pwm_model), None: the allocated f_b."""
         self.cfg, self.vscmg = cfg, vscmg
-        self.wrist = wrist
-        self.absent_inputs = () if wrist else ("wrist_wrench",)
+        self.wrist, self.thrust = wrist, thrust
+        self.absent_inputs = (() if wrist else ("wrist_wrench",)) + (
+            ("base_wrench",) if thrust is not None else ("thrusters",))
         self.dyn = FlightDynamics(robot, vscmg, numerics)
         self.observer = MomentumObserver(self.dyn, cfg)
         self.tracker = ContactTracker(Isolator(robot, cfg.isolation, numerics))
@@ -95,17 +104,20 @@ class ObserverStage:
     @classmethod
     def from_config(cls, section: Callable[[str], Fields], health: HealthLog | None = None,
                     numerics: str | None = None) -> "ObserverStage":
-        """Built from the config sections ``observer``, ``robot``, ``actuators`` and, when
-        given, ``scenario`` (a grasp fits the wrist F/T sensor; an observer run alone on
-        recorded inputs may have none)."""
+        """Built from the config sections ``observer``, ``robot``, ``actuators``, ``plant``
+        (the control rate, with the thrust model) and, when given, ``scenario`` (a grasp
+        fits the wrist F/T sensor; an observer run alone on recorded inputs may have none)."""
         try:
             wrist = ScenarioConfig.from_fields(section("scenario")).grasp is not None
         except MissingSection:
             wrist = False
-        return cls(ObserverConfig.from_fields(section("observer")),
-                   RobotConfig.from_fields(section("robot")),
-                   ActuatorsConfig.from_fields(section("actuators")).vscmg, health, numerics,
-                   wrist)
+        cfg = ObserverConfig.from_fields(section("observer"))
+        actuators = ActuatorsConfig.from_fields(section("actuators"))
+        thrust = (ThrustModel(actuators.thrusters,
+                              PlantConfig.from_fields(section("plant")).control_rate)
+                  if cfg.thrust == "pwm_model" else None)
+        return cls(cfg, RobotConfig.from_fields(section("robot")), actuators.vscmg, health,
+                   numerics, wrist, thrust)
 
     # ---------------------------------------------------------------- inputs
     def _checked(self, key: str, *arrays) -> list | None:
@@ -145,15 +157,7 @@ class ObserverStage:
         R_tb = self._last_R_tb              # only Eq. 20a needs it (not used for detection)
         if R_tb is None:
             faults["attitude"] = "attitude estimate invalid"
-        f_b = np.zeros(3)
-        if u.base_wrench is not None:
-            f_b = self._checked("base_wrench", u.base_wrench.force)
-            if f_b is None:
-                faults["base_wrench"] = "commanded base force invalid"
-            else:
-                (f_b,) = f_b
-        elif ns > 0:                        # expected, and unusable
-            faults["base_wrench"] = "commanded base force invalid"
+        f_b, m_b = self._base_wrench(ns, u, faults)
         wrist = None
         if self.wrist:
             wrist = None if u.wrist_wrench is None else self._checked(
@@ -177,8 +181,25 @@ class ObserverStage:
         angles, rates = vs
         P_v_b = None if u.twist.v_b_held else u.twist.covariance[0:3, 0:3]   # held: no P
         return ObserverInputs(q_arm=q, qd_arm=qd, omega_b=twist[1], R_tb=R_tb, v_b=twist[0],
-                              tau=tau, f_b=f_b, gamma=angles[:k], gamma_dot=rates[:k],
+                              tau=tau, f_b=f_b, m_b=m_b, gamma=angles[:k], gamma_dot=rates[:k],
                               omega_w=rates[k:], wrist=wrist, P_v_b=P_v_b), faults, masked
+
+    def _base_wrench(self, ns: int, u: ObserverStageInputs, faults: dict[str, str]
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """(f_b, m_b) held over the step that ended at ``ns``: the thrust model's under the
+        previous tick's valve on-times, or the allocated f_b; zeros at the first tick and for
+        an unusable input (a fault added, keyed by the input)."""
+        key = "base_wrench" if self.thrust is None else "thrusters"
+        message = getattr(u, key)
+        checked = None if message is None else self._checked(
+            key, message.force if self.thrust is None else message.effort)
+        if checked is None:
+            if message is not None or ns > 0:      # expected, and unusable
+                faults[key] = _COMMAND_FAULT[key]
+            return np.zeros(3), np.zeros(3)
+        if self.thrust is None:
+            return checked[0], np.zeros(3)
+        return self.thrust.step(ns - self.thrust.tick, checked[0])
 
     # ------------------------------------------------------------------ tick
     def _restart(self) -> None:
