@@ -149,20 +149,34 @@ class ThrustModel:
     (:class:`sim_bridge.thrusters.ThrusterCluster`, the parameters of
     ``config/actuators.yaml``) under the valve on-times it commanded: the mean
     force and torque about B over the tick, exact but for thruster faults.
+    With compiled numerics the cluster is native/thrusters.hpp's, the plant's.
     """
 
-    def __init__(self, cfg: ThrusterConfig, control_rate: float):
+    def __init__(self, cfg: ThrusterConfig, control_rate: float,
+                 numerics_choice: str | None = None):
         self.cfg, self.control_rate = cfg, control_rate
         self.tick = tick_ns(control_rate)
         self.pwm_ticks = max(1, round(cfg.pwm_period * control_rate))   # as the plant's
+        self._native = numerics.use_native(numerics_choice)
         self.reset()
 
     def reset(self) -> None:
+        """No pulse fired or scheduled."""
         self.cluster = ThrusterCluster(self.cfg)
+        self._last_ns = -1
+        if self._native:
+            c, th = self.cfg, self.cluster
+            self.cluster = numerics.native_module("flight._native").ThrusterCluster(
+                c.f_max, c.pwm_period, c.valve_delay, c.tau_rise, c.tau_fall, c.min_on_time,
+                np.ascontiguousarray(th.force_map), np.ascontiguousarray(th.torque_map))
 
     def step(self, ns: int, on_times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(f_b, m_b) [N, N m], base: the mean over the tick from ``ns`` under the valve
-        on-times [s] commanded at ``ns`` (latched if a PWM period starts there)."""
+        on-times [s] commanded at ``ns`` (latched if a PWM period starts there). A tick at or
+        before the last one (the clock went back: a new run) starts the model afresh."""
+        if ns <= self._last_ns:
+            self.reset()
+        self._last_ns = ns
         t = ns * 1e-9
         if (ns // self.tick) % self.pwm_ticks == 0:
             self.cluster.latch(t, on_times)

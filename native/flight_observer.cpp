@@ -15,6 +15,7 @@
 #include "flight.hpp"
 #include "flight_model.hpp"
 #include "results.hpp"
+#include "thrusters.hpp"
 
 namespace nb = nanobind;
 using Eigen::Index;
@@ -187,6 +188,24 @@ void bind_flight_observer(nb::module_& m) {
            nb::arg("m_b"), nb::arg("gamma"), nb::arg("gamma_dot"), nb::arg("omega_w"),
            nb::arg("wrist").none(), nb::arg("v_corrected"))
       .def_prop_ro("p", &MomentumObserver::p);
+  // observer.py ThrustModel's cluster (thrusters.py ThrusterCluster: latch, mean_wrench)
+  nb::class_<Thrusters>(m, "ThrusterCluster")
+      .def("__init__",
+           [](Thrusters* t, double f_max, double pwm_period, double valve_delay, double tau_rise,
+              double tau_fall, double min_on_time, const Ref<const RowMatrixXd>& force_map,
+              const Ref<const RowMatrixXd>& torque_map) {
+             new (t) Thrusters();
+             t->init(f_max, pwm_period, valve_delay, tau_rise, tau_fall, min_on_time,
+                     force_map, torque_map);
+           },
+           nb::arg("f_max"), nb::arg("pwm_period"), nb::arg("valve_delay"), nb::arg("tau_rise"),
+           nb::arg("tau_fall"), nb::arg("min_on_time"), nb::arg("force_map"),
+           nb::arg("torque_map"))
+      .def("latch", &Thrusters::latch, nb::arg("t_period"), nb::arg("on_times"))
+      .def("mean_wrench", [](Thrusters& t, double t_a, double t_b) {
+             const VectorXd f = t.mean_forces(t_a, t_b);
+             return results(std::make_tuple(Vec3(t.force_map * f), Vec3(t.torque_map * f)));
+           }, nb::arg("t_a"), nb::arg("t_b"));
 }
 
 }  // namespace ff

@@ -35,6 +35,7 @@
 #include "model.hpp"
 #include "results.hpp"
 #include "sensors.hpp"
+#include "thrusters.hpp"
 
 namespace nb = nanobind;
 using namespace ff;
@@ -46,92 +47,7 @@ using Vector6 = Eigen::Matrix<double, 6, 1>;
 
 namespace {
 
-constexpr double EVENT_EPS = 1e-9;   // thrusters.py EVENT_EPS
 constexpr double TIME_EPS = 1e-9;    // plant.py TIME_EPS
-constexpr double DECAYED = 1e-6;     // [N] thrusters.py: a closed valve's thrust below this is zero
-
-// ------------------------------------------------------------------ thrusters
-// thrusters.py ThrusterCluster: PWM latch, valve events, first-order rise/fall in closed form.
-struct Thrusters {
-  double f_max, pwm_period, valve_delay, tau_rise, tau_fall, min_on_time;
-  Eigen::Matrix<double, 3, Eigen::Dynamic> force_map, torque_map;
-  VectorXd t0, f0, target, tau;
-  std::vector<bool> open;
-  struct Event { double t; int i; bool opens; };
-  std::vector<Event> events;   // sorted as Python sorts (time, thruster, opens) tuples
-
-  int n() const { return static_cast<int>(t0.size()); }
-
-  void init(double f_max_, double pwm, double delay, double rise, double fall, double min_on,
-            const Ref<const RowMatrixXd>& force_map_, const Ref<const RowMatrixXd>& torque_map_) {
-    f_max = f_max_; pwm_period = pwm; valve_delay = delay; tau_rise = rise; tau_fall = fall;
-    min_on_time = min_on;
-    force_map = force_map_; torque_map = torque_map_;
-    const auto k = force_map.cols();
-    t0 = VectorXd::Zero(k); f0 = VectorXd::Zero(k); target = VectorXd::Zero(k);
-    tau = VectorXd::Constant(k, tau_fall);
-    open.assign(k, false);
-    events.clear();
-  }
-
-  double segment(double t, int i) const {
-    return target[i] + (f0[i] - target[i]) * std::exp(-(t - t0[i]) / tau[i]);
-  }
-
-  void latch(double t_period, const Ref<const VectorXd>& on_times) {
-    const double opens = t_period + valve_delay;
-    for (int i = 0; i < n(); ++i) {
-      double on = std::isnan(on_times[i]) ? 0.0
-                  : std::isinf(on_times[i]) ? (on_times[i] > 0 ? pwm_period : 0.0)
-                                            : on_times[i];
-      on = std::clamp(on, 0.0, pwm_period);
-      if (on < min_on_time) on = 0.0;   // dead-zone: no pulse
-      if (!(on > 0.0)) continue;
-      auto close = std::find_if(events.begin(), events.end(), [&](const Event& e) {
-        return e.i == i && !e.opens && std::abs(e.t - opens) <= EVENT_EPS;
-      });
-      if (close != events.end())
-        events.erase(close);   // full duty across the period boundary: the valve stays open
-      else
-        events.push_back({opens, i, true});
-      events.push_back({opens + on, i, false});
-    }
-    std::stable_sort(events.begin(), events.end(), [](const Event& a, const Event& b) {
-      return std::tie(a.t, a.i, a.opens) < std::tie(b.t, b.i, b.opens);
-    });
-  }
-
-  bool idle() const {
-    if (!events.empty()) return false;
-    for (int i = 0; i < n(); ++i)
-      if (open[i] || f0[i] != 0.0) return false;
-    return true;
-  }
-
-  void advance(double t) {
-    std::size_t k = 0;
-    for (; k < events.size() && events[k].t <= t; ++k) {
-      const Event& e = events[k];
-      f0[e.i] = segment(e.t, e.i);
-      t0[e.i] = e.t;
-      open[e.i] = e.opens;
-      target[e.i] = e.opens ? f_max : 0.0;
-      tau[e.i] = e.opens ? tau_rise : tau_fall;
-    }
-    events.erase(events.begin(), events.begin() + k);
-  }
-
-  VectorXd forces(double t) {
-    if (idle()) return VectorXd::Zero(n());
-    advance(t);
-    VectorXd f(n());
-    for (int i = 0; i < n(); ++i) {
-      f[i] = segment(t, i);
-      if (f[i] < DECAYED && !open[i]) { f0[i] = 0.0; f[i] = 0.0; }
-    }
-    return f;
-  }
-};
 
 // ------------------------------------------------------------------- contact
 // contact.py ContactModel: bounding-sphere broad phase, narrow phase per feature.

@@ -16,6 +16,7 @@ import pytest
 
 from flight.observer import ThrustModel
 from flight.stages.observer import ObserverStage, ObserverStageInputs
+from native_compare import require
 from sim_bridge.signals import Joints, TwistEstimate, Wrench
 from test_observer import ACT, CFG, K_Q, D_Q, ROBOT
 from test_plant_physics import PLANT, make_sim
@@ -87,3 +88,19 @@ def test_the_model_is_expected_instead_of_the_allocated_force():
     assert "base_wrench" in stage.absent_inputs and "thrusters" not in stage.absent_inputs
     assert "thrusters" in ObserverStage(CFG, ROBOT, ACT.vscmg).absent_inputs
 
+
+
+def test_the_compiled_model_is_the_reference():
+    """ThrustModel on native/thrusters.hpp (the plant's cluster) against the Python one over
+    2000 ticks of random pulses, a restart (the clock going back) included: 1e-12 of f_max
+    (both integrate the same closed forms in the same order; measured 1.3e-15 N)."""
+    require("flight._native")
+    rng = np.random.default_rng(9)
+    models = [ThrustModel(ACT.thrusters, PLANT.control_rate, n) for n in ("python", "native")]
+    on = np.zeros(len(ACT.thrusters.names))
+    for k in list(range(1500)) + list(range(500)):          # then the clock goes back
+        if k % models[0].pwm_ticks == 0:
+            on = rng.uniform(0.0, ACT.thrusters.pwm_period, on.size) * (rng.uniform(size=on.size)
+                                                                       < 0.4)
+        ref, got = (np.concatenate(m.step(k * models[0].tick, on)) for m in models)
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * ACT.thrusters.f_max)

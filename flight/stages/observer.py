@@ -114,7 +114,7 @@ class ObserverStage:
         cfg = ObserverConfig.from_fields(section("observer"))
         actuators = ActuatorsConfig.from_fields(section("actuators"))
         thrust = (ThrustModel(actuators.thrusters,
-                              PlantConfig.from_fields(section("plant")).control_rate)
+                              PlantConfig.from_fields(section("plant")).control_rate, numerics)
                   if cfg.thrust == "pwm_model" else None)
         return cls(cfg, RobotConfig.from_fields(section("robot")), actuators.vscmg, health,
                    numerics, wrist, thrust)
