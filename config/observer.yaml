@@ -10,10 +10,10 @@
                                     # comes from the 3 Hz camera through the velocity KF (Sect. IV)
         k_m: 20.0                   # m_ext_c (Eq. 72), paper (Sect. VI.A: 20 s^-1)
         k_tau: 20.0                 # tau_ext_star (Eq. 20c), paper (Sect. VI.A: 20 s^-1)
-        k_f_isolation: 15.0         # f_ext_t again (Eq. 20a), for the isolation's fit only (force_residual), ours:
-                                    # near k_m and k_tau, so that after an onset its transient is nearly theirs (at
-                                    # k_f it lags them for ~1 s and pulls the fitted point off); 20 isolates the base
-                                    # better in the sweep, but misses the grasp case's 1.4 cm (README)
+        k_f_isolation: 20.0         # f_ext_t again (Eq. 20a), for the isolation's fit only (force_residual), ours:
+                                    # k_m and k_tau's, so that the three residuals the isolation fits share one
+                                    # transient after an onset and their wrench keeps its line of action (at k_f the
+                                    # force lags ~1 s and pulls the point off; at 15 the base's p95 was 4.7 cm, README)
       hold_v_b_corrections: true    # ours: at a sample where the velocity KF corrected v_b (a camera update: its
                                     # covariance drops), Eq. 20a's integrand keeps the force of the sample before,
                                     # since the correction is not a force (flight/observer.py); false: Eq. 20a as is
@@ -36,19 +36,16 @@
                                     # a joint axis); then outer surface, most normal incidence
         switch_ticks: 5             # over a contact episode the per-tick points are averaged on the tracked body;
                                     # another body replaces it after winning this many ticks in a row
-        episode_mean: equal         # every tick's point alike in the episode's mean; force_weighted: each by its
-                                    # fitted force squared |f|^2 (the line of action is off by ~sigma_m/|f|: the
-                                    # inverse-variance mean), better near the base in the sweep (README) but the
-                                    # capture case's point then reaches 1.44 cm 0.25 s after the onset (> 1.4)
         outer_surface: true         # a candidate point buried in another body (not on the robot's outer surface)
                                     # loses to any candidate on it; false: that rule among tied candidates only
         force_residual: true        # fit f_ext_t_hat (Eq. 20a) too, beyond the paper: a weighted least squares
                                     # over all 13 residuals, which sees the weak directions near the base (ISOLATION.md);
                                     # false: the paper's fit of m_ext_c_hat and tau_ext_star_hat alone
         residual_sigma:             # [N, N m, N m] each residual's noise, its rows' weight 1/sigma (with force_residual);
-          f_ext_t: 0.8              # contact-free on calibration_nominal (std per component): f_ext_t at k_f_isolation
-                                    # 0.23-0.26 N (the KF's corrections held, flight/observer.py), more in contact
-                                    # (chosen on the sweep: 0.5 and 0.8 N measured, README);
+          f_ext_t: 0.5              # contact-free (std per component) f_ext_t at k_f_isolation: 0.06-0.09 N on
+                                    # calibration_nominal and contact_free_long (the KF's corrections held, the thrust
+                                    # modelled), 0.10-0.16 N in the capture case's contact; chosen on the sweep and that
+                                    # case (0.8 N: its point 1.43 cm > 1.4; README)
           m_ext_c: 0.025            # measured: m_ext_c 0.008-0.023 N m, tau* 0.042-0.046 N m
           tau_ext_star: 0.045
       sensor_faults:                # sensor-fault detection before the residuals (flight/fdir.py), all ours

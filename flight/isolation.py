@@ -71,8 +71,6 @@ from sim_bridge.schema import BODY_NAMES, N_JOINTS, RobotConfig
 PARALLEL_EPS = 1e-12
 #: [N] a fitted force below this has no line of action (numerically zero).
 LINE_FORCE_FLOOR = 1e-9
-#: How the tracker averages an episode's points (ContactTracker).
-EPISODE_MEANS = ("force_weighted", "equal")
 #: [m] a tied candidate deeper than this inside another body is not on the outer surface
 #: (tolerance for the end spheres that consecutive links share at their joint).
 OCCLUSION_DEPTH = 1e-3
@@ -85,7 +83,6 @@ class IsolationConfig:
     max_relative_delta: float   # [-] of |r|, the (weighted) residuals fitted
     tie_tolerance: float        # [-] of the same norm
     switch_ticks: int           # a new body must win this many ticks in a row to replace the tracked one
-    episode_mean: str           # the episode's point: "force_weighted" (each tick's by |f|^2) or "equal"
     outer_surface: bool         # a buried candidate loses to any on the outer surface (else: among ties)
     force_residual: bool        # fit f_ext_t_hat (Eq. 20a) too, rows weighted by residual_sigma
     residual_sigma: tuple[float, float, float]   # [N, N m, N m] noise of f_ext_t, m_ext_c, tau*
@@ -98,7 +95,6 @@ class IsolationConfig:
                               max_relative_delta=f.number("max_relative_delta", gt=0),
                               tie_tolerance=f.number("tie_tolerance", ge=0),
                               switch_ticks=f.integer("switch_ticks", ge=1),
-                              episode_mean=f.text("episode_mean", choices=EPISODE_MEANS),
                               outer_surface=f.flag("outer_surface"),
                               force_residual=f.flag("force_residual"),
                               residual_sigma=tuple(sigma.number(k, gt=0) for k in
@@ -428,11 +424,7 @@ class ContactTracker:
     The paper's isolation assumes the point of application does not change
     during the contact; each tick's isolation (Eq. 26-30) is one noisy
     measurement of that point, so the tracker keeps their running mean in the
-    body's frame and reconstructs the force at it (Eq. 25). With
-    ``episode_mean: force_weighted`` (ours) each point weighs |f|^2, its fitted
-    force squared: the line of action (Eq. 29) is off by about sigma_m / |f|,
-    so this is the inverse-variance mean, in which the first ticks of an onset
-    (the residuals still rising, Eq. 21) count little. A different body
+    body's frame and reconstructs the force at it (Eq. 25). A different body
     replaces the tracked one only after winning ``switch_ticks`` ticks in a row
     (the misfits of a link and its parent can tie within the noise). The
     episode ends, and the mean restarts, when the detection (Eq. 22) clears.
@@ -443,8 +435,7 @@ class ContactTracker:
         self._core = None       # the compiled tracker, on the isolator's compiled isolation
         if isolator._core is not None:
             self._core = numerics.native_module("flight._native").ContactTracker(
-                isolator._core, isolator.cfg.switch_ticks,
-                isolator.cfg.episode_mean == "force_weighted")
+                isolator._core, isolator.cfg.switch_ticks)
         self.reset()
 
     def reset(self) -> None:
@@ -452,7 +443,7 @@ class ContactTracker:
         if self._core is not None:
             self._core.reset()
             return
-        self._sum, self._weight = np.zeros(3), 0.0   # sum of the weighted points, of the weights
+        self._sum, self._count = np.zeros(3), 0
         self._challenger, self._wins = "none", 0
 
     def update(self, dyn: FlightDynamics, R_tb: np.ndarray, m_ext_c_hat: np.ndarray,
@@ -468,23 +459,21 @@ class ContactTracker:
             self.body = iso.body
             return iso
         iso = self.isolator.isolate(dyn, R_tb, m_ext_c_hat, tau_ext_star_hat, f_ext_t_hat)
-        w = (float(iso.f_ext_t @ iso.f_ext_t)
-             if self.isolator.cfg.episode_mean == "force_weighted" else 1.0)
         if iso.body == "none":
             self._challenger, self._wins = "none", 0
         elif iso.body == self.body or self.body == "none":
             self.body = iso.body
-            self._sum, self._weight = self._sum + w * iso.point_i, self._weight + w
+            self._sum, self._count = self._sum + iso.point_i, self._count + 1
             self._challenger, self._wins = "none", 0
         else:
             self._wins = self._wins + 1 if iso.body == self._challenger else 1
             self._challenger = iso.body
             if self._wins >= self.isolator.cfg.switch_ticks:
-                self.body, self._sum, self._weight = iso.body, w * iso.point_i, w
+                self.body, self._sum, self._count = iso.body, iso.point_i.copy(), 1
                 self._challenger, self._wins = "none", 0
         if self.body == "none":
             return iso
-        point = self._sum / self._weight
+        point = self._sum / self._count
         f_b, _ = reconstruct_wrench(dyn, self.body, point, m_ext_c_hat, tau_ext_star_hat, R_tb,
                                     f_ext_t_hat, self.isolator.weights)
         return Isolation(self.body, point, R_tb @ f_b, iso.delta)

@@ -325,17 +325,16 @@ Result Isolator::isolate(const FlightModel& dyn, const BodyKinematics& kin, cons
 }
 
 // isolation.py ContactTracker: the running mean of the isolated points of an episode, in the
-// tracked body's frame, each weighing |f|^2 if force_weighted (else 1); a new body replaces
-// it after winning switch_ticks ticks in a row.
+// tracked body's frame; a new body replaces it after winning switch_ticks ticks in a row.
 class ContactTracker {
  public:
-  ContactTracker(const Isolator& isolator, int switch_ticks, bool force_weighted)
-      : isolator_(isolator), switch_ticks_(switch_ticks), force_weighted_(force_weighted) {}
+  ContactTracker(const Isolator& isolator, int switch_ticks)
+      : isolator_(isolator), switch_ticks_(switch_ticks) {}
 
   void reset() {
     body_ = -1;
     sum_.setZero();
-    weight_ = 0.0;
+    count_ = 0;
     challenger_ = -1;
     wins_ = 0;
   }
@@ -348,24 +347,23 @@ class ContactTracker {
     const VectorXd r = isolator_.fitted(R_tb, m_ext_c_hat, tau_ext_star_hat, f_ext_t_hat);
     Result iso = isolator_.isolate(dyn, kin, R_tb, r);
     const auto& [body, point_i, f_ext_t, delta] = iso;
-    const double w = force_weighted_ ? f_ext_t.squaredNorm() : 1.0;
     if (body < 0) {
       challenger_ = -1, wins_ = 0;
     } else if (body == body_ || body_ < 0) {
       body_ = body;
-      sum_ += w * point_i, weight_ += w;
+      sum_ += point_i, ++count_;
       challenger_ = -1, wins_ = 0;
     } else {
       wins_ = body == challenger_ ? wins_ + 1 : 1;
       challenger_ = body;
       if (wins_ >= switch_ticks_) {
-        body_ = body, sum_ = w * point_i, weight_ = w;
+        body_ = body, sum_ = point_i, count_ = 1;
         challenger_ = -1, wins_ = 0;
       }
     }
     if (body_ < 0) return iso;
     // Eq. 25 at the mean point: the wrench at a known contact point, least squares
-    const Vec3 point = sum_ / weight_;
+    const Vec3 point = sum_ / static_cast<double>(count_);
     const Vec3 p_b = kin.p[body_] + kin.R[body_] * point;
     const VectorXd F = min_norm_solve(isolator_.fit_map(p_b, kin, body_, dyn.terms()), r,
                                       LSTSQ_RCOND);
@@ -375,9 +373,7 @@ class ContactTracker {
  private:
   const Isolator& isolator_;
   int switch_ticks_;
-  bool force_weighted_;
-  int body_ = -1, challenger_ = -1, wins_ = 0;
-  double weight_ = 0.0;
+  int body_ = -1, challenger_ = -1, wins_ = 0, count_ = 0;
   Vec3 sum_ = Vec3::Zero();
 };
 
@@ -408,8 +404,7 @@ void bind_flight_isolation(nb::module_& m) {
       .def("isolate", &isolate, nb::arg("dyn"), nb::arg("R_tb"), nb::arg("m_ext_c_hat"),
            nb::arg("tau_ext_star_hat"), nb::arg("f_ext_t_hat"));
   nb::class_<ContactTracker>(m, "ContactTracker")
-      .def(nb::init<const Isolator&, int, bool>(), nb::arg("isolator"), nb::arg("switch_ticks"),
-           nb::arg("force_weighted"),
+      .def(nb::init<const Isolator&, int>(), nb::arg("isolator"), nb::arg("switch_ticks"),
            nb::keep_alive<1, 2>())   // the isolator outlives the tracker
       .def("reset", &ContactTracker::reset)
       .def("update", &ContactTracker::update, nb::arg("dyn"), nb::arg("R_tb"),

@@ -22,7 +22,6 @@ import pytest
 from flight.dynamics import FlightDynamics
 from flight.isolation import Isolator, box_entry, capsule_entry, reconstruct_wrench
 from sim_bridge.rotations import quat_to_matrix, rotvec_to_quat
-from native_compare import require
 from sim_bridge.schema import BODY_NAMES
 from test_observer import (ACT, BASE_SCENARIO, CFG, PAPER_FORCE, ROBOT, T_ON, ExternalReference,
                            link5_pushing_point, step_run)
@@ -362,27 +361,3 @@ def test_isolation_from_the_plant_on_other_bodies(body):
           f"force error {err_f * 100:.2f} %")
     assert res.body == body and err_p < 0.01 and err_f < 0.03
 
-
-@pytest.mark.parametrize("numerics", ["python", "native"])
-def test_the_force_weighted_episode_mean_weighs_each_point_by_its_force_squared(numerics):
-    """``episode_mean: force_weighted``: the tracked point is sum(|f_i|^2 p_i) / sum(|f_i|^2)
-    of the ticks' isolations (each recomputed alone here), to rounding (1e-12 m)."""
-    from flight.isolation import ContactTracker
-    if numerics == "native":
-        require("flight._native")
-    rng = np.random.default_rng(8)
-    dyn, q, R_tb = state(Q_NOMINAL)
-    point = link5_pushing_point()
-    cfg = replace(CFG.isolation, force_residual=False, episode_mean="force_weighted")
-    tracker = ContactTracker(Isolator(ROBOT, cfg, numerics))
-    alone = Isolator(ROBOT, cfg, "python")
-    num, den = np.zeros(3), 0.0
-    for scale in (0.3, 0.6, 1.0, 1.0, 1.2):         # an onset: the force grows
-        m_hat, tau_hat = residuals(q, "link_5", point, scale * PAPER_FORCE)
-        m_hat, tau_hat = m_hat + rng.normal(0.0, 0.02, 3), tau_hat + rng.normal(0.0, 0.02, 7)
-        iso = alone.isolate(dyn, R_tb, m_hat, tau_hat)
-        w = float(iso.f_ext_t @ iso.f_ext_t)
-        num, den = num + w * iso.point_i, den + w
-        res = tracker.update(dyn, R_tb, m_hat, tau_hat, detected=True)
-        assert res.body == iso.body == "link_5"
-        np.testing.assert_allclose(res.point_i, num / den, rtol=0, atol=1e-12)
