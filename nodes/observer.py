@@ -1,9 +1,10 @@
 """Collision observer and isolator node (``freeflyer-observer``), Sect. IV.
 
 Each tick it takes the encoders, joint velocities and torque sensors, the
-VSCMG tachometers, the attitude and velocity estimates, and the base force the
-allocator commanded for the previous tick (the one applied over the step just
-ended), and publishes the ICD's ``/observer/*`` topics
+VSCMG tachometers, the attitude and velocity estimates, and the thruster valve
+on-times the allocator commanded for the previous tick (their thrust over the
+step just ended, modelled; with ``observer.thrust: allocated`` the base force
+it asked for instead), and publishes the ICD's ``/observer/*`` topics
 (:class:`flight.stages.observer.ObserverStage`: the residuals of Eq. 20a, 72,
 20c, detection by Eq. 22, isolation by Eq. 26-30, and the sensor checks that
 suppress detection while a sensor fault is flagged). Inputs are measurements

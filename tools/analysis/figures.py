@@ -314,7 +314,7 @@ def fig8(plt, x: Inputs) -> Drawing | None:
         ax = axes[i + 1]
         ax.plot(t, part.residual[:, i], color=_COLORS[i], label="_residual", gid=f"m_ext_c.{i}")
         ax.plot(t, part.thrusters[:, i], color="k", lw=0.8, gid=f"thrusters.{i}",
-                label=r"thrusters' part of $\hat m_{ext,c}$ (Eq. 21)")
+                label=r"thrusters' part of $\hat m_{ext,c}$ (Eq. 21) with the held $f_b$")
         ax.set_ylabel(rf"$\hat m_{{ext,c,{_XYZ[i]}}}$ [N m]")
         _zoom(ax, window, [(t, part.residual[:, i]), (t, part.thrusters[:, i])])
     axes[0].plot([], [], color="0.4", label="actual thrust force $f_{thr}$ (/truth/thrusters)")
@@ -331,9 +331,15 @@ def fig8(plt, x: Inputs) -> Drawing | None:
         "thrusters' actual force (`/truth/thrusters` through the thruster geometry of "
         "`config/actuators.yaml`, solid) and the commanded base force f_b "
         "(`/actuators/base_wrench`, dashed). Below: m̂_ext,c (`/observer/residual_momentum`, "
-        "colour) and its thrusters' part (black): the torque about C of the actual minus the "
-        "commanded thrust, through the observer's filter (Eq. 21; `tools/analysis/thrusters.py`)."
-        f" Window: {window_text}."))
+        "colour) and its thrusters' part (black) with the held f_b (the paper's input): the "
+        "torque about C of the actual minus the commanded thrust, through the observer's filter "
+        "(Eq. 21; `tools/analysis/thrusters.py`). "
+        + ("The observer integrated its model of the thrust over each tick "
+           "(`observer.thrust: pwm_model`), so m̂_ext,c is free of that part. "
+           if x.params.thrust == "pwm_model" else
+           "The observer took the held f_b (`observer.thrust: allocated`), so m̂_ext,c "
+           "carries that part. ")
+        + f"Window: {window_text}."))
 
 
 def fig9(plt, x: Inputs) -> Drawing | None:

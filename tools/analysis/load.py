@@ -134,6 +134,7 @@ class ObserverParams:
     threshold_m: np.ndarray     # (3,) [N m]
     threshold_tau: np.ndarray   # (7,) [N m]
     source: str
+    thrust: str = "pwm_model"   # the observer's base wrench (observer.thrust): pwm_model | allocated
 
 
 @dataclass(frozen=True)
@@ -158,7 +159,7 @@ def observer_params(path: str | Path = CONFIG_DIR / "observer.yaml") -> Observer
     from flight.observer import load_observer
     cfg = load_observer(path)
     return ObserverParams(cfg.K_m, np.asarray(cfg.threshold_m, float),
-                          np.asarray(cfg.threshold_tau, float), _display(path))
+                          np.asarray(cfg.threshold_tau, float), _display(path), cfg.thrust)
 
 
 def thruster_geometry(path: str | Path = CONFIG_DIR / "actuators.yaml") -> ThrusterGeometry:

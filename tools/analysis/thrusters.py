@@ -1,10 +1,13 @@
 """The thrusters' part of the m_ext,c residual (the paper's Fig. 8).
 
-The observer takes the commanded base force f_b (``/actuators/base_wrench``,
+The paper's observer takes the commanded base force f_b (``/actuators/base_wrench``,
 the command held over the step) and no thruster torque (m_b = 0: the
-allocation asks for none). What the real thrusters do otherwise (PWM pulses,
-valve delay, dead-zone, rise and fall) enters m_ext_c_hat as an external
-torque about C, in B axes (Eq. 11 inverted, ``flight.dynamics.decoupled_forces``)::
+allocation asks for none; ours does with ``observer.thrust: allocated``). What
+the real thrusters do otherwise (PWM pulses, valve delay, dead-zone, rise and
+fall) enters m_ext_c_hat as an external torque about C, in B axes (Eq. 11
+inverted, ``flight.dynamics.decoupled_forces``); with ``pwm_model`` (ours, the
+default) the observer integrates its model of that thrust, and this part is
+what it removes::
 
     dm_c(t_j; k) = m_thr(t_j) - [p_bc(t_j)]^ (f_thr(t_j) - f_b(t_{k-1}))
 
