@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from msgs_py import topics as T
-from msgs_py.bag import iter_messages, iter_raw
+from msgs_py.bag import Deserializer, iter_raw
 from msgs_py.codecs import MarkersCodec
 from sim_bridge.rotations import quat_to_matrix
 from sim_bridge.signals import Marker
@@ -29,6 +29,8 @@ MESH = 10               # facets around a cylinder or a sphere (a coarse mesh: f
 BOX_ALPHA = 0.35        # the base box drawn see-through: the arm is often behind it
 VIEW = (20.0, 35.0)     # [deg] elevation and azimuth of the camera (the arm's side)
 CONTACT_NS = ("contact_true", "contact_estimated")
+#: Bytes of a serialized stamped message up to the end of its stamp (CDR header, sec, nanosec).
+_AFTER_STAMP = 12
 
 
 @dataclass(frozen=True)
@@ -65,22 +67,26 @@ class Scene:
 
 
 def load_scene(bag: str | Path) -> Scene | None:
-    """The scene of ``bag``; None if it has no /scene/markers."""
-    codec, t, frames = MarkersCodec(), [], []
-    for m in iter_raw(bag, [T.SCENE_MARKERS.name]):
-        ns, markers = codec.parse(m.data, T.SCENE_MARKERS.name)
-        t.append(ns / NS_PER_S)
-        frames.append(markers)
+    """The scene of ``bag``; None if it has no /scene/markers. One pass over the bag; a status
+    whose bytes after its stamp are the last one's (most ticks: the observer re-sends its
+    last status restamped) says the same and is not deserialized."""
+    codec, message, t, frames = MarkersCodec(), Deserializer(bag), [], []
+    mode, status, last_tail = [], [], None
+    for m in iter_raw(bag, [T.SCENE_MARKERS.name, T.CONTROL_MODE.name, T.OBSERVER_STATUS.name]):
+        if m.topic == T.SCENE_MARKERS.name:
+            ns, markers = codec.parse(m.data, T.SCENE_MARKERS.name)
+            t.append(ns / NS_PER_S)
+            frames.append(markers)
+        elif m.topic == T.CONTROL_MODE.name:
+            mode.append((m.log_time / NS_PER_S, message(m).data))
+        elif m.data[_AFTER_STAMP:] != last_tail:
+            last_tail, msg = m.data[_AFTER_STAMP:], message(m)
+            if msg.status:
+                text, stamp = msg.status[0].message, msg.header.stamp
+                if not status or status[-1][1] != text:
+                    status.append((stamp.sec + stamp.nanosec / NS_PER_S, text))
     if not frames:
         return None
-    mode, status = [], []
-    for m in iter_messages(bag, [T.CONTROL_MODE.name, T.OBSERVER_STATUS.name]):
-        if m.topic == T.CONTROL_MODE.name:
-            mode.append((m.log_time / NS_PER_S, m.msg.data))
-        elif m.msg.status:
-            text, stamp = m.msg.status[0].message, m.msg.header.stamp
-            if not status or status[-1][1] != text:
-                status.append((stamp.sec + stamp.nanosec / NS_PER_S, text))
     return Scene(t, frames, mode, status)
 
 

@@ -340,7 +340,10 @@ def load_run(bag: str | Path, progress: Callable[[str], None] = lambda s: None,
     problems: list[str] = []
     namespace = bag_namespace(bag, T.CATALOG)       # a namespaced run's: read there
     reading, message, n = _reading(thruster_names, namespace), Deserializer(bag), 0
-    for n, raw in enumerate(iter_raw(bag, ANALYSIS_TOPICS, problems=problems,
+    # File order (a topic's messages in the order written, i.e. published: each topic
+    # has one producer), not log-time order, which the series, sorted by stamp, need not
+    # and the library pays for per message (a heap over the chunks)
+    for n, raw in enumerate(iter_raw(bag, ANALYSIS_TOPICS, order="file", problems=problems,
                                      namespace=namespace), 1):
         if n % 20000 == 0:
             progress(f"read {n} messages (t = {raw.log_time * 1e-9:.2f} s)")
