@@ -15,7 +15,6 @@ import numpy as np
 
 from sim_bridge import clock
 from sim_bridge.config import CONFIG_DIR, ConfigError, Fields, load_section
-from sim_bridge.grasp import Grasp, GraspGains
 
 N_JOINTS = 7
 JOINT_NAMES = tuple(f"joint_{i}" for i in range(1, N_JOINTS + 1))
@@ -239,6 +238,53 @@ class ActuatorsConfig:
 
 
 # ---------------------------------------------------------------------- plant
+@dataclass(frozen=True)
+class GraspGains:
+    """The grasp's spring-damper (``plant.grasp``)."""
+
+    stiffness: float           # [N/m] k
+    damping: float             # [N s/m] d
+    angular_stiffness: float   # [N m/rad] k_r
+    angular_damping: float     # [N m s/rad] d_r
+    closing_time: float        # [s] the engagement's ramp on closing and on opening
+
+    @staticmethod
+    def from_fields(f: Fields) -> "GraspGains":
+        gains = GraspGains(stiffness=f.number("stiffness", gt=0), damping=f.number("damping", ge=0),
+                           angular_stiffness=f.number("angular_stiffness", gt=0),
+                           angular_damping=f.number("angular_damping", ge=0),
+                           closing_time=f.number("closing_time", gt=0))
+        f.done()
+        return gains
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """A scenario's grasp (``scenario.grasp``): the target and when the gripper closes, opens."""
+
+    mass: float                # [kg]
+    inertia: np.ndarray        # (3,) [kg m^2] principal, about the CoM, target axes
+    com: np.ndarray            # (3,) [m] target CoM in ee at t = 0
+    close: float               # [s]
+    open: float | None         # [s] None: held to the end
+
+
+    @staticmethod
+    def from_fields(f: Fields, duration: float) -> "Grasp":
+        target = f.sub("target")
+        mass, inertia = target.number("mass", gt=0), target.vector("inertia", 3, gt=0)
+        com = target.vector("com", 3)
+        target.done()
+        close = f.number("close", ge=0)
+        if close >= duration:
+            f.fail("close", f"must be < the scenario duration ({duration:g} s), got {close:g}")
+        opened = f.number("open", gt=0) if f.has("open") else None
+        if opened is not None and opened <= close:
+            f.fail("open", f"must be > grasp.close ({close:g} s), got {opened:g}")
+        f.done()
+        return Grasp(mass, inertia, com, close, opened)
+
+
 @dataclass(frozen=True)
 class PlantConfig:
     control_rate: float       # [Hz]

@@ -53,7 +53,6 @@ from rclpy.node import Node  # noqa: E402 (after the handlers above)
 from rclpy.parameter import Parameter  # noqa: E402
 
 from nodes.process import run_nodes  # noqa: E402
-from nodes.recorder import RecorderNode  # noqa: E402
 from nodes.transport import LocalBus, share_sim_clock  # noqa: E402
 from tools.graph import Process, find_process, record_bundles  # noqa: E402
 
@@ -109,10 +108,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[container] {exc.args[0]}", file=sys.stderr, flush=True)
         return 2
     bus = make_bus(process, a.tick_bundles)
-    recorder: list[RecorderNode] = []
+    recorder: list[Node] = []
 
     def build_all(nodes: list[Node]) -> None:
         if a.record:       # first, so that it has subscribed before anything is published
+            from nodes.recorder import RecorderNode   # (its bag writer: only when recording)
             recorder.append(RecorderNode(parameter_overrides=[
                 Parameter("recorder.bag", Parameter.Type.STRING, a.record),
                 Parameter("recorder.catalog", Parameter.Type.BOOL, True)] + [
