@@ -154,7 +154,7 @@ class ThrustModel:
 
     def __init__(self, cfg: ThrusterConfig, control_rate: float,
                  numerics_choice: str | None = None):
-        self.cfg, self.control_rate = cfg, control_rate
+        self.cfg = cfg
         self.tick = tick_ns(control_rate)
         self.pwm_ticks = max(1, round(cfg.pwm_period * control_rate))   # as the plant's
         self._native = numerics.use_native(numerics_choice)
