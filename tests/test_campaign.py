@@ -25,6 +25,7 @@ from graph_harness import wait_for
 from sim_bridge.schema import load_robot
 from tools.campaign.engine import RESULT_COLUMNS, CampaignOptions, run_campaign
 from tools.campaign.spec import load_campaign, run_inputs
+from tools.loop import scenario_section
 from tools.campaign.surface import RobotSurface, depth
 from tools.cli import main as cli_main
 
@@ -289,3 +290,21 @@ def test_a_killed_campaign_resumes_with_the_same_results(reference, tmp_path):
     assert f"{len(before)} done before" in done.stderr
     assert {p: (out / "runs" / p).read_text() for p in before} == before   # not rerun
     assert figures(read_rows(out)) == figures(reference[2])
+
+
+@pytest.mark.parametrize("path", sorted((HERE.parent / "config" / "campaigns").glob("*.yaml")),
+                         ids=lambda p: p.stem)
+def test_every_shipped_campaign_file_loads_and_builds_its_first_runs(path):
+    c = load_campaign(path)
+    for run in range(min(c.runs, 8)):
+        doc = run_inputs(c, run).document          # draws and builds, or raises ConfigError
+        assert scenario_section(doc)["duration"] == (c.duration or c.scenario.duration)
+
+
+def test_the_manoeuvre_sweep_pushes_while_the_arm_moves_with_the_reaction_off():
+    c = load_campaign(HERE.parent / "config" / "campaigns" / "isolation_sweep_manoeuvre.yaml")
+    m = c.scenario.controller.manoeuvre
+    for run in range(16):
+        v = run_inputs(c, run).values
+        assert v["reaction"] is False
+        assert m.start < v["contact_start_s"] < c.duration
