@@ -25,9 +25,9 @@ from graph_harness import wait_for
 from sim_bridge.schema import load_robot
 from tools.campaign.engine import RESULT_COLUMNS, CampaignOptions, run_campaign
 from tools.campaign.spec import load_campaign, run_inputs
-from tools.loop import scenario_section
 from tools.campaign.surface import RobotSurface, depth
 from tools.cli import main as cli_main
+from tools.loop import scenario_section
 
 HERE = Path(__file__).parent
 SHORT = HERE / "campaigns" / "short.yaml"
