@@ -279,6 +279,7 @@ JSON_KEYS = {
     "isolation": ["isolated_links", "first_isolation_s", "first_isolated_link", "true_links",
                   "contact_ticks", "correct_link_ticks", "transient_s",
                   "contact_ticks_after_transient", "correct_link_ticks_after_transient",
+                  "buried_contact_ticks",
                   "point_error_m",
                   "force_error_rel", "point_error_m_all_matched", "force_error_rel_all_matched",
                   "point_error_m_vs_episode_mean"],
@@ -307,3 +308,22 @@ def test_metrics_json_keeps_its_keys(metrics, computed):
     assert list(next(iter(metrics["coverage"].values()))) == ["first_s", "last_s", "samples"]
     assert "compare" not in metrics                           # only with --compare
     assert json.loads(computed.to_json()) == metrics
+
+
+def test_a_contact_point_inside_another_body_is_a_buried_tick():
+    """At the scenario's initial pose: link 5's frame origin (joint 5) lies 6 cm inside link
+    4's capsule (radius 0.06 m, ending at joint 5), a point on link 5's side does not. The
+    first is a buried contact tick, left out of the counts; the second is not."""
+    from types import SimpleNamespace
+    from sim_bridge.schema import load_scenario
+    from sim_bridge.config import CONFIG_DIR
+    ini = load_scenario(CONFIG_DIR / "scenarios" / "observer_validation.yaml").initial
+    ns = np.array([0, TICK], dtype=np.int64)
+    links = np.array(["link_5", "link_5"])
+    run = SimpleNamespace(
+        contact=load.Series(ns, np.array([[1.0, 0, 0], [1.0, 0, 0]]), links),
+        contact_point=load.Series(ns, np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.095]]), links),
+        joints=load.Series(ns, np.tile(ini.joint_positions, (2, 1))),
+        base_p=load.Series(ns, np.tile(ini.base_position, (2, 1))),
+        base_q=load.Series(ns, np.tile(ini.base_orientation, (2, 1))))
+    assert M.buried_contact(run).tolist() == [True, False]

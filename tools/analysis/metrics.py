@@ -28,6 +28,12 @@ Definitions
   **correct-link ticks**: contact ticks where the observer names the true link; the same
   counted over the contact ticks at least 5/K_m after the start of their episode
   (``..._after_transient``).
+* **buried contact ticks**: contact ticks whose true point lies deeper than the
+  isolation's ``OCCLUSION_DEPTH`` (1 mm) inside another body at that tick's true
+  configuration (``/truth/joint_states``, ``/truth/base_odom``; shapes of
+  ``config/robot.yaml``): a contact no obstacle can make (a scripted force at a point
+  drawn on the outer surface that the moving arm has since covered). They are counted,
+  and left out of every count and error below.
 * **contact-point error** = |p_obs - p_true| (both in the link frame), and
   **force error** = |f_obs - f_true| / |f_true| (``/observer/contact`` vs
   ``/truth/contact``, world), over the ticks where the observer and the truth
@@ -73,11 +79,15 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from flight.isolation import OCCLUSION_DEPTH
 from msgs_py import topics as T
+from sim_bridge.model import build_model
 from sim_bridge.rotations import attitude_error, quat_to_euler_xyz
+from sim_bridge.schema import N_JOINTS, InitialState, RobotConfig, load_robot
 from tools.analysis.grasp import GraspMetrics, grasp_metrics
 from tools.analysis.load import NONE, ObserverParams, Run, Series, ThrusterGeometry
 from tools.analysis.thrusters import thruster_residual
+from tools.campaign.surface import RobotSurface
 
 
 # ================================================================ the records
@@ -149,6 +159,7 @@ class IsolationMetrics:
     transient_s: float
     contact_ticks_after_transient: int
     correct_link_ticks_after_transient: int
+    buried_contact_ticks: int
     point_error_m: Stats
     force_error_rel: Stats
     point_error_m_all_matched: Stats
@@ -433,9 +444,13 @@ def _matched_errors(run: Run, eps: list[Episode], transient_ns: int
         start[e.first:e.last + 1] = run.contact.ns[e.first]
     p_err, f_err, p_all, f_all = [], [], [], []
     ticks = dict.fromkeys(("contact_ticks", "correct_link_ticks", "contact_ticks_after_transient",
-                           "correct_link_ticks_after_transient"), 0)
+                           "correct_link_ticks_after_transient", "buried_contact_ticks"), 0)
+    buried = buried_contact(run)
     for j in np.flatnonzero(contact_mask(run)):
         ns, link = run.contact.ns[j], run.contact.frames[j]
+        if buried[j]:
+            ticks["buried_contact_ticks"] += 1
+            continue
         after = ns >= start[j] + transient_ns
         ticks["contact_ticks"] += 1
         ticks["contact_ticks_after_transient"] += int(after)
@@ -461,6 +476,30 @@ def _matched_errors(run: Run, eps: list[Episode], transient_ns: int
     return ticks, {"point_error_m": Stats.of(p_err), "force_error_rel": Stats.of(f_err),
                      "point_error_m_all_matched": Stats.of(p_all),
                      "force_error_rel_all_matched": Stats.of(f_all)}
+
+
+def buried_contact(run: Run, robot: RobotConfig | None = None) -> np.ndarray:
+    """Per ``/truth/contact`` sample: is it a buried contact tick (module docstring)? False
+    where the truth does not say (no point, pose or joints at that stamp)."""
+    out = np.zeros(len(run.contact), bool)
+    cp = run.contact_point
+    if not len(cp) or cp.frames is None or not len(run.joints) or not len(run.base_p):
+        return out
+    robot = robot or load_robot()
+    rm = build_model(robot)
+    for j in np.flatnonzero(contact_mask(run)):
+        ns = run.contact.ns[j]
+        a, b, c, d = (cp.index(ns), run.joints.index(ns), run.base_p.index(ns),
+                      run.base_q.index(ns))
+        if None in (a, b, c, d) or cp.frames[a] not in robot.shapes:
+            continue
+        pose = InitialState(base_position=run.base_p.v[c], base_orientation=run.base_q.v[d],
+                            base_linear_velocity=np.zeros(3), base_angular_velocity=np.zeros(3),
+                            joint_positions=run.joints.v[b], joint_velocities=np.zeros(N_JOINTS),
+                            gimbal_angles=np.zeros(0), wheel_speeds=None)
+        out[j] = RobotSurface(robot, pose, rm).buried(str(cp.frames[a]), cp.v[a],
+                                                      OCCLUSION_DEPTH)
+    return out
 
 
 def _episode_mean_errors(run: Run, eps: list[Episode], transient_ns: int) -> Stats:

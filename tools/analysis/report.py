@@ -81,7 +81,9 @@ def _contact_rows(m: Metrics) -> list[tuple[str, str]]:
         ("true contact links (ticks)", _ticks(iso.true_links)),
         ("isolated links (ticks)", _ticks(iso.isolated_links)),
         ("contact ticks with the true link isolated",
-         f"{iso.correct_link_ticks} / {iso.contact_ticks}"),
+         f"{iso.correct_link_ticks} / {iso.contact_ticks}"
+         + (f" ({iso.buried_contact_ticks} more with the true point inside another body, "
+            "left out)" if iso.buried_contact_ticks else "")),
         ("first isolation", _f(iso.first_isolation_s, ".3f", "s")
          + (f" on {iso.first_isolated_link}" if iso.first_isolated_link else "")),
         (f"contact-point error after the {iso.transient_s:.2f} s transient, max / mean",
