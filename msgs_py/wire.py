@@ -33,6 +33,11 @@ _TIME = Struct("<iI")       # builtin_interfaces/Time: int32 sec, uint32 nanosec
 NS_PER_S = 1_000_000_000
 
 
+#: Where the stamp of a message whose first field is a std_msgs/Header ends: the bytes from
+#: here on are the same for two messages that differ by their stamp alone (:func:`write_stamp`).
+STAMP_END = len(ENCAPSULATION) + _TIME.size
+
+
 def write_stamp(data: bytearray, ns: int) -> None:
     """Write ``ns`` over the stamp of a message whose first field is a std_msgs/Header."""
     _TIME.pack_into(data, len(ENCAPSULATION), *divmod(ns, NS_PER_S))

@@ -81,7 +81,8 @@ def test_the_contact_is_on_the_outer_surface_and_pushes_in(run):
     body, p_b = force["link"], np.array(force["point"])
     robot = load_robot()
     q0 = inp.document["/**"]["ros__parameters"]["scenario"]["initial_state"]["joint_positions"]
-    surface = RobotSurface(robot, replace(c.scenario.initial, joint_positions=np.array(q0)))
+    surface = RobotSurface.at_initial(robot, replace(c.scenario.initial,
+                                                     joint_positions=np.array(q0)))
     assert abs(depth(robot.shapes[body], p_b)) < 1e-12
     assert not surface.buried(body, p_b, margin=1e-12)
     R, _ = surface.pose[body]

@@ -360,4 +360,3 @@ def test_isolation_from_the_plant_on_other_bodies(body):
     print(f"plant run on {body}: isolated {res.body}, point error {err_p * 100:.2f} cm, "
           f"force error {err_f * 100:.2f} %")
     assert res.body == body and err_p < 0.01 and err_f < 0.03
-

@@ -21,6 +21,7 @@ import numpy as np
 from msgs_py import topics as T
 from msgs_py.bag import Deserializer, iter_raw
 from msgs_py.codecs import MarkersCodec
+from msgs_py.wire import STAMP_END
 from sim_bridge.rotations import quat_to_matrix
 from sim_bridge.signals import Marker
 
@@ -29,8 +30,6 @@ MESH = 10               # facets around a cylinder or a sphere (a coarse mesh: f
 BOX_ALPHA = 0.35        # the base box drawn see-through: the arm is often behind it
 VIEW = (20.0, 35.0)     # [deg] elevation and azimuth of the camera (the arm's side)
 CONTACT_NS = ("contact_true", "contact_estimated")
-#: Bytes of a serialized stamped message up to the end of its stamp (CDR header, sec, nanosec).
-_AFTER_STAMP = 12
 
 
 @dataclass(frozen=True)
@@ -79,8 +78,8 @@ def load_scene(bag: str | Path) -> Scene | None:
             frames.append(markers)
         elif m.topic == T.CONTROL_MODE.name:
             mode.append((m.log_time / NS_PER_S, message(m).data))
-        elif m.data[_AFTER_STAMP:] != last_tail:
-            last_tail, msg = m.data[_AFTER_STAMP:], message(m)
+        elif m.data[STAMP_END:] != last_tail:
+            last_tail, msg = m.data[STAMP_END:], message(m)
             if msg.status:
                 text, stamp = msg.status[0].message, msg.header.stamp
                 if not status or status[-1][1] != text:

@@ -83,7 +83,7 @@ from flight.isolation import OCCLUSION_DEPTH
 from msgs_py import topics as T
 from sim_bridge.model import build_model
 from sim_bridge.rotations import attitude_error, quat_to_euler_xyz
-from sim_bridge.schema import N_JOINTS, InitialState, RobotConfig, load_robot
+from sim_bridge.schema import RobotConfig, load_robot
 from tools.analysis.grasp import GraspMetrics, grasp_metrics
 from tools.analysis.load import NONE, ObserverParams, Run, Series, ThrusterGeometry
 from tools.analysis.thrusters import thruster_residual
@@ -493,12 +493,8 @@ def buried_contact(run: Run, robot: RobotConfig | None = None) -> np.ndarray:
                       run.base_q.index(ns))
         if None in (a, b, c, d) or cp.frames[a] not in robot.shapes:
             continue
-        pose = InitialState(base_position=run.base_p.v[c], base_orientation=run.base_q.v[d],
-                            base_linear_velocity=np.zeros(3), base_angular_velocity=np.zeros(3),
-                            joint_positions=run.joints.v[b], joint_velocities=np.zeros(N_JOINTS),
-                            gimbal_angles=np.zeros(0), wheel_speeds=None)
-        out[j] = RobotSurface(robot, pose, rm).buried(str(cp.frames[a]), cp.v[a],
-                                                      OCCLUSION_DEPTH)
+        surface = RobotSurface(robot, run.base_p.v[c], run.base_q.v[d], run.joints.v[b], rm)
+        out[j] = surface.buried(str(cp.frames[a]), cp.v[a], OCCLUSION_DEPTH)
     return out
 
 

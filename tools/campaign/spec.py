@@ -320,7 +320,7 @@ def _add_contact(c: Campaign, run: int, s: dict, config_dir: Path) -> dict[str, 
     tilt = dc.tilt_deg.draw(_stream(c.seed, run, "contact.tilt_deg"), run) if dc.tilt_deg else 0.0
     initial = ScenarioConfig.from_fields(Fields(s, str(c.source), "scenario")).initial
     robot, model = _robot(config_dir)
-    surface = RobotSurface(robot, initial, model)
+    surface = RobotSurface.at_initial(robot, initial, model)
     hit = surface.contact(draw["body"], _stream(c.seed, run, "contact.point"), math.radians(tilt))
     force = draw["magnitude"] * hit.direction_w
     s["external_forces"] = {CONTACT_FORCE: {

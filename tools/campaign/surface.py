@@ -88,20 +88,26 @@ class SurfaceContact:
 
 
 class RobotSurface:
-    """The robot's contact shapes at one configuration (the scenario's initial state);
-    ``rm``: the robot's model if built already."""
+    """The robot's contact shapes at one configuration: the base CoM ``p_tb_t`` in world, its
+    orientation ``q_tb`` (x, y, z, w) and the joint angles ``q_arm``; ``rm``: the robot's
+    model if built already."""
 
-    def __init__(self, robot: RobotConfig, initial: InitialState,
-                 rm: RobotModel | None = None):
+    def __init__(self, robot: RobotConfig, p_tb_t: np.ndarray, q_tb: np.ndarray,
+                 q_arm: np.ndarray, rm: RobotModel | None = None):
         rm = rm if rm is not None else build_model(robot)
         data = rm.model.createData()
-        q = np.concatenate([initial.base_position, initial.base_orientation,
-                            initial.joint_positions])
-        pin.forwardKinematics(rm.model, data, q)
+        pin.forwardKinematics(rm.model, data, np.concatenate([p_tb_t, q_tb, q_arm]))
         self.shapes = robot.shapes
         #: body -> (R_wb, p_wb): the body frame's pose in world
         self.pose = {name: (data.oMi[j].rotation.copy(), data.oMi[j].translation.copy())
                      for name, j in rm.body_joints.items()}
+
+    @classmethod
+    def at_initial(cls, robot: RobotConfig, initial: InitialState,
+                   rm: RobotModel | None = None) -> "RobotSurface":
+        """The shapes at a scenario's initial state."""
+        return cls(robot, initial.base_position, initial.base_orientation,
+                   initial.joint_positions, rm)
 
     def to_world(self, body: str, x_b: np.ndarray) -> np.ndarray:
         R, p = self.pose[body]
